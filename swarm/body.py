@@ -1,0 +1,60 @@
+"""The robot's body behind a small interface, so that a real robot driver can take the simulator's place."""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from swarm.scenario import NoiseSpec
+from swarm.types import Array
+from swarm.unicycle import unicycle_step
+
+
+class Body(Protocol):
+    """What an agent needs from a robot: its measured pose once per tick, and a way to drive it."""
+
+    def read_pose(self) -> Array:
+        """The measured pose (x, y, theta) now."""
+        ...
+
+    def apply(self, v: float, omega: float, dt: float) -> None:
+        """Drive with (v, omega) for the next dt seconds."""
+        ...
+
+
+def noise_scale(noise: NoiseSpec | None) -> Array:
+    """Standard deviations (x, y, theta) of the measurement noise; zero when the robot has none."""
+    if noise is None:
+        return np.zeros(3)
+    return np.array([noise.position, noise.position, noise.heading])
+
+
+def measured_pose(q_true: Array, scale: Array, z: Array) -> Array:
+    """q + scale * z, with z standard normal draws (..., 3)."""
+    out: Array = q_true + scale * z
+    return out
+
+
+class SimulatedUnicycle:
+    """A unicycle (1) stepped exactly under zero-order hold, measured with optional seeded Gaussian noise.
+
+    Draw order: one standard-normal triple per ``read_pose`` from the robot's own generator, so a robot
+    reads the same noise sequence in the simulator and as an agent (read exactly once per tick).
+    """
+
+    def __init__(self, pose: Array, noise: NoiseSpec | None = None) -> None:
+        self.q = np.asarray(pose, dtype=np.float64).reshape(3).copy()
+        self.scale = noise_scale(noise)
+        self.rng = np.random.default_rng(noise.seed) if noise is not None else None
+
+    def read_pose(self) -> Array:
+        if self.rng is None:
+            return self.q.copy()
+        return measured_pose(self.q, self.scale, self.rng.standard_normal(3))
+
+    def apply(self, v: float, omega: float, dt: float) -> None:
+        self.q = unicycle_step(self.q, np.array([v, omega]), dt)
+
+    def reset(self, pose: Array) -> None:
+        self.q = np.asarray(pose, dtype=np.float64).reshape(3).copy()

@@ -1,0 +1,169 @@
+"""The parent's timed history of (pose, estimated velocity), read at t - T.
+
+A sample is 6 floats: the parent's measured pose (x, y, theta) and the child's estimate of its velocity
+(x', y', theta') at the parent's own timestamp.  Two containers share the same reading rule:
+``DelayBuffer`` (one parent, samples arriving in any order, used by an agent) and ``GridHistory``
+(every follower at once on the common tick grid, used by the simulator).  The rule is:
+
+* t_q before the history (or no history yet): the parent rests at its initial pose, velocity zero;
+* t_q between two samples: linear interpolation, the heading unwrapped across the pair;
+* t_q at or after the newest sample: the newest pose moved on by its velocity estimate (prediction).
+"""
+
+from __future__ import annotations
+
+import bisect
+import enum
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarm.angles import wrap_angle
+from swarm.types import Array, IntArray
+
+Time = Array | np.float64  # one time per row, or one for all
+
+SAMPLE_WIDTH = 6
+
+
+class ReadKind(enum.IntEnum):
+    BEFORE = 0
+    INTERPOLATED = 1
+    PREDICTED = 2
+
+
+def interpolate_samples(t_q: Time, t_a: Time, s_a: Array, t_b: Time, s_b: Array) -> Array:
+    """Linear interpolation between samples a and b at t_q, with b's heading unwrapped next to a's."""
+    w = np.asarray((t_q - t_a) / (t_b - t_a))[..., None]
+    b = s_b.copy()
+    b[..., 2] = s_a[..., 2] + wrap_angle(s_b[..., 2] - s_a[..., 2])
+    out: Array = s_a + w * (b - s_a)
+    return out
+
+
+def predict_sample(t_q: Time, t_a: Time, s_a: Array) -> Array:
+    """The pose of sample a moved on to t_q by its own velocity estimate (the gap-bridging prediction)."""
+    out = s_a.copy()
+    out[..., :3] = s_a[..., :3] + np.asarray(t_q - t_a)[..., None] * s_a[..., 3:]
+    return out
+
+
+def resting_sample(initial_pose: Array) -> Array:
+    """The parent before its history starts: at its initial pose, not moving."""
+    return np.concatenate((initial_pose, np.zeros_like(initial_pose)), axis=-1)
+
+
+class InsertResult(enum.Enum):
+    ADDED = "added"
+    DUPLICATE = "duplicate"
+    TOO_OLD = "too_old"
+
+
+@dataclass
+class DelayBuffer:
+    """One parent's history for one child: ordered by the parent's timestamp, bounded in time and size.
+
+    ``horizon`` is how far back reads will go (the child's T plus margin); samples older than the newest
+    sample minus the horizon are dropped, except the one just before that limit which interpolation needs.
+    """
+
+    initial_pose: Array
+    horizon: float
+    max_samples: int = 100_000
+    times: list[float] = field(default_factory=list)
+    samples: list[Array] = field(default_factory=list)
+    pruned: bool = False
+
+    def insert(self, t: float, sample: Array) -> InsertResult:
+        """Add one sample in time order; a repeated timestamp or one older than the horizon is ignored."""
+        i = bisect.bisect_left(self.times, t)
+        if i < len(self.times) and self.times[i] == t:
+            return InsertResult.DUPLICATE
+        if self.times and t < self.times[-1] - self.horizon:
+            return InsertResult.TOO_OLD
+        if i == 0 and self.pruned:
+            return InsertResult.TOO_OLD
+        self.times.insert(i, t)
+        self.samples.insert(i, np.asarray(sample, dtype=np.float64))
+        self._prune()
+        return InsertResult.ADDED
+
+    def _prune(self) -> None:
+        limit = self.times[-1] - self.horizon
+        # Keep the newest sample at or before the limit: a read at the limit interpolates from it.
+        keep_from = max(bisect.bisect_right(self.times, limit) - 1, 0)
+        keep_from = max(keep_from, len(self.times) - self.max_samples)
+        if keep_from > 0:
+            del self.times[:keep_from]
+            del self.samples[:keep_from]
+            self.pruned = True
+
+    @property
+    def newest_time(self) -> float | None:
+        return self.times[-1] if self.times else None
+
+    def read(self, t_q: float) -> tuple[Array, ReadKind]:
+        """The parent's (pose, velocity) at t_q by the module's reading rule; returns the sample and how."""
+        n = len(self.times)
+        if n == 0:
+            return resting_sample(self.initial_pose), ReadKind.BEFORE
+        i = bisect.bisect_right(self.times, t_q) - 1
+        if i < 0:
+            if self.pruned:
+                return self.samples[0].copy(), ReadKind.INTERPOLATED
+            return resting_sample(self.initial_pose), ReadKind.BEFORE
+        tq = np.float64(t_q)
+        if i == n - 1:
+            return predict_sample(tq, np.float64(self.times[i]), self.samples[i]), ReadKind.PREDICTED
+        s = interpolate_samples(
+            tq, np.float64(self.times[i]), self.samples[i], np.float64(self.times[i + 1]), self.samples[i + 1]
+        )
+        return s, ReadKind.INTERPOLATED
+
+    def __len__(self) -> int:
+        return len(self.times)
+
+
+class GridHistory:
+    """Histories of F parents at once on the common tick grid t_j = j dt, in a ring of ``capacity`` ticks.
+
+    Reads follow the same rule as ``DelayBuffer.read`` (same index search, same interpolation).
+    """
+
+    def __init__(self, initial_poses: Array, capacity: int, times: Array) -> None:
+        self.initial = resting_sample(np.asarray(initial_poses, dtype=np.float64))
+        self.capacity = capacity
+        self.ring = np.zeros((capacity, len(self.initial), SAMPLE_WIDTH))
+        self.times = times  # every tick time of the run, times[j] = j * dt
+        self.count = 0
+
+    def push(self, samples: Array) -> None:
+        """Append the samples of tick ``count`` (one row per follower)."""
+        self.ring[self.count % self.capacity] = samples
+        self.count += 1
+
+    def read(self, t_q: Array) -> Array:
+        """(F, 6): each follower's parent at its own query time t_q (F,)."""
+        n = self.count
+        out = self.initial.copy()
+        if n == 0:
+            return out
+        i: IntArray = np.searchsorted(self.times[:n], t_q, side="right") - 1
+        if np.any((i >= 0) & (i < n - self.capacity + 1)):
+            raise ValueError("GridHistory read beyond its capacity")
+        cols = np.arange(len(t_q))
+        inter = (i >= 0) & (i < n - 1)
+        last = i == n - 1
+        if np.any(inter):
+            c, j = cols[inter], i[inter]
+            out[c] = interpolate_samples(
+                t_q[c],
+                self.times[j],
+                self.ring[j % self.capacity, c],
+                self.times[j + 1],
+                self.ring[(j + 1) % self.capacity, c],
+            )
+        if np.any(last):
+            c = cols[last]
+            out[c] = predict_sample(t_q[c], self.times[n - 1], self.ring[(n - 1) % self.capacity, c])
+        return out

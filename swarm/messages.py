@@ -1,0 +1,316 @@
+"""The wire schema: msgpack messages on Zenoh keys, versioned, validated before they reach the core.
+
+Keys (``<swarm>`` is the scenario's name):
+
+* ``swarm/<swarm>/robot/<id>/pose``   one ``PoseMessage`` per tick of robot <id>
+* ``swarm/<swarm>/robot/<id>/status`` a ``StatusMessage`` a few times a second (counters, state)
+* ``swarm/<swarm>/alive/<id>``        the robot's liveliness token
+* ``swarm/<swarm>/clock``             ``ClockMessage``: the shared epoch (real time) or the tick to run (lockstep)
+* ``swarm/<swarm>/control/<command>`` ``ControlMessage`` from an operator or the dashboard
+
+Every decoder returns either the message or a ``Rejected`` reason; no input raises.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import msgpack
+
+SCHEMA_VERSION = 1
+MAX_PAYLOAD = 4096  # bytes: a pose message is ~200
+MAX_ABS = 1e6  # no coordinate, speed or time in this project is larger than this (time: a run's seconds)
+MAX_ID = 64
+
+
+def pose_key(swarm: str, robot: str) -> str:
+    return f"swarm/{swarm}/robot/{robot}/pose"
+
+
+def status_key(swarm: str, robot: str) -> str:
+    return f"swarm/{swarm}/robot/{robot}/status"
+
+
+def alive_key(swarm: str, robot: str) -> str:
+    return f"swarm/{swarm}/alive/{robot}"
+
+
+def clock_key(swarm: str) -> str:
+    return f"swarm/{swarm}/clock"
+
+
+def control_key(swarm: str, command: str) -> str:
+    return f"swarm/{swarm}/control/{command}"
+
+
+def robot_of_key(key: str) -> str | None:
+    """The <id> of ``swarm/<swarm>/robot/<id>/...`` or ``swarm/<swarm>/alive/<id>``."""
+    parts = key.split("/")
+    if len(parts) >= 4 and parts[0] == "swarm" and parts[2] in ("robot", "alive"):
+        return parts[3]
+    return None
+
+
+@dataclass(frozen=True)
+class Rejected:
+    """Why a message was refused; ``reason`` is one of a small fixed set, used as a counter name."""
+
+    reason: str
+    detail: str = ""
+
+
+@dataclass(frozen=True)
+class PoseMessage:
+    """What a robot publishes each tick (schema v1).
+
+    id: robot id; k: tick; t: swarm time t_k (s); w: wall-clock time of publishing (UNIX s);
+    q: measured pose [x, y, theta]; u: input [v, omega] applied from t_k; e: tracking error xi [e1, e2, e3];
+    g: target pose [x, y, theta] (reference or parent at t - T); o: observer error of the parent or None.
+    """
+
+    id: str
+    k: int
+    t: float
+    w: float
+    q: tuple[float, float, float]
+    u: tuple[float, float]
+    e: tuple[float, float, float]
+    g: tuple[float, float, float]
+    o: tuple[float, float, float] | None = None
+
+    def encode(self) -> bytes:
+        out: bytes = msgpack.packb(
+            {
+                "v": SCHEMA_VERSION,
+                "id": self.id,
+                "k": self.k,
+                "t": self.t,
+                "w": self.w,
+                "q": list(self.q),
+                "u": list(self.u),
+                "e": list(self.e),
+                "g": list(self.g),
+                "o": None if self.o is None else list(self.o),
+            },
+            use_bin_type=True,
+        )
+        return out
+
+
+@dataclass(frozen=True)
+class StatusMessage:
+    """A robot's counters and state, a few times a second (schema v1); ``counters`` maps name -> number."""
+
+    id: str
+    parent: str | None
+    state: str  # ok | stale | lost | stopped | paused
+    k: int
+    t: float
+    counters: dict[str, float] = field(default_factory=dict)
+
+    def encode(self) -> bytes:
+        out: bytes = msgpack.packb(
+            {
+                "v": SCHEMA_VERSION,
+                "id": self.id,
+                "parent": self.parent,
+                "state": self.state,
+                "k": self.k,
+                "t": self.t,
+                "c": self.counters,
+            },
+            use_bin_type=True,
+        )
+        return out
+
+
+@dataclass(frozen=True)
+class ClockMessage:
+    """The swarm's time (schema v1).
+
+    mode "realtime": tick k is due at wall time epoch + k dt / speed; paused_at is the swarm time at which the
+    swarm was paused (None when running).  mode "lockstep": run tick ``k`` now (k = -1: wait).
+    """
+
+    mode: str
+    epoch: float = 0.0
+    speed: float = 1.0
+    k: int = -1
+    paused_at: float | None = None
+    stop: bool = False
+
+    def encode(self) -> bytes:
+        out: bytes = msgpack.packb(
+            {
+                "v": SCHEMA_VERSION,
+                "mode": self.mode,
+                "epoch": self.epoch,
+                "speed": self.speed,
+                "k": self.k,
+                "paused_at": self.paused_at,
+                "stop": self.stop,
+            },
+            use_bin_type=True,
+        )
+        return out
+
+
+CONTROL_COMMANDS = ("pause", "resume", "reset", "stop")
+
+
+@dataclass(frozen=True)
+class ControlMessage:
+    """An operator's command (schema v1): ``command`` is one of CONTROL_COMMANDS; ``args`` its arguments."""
+
+    command: str
+    sender: str = "operator"
+    args: dict[str, Any] = field(default_factory=dict)
+
+    def encode(self) -> bytes:
+        out: bytes = msgpack.packb(
+            {"v": SCHEMA_VERSION, "cmd": self.command, "from": self.sender, "args": self.args}, use_bin_type=True
+        )
+        return out
+
+
+# --- decoding -----------------------------------------------------------------------------------------
+
+
+def _unpack(payload: bytes) -> dict[str, Any] | Rejected:
+    if len(payload) > MAX_PAYLOAD:
+        return Rejected("oversized", f"{len(payload)} bytes")
+    try:
+        obj = msgpack.unpackb(payload, raw=False, strict_map_key=True, max_bin_len=0, max_ext_len=0)
+    except Exception as exc:  # msgpack raises many types for malformed input
+        return Rejected("malformed", type(exc).__name__)
+    if not isinstance(obj, dict):
+        return Rejected("malformed", "not a map")
+    if obj.get("v") != SCHEMA_VERSION or isinstance(obj.get("v"), bool):
+        return Rejected("version", repr(obj.get("v"))[:20])
+    return obj
+
+
+def _finite(x: Any) -> bool:
+    return (
+        (isinstance(x, float) or (isinstance(x, int) and not isinstance(x, bool)))
+        and math.isfinite(x)
+        and abs(x) <= MAX_ABS
+    )
+
+
+def _vec(obj: dict[str, Any], key: str, n: int) -> tuple[float, ...] | None:
+    v = obj.get(key)
+    if not isinstance(v, list) or len(v) != n or not all(_finite(x) for x in v):
+        return None
+    return tuple(float(x) for x in v)
+
+
+def decode_pose(payload: bytes, key_robot: str | None = None) -> PoseMessage | Rejected:
+    """Decode and check a pose message: types, finite bounded numbers, and (if given) the key's robot id."""
+    obj = _unpack(payload)
+    if isinstance(obj, Rejected):
+        return obj
+    rid, k = obj.get("id"), obj.get("k")
+    if not isinstance(rid, str) or not 0 < len(rid) <= MAX_ID:
+        return Rejected("type", "id")
+    if key_robot is not None and rid != key_robot:
+        return Rejected("spoofed_id", f"{rid!r} on the key of {key_robot!r}")
+    if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k <= 1 << 40:
+        return Rejected("type", "k")
+    if not _finite(obj.get("t")):
+        return Rejected("not_finite", "t")
+    w = obj.get("w")
+    if not ((isinstance(w, (float, int))) and not isinstance(w, bool) and math.isfinite(w)):
+        return Rejected("not_finite", "w")
+    q, u, e, g = _vec(obj, "q", 3), _vec(obj, "u", 2), _vec(obj, "e", 3), _vec(obj, "g", 3)
+    if q is None or u is None or e is None or g is None:
+        return Rejected("not_finite", "q/u/e/g")
+    o = None
+    if obj.get("o") is not None:
+        o = _vec(obj, "o", 3)
+        if o is None:
+            return Rejected("not_finite", "o")
+    return PoseMessage(
+        id=rid,
+        k=k,
+        t=float(obj["t"]),
+        w=float(w),
+        q=(q[0], q[1], q[2]),
+        u=(u[0], u[1]),
+        e=(e[0], e[1], e[2]),
+        g=(g[0], g[1], g[2]),
+        o=None if o is None else (o[0], o[1], o[2]),
+    )
+
+
+def check_freshness(msg: PoseMessage, now: float, last_k: int | None, max_age: float, future: float) -> Rejected | None:
+    """A sample's timestamp must be neither older than ``max_age`` nor more than ``future`` ahead of ``now``
+    (both in swarm seconds), and its tick must not run backwards."""
+    if msg.t > now + future:
+        return Rejected("future", f"t={msg.t:.3f} now={now:.3f}")
+    if msg.t < now - max_age:
+        return Rejected("too_old", f"t={msg.t:.3f} now={now:.3f}")
+    if last_k is not None and msg.k < last_k:
+        return Rejected("tick_backwards", f"k={msg.k} after {last_k}")
+    return None
+
+
+def decode_status(payload: bytes, key_robot: str | None = None) -> StatusMessage | Rejected:
+    obj = _unpack(payload)
+    if isinstance(obj, Rejected):
+        return obj
+    rid, parent, state, k, c = obj.get("id"), obj.get("parent"), obj.get("state"), obj.get("k"), obj.get("c")
+    if not isinstance(rid, str) or (key_robot is not None and rid != key_robot):
+        return Rejected("spoofed_id" if isinstance(rid, str) else "type", "id")
+    if parent is not None and not isinstance(parent, str):
+        return Rejected("type", "parent")
+    if not isinstance(state, str) or not isinstance(k, int) or isinstance(k, bool) or not _finite(obj.get("t")):
+        return Rejected("type", "state/k/t")
+    if not isinstance(c, dict) or not all(isinstance(n, str) and _finite(v) for n, v in c.items()):
+        return Rejected("type", "c")
+    return StatusMessage(
+        id=rid, parent=parent, state=state[:16], k=k, t=float(obj["t"]), counters={n: float(v) for n, v in c.items()}
+    )
+
+
+def decode_clock(payload: bytes) -> ClockMessage | Rejected:
+    obj = _unpack(payload)
+    if isinstance(obj, Rejected):
+        return obj
+    mode, k, paused = obj.get("mode"), obj.get("k"), obj.get("paused_at")
+    if mode not in ("realtime", "lockstep"):
+        return Rejected("type", "mode")
+    if not isinstance(k, int) or isinstance(k, bool) or not -1 <= k <= 1 << 40:
+        return Rejected("type", "k")
+    if not _finite(obj.get("speed")) or obj["speed"] <= 0:
+        return Rejected("type", "speed")
+    epoch = obj.get("epoch")
+    if not (isinstance(epoch, float | int) and not isinstance(epoch, bool) and math.isfinite(epoch)):
+        return Rejected("not_finite", "epoch")
+    if paused is not None and not _finite(paused):
+        return Rejected("not_finite", "paused_at")
+    return ClockMessage(
+        mode=mode,
+        epoch=float(epoch),
+        speed=float(obj["speed"]),
+        k=k,
+        paused_at=None if paused is None else float(paused),
+        stop=bool(obj.get("stop", False)),
+    )
+
+
+def decode_control(payload: bytes) -> ControlMessage | Rejected:
+    """Decode an operator command; an unknown command is refused with its name."""
+    obj = _unpack(payload)
+    if isinstance(obj, Rejected):
+        return obj
+    cmd, sender, args = obj.get("cmd"), obj.get("from", "operator"), obj.get("args", {})
+    if not isinstance(cmd, str):
+        return Rejected("type", "cmd")
+    if cmd not in CONTROL_COMMANDS:
+        return Rejected("unknown_command", cmd[:32])
+    if not isinstance(sender, str) or not isinstance(args, dict):
+        return Rejected("type", "from/args")
+    return ControlMessage(command=cmd, sender=sender[:64], args=args)

@@ -1,0 +1,121 @@
+"""The run's record (``trajectory.csv``) and its summary (``summary.json``), shared by ``swarm sim`` and
+the launcher so that both write exactly the same files."""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm.collision import collision_margin, nearest_distances
+from swarm.scenario import Scenario
+from swarm.types import Array
+
+COLUMNS = ("t", "robot", "x", "y", "theta", "v", "omega", "e1", "e2", "e3", "obs_x", "obs_y", "obs_theta")
+FIELDS = COLUMNS[2:]  # the numeric columns after t and robot
+RMS_WINDOW = 20.0  # s: RMS figures of the summary are over the last 20 s
+
+
+@dataclass
+class Records:
+    """Recorded ticks: ``t`` (R,), ``values`` (R, N, 11) in FIELDS order, robots in scenario order."""
+
+    t: Array
+    values: Array
+    ids: tuple[str, ...]
+
+    def column(self, name: str) -> Array:
+        """(R, N) for one of FIELDS."""
+        return self.values[:, :, FIELDS.index(name)]
+
+
+def format_value(v: float) -> str:
+    """Lossless text for a float (round-trips exactly); NaN is an empty cell."""
+    return "" if v != v else repr(float(v))
+
+
+def row_text(t: float, robot: str, values: Iterable[float]) -> str:
+    return ",".join([format_value(t), robot, *(format_value(v) for v in values)]) + "\n"
+
+
+def write_trajectory(path: Path, rec: Records) -> None:
+    """One row per robot per recorded tick, ticks in time order, robots in scenario order."""
+    with path.open("w", newline="") as f:
+        f.write(",".join(COLUMNS) + "\n")
+        buf = io.StringIO()
+        for r, t in enumerate(rec.t):
+            for i, rid in enumerate(rec.ids):
+                buf.write(row_text(float(t), rid, rec.values[r, i]))
+            if buf.tell() > 1 << 20:
+                f.write(buf.getvalue())
+                buf = io.StringIO()
+        f.write(buf.getvalue())
+
+
+def read_trajectory(path: Path) -> Records:
+    """Parse a trajectory.csv (as written by ``write_trajectory`` or merged by the launcher)."""
+    with path.open(newline="") as f:
+        reader = csv.reader(f)
+        header = next(reader)
+        if tuple(header) != COLUMNS:
+            raise ValueError(f"{path}: unexpected columns {header}")
+        rows = list(reader)
+    ids: list[str] = []
+    for row in rows:
+        if row[1] in ids:
+            break
+        ids.append(row[1])
+    n = len(ids)
+    if n == 0 or len(rows) % n:
+        raise ValueError(f"{path}: {len(rows)} rows do not divide into ticks of {n} robots")
+    vals = np.array([[float(c) if c else np.nan for c in row[2:]] for row in rows]).reshape(-1, n, len(FIELDS))
+    t = np.array([float(rows[r * n][0]) for r in range(len(rows) // n)])
+    return Records(t=t, values=vals, ids=tuple(ids))
+
+
+def _rms(x: Array) -> float:
+    x = x[np.isfinite(x)]
+    return float(np.sqrt(np.mean(x * x))) if x.size else float("nan")
+
+
+def summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Per robot: final and RMS (last 20 s) |(e1, e2)| and |e3|, the observer's RMS error, the minimum
+    distance to any other robot, and the collision condition's margin for its own delay."""
+    e12 = np.hypot(rec.column("e1"), rec.column("e2"))
+    e3 = np.abs(rec.column("e3"))
+    obs = np.sqrt(rec.column("obs_x") ** 2 + rec.column("obs_y") ** 2 + rec.column("obs_theta") ** 2)
+    window = rec.t >= rec.t[-1] - RMS_WINDOW
+    nearest = np.stack([nearest_distances(rec.values[r, :, 0:2]) for r in range(len(rec.t))])
+    robots: dict[str, Any] = {}
+    for i, rid in enumerate(rec.ids):
+        spec = sc.robot(rid)
+        margin = None if spec.parent is None else collision_margin(sc.reference, spec.delay, sc.delta, sc.duration)
+        robots[rid] = {
+            "parent": spec.parent,
+            "initial_e12": float(e12[0, i]),
+            "final_e12": float(e12[-1, i]),
+            "final_e3": float(e3[-1, i]),
+            "rms_e12": _rms(e12[window, i]),
+            "rms_e3": _rms(e3[window, i]),
+            "observer_rms": None if spec.parent is None else _rms(obs[window, i]),
+            "observer_final": None if spec.parent is None else float(obs[-1, i]),
+            "min_distance": float(nearest[:, i].min()),
+            "collision_margin": margin,
+        }
+    out: dict[str, Any] = {
+        "scenario": sc.name,
+        "duration": sc.duration,
+        "dt": sc.dt,
+        "robots": robots,
+        "min_distance": float(nearest.min()),
+        "two_delta": 2 * sc.delta,
+        "wall_time_s": wall_time_s,
+    }
+    if extra:
+        out.update(extra)
+    return out

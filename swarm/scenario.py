@@ -1,0 +1,439 @@
+"""Scenario files (TOML): the formation, its gains, the reference path and the run's timing.
+
+Every key is documented in the README.  A mistake raises ``ScenarioError`` whose one-line message names
+the file and the key at fault, e.g. ``robot[2].parent: "s9" is not a robot``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from swarm.formation import (
+    TOPOLOGIES,
+    Tree,
+    TreeError,
+    build_tree,
+    generated_delays,
+    generated_ids,
+    generated_parents,
+)
+from swarm.observer import DEFAULT_GAINS, OBSERVER_KINDS
+from swarm.reference import Circle, Lissajous, Reference, Waypoints, reference_state
+
+DEFAULT_GAINS_K = (1.5, 2.0, 0.5)
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be run; the message is one line naming the key at fault."""
+
+
+@dataclass(frozen=True)
+class ObserverSpec:
+    type: str = "paper"
+    lambda1: tuple[float, float, float] = (2.0, 2.0, 2.0)
+    lambda2: tuple[float, float, float] = (1.0, 1.0, 1.0)
+    initial_error: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class NoiseSpec:
+    position: float = 0.0
+    heading: float = 0.0
+    seed: int = 0
+
+
+@dataclass(frozen=True)
+class RobotSpec:
+    id: str
+    parent: str | None
+    pose: tuple[float, float, float]
+    gains: tuple[float, float, float]
+    kappa: float
+    alpha: float
+    delay: float  # own T behind the parent; 0 for the root
+    observer: ObserverSpec | None  # None for the root
+    v_max: float = math.inf
+    omega_max: float = math.inf
+    noise: NoiseSpec | None = None
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    duration: float
+    dt: float
+    delay: float
+    alpha: float
+    kappa: float
+    delta: float
+    reference: Reference
+    robots: tuple[RobotSpec, ...]
+    tree: Tree
+    source: str = "<scenario>"
+    warnings: tuple[str, ...] = field(default=())
+
+    @property
+    def ticks(self) -> int:
+        """Number of control ticks: t_k = k dt for k = 0 .. ticks - 1."""
+        return round(self.duration / self.dt)
+
+    def robot(self, robot_id: str) -> RobotSpec:
+        return self.robots[self.tree.index(robot_id)]
+
+
+# --- value checkers: each returns the clean value or raises ScenarioError naming ``key`` -------------
+
+
+def _fail(key: str, msg: str) -> ScenarioError:
+    return ScenarioError(f"{key}: {msg}")
+
+
+def _number(
+    raw: Any,
+    key: str,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+    hi_open: bool = False,
+) -> float:
+    if isinstance(raw, bool) or not isinstance(raw, int | float):
+        raise _fail(key, f"expected a number, got {_show(raw)}")
+    v = float(raw)
+    if not math.isfinite(v):
+        raise _fail(key, f"must be finite, got {raw}")
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise _fail(key, f"must be {'>' if lo_open else '>='} {lo:g}, got {raw}")
+    if hi is not None and (v > hi or (hi_open and v == hi)):
+        raise _fail(key, f"must be {'<' if hi_open else '<='} {hi:g}, got {raw}")
+    return v
+
+
+def _int(raw: Any, key: str, lo: int) -> int:
+    if isinstance(raw, bool) or not isinstance(raw, int):
+        raise _fail(key, f"expected an integer, got {_show(raw)}")
+    if raw < lo:
+        raise _fail(key, f"must be >= {lo}, got {raw}")
+    return raw
+
+
+def _str(raw: Any, key: str, choices: tuple[str, ...] | None = None) -> str:
+    if not isinstance(raw, str) or not raw:
+        raise _fail(key, f"expected a non-empty string, got {_show(raw)}")
+    if choices is not None and raw not in choices:
+        raise _fail(key, f'"{raw}" is not one of {", ".join(choices)}')
+    return raw
+
+
+def _vector(raw: Any, key: str, n: int, **bounds: Any) -> tuple[float, ...]:
+    if not isinstance(raw, list) or len(raw) != n:
+        raise _fail(key, f"expected a list of {n} numbers, got {_show(raw)}")
+    return tuple(_number(v, f"{key}[{i}]", **bounds) for i, v in enumerate(raw))
+
+
+def _gain3(raw: Any, key: str) -> tuple[float, float, float]:
+    """A diagonal gain: a positive scalar (the same on x, y, theta) or a list [x, y, theta]."""
+    if isinstance(raw, list):
+        v = _vector(raw, key, 3, lo=0.0, lo_open=True)
+        return (v[0], v[1], v[2])
+    s = _number(raw, key, lo=0.0, lo_open=True)
+    return (s, s, s)
+
+
+def _table(raw: Any, key: str) -> dict[str, Any]:
+    if not isinstance(raw, dict):
+        raise _fail(key, f"expected a table, got {_show(raw)}")
+    return raw
+
+
+def _no_unknown(table: dict[str, Any], allowed: set[str], prefix: str) -> None:
+    for k in table:
+        if k not in allowed:
+            raise _fail(f"{prefix}{k}", f"unknown key (known: {', '.join(sorted(allowed))})")
+
+
+def _show(raw: Any) -> str:
+    if isinstance(raw, str):
+        return f'"{raw}"'
+    if isinstance(raw, dict):
+        return "a table"
+    if isinstance(raw, list):
+        return f"a list of {len(raw)}"
+    return repr(raw)
+
+
+# --- sections ----------------------------------------------------------------------------------------
+
+_TOP = {"name", "duration", "dt", "delay", "alpha", "kappa", "delta", "reference", "robot", "formation"}
+_REF = {
+    "lissajous": {"type", "amplitude", "frequency", "phase", "center"},
+    "circle": {"type", "center", "radius", "omega", "phase"},
+    "waypoints": {"type", "points", "period"},
+}
+_ROBOT = {"id", "parent", "pose", "gains", "kappa", "alpha", "delay", "observer", "limits", "noise"}
+_FORMATION = {"topology", "robots", "branching", "gains", "observer", "spacing"}
+
+
+def _reference(raw: Any) -> Reference:
+    t = _table(raw, "reference")
+    kind = _str(t.get("type"), "reference.type", tuple(_REF))
+    _no_unknown(t, _REF[kind], "reference.")
+
+    def pair(k: str, default: tuple[float, float], **b: Any) -> tuple[float, float]:
+        v = _vector(t[k], f"reference.{k}", 2, **b) if k in t else default
+        return (v[0], v[1])
+
+    if kind == "lissajous":
+        return Lissajous(
+            amplitude=pair("amplitude", (1.0, 1.0)),
+            frequency=pair("frequency", (0.2, 0.1), lo=0.0),
+            phase=pair("phase", (0.0, 0.0)),
+            center=pair("center", (0.0, 0.0)),
+        )
+    if kind == "circle":
+        return Circle(
+            center=pair("center", (0.0, 0.0)),
+            radius=_number(t.get("radius", 1.0), "reference.radius", lo=0.0, lo_open=True),
+            omega=_number(t.get("omega", 0.2), "reference.omega"),
+            phase=_number(t.get("phase", 0.0), "reference.phase"),
+        )
+    pts_raw = t.get("points")
+    if not isinstance(pts_raw, list) or len(pts_raw) < 3:
+        raise _fail("reference.points", f"expected a list of at least 3 [x, y] points, got {_show(pts_raw)}")
+    pts = tuple((lambda v: (v[0], v[1]))(_vector(p, f"reference.points[{i}]", 2)) for i, p in enumerate(pts_raw))
+    period = _number(t.get("period", 60.0), "reference.period", lo=0.0, lo_open=True)
+    try:
+        return Waypoints(points=pts, period_s=period)
+    except ValueError as exc:
+        raise _fail("reference.points", str(exc)) from None
+
+
+def _observer(raw: Any, key: str) -> ObserverSpec:
+    t = _table(raw, key)
+    _no_unknown(t, {"type", "lambda1", "lambda2", "initial_error"}, f"{key}.")
+    kind = _str(t.get("type", "paper"), f"{key}.type", tuple(OBSERVER_KINDS))
+    l1, l2 = DEFAULT_GAINS[kind]
+    init = _vector(t["initial_error"], f"{key}.initial_error", 3) if "initial_error" in t else (0.0, 0.0, 0.0)
+    return ObserverSpec(
+        type=kind,
+        lambda1=_gain3(t.get("lambda1", l1), f"{key}.lambda1"),
+        lambda2=_gain3(t.get("lambda2", l2), f"{key}.lambda2"),
+        initial_error=(init[0], init[1], init[2]),
+    )
+
+
+def _robot(raw: Any, i: int, d: dict[str, float]) -> RobotSpec:
+    key = f"robot[{i}]"
+    t = _table(raw, key)
+    _no_unknown(t, _ROBOT, f"{key}.")
+    rid = _str(t.get("id"), f"{key}.id")
+    if "/" in rid or "*" in rid or "$" in rid or "#" in rid or "?" in rid or " " in rid:
+        raise _fail(f"{key}.id", f'"{rid}" may not contain "/", "*", "$", "#", "?" or spaces (it is a Zenoh key)')
+    parent = _str(t["parent"], f"{key}.parent") if "parent" in t else None
+    if "pose" not in t:
+        raise _fail(f"{key}.pose", "missing: every robot needs its initial [x, y, theta]")
+    pose = _vector(t["pose"], f"{key}.pose", 3)
+    gains = _vector(t["gains"], f"{key}.gains", 3, lo=0.0, lo_open=True) if "gains" in t else DEFAULT_GAINS_K
+    limits = _table(t.get("limits", {}), f"{key}.limits")
+    _no_unknown(limits, {"v", "omega"}, f"{key}.limits.")
+    noise = None
+    if "noise" in t:
+        n = _table(t["noise"], f"{key}.noise")
+        _no_unknown(n, {"position", "heading", "seed"}, f"{key}.noise.")
+        noise = NoiseSpec(
+            position=_number(n.get("position", 0.0), f"{key}.noise.position", lo=0.0),
+            heading=_number(n.get("heading", 0.0), f"{key}.noise.heading", lo=0.0),
+            seed=_int(n.get("seed", i), f"{key}.noise.seed", 0),
+        )
+    if parent is None:
+        for k in ("observer", "delay"):
+            if k in t:
+                raise _fail(f"{key}.{k}", "the root has no parent: remove this key or give the robot a parent")
+    return RobotSpec(
+        id=rid,
+        parent=parent,
+        pose=(pose[0], pose[1], pose[2]),
+        gains=(gains[0], gains[1], gains[2]),
+        kappa=_number(t.get("kappa", d["kappa"]), f"{key}.kappa", lo=0.0, lo_open=True),
+        alpha=_number(t.get("alpha", d["alpha"]), f"{key}.alpha", lo=0.0, hi=1.0, lo_open=True),
+        delay=0.0 if parent is None else _number(t.get("delay", d["delay"]), f"{key}.delay", lo=d["dt"]),
+        observer=None if parent is None else _observer(t.get("observer", {}), f"{key}.observer"),
+        v_max=_number(limits.get("v", math.inf), f"{key}.limits.v", lo=0.0, lo_open=True)
+        if "v" in limits
+        else math.inf,
+        omega_max=_number(limits.get("omega", math.inf), f"{key}.limits.omega", lo=0.0, lo_open=True)
+        if "omega" in limits
+        else math.inf,
+        noise=noise,
+    )
+
+
+def generated_robots(
+    reference: Reference,
+    topology: str,
+    n: int,
+    *,
+    delay: float,
+    kappa: float,
+    alpha: float,
+    spacing: float,
+    branching: int = 2,
+    gains: tuple[float, float, float] = DEFAULT_GAINS_K,
+    observer: ObserverSpec | None = None,
+) -> list[RobotSpec]:
+    """N robots in a generated formation, lined up behind the path's start, robot i with total delay i T."""
+    parents = generated_parents(topology, n, branching)
+    ids = generated_ids(n)
+    delays = generated_delays(parents, delay)
+    start = reference_state(reference, 0.0)
+    x0, y0, th0 = (float(v) for v in start.q)
+    back, side = np.array([-math.cos(th0), -math.sin(th0)]), np.array([-math.sin(th0), math.cos(th0)])
+    robots = []
+    for i in range(n):
+        # Staggered line behind the start, so no two robots begin closer than `spacing`.
+        p = np.array([x0, y0]) + back * spacing * (i + 1) + side * spacing * 0.5 * (1 if i % 2 else -1)
+        robots.append(
+            RobotSpec(
+                id=ids[i],
+                parent=None if parents[i] < 0 else ids[parents[i]],
+                pose=(float(p[0]), float(p[1]), th0),
+                gains=gains,
+                kappa=kappa,
+                alpha=alpha,
+                delay=delays[i],
+                observer=None if parents[i] < 0 else (observer or ObserverSpec()),
+            )
+        )
+    return robots
+
+
+def _formation(raw: Any, reference: Reference, d: dict[str, float]) -> list[RobotSpec]:
+    t = _table(raw, "formation")
+    _no_unknown(t, _FORMATION, "formation.")
+    topology = _str(t.get("topology"), "formation.topology", TOPOLOGIES)
+    n = _int(t.get("robots"), "formation.robots", 1)
+    branching = _int(t.get("branching", 2), "formation.branching", 1)
+    gains = _vector(t["gains"], "formation.gains", 3, lo=0.0, lo_open=True) if "gains" in t else DEFAULT_GAINS_K
+    spacing = _number(t.get("spacing", 3.0 * d["delta"]), "formation.spacing", lo=0.0, lo_open=True)
+    obs = _observer(t["observer"], "formation.observer") if "observer" in t else ObserverSpec()
+    return generated_robots(
+        reference,
+        topology,
+        n,
+        delay=d["delay"],
+        kappa=d["kappa"],
+        alpha=d["alpha"],
+        spacing=spacing,
+        branching=branching,
+        gains=(gains[0], gains[1], gains[2]),
+        observer=obs,
+    )
+
+
+def _assemble(base: dict[str, Any], robots: list[RobotSpec], reference: Reference, source: str) -> Scenario:
+    try:
+        tree = build_tree([r.id for r in robots], [r.parent for r in robots], [r.delay for r in robots])
+    except TreeError as exc:
+        where = f"robot[{exc.index}].{exc.field}" if exc.index is not None else "robot"
+        raise _fail(where, str(exc)) from None
+    warnings = tuple(
+        f"robots {a} and {b} have the same total delay behind the root: they converge onto the same point"
+        for a, b in tree.equal_total_delays()
+    )
+    return Scenario(reference=reference, robots=tuple(robots), tree=tree, source=source, warnings=warnings, **base)
+
+
+def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario:
+    """Validate a decoded TOML document into a Scenario; raises ScenarioError naming the key at fault."""
+    _no_unknown(data, _TOP, "")
+    dt = _number(data.get("dt", 0.01), "dt", lo=0.0, lo_open=True, hi=1.0)
+    base: dict[str, Any] = {
+        "name": _str(data.get("name", Path(source).stem), "name"),
+        "duration": _number(data.get("duration", 60.0), "duration", lo=dt),
+        "dt": dt,
+        "delay": _number(data.get("delay", 3.0), "delay", lo=dt),
+        "alpha": _number(data.get("alpha", 0.8), "alpha", lo=0.0, hi=1.0, lo_open=True),
+        "kappa": _number(data.get("kappa", 5.0), "kappa", lo=0.0, lo_open=True),
+        "delta": _number(data.get("delta", 0.1), "delta", lo=0.0, lo_open=True),
+    }
+    if "/" in base["name"] or "*" in base["name"] or " " in base["name"]:
+        raise _fail("name", f'"{base["name"]}" may not contain "/", "*" or spaces (it is part of a Zenoh key)')
+    if "reference" not in data:
+        raise _fail("reference", "missing: the root needs a reference path ([reference] with a type)")
+    reference = _reference(data["reference"])
+    if ("robot" in data) == ("formation" in data):
+        raise _fail("robot", "give either [[robot]] entries or one [formation] table, not both or neither")
+    if "robot" in data:
+        raw_robots = data["robot"]
+        if not isinstance(raw_robots, list) or not raw_robots:
+            raise _fail("robot", "expected one or more [[robot]] tables")
+        robots = [_robot(r, i, base) for i, r in enumerate(raw_robots)]
+    else:
+        robots = _formation(data["formation"], reference, base)
+    return _assemble(base, robots, reference, source)
+
+
+def builtin_names() -> list[str]:
+    return sorted(p.name[:-5] for p in resources.files("swarm.scenarios").iterdir() if p.name.endswith(".toml"))
+
+
+def load_scenario(spec: str | Path) -> Scenario:
+    """Load a scenario from a TOML path or a built-in name (``paper``); errors are prefixed with the file."""
+    path = Path(spec)
+    if path.suffix != ".toml" and not path.exists() and str(spec) in builtin_names():
+        text = resources.files("swarm.scenarios").joinpath(f"{spec}.toml").read_text()
+        source = f"{spec} (built-in)"
+    else:
+        try:
+            text = path.read_text()
+        except FileNotFoundError:
+            raise ScenarioError(
+                f"{spec}: no such file, and not a built-in scenario ({', '.join(builtin_names())})"
+            ) from None
+        except OSError as exc:
+            raise ScenarioError(f"{spec}: cannot read ({exc.strerror})") from None
+        source = str(spec)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{source}: not valid TOML ({exc})") from None
+    try:
+        return parse_scenario(data, source=Path(str(spec)).name)
+    except ScenarioError as exc:
+        raise ScenarioError(f"{source}: {exc}") from None
+
+
+def with_generated_formation(sc: Scenario, topology: str, n: int, branching: int = 2) -> Scenario:
+    """The same scenario with its robots replaced by a generated formation (``--robots N --topology``)."""
+    if topology not in TOPOLOGIES:
+        raise ScenarioError(f'--topology: "{topology}" is not one of {", ".join(TOPOLOGIES)}')
+    if n < 1:
+        raise ScenarioError(f"--robots: must be >= 1, got {n}")
+    robots = generated_robots(
+        sc.reference,
+        topology,
+        n,
+        delay=sc.delay,
+        kappa=sc.kappa,
+        alpha=sc.alpha,
+        spacing=3 * sc.delta,
+        branching=branching,
+    )
+    base = {k: getattr(sc, k) for k in ("name", "duration", "dt", "delay", "alpha", "kappa", "delta")}
+    return _assemble(base, robots, sc.reference, sc.source)
+
+
+def with_overrides(sc: Scenario, **changes: Any) -> Scenario:
+    """A copy with top-level values changed (``duration``, ``dt``) after the same range checks."""
+    if "dt" in changes:
+        _number(changes["dt"], "--dt", lo=0.0, lo_open=True, hi=1.0)
+    if "duration" in changes:
+        _number(changes["duration"], "--duration", lo=changes.get("dt", sc.dt))
+    return replace(sc, **changes)

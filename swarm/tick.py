@@ -1,0 +1,120 @@
+"""The one discrete-time semantics of the project, followed by the simulator and by every agent.
+
+Time is the swarm's own: tick k is at t_k = k * dt (``tick_time``), the same number in every process.
+At tick k each robot, in this order:
+
+1. reads its body's measured pose q_k (``Body.read_pose``; measurement noise is added there);
+2. feeds the parent samples it has received since its last tick, ordered by the parent's timestamp,
+   to its observer of the parent and stores (pose, estimated velocity) in its delay buffer
+   (``ingest_parent_sample``).  A sample is what the parent published at the end of its own tick:
+   (t_j, q_j, u_j).  In the simulator and in a lockstep run exactly the parent's samples up to tick k-1
+   are there; in real time whatever has arrived;
+3. computes its target (``targets``): the root reads the reference (5) at t_k; a follower reads its
+   buffer at t_k - T (interpolated, or predicted past the newest sample);
+4. computes its input (``control_inputs``): error (8)/(21), body frame (9), law (11)-(12)/(22)-(23),
+   then the optional saturation;
+5. records the row of ``trajectory.csv`` for t_k;
+6. applies the input to its body for one tick (``Body.apply``: the exact arc of (1));
+7. publishes (k, t_k, q_k, u_k).
+
+Because a follower reads t_k - T with T >= dt, the one-tick lag of step 2 never reaches the newest
+sample in a fault-free run: the delayed target is always an interpolation.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm.control import LawGains, body_frame_error, saturate, tracking_error, tracking_input
+from swarm.observer import OBSERVER_KINDS, ObserverBank, observe
+from swarm.reference import Reference, reference_state
+from swarm.scenario import RobotSpec
+from swarm.types import Array, BoolArray, IntArray
+
+
+def tick_time(k: int | IntArray, dt: float) -> Array:
+    """t_k = k dt: every process computes tick times by this one product, so they agree to the bit."""
+    return np.asarray(k, dtype=np.float64) * dt
+
+
+@dataclass(frozen=True)
+class BatchParams:
+    """Per-robot constants of a batch of robots (all robots in the simulator, one in an agent)."""
+
+    gains: LawGains
+    v_max: Array
+    omega_max: Array
+    delay: Array
+    is_root: BoolArray
+
+    @classmethod
+    def of(cls, robots: Sequence[RobotSpec]) -> BatchParams:
+        return cls(
+            gains=LawGains(
+                k=np.array([r.gains for r in robots], dtype=np.float64).reshape(-1, 3),
+                kappa=np.array([r.kappa for r in robots], dtype=np.float64),
+                alpha=np.array([r.alpha for r in robots], dtype=np.float64),
+            ),
+            v_max=np.array([r.v_max for r in robots], dtype=np.float64),
+            omega_max=np.array([r.omega_max for r in robots], dtype=np.float64),
+            delay=np.array([r.delay for r in robots], dtype=np.float64),
+            is_root=np.array([r.parent is None for r in robots]),
+        )
+
+
+def observer_bank(followers: Sequence[RobotSpec], dt: float) -> ObserverBank:
+    """The observers that the given followers run of their parents."""
+    specs = [r.observer for r in followers]
+    if any(s is None for s in specs):
+        raise ValueError("every follower needs an observer")
+    return ObserverBank.create(
+        kind=np.array([OBSERVER_KINDS[s.type] for s in specs if s], dtype=np.int64),
+        lam1=np.array([s.lambda1 for s in specs if s]),
+        lam2=np.array([s.lambda2 for s in specs if s]),
+        initial_error=np.array([s.initial_error for s in specs if s]),
+        h_max=np.full(len(specs), dt),
+    )
+
+
+def ingest_parent_sample(bank: ObserverBank, rows: IntArray, t: Array, q: Array, u: Array) -> Array:
+    """Step 2: one parent sample per row through its observer; returns the (F, 6) buffer samples."""
+    velocity = observe(bank, rows, t, q, u)
+    return np.concatenate((q, velocity), axis=-1)
+
+
+def follower_reference(sample: Array) -> tuple[Array, Array, Array]:
+    """From the delayed sample to the follower's target: q_parent(t - T), nu_rm and omega_rm of (22)-(23).
+
+    nu_rm = sqrt(x^_m'(t - T)^2 + y^_m'(t - T)^2), omega_rm = theta^_m'(t - T) (errata 9).
+    """
+    return sample[..., :3], np.hypot(sample[..., 3], sample[..., 4]), sample[..., 5]
+
+
+def targets(params: BatchParams, reference: Reference, t: float, delayed: Array | None) -> tuple[Array, Array, Array]:
+    """Step 3 for a batch: (q_target, nu_ref, omega_ref) per robot.
+
+    ``delayed`` holds the followers' buffer reads at t - T, one row per follower in batch order.
+    """
+    n = len(params.is_root)
+    q_t, nu, om = np.empty((n, 3)), np.empty(n), np.empty(n)
+    if params.is_root.any():
+        r = reference_state(reference, t)
+        q_t[params.is_root], nu[params.is_root], om[params.is_root] = r.q, r.nu, r.omega
+    follow = ~params.is_root
+    if follow.any():
+        if delayed is None:
+            raise ValueError("followers need their delayed parent samples")
+        q_t[follow], nu[follow], om[follow] = follower_reference(delayed)
+    return q_t, nu, om
+
+
+def control_inputs(
+    params: BatchParams, q: Array, q_target: Array, nu_ref: Array, omega_ref: Array
+) -> tuple[Array, Array]:
+    """Step 4: the inputs (N, 2) to apply from t_k on, and the body-frame errors xi (N, 3) that produced them."""
+    xi = body_frame_error(q[:, 2], tracking_error(q_target, q))
+    u = tracking_input(xi, nu_ref, omega_ref, params.gains)
+    return saturate(u, params.v_max, params.omega_max), xi
