@@ -1,0 +1,39 @@
+"""``swarm`` command line: one sub-command per job."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from swarm.scenario import ScenarioError, builtin_names
+
+DESCRIPTION = """\
+Leader-follower formation control of unicycle robots (master-slave with delayed trajectories).
+
+SCENARIO is a TOML file or a built-in name ({builtins}); see the README for every key.
+"""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from launch import sim_cmd
+
+    p = argparse.ArgumentParser(
+        prog="swarm",
+        description=DESCRIPTION.format(builtins=", ".join(builtin_names())),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    sim_cmd.add_parser(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.run(args) or 0)
+    except ScenarioError as exc:
+        print(f"swarm: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("swarm: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,101 @@
+"""``swarm sim``: the single-process reference simulator, its files, figures and summary table."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+from rich.table import Table
+
+from swarm.record import summarize, write_trajectory
+from swarm.scenario import Scenario, load_scenario, with_generated_formation, with_overrides
+from swarm.sim import simulate
+
+
+def add_scenario_options(p: argparse.ArgumentParser) -> None:
+    """Options shared by ``sim`` and ``launch`` that change the scenario before it runs."""
+    p.add_argument("scenario", metavar="SCENARIO", help="a scenario TOML file or a built-in name (paper)")
+    p.add_argument("--robots", type=int, metavar="N", help="replace the file's robots by a generated formation of N")
+    p.add_argument("--topology", default="chain", choices=("chain", "tree", "star"),
+                   help="shape of the generated formation (with --robots; default chain)")
+    p.add_argument("--branching", type=int, default=2, help="children per robot for --topology tree (default 2)")
+    p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration (s)")
+    p.add_argument("--dt", type=float, metavar="S", help="override the scenario's tick (s)")
+
+
+def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    sc = load_scenario(args.scenario)
+    if args.robots is not None:
+        sc = with_generated_formation(sc, args.topology, args.robots, args.branching)
+    changes: dict[str, Any] = {}
+    if args.duration is not None:
+        changes["duration"] = args.duration
+    if args.dt is not None:
+        changes["dt"] = args.dt
+    return with_overrides(sc, **changes) if changes else sc
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "sim",
+        help="run a scenario in one process (the reference simulator)",
+        description="Run every robot of SCENARIO in one vectorised process and write DIR/trajectory.csv "
+        "(one row per robot per recorded tick) and DIR/summary.json; --plot adds fig3.png..fig6.png laid out "
+        "as the paper's Figures 3 to 6.",
+    )
+    add_scenario_options(p)
+    p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: runs/<scenario>-sim)")
+    p.add_argument("--plot", action="store_true", help="also write fig3.png .. fig6.png")
+    p.add_argument("--record-every", type=int, default=1, metavar="K", help="record every K-th tick (default 1)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or table")
+    p.set_defaults(run=run)
+
+
+def print_summary(console: Console, summary: dict[str, Any]) -> None:
+    table = Table(title=f"{summary['scenario']}: {summary['duration']:g} s, dt {summary['dt']:g} s")
+    for col in ("robot", "parent", "|(e1,e2)| start", "final", "RMS last 20 s", "|e3| final",
+                "observer RMS", "min dist", "margin"):
+        table.add_column(col, justify="right")
+
+    def f(v: Any, spec: str = ".2e") -> str:
+        return "-" if v is None else format(v, spec)
+
+    for rid, r in summary["robots"].items():
+        table.add_row(rid, r["parent"] or "-", f(r["initial_e12"], ".3f"), f(r["final_e12"]), f(r["rms_e12"]),
+                      f(r["final_e3"]), f(r["observer_rms"]), f(r["min_distance"], ".3f"),
+                      f(r["collision_margin"], "+.3f"))
+    console.print(table)
+    console.print(f"closest approach {summary['min_distance']:.3f} m (2 delta = {summary['two_delta']:.3f} m), "
+                  f"wall time {summary['wall_time_s']:.2f} s")
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = scenario_from_args(args)
+    console = Console(stderr=True, quiet=args.quiet)
+    for w in sc.warnings:
+        console.print(f"[yellow]warning:[/] {w}")
+    out: Path = args.out or Path("runs") / f"{sc.name}-sim"
+    out.mkdir(parents=True, exist_ok=True)
+    with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeRemainingColumn(), console=console, transient=True) as bar:
+        task = bar.add_task("sim", total=sc.ticks)
+        t0 = time.perf_counter()
+        rec = simulate(sc, record_every=max(1, args.record_every),
+                       progress=lambda done, total: bar.update(task, completed=done))
+        wall = time.perf_counter() - t0
+    write_trajectory(out / "trajectory.csv", rec)
+    summary = summarize(sc, rec, wall)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if args.plot:
+        from launch.figures import write_figures
+
+        for path in write_figures(sc, rec, out):
+            console.print(f"wrote {path}")
+    print_summary(console, summary)
+    console.print(f"wrote {out / 'trajectory.csv'} and {out / 'summary.json'}")
+    return 0
