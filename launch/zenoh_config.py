@@ -1,0 +1,81 @@
+"""Zenoh configurations for every process of the project.
+
+Every config turns multicast (and gossip) scouting off and names explicit endpoints, so nothing is
+sent anywhere the user did not ask for; routers listen on loopback unless told otherwise.  A user's own
+standard Zenoh JSON5 file (``--zenoh-config``) is the starting point when given, so TLS, login or a
+multi-router setup need no code here.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+
+
+def _base(config_file: Path | None) -> zenoh.Config:
+    cfg = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    cfg.insert_json5("scouting/multicast/enabled", "false")
+    cfg.insert_json5("scouting/gossip/enabled", "false")
+    return cfg
+
+
+def apply(cfg: zenoh.Config, values: dict[str, Any]) -> zenoh.Config:
+    """Set each "a/b/c" path of ``values`` (JSON-serialisable) in the config."""
+    for path, value in values.items():
+        cfg.insert_json5(path, json.dumps(value))
+    return cfg
+
+
+def client_config(
+    connect: Sequence[str] = (DEFAULT_ENDPOINT,),
+    config_file: Path | None = None,
+    extra: dict[str, Any] | None = None,
+) -> zenoh.Config:
+    """A client session that connects only to the given router endpoints."""
+    cfg = _base(config_file)
+    apply(cfg, {"mode": "client", "connect/endpoints": list(connect), "listen/endpoints": []})
+    return apply(cfg, extra or {})
+
+
+def router_config(
+    listen: Sequence[str] = (DEFAULT_ENDPOINT,),
+    connect: Sequence[str] = (),
+    config_file: Path | None = None,
+    extra: dict[str, Any] | None = None,
+) -> zenoh.Config:
+    """A router that listens on the given endpoints (loopback by default) and connects to other routers."""
+    cfg = _base(config_file)
+    apply(
+        cfg,
+        {
+            "mode": "router",
+            "listen/endpoints": list(listen),
+            "connect/endpoints": list(connect),
+            # Opening a router waits scouting/delay (500 ms) by default; nothing is scouted here.
+            "scouting/delay": 0,
+            # Samples get an HLC timestamp at the router by default: not needed, samples carry their own.
+            "timestamping/enabled": {"router": False, "peer": False, "client": False},
+        },
+    )
+    return apply(cfg, extra or {})
+
+
+def open_session(cfg: zenoh.Config, what: str) -> zenoh.Session:
+    """Open a session; a missing router or a refused login becomes one clear line naming the endpoints."""
+    try:
+        return zenoh.open(cfg)
+    except Exception as exc:  # zenoh raises ZError for every connect failure
+        try:
+            eps = cfg.get_json("connect/endpoints")
+        except Exception:
+            eps = "?"
+        raise ConnectionError(
+            f"{what}: cannot reach a Zenoh router at {eps} ({str(exc).splitlines()[0][:120]}); "
+            "is `swarm launch` running, or pass --connect/--zenoh-config"
+        ) from None
