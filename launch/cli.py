@@ -15,7 +15,7 @@ SCENARIO is a TOML file or a built-in name ({builtins}); see the README for ever
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from launch import sim_cmd
+    from launch import launch_cmd, sim_cmd
 
     p = argparse.ArgumentParser(
         prog="swarm",
@@ -24,6 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sim_cmd.add_parser(sub)
+    launch_cmd.add_parser(sub)
     return p
 
 

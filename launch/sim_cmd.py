@@ -12,32 +12,9 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from swarm.options import add_scenario_options, scenario_from_args
 from swarm.record import summarize, write_trajectory
-from swarm.scenario import Scenario, load_scenario, with_generated_formation, with_overrides
 from swarm.sim import simulate
-
-
-def add_scenario_options(p: argparse.ArgumentParser) -> None:
-    """Options shared by ``sim`` and ``launch`` that change the scenario before it runs."""
-    p.add_argument("scenario", metavar="SCENARIO", help="a scenario TOML file or a built-in name (paper)")
-    p.add_argument("--robots", type=int, metavar="N", help="replace the file's robots by a generated formation of N")
-    p.add_argument("--topology", default="chain", choices=("chain", "tree", "star"),
-                   help="shape of the generated formation (with --robots; default chain)")
-    p.add_argument("--branching", type=int, default=2, help="children per robot for --topology tree (default 2)")
-    p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration (s)")
-    p.add_argument("--dt", type=float, metavar="S", help="override the scenario's tick (s)")
-
-
-def scenario_from_args(args: argparse.Namespace) -> Scenario:
-    sc = load_scenario(args.scenario)
-    if args.robots is not None:
-        sc = with_generated_formation(sc, args.topology, args.robots, args.branching)
-    changes: dict[str, Any] = {}
-    if args.duration is not None:
-        changes["duration"] = args.duration
-    if args.dt is not None:
-        changes["dt"] = args.dt
-    return with_overrides(sc, **changes) if changes else sc
 
 
 def add_parser(sub: Any) -> None:

@@ -119,3 +119,41 @@ def summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, A
     if extra:
         out.update(extra)
     return out
+
+
+def merge_robot_records(files: dict[str, Path], ids: tuple[str, ...], dt: float) -> Records:
+    """Join each robot's own record (rows of ``trajectory.csv`` without header) into one ``Records``.
+
+    Ticks that a robot did not run (it joined late or skipped) stay NaN for that robot.
+    """
+    per_robot: dict[str, dict[int, list[float]]] = {}
+    times: dict[int, float] = {}
+    for rid, path in files.items():
+        rows: dict[int, list[float]] = {}
+        if path.exists():
+            with path.open(newline="") as f:
+                for row in csv.reader(f):
+                    if len(row) != len(COLUMNS) or row[1] != rid:
+                        continue  # a line cut short by a crash
+                    t = float(row[0])
+                    k = round(t / dt)
+                    times[k] = t
+                    rows[k] = [float(c) if c else np.nan for c in row[2:]]
+        per_robot[rid] = rows
+    ticks = sorted(times)
+    values = np.full((len(ticks), len(ids), len(FIELDS)), np.nan)
+    index = {k: r for r, k in enumerate(ticks)}
+    for i, rid in enumerate(ids):
+        for k, vals in per_robot.get(rid, {}).items():
+            values[index[k], i] = vals
+    return Records(t=np.array([times[k] for k in ticks]), values=values, ids=ids)
+
+
+def write_merged_trajectory(path: Path, rec: Records) -> None:
+    """Like ``write_trajectory`` but leaves out the rows of ticks a robot did not run."""
+    with path.open("w", newline="") as f:
+        f.write(",".join(COLUMNS) + "\n")
+        for r, t in enumerate(rec.t):
+            for i, rid in enumerate(rec.ids):
+                if not np.isnan(rec.values[r, i, 0]):
+                    f.write(row_text(float(t), rid, rec.values[r, i]))

@@ -1,0 +1,45 @@
+"""``python -m agents SCENARIO --id ID``: run one robot of a scenario as its own process."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from swarm.scenario import ScenarioError
+
+
+def main(argv: list[str] | None = None) -> int:
+    from agents.node import main_node
+    from launch.zenoh_config import DEFAULT_ENDPOINT
+    from swarm.options import add_scenario_options, scenario_from_args
+
+    p = argparse.ArgumentParser(
+        prog="python -m agents",
+        description="Run one robot of SCENARIO: it ticks on the swarm's clock, follows its parent's "
+        "published poses delayed by T (or the reference, for the root), and publishes its own pose on "
+        "swarm/<name>/robot/<id>/pose. The launcher starts one per robot; start one by hand to add a robot "
+        "on another host.",
+    )
+    add_scenario_options(p)
+    p.add_argument("--id", required=True, help="which robot of the scenario this process is")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help=f"Zenoh router endpoint (repeatable; default {DEFAULT_ENDPOINT})")
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a standard Zenoh JSON5 config to start from")
+    p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
+                   help="the swarm's clock (must match the launcher's)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="write DIR/<id>.csv (this robot's record) and <id>.json")
+    args = p.parse_args(argv)
+    try:
+        sc = scenario_from_args(args)
+        if args.id not in sc.tree.ids:
+            raise ScenarioError(f"--id: \"{args.id}\" is not a robot of {sc.name} ({', '.join(sc.tree.ids)})")
+    except ScenarioError as exc:
+        print(f"swarm: {exc}", file=sys.stderr)
+        return 2
+    return main_node(sc, args.id, connect=args.connect or [DEFAULT_ENDPOINT], zenoh_config=args.zenoh_config,
+                     out=args.out, clock_mode=args.clock)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

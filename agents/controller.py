@@ -1,0 +1,138 @@
+"""One robot's control loop over the core, free of Zenoh, clocks and files (those are in ``agents.node``).
+
+It follows the tick of :mod:`swarm.tick` step by step, on a batch of one robot, with the same core
+functions the simulator calls for all robots at once.
+"""
+
+from __future__ import annotations
+
+import bisect
+from dataclasses import dataclass
+
+import numpy as np
+
+from swarm.body import Body
+from swarm.delay_buffer import DelayBuffer, InsertResult, ReadKind
+from swarm.messages import PoseMessage
+from swarm.scenario import Scenario
+from swarm.tick import BatchParams, control_inputs, ingest_parent_sample, observer_bank, targets, tick_time
+from swarm.types import Array
+
+ROW0 = np.zeros(1, dtype=np.int64)
+BUFFER_MARGIN = 1.0  # s kept beyond T, so a read at t - T always finds the sample before it
+
+
+@dataclass(frozen=True)
+class TickOutput:
+    """What one tick produced: the record row's numbers and the message to publish."""
+
+    k: int
+    t: float
+    q: Array  # measured pose
+    u: Array  # applied input
+    xi: Array  # tracking error in the body frame
+    target: Array
+    obs: Array | None  # observer error of the parent, None for the root (NaN before the first sample)
+    read: ReadKind | None  # how the delayed target was obtained (None for the root)
+
+    def row(self) -> list[float]:
+        obs = self.obs if self.obs is not None else np.full(3, np.nan)
+        return [*self.q, *self.u, *self.xi, *obs]
+
+    def message(self, robot: str, wall: float) -> PoseMessage:
+        o = None if self.obs is None or np.isnan(self.obs).any() else (float(self.obs[0]), float(self.obs[1]),
+                                                                       float(self.obs[2]))
+        return PoseMessage(
+            id=robot, k=self.k, t=self.t, w=wall,
+            q=(float(self.q[0]), float(self.q[1]), float(self.q[2])),
+            u=(float(self.u[0]), float(self.u[1])),
+            e=(float(self.xi[0]), float(self.xi[1]), float(self.xi[2])),
+            g=(float(self.target[0]), float(self.target[1]), float(self.target[2])),
+            o=o,
+        )
+
+
+class RobotController:
+    """The robot ``robot_id`` of ``sc``: its body, and if it follows, its observer and delay buffer."""
+
+    def __init__(self, sc: Scenario, robot_id: str, body: Body) -> None:
+        self.sc = sc
+        self.spec = sc.robot(robot_id)
+        self.body = body
+        self.params = BatchParams.of([self.spec])
+        self.pending: list[tuple[int, PoseMessage]] = []
+        self.parent_id = self.spec.parent
+        self.reset_link()
+
+    def reset_link(self, parent_id: str | None = None) -> None:
+        """Forget the parent's history (at start, on reset, or when re-attached to another parent)."""
+        if parent_id is not None:
+            self.parent_id = parent_id
+        self.pending.clear()
+        self.last_parent_k = -1
+        self.seen: set[int] = set()
+        if self.parent_id is None:
+            self.bank = None
+            self.buffer = None
+            return
+        self.bank = observer_bank([self.spec], self.sc.dt)
+        self.buffer = DelayBuffer(
+            initial_pose=np.asarray(self.sc.robot(self.parent_id).pose, dtype=np.float64),
+            horizon=float(self.spec.delay) + BUFFER_MARGIN,
+        )
+
+    def offer(self, msg: PoseMessage) -> None:
+        """A validated parent sample; it is ingested at the first tick later than its timestamp."""
+        bisect.insort(self.pending, (msg.k, msg), key=lambda p: p[0])
+
+    def newest_parent_tick(self) -> int:
+        """The highest parent tick received so far (ingested or pending), -1 if none."""
+        return max(self.last_parent_k, self.pending[-1][0] if self.pending else -1)
+
+    def _ingest(self, t: float) -> tuple[int, int]:
+        """Step 2: feed parent samples stamped before t, in the parent's time order. Returns (duplicates, late)."""
+        dup = late = 0
+        if self.bank is None or self.buffer is None:
+            return dup, late
+        n = 0
+        while n < len(self.pending) and self.pending[n][1].t < t:
+            n += 1
+        ready, self.pending = self.pending[:n], self.pending[n:]
+        for k, msg in ready:
+            if k in self.seen:
+                dup += 1
+                continue
+            self.seen.add(k)
+            if k < self.last_parent_k:
+                # Older than what the observer has seen: keep the pose for interpolation, with the velocity
+                # the buffer already implies at that time; the observer only moves forward in time.
+                late += 1
+                s, _ = self.buffer.read(msg.t)
+                if self.buffer.insert(msg.t, np.concatenate((np.asarray(msg.q), s[3:]))) is InsertResult.DUPLICATE:
+                    dup += 1
+                continue
+            sample = ingest_parent_sample(
+                self.bank, ROW0, np.array([msg.t]), np.array([msg.q], dtype=np.float64),
+                np.array([msg.u], dtype=np.float64),
+            )
+            self.buffer.insert(msg.t, sample[0])
+            self.last_parent_k = k
+        if len(self.seen) > 4096:
+            floor = self.last_parent_k - 2048
+            self.seen = {k for k in self.seen if k >= floor}
+        return dup, late
+
+    def step(self, k: int) -> tuple[TickOutput, int, int]:
+        """Steps 1-6 of tick k; the caller publishes and records.  Returns (output, duplicates, late)."""
+        t = float(tick_time(k, self.sc.dt))
+        q = np.asarray(self.body.read_pose(), dtype=np.float64).reshape(1, 3)
+        dup, late = self._ingest(t)
+        delayed, how = None, None
+        if self.buffer is not None:
+            s, how = self.buffer.read(t - float(self.params.delay[0]))
+            delayed = s.reshape(1, 6)
+        q_t, nu, om = targets(self.params, self.sc.reference, t, delayed)
+        u, xi = control_inputs(self.params, q, q_t, nu, om)
+        obs = None if self.bank is None else self.bank.q_tilde[0].copy()
+        self.body.apply(float(u[0, 0]), float(u[0, 1]), self.sc.dt)
+        return TickOutput(k=k, t=t, q=q[0], u=u[0], xi=xi[0], target=q_t[0], obs=obs, read=how), dup, late

@@ -1,0 +1,59 @@
+"""What a robot counts so that a user can judge it: ticks, deadline misses, samples and their latency."""
+
+from __future__ import annotations
+
+from collections import Counter, deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class RobotCounters:
+    ticks: int = 0
+    deadline_misses: int = 0
+    skipped_ticks: int = 0
+    received: int = 0
+    accepted: int = 0
+    late: int = 0
+    duplicates: int = 0
+    rejected: Counter[str] = field(default_factory=Counter)
+    callback_errors: int = 0
+    lockstep_timeouts: int = 0
+    predicted_ticks: int = 0
+    stale_ticks: int = 0
+    latencies: deque[float] = field(default_factory=lambda: deque(maxlen=2000))  # s, recent one-way
+    last_e12: float = float("nan")
+    last_e3: float = float("nan")
+
+    def latency_ms(self, q: float) -> float:
+        if not self.latencies:
+            return float("nan")
+        return float(np.percentile(np.asarray(self.latencies), q) * 1e3)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "ticks": self.ticks,
+            "deadline_misses": self.deadline_misses,
+            "skipped_ticks": self.skipped_ticks,
+            "received": self.received,
+            "accepted": self.accepted,
+            "late": self.late,
+            "duplicates": self.duplicates,
+            "rejected": dict(self.rejected),
+            "rejected_total": sum(self.rejected.values()),
+            "callback_errors": self.callback_errors,
+            "lockstep_timeouts": self.lockstep_timeouts,
+            "predicted_ticks": self.predicted_ticks,
+            "stale_ticks": self.stale_ticks,
+            "latency_p50_ms": self.latency_ms(50),
+            "latency_p99_ms": self.latency_ms(99),
+            "last_e12": self.last_e12,
+            "last_e3": self.last_e3,
+        }
+
+    def status_numbers(self) -> dict[str, float]:
+        """The flat numbers of a status message."""
+        d = self.as_dict()
+        return {k: float(v) for k, v in d.items() if isinstance(v, int | float) and not isinstance(v, bool)}

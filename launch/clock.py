@@ -1,0 +1,193 @@
+"""``python -m launch.clock``: the swarm's clock, in its own process.
+
+realtime  publishes the shared epoch (again every half second for robots that join late); ``pause``
+          fixes the swarm time at which every robot stops, ``resume`` moves the epoch on.
+lockstep  publishes the highest tick robots may run; each robot runs a tick only once it holds its
+          parent's previous one, so every run is the simulator's, bit for bit.  With ``--window 1`` the
+          clock announces tick k + 1 only after every robot has published tick k; a wider window lets
+          robots pipeline (a follower one tick behind its parent) with the same result, faster.
+Both start once every expected robot's liveliness token is up, and skip robots whose token goes away.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import zenoh
+
+from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session
+from swarm.messages import (
+    ClockMessage,
+    Rejected,
+    alive_key,
+    clock_key,
+    control_key,
+    decode_control,
+    decode_pose,
+    pose_key,
+    robot_of_key,
+)
+
+REPUBLISH = 0.5  # s between repeats of the realtime clock message
+START_LEAD = 0.3  # s between announcing the epoch and tick 0
+
+
+class Clock:
+    def __init__(self, session: object, swarm: str, mode: str, dt: float, speed: float, ticks: int,
+                 expected: list[str], window: int) -> None:
+        self.s: zenoh.Session = session  # type: ignore[assignment]
+        self.swarm, self.mode, self.dt, self.speed, self.ticks = swarm, mode, dt, speed, ticks
+        self.expected = set(expected)
+        self.window = max(1, window)
+        self.alive: set[str] = set()
+        self.done: dict[str, int] = {}  # robot -> highest tick published
+        self.lock = threading.Condition()
+        self.paused = False
+        self.epoch = 0.0
+        self.paused_at: float | None = None
+        self.pub = self.s.declare_publisher(clock_key(swarm))
+        self.subs = [
+            self.s.liveliness().declare_subscriber(alive_key(swarm, "*"), self._on_alive, history=True),
+            self.s.declare_subscriber(control_key(swarm, "**"), self._on_control),
+        ]
+        if mode == "lockstep":
+            self.subs.append(self.s.declare_subscriber(pose_key(swarm, "*"), self._on_pose))
+
+    def _on_alive(self, sample: object) -> None:
+        rid = robot_of_key(str(sample.key_expr))  # type: ignore[attr-defined]
+        if rid is None:
+            return
+        with self.lock:
+            if sample.kind == zenoh.SampleKind.DELETE:  # type: ignore[attr-defined]
+                self.alive.discard(rid)
+            else:
+                self.alive.add(rid)
+            self.lock.notify_all()
+
+    def _on_pose(self, sample: object) -> None:
+        msg = decode_pose(sample.payload.to_bytes(), robot_of_key(str(sample.key_expr)))  # type: ignore[attr-defined]
+        if isinstance(msg, Rejected):
+            return
+        with self.lock:
+            if msg.k > self.done.get(msg.id, -1):
+                self.done[msg.id] = msg.k
+                self.lock.notify_all()
+
+    def _on_control(self, sample: object) -> None:
+        cmd = decode_control(sample.payload.to_bytes())  # type: ignore[attr-defined]
+        if isinstance(cmd, Rejected):
+            return
+        with self.lock:
+            if cmd.command == "pause" and not self.paused:
+                self.paused = True
+                if self.mode == "realtime":
+                    now_t = (time.time() - self.epoch) * self.speed
+                    self.paused_at = (math.floor(now_t / self.dt) + 2) * self.dt
+                    self.publish()
+            elif cmd.command == "resume" and self.paused:
+                self.paused = False
+                if self.mode == "realtime" and self.paused_at is not None:
+                    self.epoch = time.time() + 0.05 - self.paused_at / self.speed
+                    self.paused_at = None
+                    self.publish()
+            elif cmd.command == "stop":
+                self.pub.put(ClockMessage(mode=self.mode, epoch=self.epoch, speed=self.speed, stop=True).encode())
+            self.lock.notify_all()
+
+    def publish(self, k: int = -1) -> None:
+        self.pub.put(ClockMessage(mode=self.mode, epoch=self.epoch, speed=self.speed, k=k,
+                                  paused_at=self.paused_at).encode())
+
+    def wait_for_robots(self, stop: threading.Event, timeout: float) -> None:
+        end = time.monotonic() + timeout
+        with self.lock:
+            while not self.expected <= self.alive:
+                if stop.is_set():
+                    return
+                if time.monotonic() > end:
+                    missing = ", ".join(sorted(self.expected - self.alive))
+                    raise RuntimeError(f"clock: robots not up after {timeout:.0f} s: {missing}")
+                self.lock.wait(0.1)
+
+    def run(self, stop: threading.Event, start_timeout: float) -> None:
+        self.wait_for_robots(stop, start_timeout)
+        if self.mode == "realtime":
+            self.epoch = time.time() + START_LEAD
+            end_wall = None
+            while not stop.is_set():
+                with self.lock:
+                    self.publish()
+                    if self.paused_at is None:
+                        end_wall = self.epoch + self.ticks * self.dt / self.speed
+                if end_wall is not None and time.time() > end_wall + 2.0:
+                    return
+                stop.wait(REPUBLISH)
+            return
+        bound = self.window - 1
+        last_pub = 0.0
+        while not stop.is_set():
+            with self.lock:
+                live = [r for r in self.done.keys() | self.alive if r in self.alive]
+                low = min((self.done.get(r, -1) for r in live), default=-1)
+                if low >= self.ticks - 1:
+                    return
+                if not self.paused:
+                    bound = max(bound, low + self.window)
+                if time.monotonic() - last_pub > REPUBLISH or bound != getattr(self, "_sent", None):
+                    self.publish(-1 if self.paused else min(bound, self.ticks))
+                    self._sent = bound
+                    last_pub = time.monotonic()
+                self.lock.wait(0.1)
+
+    def close(self) -> None:
+        for s in self.subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m launch.clock", description="The swarm's clock.")
+    p.add_argument("--swarm", required=True)
+    p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
+    p.add_argument("--dt", type=float, required=True)
+    p.add_argument("--ticks", type=int, required=True)
+    p.add_argument("--speed", type=float, default=1.0)
+    p.add_argument("--window", type=int, default=20)
+    p.add_argument("--expect", default="", help="comma-separated robot ids to wait for")
+    p.add_argument("--start-timeout", type=float, default=60.0)
+    p.add_argument("--connect", action="append", metavar="ENDPOINT")
+    p.add_argument("--zenoh-config", type=Path)
+    args = p.parse_args(argv)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    try:
+        session = open_session(client_config(args.connect or [DEFAULT_ENDPOINT], args.zenoh_config), "clock")
+    except ConnectionError as exc:
+        print(f"swarm: {exc}", file=sys.stderr)
+        return 3
+    clock = None
+    try:
+        clock = Clock(session, args.swarm, args.mode, args.dt, args.speed, args.ticks,
+                      [r for r in args.expect.split(",") if r], args.window)
+        clock.run(stop, args.start_timeout)
+    except RuntimeError as exc:
+        print(f"swarm: {exc}", file=sys.stderr)
+        return 4
+    finally:
+        if clock is not None:
+            clock.close()
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

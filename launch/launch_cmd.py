@@ -1,0 +1,208 @@
+"""``swarm launch``: a router, the clock, one process per robot (and the dashboard), watched live."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import signal
+import tempfile
+import time
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from rich.console import Console
+from rich.live import Live
+
+from launch.processes import Children
+from launch.table import render
+from launch.watch import SwarmWatch
+from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session
+from swarm.options import add_scenario_options, scenario_from_args, scenario_options_argv
+from swarm.record import merge_robot_records, summarize, write_merged_trajectory
+from swarm.scenario import Scenario
+
+ROUTER_START_TIMEOUT = 10.0
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "launch",
+        help="run a scenario as a real swarm: one process per robot over Zenoh",
+        description="Start a Zenoh router (unless --connect), the swarm's clock and one OS process per robot of "
+        "SCENARIO, show a live table, and stop everything on Ctrl-C or at the end of the run. With --out DIR it "
+        "writes DIR/trajectory.csv and DIR/summary.json as `swarm sim` does, from every robot's own record.",
+    )
+    add_scenario_options(p)
+    p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
+                   help="realtime: tick on the wall clock at 1/dt Hz (default); lockstep: as fast as possible, "
+                   "deterministic, identical to `swarm sim`")
+    p.add_argument("--speed", type=float, default=1.0, help="realtime only: run X times faster than real time")
+    p.add_argument("--window", type=int, default=20, metavar="K",
+                   help="lockstep only: ticks robots may run ahead of the slowest (1 = strict barrier; same result)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="write trajectory.csv, summary.json, logs and records here")
+    p.add_argument("--no-dashboard", action="store_true", help="do not start the web dashboard")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT",
+                   help=f"where the router listens (repeatable; default {DEFAULT_ENDPOINT})")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help="join an existing Zenoh router instead of starting one (repeatable)")
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE",
+                   help="a standard Zenoh JSON5 config for every process (TLS, login, multi-router)")
+    p.add_argument("--skip", action="append", default=[], metavar="ID",
+                   help="do not start this robot (it is started elsewhere, e.g. by hand on another host)")
+    p.add_argument("--quiet", action="store_true", help="no live table")
+    p.set_defaults(run=run)
+
+
+class Launch:
+    def __init__(self, args: argparse.Namespace, sc: Scenario, console: Console) -> None:
+        self.args, self.sc, self.console = args, sc, console
+        self.tmp: Path | None = None
+        if args.out is not None:
+            self.run_dir: Path = args.out
+            self.run_dir.mkdir(parents=True, exist_ok=True)
+        else:
+            self.tmp = Path(tempfile.mkdtemp(prefix=f"swarm-{sc.name}-"))
+            self.run_dir = self.tmp
+        self.children = Children(self.run_dir / "logs")
+        self.endpoints: list[str] = args.connect or args.listen or [DEFAULT_ENDPOINT]
+        self.stop_requested = False
+        self.robots: dict[str, Any] = {}
+        self.failed: list[str] = []
+
+    def common(self) -> list[str]:
+        out = []
+        for ep in self.endpoints:
+            out += ["--connect", ep]
+        if self.args.zenoh_config:
+            out += ["--zenoh-config", str(self.args.zenoh_config)]
+        return out
+
+    def start_router(self) -> None:
+        if self.args.connect:
+            return
+        argv = [a for ep in self.endpoints for a in ("--listen", ep)]
+        if self.args.zenoh_config:
+            argv += ["--zenoh-config", str(self.args.zenoh_config)]
+        router = self.children.start("router", "launch.router", argv)
+        if not self.children.wait_for_line(router, "router ready", ROUTER_START_TIMEOUT):
+            raise RuntimeError(router.tail(3) or f"router did not start within {ROUTER_START_TIMEOUT:.0f} s")
+
+    def start_clock(self) -> None:
+        expected = [r for r in self.sc.tree.ids if r not in self.args.skip]
+        argv = ["--swarm", self.sc.name, "--mode", self.args.clock, "--dt", repr(self.sc.dt),
+                "--ticks", str(self.sc.ticks), "--speed", repr(self.args.speed), "--window", str(self.args.window),
+                "--expect", ",".join(expected), *self.common()]
+        self.clock = self.children.start("clock", "launch.clock", argv)
+
+    def start_robots(self) -> None:
+        scenario_argv = scenario_options_argv(self.args)
+        for rid in self.sc.tree.ids:
+            if rid in self.args.skip:
+                continue
+            argv = [*scenario_argv, "--id", rid, "--clock", self.args.clock, "--out", str(self.run_dir / "robots"),
+                    *self.common()]
+            self.robots[rid] = self.children.start(rid, "agents", argv)
+
+    def check_children(self) -> bool:
+        """Report robots that died; True while any robot is still running."""
+        running = False
+        for rid, child in self.robots.items():
+            rc = child.proc.poll()
+            if rc is None:
+                running = True
+            elif rc != 0 and rid not in self.failed:
+                self.failed.append(rid)
+                self.console.print(f"[red]robot {rid} died (exit code {rc}); its last output:[/]\n{child.tail()}")
+        if self.clock.proc.poll() not in (None, 0) and "clock" not in self.failed:
+            self.failed.append("clock")
+            self.console.print(f"[red]the clock stopped (exit code {self.clock.proc.returncode}):[/]\n"
+                               f"{self.clock.tail()}")
+            return False
+        return running
+
+    def watch(self) -> None:
+        session = open_session(client_config(self.endpoints, self.args.zenoh_config), "launcher")
+        watch = SwarmWatch.start(session, self.sc.name, {r.id: r.parent for r in self.sc.robots})
+        start = time.monotonic()
+        try:
+            with Live(render(self.sc, watch.snapshot(), start, self.args), console=self.console,
+                      refresh_per_second=4, transient=False) as live:
+                while not self.stop_requested and self.check_children():
+                    time.sleep(0.25)
+                    live.update(render(self.sc, watch.snapshot(), start, self.args))
+        finally:
+            watch.close()
+            session.close()
+
+    def finish(self, wall: float) -> dict[str, Any] | None:
+        robots_dir = self.run_dir / "robots"
+        files = {rid: robots_dir / f"{rid}.csv" for rid in self.sc.tree.ids}
+        if self.args.out is None or not any(p.exists() for p in files.values()):
+            return None
+        rec = merge_robot_records(files, self.sc.tree.ids, self.sc.dt)
+        if len(rec.t) == 0:
+            return None
+        write_merged_trajectory(self.run_dir / "trajectory.csv", rec)
+        counters = {}
+        for rid in self.sc.tree.ids:
+            p = robots_dir / f"{rid}.json"
+            if p.exists():
+                counters[rid] = json.loads(p.read_text())
+        summary = summarize(self.sc, rec, wall, extra={"clock": self.args.clock, "counters": counters,
+                                                       "failed": self.failed})
+        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        return summary
+
+    def cleanup(self) -> None:
+        self.children.stop()
+        if self.tmp is not None:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    from launch.sim_cmd import print_summary
+
+    sc = scenario_from_args(args)
+    console = Console(stderr=True, quiet=args.quiet)
+    for w in sc.warnings:
+        console.print(f"[yellow]warning:[/] {w}")
+    for rid in args.skip:
+        if rid not in sc.tree.ids:
+            console.print(f"swarm: --skip: \"{rid}\" is not a robot of {sc.name}")
+            return 2
+    launch = Launch(args, sc, console)
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        launch.stop_requested = True
+
+    old = signal.signal(signal.SIGTERM, on_signal), signal.signal(signal.SIGINT, on_signal)
+    t0 = time.perf_counter()
+    code = 0
+    try:
+        launch.start_router()
+        launch.start_clock()
+        launch.start_robots()
+        console.print(f"swarm {sc.name}: {len(launch.robots)} robots, clock {args.clock}, "
+                      f"router {', '.join(launch.endpoints)}; Ctrl-C stops")
+        launch.watch()
+        if launch.stop_requested:
+            console.print("stopping")
+            code = 130
+    except (RuntimeError, ConnectionError) as exc:
+        console.print(f"swarm: {exc}")
+        code = 3
+    finally:
+        launch.children.stop(list(launch.robots.values()))
+        wall = time.perf_counter() - t0
+        summary = launch.finish(wall)
+        launch.cleanup()
+        signal.signal(signal.SIGTERM, old[0])
+        signal.signal(signal.SIGINT, old[1])
+    if summary is not None:
+        print_summary(console, summary)
+        console.print(f"wrote {args.out / 'trajectory.csv'} and {args.out / 'summary.json'}")
+    if launch.failed and code == 0:
+        code = 1
+    return code

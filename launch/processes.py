@@ -1,0 +1,91 @@
+"""Child processes of the launcher: started with our own packages first on the path, logged to files,
+and always stopped, by PID, within the shutdown budget."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+from swarm.cli import project_root
+
+
+def child_env() -> dict[str, str]:
+    """The environment of a child: this project's folder first on PYTHONPATH (so ROS 2's ``launch`` cannot
+    shadow ours), unbuffered output so that a log shows the last line before a crash."""
+    env = dict(os.environ)
+    root = str(project_root())
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+@dataclass
+class Child:
+    name: str
+    proc: subprocess.Popen[bytes]
+    log_path: Path
+    log: IO[bytes]
+
+    def tail(self, lines: int = 5) -> str:
+        try:
+            self.log.flush()
+            text = self.log_path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return "\n".join(text[-lines:])
+
+
+class Children:
+    def __init__(self, log_dir: Path) -> None:
+        self.log_dir = log_dir
+        self.items: list[Child] = []
+
+    def start(self, name: str, module: str, args: Sequence[str]) -> Child:
+        self.log_dir.mkdir(parents=True, exist_ok=True)
+        log_path = self.log_dir / f"{name}.log"
+        log = log_path.open("wb")
+        proc = subprocess.Popen(
+            [sys.executable, "-m", module, *args], stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            env=child_env(), start_new_session=True,  # Ctrl-C reaches only the launcher, which stops them in order
+        )
+        child = Child(name, proc, log_path, log)
+        self.items.append(child)
+        return child
+
+    def wait_for_line(self, child: Child, text: str, timeout: float) -> bool:
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if text in child.log_path.read_text(errors="replace"):
+                return True
+            if child.proc.poll() is not None:
+                return False
+            time.sleep(0.02)
+        return False
+
+    def stop(self, children: Sequence[Child] | None = None, budget: float = 1.5) -> None:
+        """SIGTERM each, wait within the budget, then SIGKILL whatever is left."""
+        targets = [c for c in (children if children is not None else self.items) if c.proc.poll() is None]
+        for c in targets:
+            try:
+                c.proc.send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        end = time.monotonic() + budget
+        for c in targets:
+            try:
+                c.proc.wait(timeout=max(0.0, end - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                c.proc.kill()
+                c.proc.wait()
+        for c in children if children is not None else self.items:
+            c.log.close()
+
+    def __iter__(self):  # type: ignore[no-untyped-def]
+        return iter(self.items)

@@ -1,0 +1,51 @@
+"""``python -m launch.router``: a Zenoh router in its own process (there is no zenohd on PyPI).
+
+It routes in Zenoh's own threads; keeping it out of the launcher's process keeps the launcher's Python
+work (table, clock) from ever delaying a sample.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from pathlib import Path
+
+from launch.zenoh_config import DEFAULT_ENDPOINT, router_config
+
+
+def main(argv: list[str] | None = None) -> int:
+    import json
+
+    import zenoh
+
+    p = argparse.ArgumentParser(prog="python -m launch.router", description="Run a Zenoh router for a swarm.")
+    p.add_argument("--listen", action="append", metavar="ENDPOINT",
+                   help=f"listen endpoint (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT", help="another router to join")
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a standard Zenoh JSON5 config to start from")
+    p.add_argument("--extra", type=Path, metavar="FILE", help="JSON file of config values to set (path -> value)")
+    args = p.parse_args(argv)
+    extra = json.loads(args.extra.read_text()) if args.extra else None
+    listen = args.listen or [DEFAULT_ENDPOINT]
+    done = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    signal.signal(signal.SIGINT, lambda *_: done.set())
+    try:
+        session = zenoh.open(router_config(listen, args.connect, args.zenoh_config, extra))
+    except Exception as exc:
+        print(f"swarm: router: cannot listen on {', '.join(listen)} ({str(exc).splitlines()[0][:160]})",
+              file=sys.stderr)
+        return 3
+    try:
+        print(f"router ready on {', '.join(listen)}", flush=True)
+        while not done.wait(0.2):
+            pass
+    finally:
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

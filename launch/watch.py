@@ -1,0 +1,129 @@
+"""What the launcher's table and the dashboard's panel show: each robot's latest status and liveliness,
+gathered from ``swarm/<swarm>/**`` by any Zenoh client."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import zenoh
+
+from swarm.messages import Rejected, StatusMessage, alive_key, decode_status, robot_of_key, status_key
+
+STALE_AFTER = 1.0  # s without a status message: the robot is "stale"
+
+
+@dataclass
+class RobotView:
+    id: str
+    parent: str | None
+    alive: bool = False
+    ever_alive: bool = False
+    status: StatusMessage | None = None
+    status_wall: float = 0.0
+    rate_hz: float = float("nan")
+    _rate_ref: tuple[float, int] | None = None
+    parent_ticks: float = float("nan")
+
+    def state(self, now: float) -> str:
+        if self.ever_alive and not self.alive:
+            return "lost"
+        if self.status is None:
+            return "starting"
+        if self.status.state in ("stopped", "paused", "stale", "lost"):
+            return self.status.state
+        if now - self.status_wall > STALE_AFTER:
+            return "stale"
+        return self.status.state
+
+    def counter(self, name: str) -> float:
+        return float("nan") if self.status is None else self.status.counters.get(name, float("nan"))
+
+
+@dataclass
+class SwarmWatch:
+    """Subscribes to every robot's status and liveliness; thread-safe snapshot for rendering."""
+
+    session: zenoh.Session
+    swarm: str
+    robots: dict[str, RobotView] = field(default_factory=dict)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    subs: list[Any] = field(default_factory=list)
+
+    @classmethod
+    def start(cls, session: zenoh.Session, swarm: str, parents: dict[str, str | None]) -> SwarmWatch:
+        w = cls(session=session, swarm=swarm, robots={r: RobotView(r, p) for r, p in parents.items()})
+        w.subs = [
+            session.declare_subscriber(status_key(swarm, "*"), w._on_status),
+            session.liveliness().declare_subscriber(alive_key(swarm, "*"), w._on_alive, history=True),
+        ]
+        return w
+
+    def _view(self, rid: str) -> RobotView:
+        if rid not in self.robots:
+            self.robots[rid] = RobotView(rid, None)
+        return self.robots[rid]
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        rid = robot_of_key(str(sample.key_expr))
+        if rid is None:
+            return
+        with self.lock:
+            v = self._view(rid)
+            v.alive = sample.kind != zenoh.SampleKind.DELETE
+            v.ever_alive = v.ever_alive or v.alive
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        try:
+            rid = robot_of_key(str(sample.key_expr))
+            msg = decode_status(sample.payload.to_bytes(), rid)
+            if isinstance(msg, Rejected) or rid is None:
+                return
+            now = time.monotonic()
+            with self.lock:
+                v = self._view(rid)
+                v.parent = msg.parent
+                if v._rate_ref is None or now - v._rate_ref[0] > 5.0:
+                    v._rate_ref = (now, msg.k)
+                elif now - v._rate_ref[0] > 0.5:
+                    v.rate_hz = (msg.k - v._rate_ref[1]) / (now - v._rate_ref[0])
+                    if now - v._rate_ref[0] > 2.0:
+                        v._rate_ref = (now, msg.k)
+                v.status, v.status_wall = msg, now
+        except Exception:  # a bad status must never take the watcher down
+            pass
+
+    def snapshot(self) -> list[dict[str, Any]]:
+        """One row per robot: parent, rate, misses, latency, drops, errors and state."""
+        now = time.monotonic()
+        with self.lock:
+            views = list(self.robots.values())
+            ticks = {v.id: v.counter("ticks") for v in views}
+        rows = []
+        for v in views:
+            received = v.counter("received")
+            parent_ticks = ticks.get(v.parent, float("nan")) if v.parent else float("nan")
+            drops = max(0.0, parent_ticks - received) if v.parent else float("nan")
+            rows.append({
+                "id": v.id,
+                "parent": v.parent,
+                "tick": v.status.k if v.status else -1,
+                "rate_hz": v.rate_hz,
+                "deadline_misses": v.counter("deadline_misses"),
+                "latency_p50_ms": v.counter("latency_p50_ms"),
+                "drop_rate": drops / parent_ticks if v.parent and parent_ticks > 0 else float("nan"),
+                "rejected": v.counter("rejected_total"),
+                "e12": v.counter("last_e12"),
+                "e3": v.counter("last_e3"),
+                "state": v.state(now),
+            })
+        return rows
+
+    def close(self) -> None:
+        for s in self.subs:
+            try:
+                s.undeclare()
+            except Exception:
+                pass
