@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm.faults import FaultError, FaultSpec, fault_from_table, split_link
 from swarm.formation import (
     TOPOLOGIES,
     Tree,
@@ -78,6 +79,7 @@ class Scenario:
     tree: Tree
     source: str = "<scenario>"
     warnings: tuple[str, ...] = field(default=())
+    faults: tuple[FaultSpec, ...] = ()  # [[fault]] tables, in file order (swarm.faults)
 
     @property
     def ticks(self) -> int:
@@ -171,7 +173,7 @@ def _show(raw: Any) -> str:
 
 # --- sections ----------------------------------------------------------------------------------------
 
-_TOP = {"name", "duration", "dt", "delay", "alpha", "kappa", "delta", "reference", "robot", "formation"}
+_TOP = {"name", "duration", "dt", "delay", "alpha", "kappa", "delta", "reference", "robot", "formation", "fault"}
 _REF = {
     "lissajous": {"type", "amplitude", "frequency", "phase", "center"},
     "circle": {"type", "center", "radius", "omega", "phase"},
@@ -337,6 +339,35 @@ def _formation(raw: Any, reference: Reference, d: dict[str, float]) -> list[Robo
     )
 
 
+def _faults(raw: Any, tree: Tree) -> tuple[FaultSpec, ...]:
+    """The [[fault]] tables; each link must be "*" or a parent->child link of the tree."""
+    if not isinstance(raw, list) or not raw:
+        raise _fail("fault", f"expected one or more [[fault]] tables, got {_show(raw)}")
+    faults = []
+    for i, t in enumerate(raw):
+        key = f"fault[{i}]"
+        try:
+            spec = fault_from_table(_table(t, key), key)
+        except FaultError as exc:
+            raise ScenarioError(str(exc)) from None
+        pair = split_link(spec.link)
+        if pair is not None:
+            parent, child = pair
+            for rid in (child, parent):
+                if rid not in tree.ids:
+                    raise _fail(f"{key}.link", f'"{spec.link}": "{rid}" is not a robot')
+            p = int(tree.parent[tree.index(child)])
+            if p < 0:
+                raise _fail(f"{key}.link", f'"{spec.link}" is not a link of the formation ({child} is the root)')
+            if tree.ids[p] != parent:
+                raise _fail(
+                    f"{key}.link",
+                    f'"{spec.link}" is not a link of the formation ({child}\'s parent is {tree.ids[p]})',
+                )
+        faults.append(spec)
+    return tuple(faults)
+
+
 def _assemble(base: dict[str, Any], robots: list[RobotSpec], reference: Reference, source: str) -> Scenario:
     try:
         tree = build_tree([r.id for r in robots], [r.parent for r in robots], [r.delay for r in robots])
@@ -377,7 +408,10 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
         robots = [_robot(r, i, base) for i, r in enumerate(raw_robots)]
     else:
         robots = _formation(data["formation"], reference, base)
-    return _assemble(base, robots, reference, source)
+    sc = _assemble(base, robots, reference, source)
+    if "fault" in data:
+        sc = replace(sc, faults=_faults(data["fault"], sc.tree))
+    return sc
 
 
 def builtin_names() -> list[str]:
@@ -427,7 +461,9 @@ def with_generated_formation(sc: Scenario, topology: str, n: int, branching: int
         branching=branching,
     )
     base = {k: getattr(sc, k) for k in ("name", "duration", "dt", "delay", "alpha", "kappa", "delta")}
-    return _assemble(base, robots, sc.reference, sc.source)
+    # Only the "*" faults survive: the generated robots are not the file's.
+    faults = tuple(f for f in sc.faults if f.link == "*")
+    return replace(_assemble(base, robots, sc.reference, sc.source), faults=faults)
 
 
 def with_overrides(sc: Scenario, **changes: Any) -> Scenario:
