@@ -12,6 +12,7 @@ from swarm.scenario import ScenarioError
 def main(argv: list[str] | None = None) -> int:
     from agents.node import main_node
     from launch.zenoh_config import DEFAULT_ENDPOINT
+    from swarm.faults import FaultError, parse_fault
     from swarm.options import add_scenario_options, scenario_from_args
 
     p = argparse.ArgumentParser(
@@ -28,17 +29,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a standard Zenoh JSON5 config to start from")
     p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
                    help="the swarm's clock (must match the launcher's)")
-    p.add_argument("--out", type=Path, metavar="DIR", help="write DIR/<id>.csv (this robot's record) and <id>.json")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="append to DIR/<id>.csv (this robot's record) and write DIR/<id>.json (its counters)")
+    p.add_argument("--fault", action="append", default=[], metavar="LINK:ITEMS",
+                   help='inject a fault on this robot\'s parent link, e.g. "m->s1:delay=0.5,drop=0.2" (repeatable)')
+    p.add_argument("--start-pose", metavar="X,Y,THETA", help="start here instead of the scenario's pose (a restart)")
     args = p.parse_args(argv)
     try:
         sc = scenario_from_args(args)
         if args.id not in sc.tree.ids:
             raise ScenarioError(f"--id: \"{args.id}\" is not a robot of {sc.name} ({', '.join(sc.tree.ids)})")
-    except ScenarioError as exc:
+        faults = [parse_fault(f) for f in args.fault]
+        start = None
+        if args.start_pose:
+            start = [float(v) for v in args.start_pose.split(",")]
+            if len(start) != 3:
+                raise ValueError("--start-pose: expected X,Y,THETA")
+    except (ScenarioError, FaultError, ValueError) as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 2
     return main_node(sc, args.id, connect=args.connect or [DEFAULT_ENDPOINT], zenoh_config=args.zenoh_config,
-                     out=args.out, clock_mode=args.clock)
+                     out=args.out, clock_mode=args.clock, faults=faults, start_pose=start)
 
 
 if __name__ == "__main__":

@@ -7,11 +7,12 @@ functions the simulator calls for all robots at once.
 from __future__ import annotations
 
 import bisect
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from swarm.body import Body
+from swarm.control import braking_input
 from swarm.delay_buffer import DelayBuffer, InsertResult, ReadKind
 from swarm.messages import PoseMessage
 from swarm.scenario import Scenario
@@ -34,6 +35,7 @@ class TickOutput:
     target: Array
     obs: Array | None  # observer error of the parent, None for the root (NaN before the first sample)
     read: ReadKind | None  # how the delayed target was obtained (None for the root)
+    mode: str = "ok"  # ok | stale (parent's history has a hole: braking) | lost (parent gone: braking)
 
     def row(self) -> list[float]:
         obs = self.obs if self.obs is not None else np.full(3, np.nan)
@@ -62,7 +64,16 @@ class RobotController:
         self.params = BatchParams.of([self.spec])
         self.pending: list[tuple[int, PoseMessage]] = []
         self.parent_id = self.spec.parent
+        self.halted = False  # the parent is lost and the policy says stop
+        self.brake: tuple[float, Array] | None = None  # (start time, input at the start) while braking
+        self.last_u = np.zeros(2)
         self.reset_link()
+
+    def reattach(self, parent_id: str, delay: float) -> None:
+        """Follow another robot (the nearest living ancestor) with the given delay behind it."""
+        self.params = replace(self.params, delay=np.array([delay]))
+        self.halted = False
+        self.reset_link(parent_id)
 
     def reset_link(self, parent_id: str | None = None) -> None:
         """Forget the parent's history (at start, on reset, or when re-attached to another parent)."""
@@ -78,7 +89,7 @@ class RobotController:
         self.bank = observer_bank([self.spec], self.sc.dt)
         self.buffer = DelayBuffer(
             initial_pose=np.asarray(self.sc.robot(self.parent_id).pose, dtype=np.float64),
-            horizon=float(self.spec.delay) + BUFFER_MARGIN,
+            horizon=float(self.params.delay[0]) + BUFFER_MARGIN + self.sc.policy.stale_timeout,
         )
 
     def offer(self, msg: PoseMessage) -> None:
@@ -127,12 +138,24 @@ class RobotController:
         t = float(tick_time(k, self.sc.dt))
         q = np.asarray(self.body.read_pose(), dtype=np.float64).reshape(1, 3)
         dup, late = self._ingest(t)
-        delayed, how = None, None
+        delayed, how, gap = None, None, 0.0
         if self.buffer is not None:
-            s, how = self.buffer.read(t - float(self.params.delay[0]))
+            t_q = t - float(self.params.delay[0])
+            s, how = self.buffer.read(t_q)
+            gap = self.buffer.gap_at(t_q)
             delayed = s.reshape(1, 6)
         q_t, nu, om = targets(self.params, self.sc.reference, t, delayed)
         u, xi = control_inputs(self.params, q, q_t, nu, om)
+        mode = "lost" if self.halted else "stale" if gap > self.sc.policy.stale_timeout else "ok"
+        if mode != "ok":
+            # Fail safe: without a trustworthy target, brake to a stop on the current arc.
+            if self.brake is None:
+                self.brake = (t, self.last_u.copy())
+            u = braking_input(self.brake[1], t - self.brake[0], self.sc.policy.brake_time).reshape(1, 2)
+        else:
+            self.brake = None
+        self.last_u = u[0].copy()
         obs = None if self.bank is None else self.bank.q_tilde[0].copy()
         self.body.apply(float(u[0, 0]), float(u[0, 1]), self.sc.dt)
-        return TickOutput(k=k, t=t, q=q[0], u=u[0], xi=xi[0], target=q_t[0], obs=obs, read=how), dup, late
+        out = TickOutput(k=k, t=t, q=q[0], u=u[0], xi=xi[0], target=q_t[0], obs=obs, read=how, mode=mode)
+        return out, dup, late

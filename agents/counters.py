@@ -16,6 +16,8 @@ class RobotCounters:
     skipped_ticks: int = 0
     received: int = 0
     accepted: int = 0
+    delivered: int = 0
+    reattached: int = 0
     late: int = 0
     duplicates: int = 0
     rejected: Counter[str] = field(default_factory=Counter)
@@ -39,6 +41,8 @@ class RobotCounters:
             "skipped_ticks": self.skipped_ticks,
             "received": self.received,
             "accepted": self.accepted,
+            "delivered": self.delivered,
+            "reattached": self.reattached,
             "late": self.late,
             "duplicates": self.duplicates,
             "rejected": dict(self.rejected),

@@ -31,6 +31,20 @@ class Inbox:
 
         return on_sample
 
+    def callback_liveliness(self) -> Callable[[Any], None]:
+        """Liveliness samples as (b"", key, "put" | "delete")."""
+        import zenoh
+
+        def on_sample(sample: Any) -> None:
+            try:
+                kind = "delete" if sample.kind == zenoh.SampleKind.DELETE else "put"
+                self.items.append((b"", str(sample.key_expr), kind))  # type: ignore[arg-type]
+                self.wake.set()
+            except Exception:
+                self.errors += 1
+
+        return on_sample
+
     def drain(self) -> list[tuple[bytes, str, float]]:
         self.wake.clear()  # before popping: an item that lands meanwhile sets it again
         out = []

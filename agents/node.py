@@ -19,8 +19,10 @@ from agents.counters import RobotCounters
 from agents.link import Inbox
 from launch.zenoh_config import client_config, open_session
 from swarm.body import SimulatedUnicycle
+from swarm.faults import FaultError, FaultSpec, LinkShaper, link_name, link_spec, parse_fault
 from swarm.messages import (
     ClockMessage,
+    PoseMessage,
     Rejected,
     StatusMessage,
     alive_key,
@@ -35,6 +37,7 @@ from swarm.messages import (
 )
 from swarm.record import row_text
 from swarm.scenario import Scenario
+from swarm.tick import tick_time
 
 STATUS_PERIOD = 0.25  # s of wall time between status messages
 FIRST_CLOCK_TIMEOUT = 60.0  # s to wait for the swarm's clock
@@ -50,23 +53,31 @@ class Stop(Exception):  # noqa: N818 - a control-flow signal, not an error
 
 class RobotNode:
     def __init__(self, sc: Scenario, robot_id: str, *, connect: list[str], zenoh_config: Path | None,
-                 out: Path | None, clock_mode: str, zenoh_extra: dict[str, Any] | None = None) -> None:
+                 out: Path | None, clock_mode: str, zenoh_extra: dict[str, Any] | None = None,
+                 faults: list[FaultSpec] | None = None, start_pose: list[float] | None = None) -> None:
         self.sc = sc
         self.id = robot_id
         self.spec = sc.robot(robot_id)
         self.clock_mode = clock_mode
-        self.body = SimulatedUnicycle(np.asarray(self.spec.pose), self.spec.noise)
+        self.body = SimulatedUnicycle(np.asarray(start_pose or self.spec.pose), self.spec.noise)
         self.ctrl = RobotController(sc, robot_id, self.body)
         self.counters = RobotCounters()
         self.stopping = False
         self.state = "starting"
         self.clock: ClockMessage | None = None
         self.parent_inbox, self.ctl_inbox = Inbox(), Inbox()
+        self.faults: list[FaultSpec] = [*sc.faults, *(faults or [])]
+        self.shaper: LinkShaper[Any] | None = None
+        self.configure_shaper()
+        self.raw_newest_k = -1  # newest parent tick received, before the fault shaper
+        self.alive: set[str] = set()
+        self.ever_alive: set[str] = set()
         self.out = out
         self.record = None
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
-            self.record = (out / f"{robot_id}.csv").open("w", buffering=1 << 16)
+            # Appended to: a restarted robot continues its own record.
+            self.record = (out / f"{robot_id}.csv").open("a", buffering=1 << 16)
         extra = {"transport/link/tx/lease": ROBOT_LEASE_MS, **(zenoh_extra or {})}
         self.session = open_session(client_config(connect, zenoh_config, extra), f"robot {robot_id}")
         name = sc.name
@@ -77,14 +88,76 @@ class RobotNode:
             self.session.declare_subscriber(control_key(name, "**"), self.ctl_inbox.callback()),
         ]
         self.parent_sub: Any = None
-        if self.spec.parent is not None:
-            self.parent_sub = self.session.declare_subscriber(
-                pose_key(name, self.spec.parent), self.parent_inbox.callback()
-            )
+        self.subscribe_parent()
+        self.alive_inbox = Inbox()
+        self.subs.append(self.session.liveliness().declare_subscriber(
+            alive_key(name, "*"), self.alive_inbox.callback_liveliness(), history=True))
         # Declared last: whoever sees the token may rely on the subscriptions above being in place.
         self.token = self.session.liveliness().declare_token(alive_key(name, robot_id))
         self.last_status = 0.0
         self.last_out: TickOutput | None = None
+        self.next_k = 0
+
+    # --- links --------------------------------------------------------------------------------------
+
+    def subscribe_parent(self) -> None:
+        if self.parent_sub is not None:
+            self.parent_sub.undeclare()
+            self.parent_sub = None
+        self.parent_inbox.drain()
+        if self.ctrl.parent_id is not None:
+            self.parent_sub = self.session.declare_subscriber(
+                pose_key(self.sc.name, self.ctrl.parent_id), self.parent_inbox.callback()
+            )
+
+    def configure_shaper(self) -> None:
+        """(Re)build this robot's link shaper from the scenario's, the command line's and live faults."""
+        parent = self.ctrl.parent_id
+        if parent is None:
+            self.shaper = None
+            return
+        spec = link_spec(self.faults, parent, self.id) or FaultSpec(link=link_name(parent, self.id))
+        if self.shaper is None:
+            self.shaper = LinkShaper(spec, link_name(parent, self.id))
+        else:
+            self.shaper.configure(spec)
+
+    def watch_liveliness(self) -> None:
+        """Parent loss: within one lease of the parent's token going, stop or re-attach (on_parent_loss)."""
+        changed = False
+        for _payload, key, kind in self.alive_inbox.drain():
+            rid = key.rsplit("/", 1)[-1]
+            if kind == "delete":
+                self.alive.discard(rid)
+            else:
+                self.alive.add(rid)
+                self.ever_alive.add(rid)
+            changed = True
+        parent = self.ctrl.parent_id
+        if not changed or parent is None:
+            return
+        if parent in self.ever_alive and parent not in self.alive:
+            if self.sc.policy.on_parent_loss == "reattach":
+                self.reattach()
+            else:
+                self.ctrl.halted = True
+        elif parent in self.alive and self.ctrl.halted:
+            self.ctrl.halted = False
+
+    def reattach(self) -> None:
+        tree = self.sc.tree
+        me = tree.index(self.id)
+        delay = float(tree.delay[me])
+        for anc in tree.ancestors(me):
+            aid = tree.ids[anc]
+            if aid != self.ctrl.parent_id and aid in self.alive:
+                self.ctrl.reattach(aid, delay)
+                self.counters.reattached += 1
+                self.subscribe_parent()
+                self.configure_shaper()
+                return
+            delay += float(tree.delay[anc])
+        self.ctrl.halted = True
 
     # --- inputs ---------------------------------------------------------------------------------------
 
@@ -108,27 +181,63 @@ class RobotNode:
                 self.ctrl.reset_link()
             elif cmd.command == "stop":
                 raise Stop
+            elif cmd.command == "fault":
+                try:
+                    spec = cmd.args.get("spec")
+                    if not isinstance(spec, str):
+                        raise FaultError('args.spec: expected a fault like "m->s1:drop=0.3"')
+                    self.faults.append(parse_fault(spec))
+                except FaultError:
+                    self.counters.rejected["control_bad_fault"] += 1
+                    continue
+                self.configure_shaper()
+            elif cmd.command == "clear_faults":
+                self.faults = []
+                self.configure_shaper()
+
+    def swarm_now(self) -> float:
+        """The swarm's current time: the tick's in lockstep, the wall clock's (scaled by speed) in real time."""
+        c = self.clock
+        if c is None or c.mode == "lockstep":
+            return float(tick_time(self.next_k, self.sc.dt))
+        return (time.time() - c.epoch) * c.speed
 
     def take_parent_samples(self, now_t: float) -> None:
-        for payload, _key, arrived in self.parent_inbox.drain():
+        """Validate what arrived, pass it through the link's fault shaper, hand what is due to the controller."""
+        shaper_now = self.swarm_now()
+        for payload, _key, _arrived in self.parent_inbox.drain():
             self.counters.received += 1
             msg = decode_pose(payload, key_robot=self.ctrl.parent_id)
             if isinstance(msg, Rejected):
                 self.counters.rejected[msg.reason] += 1
                 continue
-            bad = check_freshness(msg, now_t, None, max_age=float(self.spec.delay) + 1.0, future=FUTURE_TOLERANCE)
+            bad = check_freshness(msg, now_t, None, max_age=float(self.ctrl.params.delay[0]) + 1.0,
+                                  future=FUTURE_TOLERANCE)
             if bad is not None:
                 self.counters.rejected[bad.reason] += 1
                 continue
             self.counters.accepted += 1
-            self.counters.latencies.append(arrived - msg.w)
-            self.ctrl.offer(msg)
+            self.raw_newest_k = max(self.raw_newest_k, msg.k)
+            if self.shaper is None:
+                self.deliver(msg)
+            else:
+                self.shaper.offer(msg, msg.t, shaper_now)
+        if self.shaper is not None:
+            for msg in self.shaper.due(shaper_now):
+                self.deliver(msg)
         self.counters.callback_errors = self.parent_inbox.errors + self.ctl_inbox.errors
+
+    def deliver(self, msg: PoseMessage) -> None:
+        self.counters.delivered += 1
+        self.counters.latencies.append(time.time() - msg.w)
+        self.ctrl.offer(msg)
 
     # --- one tick -------------------------------------------------------------------------------------
 
     def run_tick(self, k: int) -> None:
-        t = k * self.sc.dt
+        self.next_k = k
+        t = float(tick_time(k, self.sc.dt))
+        self.watch_liveliness()
         self.take_parent_samples(t)
         out, dup, late = self.ctrl.step(k)
         self.counters.ticks += 1
@@ -140,7 +249,9 @@ class RobotNode:
             self.record.write(row_text(out.t, self.id, out.row()))
         self.pub_pose.put(out.message(self.id, time.time()).encode())
         self.last_out = out
-        self.state = "ok"
+        self.state = out.mode
+        if out.mode == "stale":
+            self.counters.stale_ticks += 1
 
     def publish_status(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -149,8 +260,10 @@ class RobotNode:
         self.last_status = now
         k = self.last_out.k if self.last_out else -1
         t = self.last_out.t if self.last_out else 0.0
-        msg = StatusMessage(id=self.id, parent=self.ctrl.parent_id, state=self.state, k=k, t=t,
-                            counters=self.counters.status_numbers())
+        numbers = self.counters.status_numbers()
+        if self.shaper is not None:
+            numbers.update({f"shaper_{n}": float(v) for n, v in self.shaper.counters().items()})
+        msg = StatusMessage(id=self.id, parent=self.ctrl.parent_id, state=self.state, k=k, t=t, counters=numbers)
         self.pub_status.put(msg.encode())
 
     # --- clocks ---------------------------------------------------------------------------------------
@@ -210,8 +323,8 @@ class RobotNode:
         """Lockstep: the tick-k semantics needs the parent's sample k-1 (the sim has it by construction)."""
         deadline = time.monotonic() + LOCKSTEP_PARENT_WAIT
         while True:
-            self.take_parent_samples(float((needed + 1) * self.sc.dt))
-            if self.ctrl.newest_parent_tick() >= needed:
+            self.take_parent_samples(float(tick_time(needed + 1, self.sc.dt)))
+            if self.raw_newest_k >= needed:
                 return
             if time.monotonic() > deadline:
                 self.counters.lockstep_timeouts += 1

@@ -15,7 +15,7 @@ SCENARIO is a TOML file or a built-in name ({builtins}); see the README for ever
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from launch import launch_cmd, sim_cmd
+    from launch import fault_cmd, launch_cmd, sim_cmd
 
     p = argparse.ArgumentParser(
         prog="swarm",
@@ -25,6 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sim_cmd.add_parser(sub)
     launch_cmd.add_parser(sub)
+    fault_cmd.add_parser(sub)
     return p
 
 

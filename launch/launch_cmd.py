@@ -51,6 +51,8 @@ def add_parser(sub: Any) -> None:
                    help="a standard Zenoh JSON5 config for every process (TLS, login, multi-router)")
     p.add_argument("--skip", action="append", default=[], metavar="ID",
                    help="do not start this robot (it is started elsewhere, e.g. by hand on another host)")
+    p.add_argument("--fault", action="append", default=[], metavar="LINK:ITEMS",
+                   help='inject a link fault, e.g. "m->s1:delay=0.5,drop=0.2" or "*:drop=0.1" (repeatable)')
     p.add_argument("--quiet", action="store_true", help="no live table")
     p.set_defaults(run=run)
 
@@ -66,10 +68,12 @@ class Launch:
             self.tmp = Path(tempfile.mkdtemp(prefix=f"swarm-{sc.name}-"))
             self.run_dir = self.tmp
         self.children = Children(self.run_dir / "logs")
+        shutil.rmtree(self.run_dir / "robots", ignore_errors=True)  # records are appended to: start empty
         self.endpoints: list[str] = args.connect or args.listen or [DEFAULT_ENDPOINT]
         self.stop_requested = False
         self.robots: dict[str, Any] = {}
         self.failed: list[str] = []
+        self.restarts: dict[str, int] = {}
 
     def common(self) -> list[str]:
         out = []
@@ -97,13 +101,31 @@ class Launch:
         self.clock = self.children.start("clock", "launch.clock", argv)
 
     def start_robots(self) -> None:
-        scenario_argv = scenario_options_argv(self.args)
         for rid in self.sc.tree.ids:
             if rid in self.args.skip:
                 continue
-            argv = [*scenario_argv, "--id", rid, "--clock", self.args.clock, "--out", str(self.run_dir / "robots"),
-                    *self.common()]
-            self.robots[rid] = self.children.start(rid, "agents", argv)
+            self.robots[rid] = self.start_robot(rid)
+
+    def start_robot(self, rid: str, start_pose: str | None = None) -> Any:
+        argv = [*scenario_options_argv(self.args), "--id", rid, "--clock", self.args.clock,
+                "--out", str(self.run_dir / "robots"), *self.common()]
+        for f in self.args.fault:
+            argv += ["--fault", f]
+        if start_pose:
+            argv += ["--start-pose", start_pose]
+        return self.children.start(rid, "agents", argv)
+
+    def restart(self, rid: str) -> None:
+        """Start a dead robot again from its last recorded pose (``restart = true``)."""
+        pose = None
+        path = self.run_dir / "robots" / f"{rid}.csv"
+        if path.exists():
+            lines = [ln for ln in path.read_text().splitlines() if ln.count(",") == 12]
+            if lines:
+                pose = ",".join(lines[-1].split(",")[2:5])
+        self.restarts[rid] = self.restarts.get(rid, 0) + 1
+        self.robots[rid] = self.start_robot(rid, pose)
+        self.console.print(f"restarted robot {rid} from {pose or 'its initial pose'}")
 
     def check_children(self) -> bool:
         """Report robots that died; True while any robot is still running."""
@@ -113,8 +135,12 @@ class Launch:
             if rc is None:
                 running = True
             elif rc != 0 and rid not in self.failed:
-                self.failed.append(rid)
                 self.console.print(f"[red]robot {rid} died (exit code {rc}); its last output:[/]\n{child.tail()}")
+                if self.sc.policy.restart and not self.stop_requested:
+                    self.restart(rid)
+                    running = True
+                else:
+                    self.failed.append(rid)
         if self.clock.proc.poll() not in (None, 0) and "clock" not in self.failed:
             self.failed.append("clock")
             self.console.print(f"[red]the clock stopped (exit code {self.clock.proc.returncode}):[/]\n"
@@ -168,6 +194,14 @@ def run(args: argparse.Namespace) -> int:
     console = Console(stderr=True, quiet=args.quiet)
     for w in sc.warnings:
         console.print(f"[yellow]warning:[/] {w}")
+    from swarm.faults import FaultError, parse_fault
+
+    try:
+        for f in args.fault:
+            parse_fault(f)
+    except FaultError as exc:
+        console.print(f"swarm: --fault: {exc}")
+        return 2
     for rid in args.skip:
         if rid not in sc.tree.ids:
             console.print(f"swarm: --skip: \"{rid}\" is not a robot of {sc.name}")

@@ -96,3 +96,12 @@ def lyapunov_rate(xi: Array, g: LawGains) -> Array:
 def saturate(u: Array, v_max: Array, omega_max: Array) -> Array:
     """Clip |nu| <= v_max and |omega| <= omega_max per robot (inf where a robot has no limit)."""
     return np.stack((np.clip(u[..., 0], -v_max, v_max), np.clip(u[..., 1], -omega_max, omega_max)), axis=-1)
+
+
+def braking_input(u_start: Array, elapsed: float, brake_time: float) -> Array:
+    """A fail-safe stop: the input at the moment of braking scaled down linearly to zero over brake_time.
+
+    Scaling nu and omega together keeps the curvature, so the robot stops on the arc it was following.
+    """
+    out: Array = u_start * max(0.0, 1.0 - elapsed / brake_time)
+    return out

@@ -123,6 +123,17 @@ class DelayBuffer:
     def __len__(self) -> int:
         return len(self.times)
 
+    def gap_at(self, t_q: float) -> float:
+        """How long the history is silent around t_q: the interval between the samples that bracket it, or
+        the time since the newest sample when t_q is past it (0 before the history or with no samples)."""
+        n = len(self.times)
+        i = bisect.bisect_right(self.times, t_q) - 1
+        if n == 0 or i < 0:
+            return 0.0
+        if i == n - 1:
+            return t_q - self.times[i]
+        return self.times[i + 1] - self.times[i]
+
 
 class GridHistory:
     """Histories of F parents at once on the common tick grid t_j = j dt, in a ring of ``capacity`` ticks.

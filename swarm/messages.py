@@ -157,7 +157,10 @@ class ClockMessage:
         return out
 
 
-CONTROL_COMMANDS = ("pause", "resume", "reset", "stop")
+CONTROL_COMMANDS = ("pause", "resume", "reset", "stop", "fault", "clear_faults")
+"""pause/resume: the clock holds or moves on (both clocks); reset: robots back to their initial poses;
+stop: every process exits cleanly; fault {"spec": "m->s1:drop=0.3"}: add a link fault (swarm.faults syntax);
+clear_faults: remove every fault, the scenario's included."""
 
 
 @dataclass(frozen=True)
@@ -187,8 +190,10 @@ def _unpack(payload: bytes) -> dict[str, Any] | Rejected:
         return Rejected("malformed", type(exc).__name__)
     if not isinstance(obj, dict):
         return Rejected("malformed", "not a map")
-    if obj.get("v") != SCHEMA_VERSION or isinstance(obj.get("v"), bool):
-        return Rejected("version", repr(obj.get("v"))[:20])
+    v = obj.get("v")
+    if v != SCHEMA_VERSION or isinstance(v, bool):
+        # repr() only of a scalar: a list nested ~1000 deep (msgpack allows 1023) would raise RecursionError
+        return Rejected("version", repr(v)[:20] if isinstance(v, int | float | str | None) else type(v).__name__)
     return obj
 
 
@@ -302,7 +307,9 @@ def decode_clock(payload: bytes) -> ClockMessage | Rejected:
 
 
 def decode_control(payload: bytes) -> ControlMessage | Rejected:
-    """Decode an operator command; an unknown command is refused with its name."""
+    """Decode an operator command; an unknown command is refused with its name.
+
+    ``args`` maps names to plain values (None, bool, int, str, finite float) or flat lists of them."""
     obj = _unpack(payload)
     if isinstance(obj, Rejected):
         return obj
@@ -313,4 +320,10 @@ def decode_control(payload: bytes) -> ControlMessage | Rejected:
         return Rejected("unknown_command", cmd[:32])
     if not isinstance(sender, str) or not isinstance(args, dict):
         return Rejected("type", "from/args")
+    for name, value in args.items():
+        if not isinstance(name, str):  # msgpack lets an empty bin through as a map key
+            return Rejected("type", "args")
+        for x in value if isinstance(value, list) else (value,):
+            if not (x is None or isinstance(x, bool | int | str) or (isinstance(x, float) and math.isfinite(x))):
+                return Rejected("not_finite" if isinstance(x, float) else "type", f"args.{name[:32]}")
     return ControlMessage(command=cmd, sender=sender[:64], args=args)

@@ -66,6 +66,19 @@ class RobotSpec:
 
 
 @dataclass(frozen=True)
+class FailurePolicy:
+    """What a follower does when its parent's samples stop (stale) or its parent dies (lost)."""
+
+    stale_timeout: float = 0.5  # s of prediction past the parent's newest sample before braking
+    brake_time: float = 1.0  # s to brake from the current input to a stop
+    on_parent_loss: str = "stop"  # "stop": brake and wait; "reattach": follow the nearest living ancestor
+    restart: bool = False  # the launcher restarts a robot that dies
+
+
+PARENT_LOSS_POLICIES = ("stop", "reattach")
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     duration: float
@@ -80,6 +93,7 @@ class Scenario:
     source: str = "<scenario>"
     warnings: tuple[str, ...] = field(default=())
     faults: tuple[FaultSpec, ...] = ()  # [[fault]] tables, in file order (swarm.faults)
+    policy: FailurePolicy = FailurePolicy()
 
     @property
     def ticks(self) -> int:
@@ -173,7 +187,8 @@ def _show(raw: Any) -> str:
 
 # --- sections ----------------------------------------------------------------------------------------
 
-_TOP = {"name", "duration", "dt", "delay", "alpha", "kappa", "delta", "reference", "robot", "formation", "fault"}
+_TOP = {"name", "duration", "dt", "delay", "alpha", "kappa", "delta", "reference", "robot", "formation", "fault",
+        "stale_timeout", "brake_time", "on_parent_loss", "restart"}
 _REF = {
     "lissajous": {"type", "amplitude", "frequency", "phase", "center"},
     "circle": {"type", "center", "radius", "omega", "phase"},
@@ -394,8 +409,10 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
         "kappa": _number(data.get("kappa", 5.0), "kappa", lo=0.0, lo_open=True),
         "delta": _number(data.get("delta", 0.1), "delta", lo=0.0, lo_open=True),
     }
-    if "/" in base["name"] or "*" in base["name"] or " " in base["name"]:
-        raise _fail("name", f'"{base["name"]}" may not contain "/", "*" or spaces (it is part of a Zenoh key)')
+    if any(c in base["name"] for c in "/*$#? "):  # the same characters as a robot id: both are Zenoh key chunks
+        raise _fail(
+            "name", f'"{base["name"]}" may not contain "/", "*", "$", "#", "?" or spaces (it is part of a Zenoh key)'
+        )
     if "reference" not in data:
         raise _fail("reference", "missing: the root needs a reference path ([reference] with a type)")
     reference = _reference(data["reference"])
@@ -411,7 +428,19 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     sc = _assemble(base, robots, reference, source)
     if "fault" in data:
         sc = replace(sc, faults=_faults(data["fault"], sc.tree))
-    return sc
+    return replace(sc, policy=_policy(data))
+
+
+def _policy(data: dict[str, Any]) -> FailurePolicy:
+    restart = data.get("restart", False)
+    if not isinstance(restart, bool):
+        raise _fail("restart", f"expected true or false, got {_show(restart)}")
+    return FailurePolicy(
+        stale_timeout=_number(data.get("stale_timeout", 0.5), "stale_timeout", lo=0.0, lo_open=True),
+        brake_time=_number(data.get("brake_time", 1.0), "brake_time", lo=0.0, lo_open=True),
+        on_parent_loss=_str(data.get("on_parent_loss", "stop"), "on_parent_loss", PARENT_LOSS_POLICIES),
+        restart=restart,
+    )
 
 
 def builtin_names() -> list[str]:
@@ -426,7 +455,9 @@ def load_scenario(spec: str | Path) -> Scenario:
         source = f"{spec} (built-in)"
     else:
         try:
-            text = path.read_text()
+            text = path.read_text(encoding="utf-8")  # TOML is UTF-8, whatever the locale
+        except UnicodeDecodeError as exc:
+            raise ScenarioError(f"{spec}: not valid TOML (not UTF-8 text at byte {exc.start})") from None
         except FileNotFoundError:
             raise ScenarioError(
                 f"{spec}: no such file, and not a built-in scenario ({', '.join(builtin_names())})"
@@ -463,7 +494,7 @@ def with_generated_formation(sc: Scenario, topology: str, n: int, branching: int
     base = {k: getattr(sc, k) for k in ("name", "duration", "dt", "delay", "alpha", "kappa", "delta")}
     # Only the "*" faults survive: the generated robots are not the file's.
     faults = tuple(f for f in sc.faults if f.link == "*")
-    return replace(_assemble(base, robots, sc.reference, sc.source), faults=faults)
+    return replace(_assemble(base, robots, sc.reference, sc.source), faults=faults, policy=sc.policy)
 
 
 def with_overrides(sc: Scenario, **changes: Any) -> Scenario:
