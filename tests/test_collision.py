@@ -1,0 +1,77 @@
+"""The collision condition of Fig. 2 and the closest approach (swarm/collision.py)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from swarm.collision import (
+    collision_margin,
+    min_path_separation,
+    nearest_distances,
+    path_separation,
+    smallest_safe_delay,
+)
+from swarm.reference import Circle, Lissajous
+
+PAPER = Lissajous(amplitude=(1.0, 1.0), frequency=(0.2, 0.1))
+
+
+def test_path_separation_is_the_chord_of_fig_2() -> None:
+    t = np.linspace(0, 50, 501)
+    a = path_separation(PAPER, 3.0, t)
+    want = np.hypot(np.sin(t / 5) - np.sin((t - 3) / 5), np.sin(t / 10) - np.sin((t - 3) / 10))
+    np.testing.assert_allclose(a, want, atol=1e-15)
+    # On a circle the chord is constant: 2 r sin(omega T / 2).
+    c = Circle(radius=2.0, omega=0.5)
+    np.testing.assert_allclose(path_separation(c, 1.0, t), 4.0 * math.sin(0.25), rtol=1e-12)
+    assert np.all(path_separation(PAPER, 0.0, t) == 0.0)
+
+
+def test_min_path_separation_on_the_paper_path() -> None:
+    """T = 3 s on x = sin(t/5), y = sin(t/10): the robots come within about 0.208 m of each other's place."""
+    d = min_path_separation(PAPER, 3.0, horizon=100.0)
+    assert d == pytest.approx(0.208, abs=5e-4)
+    # A finer grid agrees: the 0.01 s sampling does not miss the minimum.
+    assert min_path_separation(PAPER, 3.0, horizon=100.0, step=0.001) == pytest.approx(d, abs=1e-5)
+    assert collision_margin(PAPER, 3.0, 0.1, 100.0) == pytest.approx(d - 0.2)
+    # A closed path is searched over one period; an open one over the horizon.
+    assert min_path_separation(Circle(omega=0.0), 1.0, horizon=10.0) == 0.0
+
+
+@pytest.mark.parametrize("delta", [0.05, 0.1, 0.2])
+def test_smallest_safe_delay_is_the_first_that_works(delta: float) -> None:
+    step = 0.01
+    T = smallest_safe_delay(PAPER, delta, horizon=100.0, step=step)
+    assert T is not None
+    assert min_path_separation(PAPER, T, horizon=100.0, step=step) > 2 * delta
+    assert min_path_separation(PAPER, T - step, horizon=100.0, step=step) <= 2 * delta
+
+
+def test_smallest_safe_delay_grows_with_the_robot_size() -> None:
+    Ts = [smallest_safe_delay(PAPER, d, horizon=100.0, step=0.02) for d in (0.02, 0.06, 0.1, 0.15)]
+    assert all(T is not None for T in Ts)
+    assert Ts == sorted(Ts)  # type: ignore[type-var]
+    # The paper's T = 3 s is safe for delta = 0.1 m (0.208 > 0.2), and not much more than needed.
+    assert Ts[2] is not None and 2.5 < Ts[2] <= 3.0
+    assert smallest_safe_delay(PAPER, 0.1, horizon=100.0, t_max=1.0) is None
+
+
+def test_nearest_distances_small() -> None:
+    xy = np.array([[0.0, 0.0], [3.0, 4.0], [0.0, 1.0], [10.0, 10.0]])
+    np.testing.assert_allclose(nearest_distances(xy), [1.0, np.hypot(3.0, 3.0), 1.0, np.hypot(7.0, 6.0)])
+    assert nearest_distances(np.zeros((1, 2)))[0] == np.inf
+    assert nearest_distances(np.zeros((0, 2))).shape == (0,)
+    np.testing.assert_array_equal(nearest_distances(np.zeros((2, 2))), [0.0, 0.0])
+
+
+@pytest.mark.parametrize("n", [512, 513, 1500])
+def test_nearest_distances_large_matches_brute_force(n: int) -> None:
+    rng = np.random.default_rng(n)
+    xy = rng.uniform(-20, 20, size=(n, 2))
+    xy[5] = xy[6]  # a coincident pair
+    d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+    np.fill_diagonal(d, np.inf)
+    np.testing.assert_allclose(nearest_distances(xy), d.min(axis=1), rtol=1e-12, atol=0)

@@ -1,0 +1,525 @@
+"""The scenario loader (swarm/scenario.py): every key into its field, and one test per kind of mistake.
+
+Every mistake must raise ScenarioError with a one-line message ``<file>: <key>: <what is wrong>``.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm.formation import generated_parents
+from swarm.observer import DEFAULT_GAINS
+from swarm.reference import Circle, Lissajous, Waypoints, reference_state
+from swarm.scenario import (
+    DEFAULT_GAINS_K,
+    NoiseSpec,
+    ObserverSpec,
+    ScenarioError,
+    builtin_names,
+    load_scenario,
+    with_generated_formation,
+    with_overrides,
+)
+
+ROBOTS = [
+    'id = "m"\npose = [0, 0, 0]',
+    'id = "s1"\nparent = "m"\npose = [-1, 0, 0]',
+    'id = "s2"\nparent = "s1"\npose = [-2, 0, 0]',
+]
+
+
+def doc(top: str = "", ref: str = 'type = "circle"', robots: list[str] | None = None, extra: str = "") -> str:
+    """A scenario's TOML text: top-level keys, a [reference] table, [[robot]] tables, then any other tables."""
+    parts = [top, "[reference]", ref]
+    for r in ROBOTS if robots is None else robots:
+        parts += ["[[robot]]", r]
+    parts.append(extra)
+    return "\n".join(parts) + "\n"
+
+
+def with_robot(i: int, lines: str) -> list[str]:
+    """The default three robots with extra lines in robot i."""
+    out = list(ROBOTS)
+    out[i] = out[i] + "\n" + lines
+    return out
+
+
+def load_text(tmp_path: Path, text: str, name: str = "sc.toml"):  # type: ignore[no-untyped-def]
+    p = tmp_path / name
+    p.write_text(text)
+    return load_scenario(p)
+
+
+def error_of(tmp_path: Path, text: str | bytes, name: str = "bad.toml") -> str:
+    """Load a faulty scenario; check the message is one line prefixed by the file; return the rest."""
+    p = tmp_path / name
+    if isinstance(text, bytes):
+        p.write_bytes(text)
+    else:
+        p.write_text(text)
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(p)
+    msg = str(exc.value)
+    assert "\n" not in msg and "\r" not in msg, msg
+    assert msg.startswith(f"{p}: "), msg
+    return msg[len(f"{p}: ") :]
+
+
+def assert_names_key(msg: str, key: str) -> None:
+    assert msg.startswith(f"{key}: "), f"{msg!r} does not start with {key!r}"
+
+
+# --- every key into its field --------------------------------------------------------------------------
+
+FULL = """
+name = "full"
+duration = 12.5
+dt = 0.02
+delay = 2.5
+alpha = 0.7
+kappa = 4.0
+delta = 0.15
+
+[reference]
+type = "lissajous"
+amplitude = [1.5, 0.5]
+frequency = [0.3, 0.15]
+phase = [0.1, -0.2]
+center = [2.0, -1.0]
+
+[[robot]]
+id = "lead"
+pose = [0.1, 0.2, 0.3]
+gains = [1.1, 1.2, 1.3]
+kappa = 6.0
+alpha = 0.9
+limits = { v = 1.5, omega = 2.5 }
+noise = { position = 0.01, heading = 0.02, seed = 42 }
+
+[[robot]]
+id = "f1"
+parent = "lead"
+pose = [-1.0, 0.0, 0.0]
+delay = 1.5
+observer = { type = "position", lambda1 = [3.0, 4.0, 5.0], lambda2 = 7.0, initial_error = [0.1, 0.2, 0.3] }
+
+[[robot]]
+id = "f2"
+parent = "f1"
+pose = [-2, 0, 1]
+observer = { lambda1 = 3, lambda2 = [1, 2, 3] }
+noise = { position = 0.05 }
+limits = { v = 0.5 }
+"""
+
+
+def test_every_top_level_and_robot_key(tmp_path: Path) -> None:
+    sc = load_text(tmp_path, FULL, "full.toml")
+    assert (sc.name, sc.duration, sc.dt, sc.delay, sc.alpha, sc.kappa, sc.delta) == (
+        "full",
+        12.5,
+        0.02,
+        2.5,
+        0.7,
+        4.0,
+        0.15,
+    )
+    assert sc.ticks == 625
+    assert sc.source == "full.toml"
+    assert sc.warnings == ()
+    assert sc.reference == Lissajous(amplitude=(1.5, 0.5), frequency=(0.3, 0.15), phase=(0.1, -0.2), center=(2.0, -1.0))
+
+    lead, f1, f2 = sc.robots
+    assert lead.id == "lead" and lead.parent is None
+    assert lead.pose == (0.1, 0.2, 0.3)
+    assert lead.gains == (1.1, 1.2, 1.3)
+    assert (lead.kappa, lead.alpha, lead.delay) == (6.0, 0.9, 0.0)
+    assert lead.observer is None
+    assert (lead.v_max, lead.omega_max) == (1.5, 2.5)
+    assert lead.noise == NoiseSpec(position=0.01, heading=0.02, seed=42)
+
+    assert f1.parent == "lead" and f1.pose == (-1.0, 0.0, 0.0)
+    assert f1.gains == DEFAULT_GAINS_K
+    assert (f1.kappa, f1.alpha, f1.delay) == (4.0, 0.7, 1.5)  # kappa, alpha from the top level
+    assert f1.observer == ObserverSpec(
+        type="position", lambda1=(3.0, 4.0, 5.0), lambda2=(7.0, 7.0, 7.0), initial_error=(0.1, 0.2, 0.3)
+    )
+    assert (f1.v_max, f1.omega_max) == (math.inf, math.inf)
+    assert f1.noise is None
+
+    assert f2.pose == (-2.0, 0.0, 1.0) and all(isinstance(v, float) for v in f2.pose)  # integers are numbers
+    assert f2.delay == 2.5  # the top-level delay
+    assert f2.observer == ObserverSpec(type="paper", lambda1=(3.0, 3.0, 3.0), lambda2=(1.0, 2.0, 3.0))
+    assert f2.noise == NoiseSpec(position=0.05, heading=0.0, seed=2)  # seed defaults to the robot's index
+    assert (f2.v_max, f2.omega_max) == (0.5, math.inf)
+
+    assert sc.tree.ids == ("lead", "f1", "f2")
+    assert list(sc.tree.parent) == [-1, 0, 1]
+    np.testing.assert_array_equal(sc.tree.delay, [0.0, 1.5, 2.5])
+    assert sc.robot("f1") is f1
+
+
+def test_defaults(tmp_path: Path) -> None:
+    sc = load_text(tmp_path, doc(), "minimal.toml")
+    assert sc.name == "minimal"  # the file's stem
+    assert (sc.duration, sc.dt, sc.delay, sc.alpha, sc.kappa, sc.delta) == (60.0, 0.01, 3.0, 0.8, 5.0, 0.1)
+    assert sc.reference == Circle()
+    m, s1, _ = sc.robots
+    assert m.gains == DEFAULT_GAINS_K == (1.5, 2.0, 0.5)
+    assert (m.kappa, m.alpha, m.delay, m.observer, m.noise) == (5.0, 0.8, 0.0, None, None)
+    assert (m.v_max, m.omega_max) == (math.inf, math.inf)
+    assert s1.delay == 3.0
+    assert s1.observer == ObserverSpec(type="paper", lambda1=(2.0, 2.0, 2.0), lambda2=(1.0, 1.0, 1.0))
+    assert s1.observer == ObserverSpec()
+    pos = load_text(tmp_path, doc(robots=with_robot(1, 'observer = { type = "position" }')))
+    l1, l2 = DEFAULT_GAINS["position"]
+    assert pos.robots[1].observer == ObserverSpec(type="position", lambda1=(l1,) * 3, lambda2=(l2,) * 3)
+    noisy = load_text(tmp_path, doc(robots=with_robot(2, "noise = {}")))
+    assert noisy.robots[2].noise == NoiseSpec(position=0.0, heading=0.0, seed=2)
+
+
+def test_reference_lissajous_defaults(tmp_path: Path) -> None:
+    sc = load_text(tmp_path, doc(ref='type = "lissajous"'))
+    assert sc.reference == Lissajous(amplitude=(1.0, 1.0), frequency=(0.2, 0.1), phase=(0.0, 0.0), center=(0.0, 0.0))
+
+
+def test_reference_circle_keys(tmp_path: Path) -> None:
+    ref = 'type = "circle"\ncenter = [1.0, -2.0]\nradius = 2.5\nomega = -0.3\nphase = 0.7'
+    sc = load_text(tmp_path, doc(ref=ref))
+    assert sc.reference == Circle(center=(1.0, -2.0), radius=2.5, omega=-0.3, phase=0.7)
+    assert load_text(tmp_path, doc()).reference == Circle(center=(0.0, 0.0), radius=1.0, omega=0.2, phase=0.0)
+
+
+def test_reference_waypoints_keys(tmp_path: Path) -> None:
+    ref = 'type = "waypoints"\npoints = [[0, 0], [2, 0], [2, 1.5], [0.5, 2]]\nperiod = 45.0'
+    sc = load_text(tmp_path, doc(ref=ref))
+    assert isinstance(sc.reference, Waypoints)
+    assert sc.reference.points == ((0.0, 0.0), (2.0, 0.0), (2.0, 1.5), (0.5, 2.0))
+    assert sc.reference.period == 45.0
+    dflt = load_text(tmp_path, doc(ref='type = "waypoints"\npoints = [[0, 0], [1, 0], [0, 1]]'))
+    assert dflt.reference.period == 60.0
+
+
+def test_formation_keys(tmp_path: Path) -> None:
+    top = "delay = 2.0\nkappa = 7.0\nalpha = 0.6"
+    extra = """[formation]
+topology = "tree"
+robots = 7
+branching = 3
+gains = [1.0, 2.0, 3.0]
+spacing = 0.5
+observer = { type = "position", lambda1 = 5.0, initial_error = [0.1, 0, 0] }
+"""
+    sc = load_text(tmp_path, doc(top=top, robots=[], extra=extra))
+    assert len(sc.robots) == 7
+    assert sc.tree.ids == ("m", "s1", "s2", "s3", "s4", "s5", "s6")
+    assert list(sc.tree.parent) == generated_parents("tree", 7, branching=3) == [-1, 0, 0, 0, 1, 1, 1]
+    np.testing.assert_allclose(sc.tree.total_delay(), 2.0 * np.arange(7))
+    want_obs = ObserverSpec(type="position", lambda1=(5.0,) * 3, lambda2=(50.0,) * 3, initial_error=(0.1, 0.0, 0.0))
+    for r in sc.robots:
+        assert r.gains == (1.0, 2.0, 3.0) and (r.kappa, r.alpha) == (7.0, 0.6)
+        assert r.observer == (None if r.parent is None else want_obs)
+    # Lined up behind the path's start, staggered, no two closer than the spacing.
+    start = reference_state(sc.reference, 0.0).q
+    th = float(start[2])
+    back, side = np.array([-math.cos(th), -math.sin(th)]), np.array([-math.sin(th), math.cos(th)])
+    p0 = start[:2] + back * 0.5 - side * 0.25
+    np.testing.assert_allclose(sc.robots[0].pose, [p0[0], p0[1], th], atol=1e-12)
+    xy = np.array([r.pose[:2] for r in sc.robots])
+    d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+    np.fill_diagonal(d, np.inf)
+    assert d.min() >= 0.5 - 1e-12
+
+
+def test_formation_defaults(tmp_path: Path) -> None:
+    sc = load_text(tmp_path, doc(top="delta = 0.2", robots=[], extra='[formation]\ntopology = "star"\nrobots = 4'))
+    assert list(sc.tree.parent) == [-1, 0, 0, 0]
+    assert all(r.gains == DEFAULT_GAINS_K for r in sc.robots)
+    assert all(r.observer == ObserverSpec() for r in sc.robots[1:])
+    # spacing defaults to 3 delta: neighbours are spacing * sqrt(2) apart (one back, one across).
+    xy = np.array([r.pose[:2] for r in sc.robots])
+    np.testing.assert_allclose(np.linalg.norm(np.diff(xy, axis=0), axis=1), 0.6 * math.sqrt(2))
+    assert sc.warnings == ()  # generated formations have distinct total delays
+    chain = load_text(tmp_path, doc(robots=[], extra='[formation]\ntopology = "chain"\nrobots = 1'))
+    assert chain.tree.ids == ("m",)
+    tree = load_text(tmp_path, doc(robots=[], extra='[formation]\ntopology = "tree"\nrobots = 5'))
+    assert list(tree.tree.parent) == [-1, 0, 0, 1, 1]  # branching 2
+
+
+def test_the_builtin_paper_scenario_loads() -> None:
+    assert "paper" in builtin_names()
+    sc = load_scenario("paper")
+    assert sc.name == "paper" and sc.source == "paper"
+    assert sc.reference == Lissajous(amplitude=(1.0, 1.0), frequency=(0.2, 0.1))
+    assert sc.tree.ids == ("m", "s1", "s2") and list(sc.tree.parent) == [-1, 0, 1]
+    assert [r.gains for r in sc.robots] == [(1.7, 1.7, 1.2), (1.5, 2.0, 0.35), (1.5, 1.5, 0.25)]  # Table 1
+    obs = [r.observer for r in sc.robots]
+    assert obs[0] is None
+    assert obs[1] is not None and (obs[1].lambda1, obs[1].lambda2) == ((2.0,) * 3, (1.0,) * 3)
+    assert obs[2] is not None and (obs[2].lambda1, obs[2].lambda2) == ((4.0,) * 3, (2.0,) * 3)
+    assert sc.delay == 3.0 and [r.delay for r in sc.robots] == [0.0, 3.0, 3.0]
+    assert sc.warnings == ()
+
+
+def test_equal_total_delays_are_warned_about(tmp_path: Path) -> None:
+    robots = [ROBOTS[0], ROBOTS[1], 'id = "s2"\nparent = "m"\npose = [-2, 0, 0]']
+    sc = load_text(tmp_path, doc(robots=robots))
+    assert len(sc.warnings) == 1
+    assert "s1" in sc.warnings[0] and "s2" in sc.warnings[0] and "same total delay" in sc.warnings[0]
+    robots[2] += "\ndelay = 6.0"
+    assert load_text(tmp_path, doc(robots=robots)).warnings == ()
+
+
+def test_overrides_and_generated_formation() -> None:
+    sc = load_scenario("paper")
+    short = with_overrides(sc, duration=5.0, dt=0.02)
+    assert (short.duration, short.dt, short.ticks) == (5.0, 0.02, 250)
+    with pytest.raises(ScenarioError, match=r"^--dt: "):
+        with_overrides(sc, dt=0.0)
+    with pytest.raises(ScenarioError, match=r"^--duration: "):
+        with_overrides(sc, duration=0.001)
+    big = with_generated_formation(sc, "star", 5)
+    assert len(big.robots) == 5 and big.reference == sc.reference and big.warnings == ()
+    with pytest.raises(ScenarioError, match=r"^--topology: "):
+        with_generated_formation(sc, "ring", 5)
+    with pytest.raises(ScenarioError, match=r"^--robots: "):
+        with_generated_formation(sc, "chain", 0)
+
+
+# --- one test per kind of mistake ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        (doc(top='duration = "long"'), "duration"),
+        (doc(top="dt = [0.01]"), "dt"),
+        (doc(top="name = 3"), "name"),
+        (doc(top="alpha = true"), "alpha"),
+        ("reference = 3\n" + doc().replace('[reference]\ntype = "circle"', ""), "reference"),
+        (doc(ref='type = "circle"\nradius = "big"'), "reference.radius"),
+        (doc(ref='type = "circle"\ncenter = 1.0'), "reference.center"),
+        (doc(ref='type = "waypoints"\npoints = [[0, 0], [1, 0], [1, "x"]]'), "reference.points[2][1]"),
+        (doc(robots=['id = "m"\npose = "here"']), "robot[0].pose"),
+        (doc(robots=['id = "m"\npose = [0, 0, "north"]']), "robot[0].pose[2]"),
+        (doc(robots=with_robot(1, "gains = 1.5")), "robot[1].gains"),
+        (doc(robots=[ROBOTS[0], 'id = "s1"\nparent = 3\npose = [0, 0, 0]']), "robot[1].parent"),
+        (doc(robots=["id = 7\npose = [0, 0, 0]"]), "robot[0].id"),
+        (doc(robots=with_robot(1, 'observer = "paper"')), "robot[1].observer"),
+        (doc(robots=with_robot(1, 'observer = { lambda1 = "big" }')), "robot[1].observer.lambda1"),
+        (doc(robots=with_robot(0, "limits = 3")), "robot[0].limits"),
+        (doc(robots=with_robot(0, "noise = { seed = 1.5 }")), "robot[0].noise.seed"),
+        (doc(robots=[], extra='[formation]\ntopology = "chain"\nrobots = 2.5'), "formation.robots"),
+        ("robot = 1\n" + doc(robots=[]), "robot"),
+    ],
+)
+def test_wrong_type(tmp_path: Path, text: str, key: str) -> None:
+    msg = error_of(tmp_path, text)
+    assert_names_key(msg, key)
+    assert "expected" in msg
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "why"),
+    [
+        (doc(top="alpha = 0"), "alpha", "must be > 0"),
+        (doc(top="alpha = 1.5"), "alpha", "must be <= 1"),
+        (doc(top="dt = 0"), "dt", "must be > 0"),
+        (doc(top="dt = 2.0"), "dt", "must be <= 1"),
+        (doc(top="dt = 0.1\nduration = 0.05"), "duration", "must be >= 0.1"),
+        (doc(top="duration = inf"), "duration", "must be finite"),
+        (doc(top="delay = 0.001"), "delay", "must be >= 0.01"),
+        (doc(top="kappa = -1"), "kappa", "must be > 0"),
+        (doc(top="delta = 0"), "delta", "must be > 0"),
+        (doc(ref='type = "circle"\nradius = 0'), "reference.radius", "must be > 0"),
+        (doc(ref='type = "lissajous"\nfrequency = [-0.2, 0.1]'), "reference.frequency[0]", "must be >= 0"),
+        (doc(ref='type = "waypoints"\npoints = [[0, 0], [1, 0], [0, 1]]\nperiod = 0'), "reference.period", "> 0"),
+        (doc(ref='type = "waypoints"\npoints = [[0, 0], [1, 0]]'), "reference.points", "at least 3"),
+        (doc(ref='type = "waypoints"\npoints = [[0, 0], [1, 0], [1, 0]]'), "reference.points", "coincide"),
+        (doc(robots=with_robot(0, "gains = [1.0, 0.0, 1.0]")), "robot[0].gains[1]", "must be > 0"),
+        (doc(robots=with_robot(0, "alpha = 1.2")), "robot[0].alpha", "must be <= 1"),
+        (doc(robots=with_robot(0, "kappa = 0")), "robot[0].kappa", "must be > 0"),
+        (doc(robots=with_robot(1, "delay = 0")), "robot[1].delay", "must be >= 0.01"),
+        (doc(robots=with_robot(1, "observer = { lambda1 = 0 }")), "robot[1].observer.lambda1", "must be > 0"),
+        (doc(robots=with_robot(1, "observer = { lambda2 = [1, -1, 1] }")), "robot[1].observer.lambda2[1]", "> 0"),
+        (doc(robots=with_robot(1, "observer = { initial_error = [0, 0] }")), "robot[1].observer.initial_error", "3"),
+        (doc(robots=with_robot(0, "limits = { v = 0 }")), "robot[0].limits.v", "must be > 0"),
+        (doc(robots=with_robot(0, "limits = { omega = -1 }")), "robot[0].limits.omega", "must be > 0"),
+        (doc(robots=with_robot(0, "noise = { position = -0.1 }")), "robot[0].noise.position", "must be >= 0"),
+        (doc(robots=with_robot(0, "noise = { heading = -0.1 }")), "robot[0].noise.heading", "must be >= 0"),
+        (doc(robots=with_robot(0, "noise = { seed = -1 }")), "robot[0].noise.seed", "must be >= 0"),
+        (doc(robots=[], extra='[formation]\ntopology = "chain"\nrobots = 0'), "formation.robots", ">= 1"),
+        (doc(robots=[], extra='[formation]\ntopology = "tree"\nrobots = 3\nbranching = 0'), "formation.branching", ""),
+        (doc(robots=[], extra='[formation]\ntopology = "chain"\nrobots = 3\nspacing = 0'), "formation.spacing", "> 0"),
+        (
+            doc(robots=[], extra='[formation]\ntopology = "chain"\nrobots = 3\ngains = [1, 1, 0]'),
+            "formation.gains[2]",
+            "",
+        ),
+    ],
+)
+def test_out_of_range(tmp_path: Path, text: str, key: str, why: str) -> None:
+    msg = error_of(tmp_path, text)
+    assert_names_key(msg, key)
+    assert why in msg
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "choices"),
+    [
+        (doc(ref='type = "spiral"'), "reference.type", "lissajous, circle, waypoints"),
+        (doc(robots=with_robot(1, 'observer = { type = "kalman" }')), "robot[1].observer.type", "paper, position"),
+        (doc(robots=[], extra='[formation]\ntopology = "ring"\nrobots = 3'), "formation.topology", "chain, tree, star"),
+    ],
+)
+def test_not_one_of_the_choices(tmp_path: Path, text: str, key: str, choices: str) -> None:
+    msg = error_of(tmp_path, text)
+    assert_names_key(msg, key)
+    assert choices in msg
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        (doc(top="speed = 1.0"), "speed"),
+        (doc(ref='type = "circle"\namplitude = [1, 1]'), "reference.amplitude"),  # a key of another type
+        (doc(ref='type = "lissajous"\nradius = 1'), "reference.radius"),
+        (doc(ref='type = "waypoints"\npoints = [[0, 0], [1, 0], [0, 1]]\nomega = 1'), "reference.omega"),
+        (doc(robots=with_robot(0, "speed = 1")), "robot[0].speed"),
+        (doc(robots=with_robot(1, "observer = { gain = 1 }")), "robot[1].observer.gain"),
+        (doc(robots=with_robot(0, "limits = { a = 1 }")), "robot[0].limits.a"),
+        (doc(robots=with_robot(0, "noise = { bias = 1 }")), "robot[0].noise.bias"),
+        (doc(robots=[], extra='[formation]\ntopology = "chain"\nrobots = 3\nsize = 2'), "formation.size"),
+        (
+            doc(robots=[], extra='[formation]\ntopology = "chain"\nrobots = 3\nobserver = { l1 = 2 }'),
+            "formation.observer.l1",
+        ),
+    ],
+)
+def test_unknown_key(tmp_path: Path, text: str, key: str) -> None:
+    msg = error_of(tmp_path, text)
+    assert_names_key(msg, key)
+    assert "unknown key (known: " in msg
+
+
+def test_duplicate_id(tmp_path: Path) -> None:
+    robots = [ROBOTS[0], ROBOTS[1], 'id = "s1"\nparent = "m"\npose = [-2, 0, 0]']
+    msg = error_of(tmp_path, doc(robots=robots))
+    assert msg == 'robot[2].id: "s1" is used by robot[1] too'
+
+
+def test_cycle(tmp_path: Path) -> None:
+    robots = [ROBOTS[0], 'id = "a"\nparent = "b"\npose = [0, 0, 0]', 'id = "b"\nparent = "a"\npose = [1, 0, 0]']
+    msg = error_of(tmp_path, doc(robots=robots))
+    assert msg == 'robot[1].parent: "a" is in a cycle of parents'
+
+
+def test_missing_root(tmp_path: Path) -> None:
+    robots = ['id = "a"\nparent = "b"\npose = [0, 0, 0]', 'id = "b"\nparent = "a"\npose = [1, 0, 0]']
+    msg = error_of(tmp_path, doc(robots=robots))
+    assert_names_key(msg, "robot")
+    assert "no robot without a parent" in msg and "exactly one root" in msg
+
+
+def test_several_roots(tmp_path: Path) -> None:
+    robots = [ROBOTS[0], ROBOTS[1], 'id = "x"\npose = [-2, 0, 0]']
+    msg = error_of(tmp_path, doc(robots=robots))
+    assert_names_key(msg, "robot[2].parent")
+    assert "several robots have no parent (m, x)" in msg
+
+
+def test_unknown_parent(tmp_path: Path) -> None:
+    robots = [ROBOTS[0], ROBOTS[1], 'id = "s2"\nparent = "s9"\npose = [-2, 0, 0]']
+    assert error_of(tmp_path, doc(robots=robots)) == 'robot[2].parent: "s9" is not a robot'
+
+
+def test_own_parent(tmp_path: Path) -> None:
+    robots = [ROBOTS[0], 'id = "s1"\nparent = "s1"\npose = [-1, 0, 0]']
+    assert error_of(tmp_path, doc(robots=robots)) == 'robot[1].parent: "s1" is the robot itself'
+
+
+def test_missing_pose(tmp_path: Path) -> None:
+    robots = [ROBOTS[0], 'id = "s1"\nparent = "m"']
+    msg = error_of(tmp_path, doc(robots=robots))
+    assert_names_key(msg, "robot[1].pose")
+    assert "missing" in msg
+
+
+def test_missing_id(tmp_path: Path) -> None:
+    msg = error_of(tmp_path, doc(robots=["pose = [0, 0, 0]"]))
+    assert_names_key(msg, "robot[0].id")
+
+
+@pytest.mark.parametrize("key", ["observer", "delay"])
+def test_observer_or_delay_on_the_root(tmp_path: Path, key: str) -> None:
+    line = "observer = { lambda1 = 2.0 }" if key == "observer" else "delay = 1.0"
+    msg = error_of(tmp_path, doc(robots=with_robot(0, line)))
+    assert_names_key(msg, f"robot[0].{key}")
+    assert "the root has no parent" in msg
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        b"duration = \n",
+        b"[reference\ntype = 'circle'\n",
+        b'name = "a"\nname = "b"\n',  # a key given twice
+        b'name = "\xff\xfe"\n',  # not UTF-8
+    ],
+)
+def test_bad_toml(tmp_path: Path, text: bytes) -> None:
+    msg = error_of(tmp_path, text)
+    assert msg.startswith("not valid TOML (")
+
+
+def test_missing_file(tmp_path: Path) -> None:
+    p = tmp_path / "nowhere.toml"
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(p)
+    msg = str(exc.value)
+    assert "\n" not in msg
+    assert msg == f"{p}: no such file, and not a built-in scenario (paper)"
+    with pytest.raises(ScenarioError, match=r"^nope: no such file, and not a built-in scenario"):
+        load_scenario("nope")
+    with pytest.raises(ScenarioError, match=r"cannot read"):
+        load_scenario(tmp_path)  # a folder
+
+
+def test_both_formation_and_robots(tmp_path: Path) -> None:
+    msg = error_of(tmp_path, doc(extra='[formation]\ntopology = "chain"\nrobots = 3'))
+    assert_names_key(msg, "robot")
+    assert "either [[robot]] entries or one [formation] table" in msg
+
+
+def test_neither_formation_nor_robots(tmp_path: Path) -> None:
+    msg = error_of(tmp_path, doc(robots=[]))
+    assert_names_key(msg, "robot")
+    assert "not both or neither" in msg
+
+
+def test_missing_reference(tmp_path: Path) -> None:
+    text = doc().replace('[reference]\ntype = "circle"', "")
+    msg = error_of(tmp_path, text)
+    assert_names_key(msg, "reference")
+    assert "missing" in msg
+    msg = error_of(tmp_path, doc(ref="radius = 2.0"))
+    assert_names_key(msg, "reference.type")
+
+
+@pytest.mark.parametrize("name", ["a/b", "a*", "a$", "a#", "a?", "a b"])
+def test_name_not_a_key(tmp_path: Path, name: str) -> None:
+    msg = error_of(tmp_path, doc(top=f'name = "{name}"'))
+    assert_names_key(msg, "name")
+    assert "Zenoh key" in msg
+
+
+@pytest.mark.parametrize("rid", ["a/b", "a*", "a$", "a#", "a?", "a b"])
+def test_id_not_a_key(tmp_path: Path, rid: str) -> None:
+    robots = [f'id = "{rid}"\npose = [0, 0, 0]']
+    msg = error_of(tmp_path, doc(robots=robots))
+    assert_names_key(msg, "robot[0].id")
+    assert "Zenoh key" in msg
