@@ -1,0 +1,414 @@
+"""Property-based fuzzing of the wire decoders in swarm/messages.py.
+
+Whatever the bytes, a decoder must return, never raise: either a message whose fields have their declared
+types and only finite numbers (bounded by MAX_ABS where the schema says so), or a ``Rejected`` whose reason
+is one of a small fixed set (the reasons are counter names).  Valid messages must round-trip exactly.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import msgpack
+import pytest
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from swarm import messages as msg
+from swarm.messages import (
+    CONTROL_COMMANDS,
+    MAX_ABS,
+    MAX_ID,
+    MAX_PAYLOAD,
+    ClockMessage,
+    ControlMessage,
+    PoseMessage,
+    Rejected,
+    StatusMessage,
+)
+
+REASONS = {"oversized", "malformed", "version", "type", "spoofed_id", "not_finite", "unknown_command"}
+
+# FUZZ_EXAMPLES=5000 for a longer hunt; no example database, so the test leaves no .hypothesis/ folder behind.
+FUZZ = settings(
+    max_examples=int(os.environ.get("FUZZ_EXAMPLES", "300")),
+    deadline=None,
+    database=None,
+    suppress_health_check=[HealthCheck.too_slow],
+)
+
+Decoder = Callable[[bytes], Any]
+DECODERS: dict[str, tuple[Decoder, type]] = {
+    "pose": (msg.decode_pose, PoseMessage),
+    "pose@key": (lambda p: msg.decode_pose(p, key_robot="s1"), PoseMessage),
+    "status": (msg.decode_status, StatusMessage),
+    "status@key": (lambda p: msg.decode_status(p, key_robot="s1"), StatusMessage),
+    "clock": (msg.decode_clock, ClockMessage),
+    "control": (msg.decode_control, ControlMessage),
+}
+
+
+# --- what a sane result is ----------------------------------------------------------------------------
+
+
+def _numbers(x: Any) -> Iterator[float | int]:
+    if isinstance(x, bool) or x is None or isinstance(x, str):
+        return
+    if isinstance(x, float | int):
+        yield x
+    elif isinstance(x, list | tuple):
+        for v in x:
+            yield from _numbers(v)
+    elif isinstance(x, dict):
+        for v in x.values():
+            yield from _numbers(v)
+    else:
+        raise AssertionError(f"unexpected value of type {type(x).__name__} in a decoded message")
+
+
+def _bounded_float(x: Any) -> bool:
+    return type(x) is float and math.isfinite(x) and abs(x) <= MAX_ABS
+
+
+def _vec(v: Any, n: int) -> bool:
+    return isinstance(v, tuple) and len(v) == n and all(_bounded_float(x) for x in v)
+
+
+def _plain_int(x: Any) -> bool:
+    return type(x) is int
+
+
+def check_message(m: Any) -> None:
+    for v in _numbers(list(vars(m).values())):
+        assert math.isfinite(v), m
+    if isinstance(m, PoseMessage):
+        assert isinstance(m.id, str) and 0 < len(m.id) <= MAX_ID
+        assert _plain_int(m.k) and 0 <= m.k <= 1 << 40
+        assert _bounded_float(m.t) and type(m.w) is float
+        assert _vec(m.q, 3) and _vec(m.u, 2) and _vec(m.e, 3) and _vec(m.g, 3)
+        assert m.o is None or _vec(m.o, 3)
+    elif isinstance(m, StatusMessage):
+        assert isinstance(m.id, str) and (m.parent is None or isinstance(m.parent, str))
+        assert isinstance(m.state, str) and len(m.state) <= 16
+        assert _plain_int(m.k) and _bounded_float(m.t)
+        assert all(isinstance(n, str) and _bounded_float(v) for n, v in m.counters.items())
+    elif isinstance(m, ClockMessage):
+        assert m.mode in ("realtime", "lockstep")
+        assert type(m.epoch) is float and _bounded_float(m.speed) and m.speed > 0
+        assert _plain_int(m.k) and -1 <= m.k <= 1 << 40
+        assert m.paused_at is None or _bounded_float(m.paused_at)
+        assert type(m.stop) is bool
+    elif isinstance(m, ControlMessage):
+        assert m.command in CONTROL_COMMANDS and isinstance(m.sender, str) and len(m.sender) <= 64
+        assert isinstance(m.args, dict) and all(isinstance(k, str) for k in m.args)
+    else:
+        raise AssertionError(f"not a message: {m!r}")
+
+
+def check(decoder: str, payload: bytes) -> Any:
+    """Decode with no exception escaping; the result is a sane message of the right class or a Rejected."""
+    fn, cls = DECODERS[decoder]
+    result = fn(payload)
+    if isinstance(result, Rejected):
+        assert result.reason in REASONS, result
+        assert isinstance(result.detail, str) and len(result.detail) <= 200, result
+    else:
+        assert type(result) is cls, result
+        check_message(result)
+    return result
+
+
+def check_all(payload: bytes) -> None:
+    for name in DECODERS:
+        check(name, payload)
+
+
+# --- strategies ---------------------------------------------------------------------------------------
+
+ok_float = st.floats(min_value=-MAX_ABS, max_value=MAX_ABS, allow_nan=False, allow_infinity=False)
+any_finite = st.floats(allow_nan=False, allow_infinity=False)
+short_text = st.text(max_size=16)
+robot_id = st.text(min_size=1, max_size=MAX_ID)
+vec3 = st.tuples(ok_float, ok_float, ok_float)
+
+poses = st.builds(
+    PoseMessage,
+    id=robot_id,
+    k=st.integers(0, 1 << 40),
+    t=ok_float,
+    w=any_finite,
+    q=vec3,
+    u=st.tuples(ok_float, ok_float),
+    e=vec3,
+    g=vec3,
+    o=st.none() | vec3,
+)
+statuses = st.builds(
+    StatusMessage,
+    id=robot_id,
+    parent=st.none() | robot_id,
+    state=short_text,
+    k=st.integers(-(1 << 63), (1 << 63) - 1),
+    t=ok_float,
+    counters=st.dictionaries(short_text, ok_float, max_size=16),
+)
+clocks = st.builds(
+    ClockMessage,
+    mode=st.sampled_from(["realtime", "lockstep"]),
+    epoch=any_finite,
+    speed=st.floats(min_value=1e-6, max_value=MAX_ABS),
+    k=st.integers(-1, 1 << 40),
+    paused_at=st.none() | ok_float,
+    stop=st.booleans(),
+)
+arg_scalar = st.none() | st.booleans() | st.integers(-(1 << 63), (1 << 63) - 1) | any_finite | short_text
+controls = st.builds(
+    ControlMessage,
+    command=st.sampled_from(CONTROL_COMMANDS),
+    sender=st.text(max_size=64),
+    args=st.dictionaries(short_text, arg_scalar | st.lists(arg_scalar, max_size=4), max_size=8),
+)
+VALID = {"pose": poses, "status": statuses, "clock": clocks, "control": controls}
+ANY_VALID = st.one_of(*VALID.values())
+
+# Numbers chosen to break checks: non-finite, huge, just past the bounds, and the ends of msgpack's integers.
+BAD_NUMBERS = [
+    math.nan,
+    -math.nan,
+    math.inf,
+    -math.inf,
+    1e308,
+    -1e308,
+    MAX_ABS * (1 + 1e-12),
+    -MAX_ABS - 1,
+    (1 << 64) - 1,
+    -(1 << 63),
+    (1 << 40) + 1,
+    -2,
+    5e-324,
+    0.0,
+    -0.0,
+    True,
+]
+bad_number = st.sampled_from(BAD_NUMBERS) | st.floats() | st.integers(-(1 << 63), (1 << 64) - 1)
+
+# Any msgpack value, keys included: non-string keys, nesting, bins, floats of every kind.
+msgpack_keys = st.none() | st.booleans() | st.integers(-(1 << 63), (1 << 64) - 1) | st.floats() | st.text(max_size=8)
+msgpack_values = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(-(1 << 63), (1 << 64) - 1)
+    | st.floats()
+    | st.text(max_size=20)
+    | st.binary(max_size=8),
+    lambda inner: st.lists(inner, max_size=5) | st.dictionaries(msgpack_keys, inner, max_size=5),
+    max_leaves=25,
+)
+
+
+def pack(obj: Any) -> bytes:
+    out: bytes = msgpack.packb(obj, use_bin_type=True, strict_types=False)
+    return out
+
+
+def decoder_of(m: Any) -> str:
+    return {PoseMessage: "pose", StatusMessage: "status", ClockMessage: "clock", ControlMessage: "control"}[type(m)]
+
+
+def fields_of(m: Any) -> dict[str, Any]:
+    out: dict[str, Any] = msgpack.unpackb(m.encode(), raw=False)
+    return out
+
+
+def numeric_paths(obj: dict[str, Any]) -> list[tuple[Any, ...]]:
+    """Paths (key, [index]) of every number in a decoded-to-dict message, except the schema version."""
+    paths: list[tuple[Any, ...]] = []
+    for key, v in obj.items():
+        if key == "v":
+            continue
+        if isinstance(v, bool):
+            continue
+        if isinstance(v, int | float):
+            paths.append((key,))
+        elif isinstance(v, list):
+            paths += [(key, i) for i, x in enumerate(v) if isinstance(x, int | float) and not isinstance(x, bool)]
+        elif isinstance(v, dict):
+            paths += [(key, n) for n, x in v.items() if isinstance(x, int | float) and not isinstance(x, bool)]
+    return paths
+
+
+def set_path(obj: dict[str, Any], path: tuple[Any, ...], value: Any) -> None:
+    if len(path) == 1:
+        obj[path[0]] = value
+    else:
+        obj[path[0]][path[1]] = value
+
+
+def nest(value: Any, depth: int) -> Any:
+    for _ in range(depth):
+        value = [value]
+    return value
+
+
+# --- properties ---------------------------------------------------------------------------------------
+
+
+@FUZZ
+@given(st.binary(max_size=MAX_PAYLOAD + 64))
+def test_random_bytes(payload: bytes) -> None:
+    check_all(payload)
+
+
+@FUZZ
+@given(ANY_VALID)
+def test_valid_messages_round_trip(m: Any) -> None:
+    name = decoder_of(m)
+    payload = m.encode()
+    assert len(payload) <= MAX_PAYLOAD
+    assert check(name, payload) == m
+    if name in ("pose", "status"):  # published on its own key: accepted; on another robot's key: spoofed
+        fn = msg.decode_pose if name == "pose" else msg.decode_status
+        assert fn(payload, key_robot=m.id) == m
+        spoofed = fn(payload, key_robot=m.id + "x")
+        assert isinstance(spoofed, Rejected) and spoofed.reason == "spoofed_id"
+
+
+@FUZZ
+@given(ANY_VALID, st.data())
+def test_mutated_valid_encodings(m: Any, data: st.DataObject) -> None:
+    payload = bytearray(m.encode())
+    n = len(payload)
+    kind = data.draw(st.sampled_from(["flip", "truncate", "append", "splice"]))
+    if kind == "flip":
+        for pos in data.draw(st.lists(st.integers(0, n * 8 - 1), min_size=1, max_size=8)):
+            payload[pos // 8] ^= 1 << (pos % 8)
+    elif kind == "truncate":
+        payload = payload[: data.draw(st.integers(0, n - 1))]
+    elif kind == "append":
+        payload += data.draw(st.binary(min_size=1, max_size=64))
+    else:
+        i = data.draw(st.integers(0, n))
+        j = data.draw(st.integers(i, n))
+        payload[i:j] = data.draw(st.binary(max_size=16))
+    check_all(bytes(payload))
+
+
+@FUZZ
+@given(ANY_VALID, st.data())
+def test_wrong_types_in_every_field(m: Any, data: st.DataObject) -> None:
+    obj = fields_of(m)
+    key = data.draw(st.sampled_from(sorted(obj)))
+    obj[key] = data.draw(msgpack_values)
+    check_all(pack(obj))
+
+
+@FUZZ
+@given(ANY_VALID, st.data())
+def test_bad_numbers_in_every_numeric_field(m: Any, data: st.DataObject) -> None:
+    obj = fields_of(m)
+    paths = numeric_paths(obj)
+    assume(paths)
+    path = data.draw(st.sampled_from(paths))
+    value = data.draw(bad_number)
+    set_path(obj, path, value)
+    result = check(decoder_of(m), pack(obj))
+    if isinstance(value, float) and not math.isfinite(value):
+        assert isinstance(result, Rejected), (path, value, result)
+
+
+@pytest.mark.parametrize("field", ["t", "w", "q", "u", "e", "g", "o"])
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_pose_non_finite_rejected(field: str, bad: float) -> None:
+    obj = fields_of(PoseMessage("s1", 3, 0.3, 1.7e9, (1, 2, 3), (1, 0), (0, 0, 0), (1, 2, 3), (0, 0, 0)))
+    obj[field] = bad if field in ("t", "w") else [bad, *obj[field][1:]]
+    result = check("pose", pack(obj))
+    assert isinstance(result, Rejected) and result.reason == "not_finite"
+
+
+@FUZZ
+@given(ANY_VALID, st.dictionaries(msgpack_keys, msgpack_values, min_size=1, max_size=5))
+def test_extra_fields_and_non_string_keys(m: Any, extra: dict[Any, Any]) -> None:
+    obj: dict[Any, Any] = fields_of(m)
+    for k, v in extra.items():
+        if k not in obj:
+            obj[k] = v
+    result = check(decoder_of(m), pack(obj))
+    if any(not isinstance(k, str | bytes) for k in obj):
+        assert isinstance(result, Rejected) and result.reason == "malformed"  # msgpack refuses such map keys
+
+
+@FUZZ
+@given(msgpack_values)
+def test_any_msgpack_value(value: Any) -> None:
+    check_all(pack(value))
+    check_all(pack({"v": 1, "x": value}))
+
+
+@FUZZ
+@given(
+    st.sampled_from(sorted(VALID)),
+    st.dictionaries(
+        st.sampled_from(["v", "id", "k", "t", "w", "q", "u", "e", "g", "o", "parent", "state", "c"])
+        | st.sampled_from(["mode", "epoch", "speed", "paused_at", "stop", "cmd", "from", "args"]),
+        msgpack_values,
+        max_size=12,
+    ),
+)
+def test_maps_of_the_right_keys_with_random_values(name: str, obj: dict[str, Any]) -> None:
+    obj["v"] = 1
+    check(name, pack(obj))
+
+
+def deep_payload(field: str, depth: int) -> bytes:
+    """A message map whose ``field`` holds ``depth`` nested lists (built by hand: packb stops at 512 levels)."""
+    base: dict[str, Any] = {"v": 1, "id": "s1", "k": 1, "t": 0.0, "mode": "lockstep", "cmd": "pause", "c": {}}
+    base.pop(field, None)
+    out = bytes([0x80 | (len(base) + 1)]) + b"".join(pack(k) + pack(v) for k, v in base.items())
+    nested = b"\x91" * depth + b"\x90"
+    return out + pack(field) + (b"\x81" + pack("a") + nested if field == "args" else nested)
+
+
+@pytest.mark.parametrize("depth", [1, 10, 100, 500, 900, 990, 999, 1000, 1010, 1020, 1022, 1023, 1024, 2000])
+@pytest.mark.parametrize("field", ["v", "id", "k", "t", "q", "c", "mode", "cmd", "args", "stop", "x"])
+def test_deeply_nested_values(depth: int, field: str) -> None:
+    # ~1000-1022 levels: msgpack still decodes it (its own limit is 1024), but repr() or a recursive walk of
+    # the value would raise RecursionError.
+    check_all(deep_payload(field, depth))
+
+
+@FUZZ
+@given(ANY_VALID, st.integers(MAX_PAYLOAD + 1, 4 * MAX_PAYLOAD))
+def test_oversized_payloads(m: Any, size: int) -> None:
+    obj = fields_of(m)
+    base = len(pack(obj))
+    obj["pad"] = "x" * max(0, size - base)
+    payload = pack(obj)
+    assume(len(payload) > MAX_PAYLOAD)
+    result = check(decoder_of(m), payload)
+    assert isinstance(result, Rejected) and result.reason == "oversized"
+
+
+@pytest.mark.parametrize("payload", [b"", b"\xc0", b"\x90", b"\x80", b"\xc1", b"\xff" * 10, b"\x81\xa1v\x01"])
+def test_small_edge_payloads(payload: bytes) -> None:
+    check_all(payload)
+
+
+def test_version_and_bool_tricks() -> None:
+    good = fields_of(ClockMessage("realtime", epoch=1.7e9))
+    for v in (True, 2, 0, -1, 1.5, "1", None, [1], math.nan):
+        result = check("clock", pack({**good, "v": v}))
+        assert isinstance(result, Rejected) and result.reason == "version", (v, result)
+    for k in (True, False):  # a bool is not a tick number
+        assert isinstance(check("clock", pack({**good, "k": k})), Rejected)
+
+
+def test_control_args_must_be_plain() -> None:
+    base = {"v": 1, "cmd": "reset", "from": "dashboard"}
+    ok = check("control", pack({**base, "args": {"seed": 3, "speed": 0.5, "name": "x", "ids": ["m", "s1"], "n": None}}))
+    assert isinstance(ok, ControlMessage) and ok.args["ids"] == ["m", "s1"]
+    for args in ({"x": math.nan}, {"x": [1.0, math.inf]}, {"x": {"y": 1}}, {"x": [[1]]}, {1: 2}, [1], "a"):
+        result = check("control", pack({**base, "args": args}))
+        assert isinstance(result, Rejected), (args, result)
