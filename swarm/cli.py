@@ -34,4 +34,4 @@ def main(argv: list[str] | None = None) -> int:
     prefer_own_shells()
     from launch.cli import main as run
 
-    return run(argv)
+    return int(run(argv))  # launch.* is not followed by mypy (pyproject), so run() is Any to it
