@@ -41,7 +41,7 @@ class TickOutput:
         obs = self.obs if self.obs is not None else np.full(3, np.nan)
         return [*self.q, *self.u, *self.xi, *obs]
 
-    def message(self, robot: str, wall: float) -> PoseMessage:
+    def message(self, robot: str, wall: float, history: tuple[tuple[float, ...], ...] = ()) -> PoseMessage:
         o = None if self.obs is None or np.isnan(self.obs).any() else (float(self.obs[0]), float(self.obs[1]),
                                                                        float(self.obs[2]))
         return PoseMessage(
@@ -51,6 +51,7 @@ class TickOutput:
             e=(float(self.xi[0]), float(self.xi[1]), float(self.xi[2])),
             g=(float(self.target[0]), float(self.target[1]), float(self.target[2])),
             o=o,
+            h=history,
         )
 
 
@@ -80,6 +81,7 @@ class RobotController:
         if parent_id is not None:
             self.parent_id = parent_id
         self.pending.clear()
+        self.pending_ks: set[int] = set()
         self.last_parent_k = -1
         self.seen: set[int] = set()
         if self.parent_id is None:
@@ -92,9 +94,17 @@ class RobotController:
             horizon=float(self.params.delay[0]) + BUFFER_MARGIN + self.sc.policy.stale_timeout,
         )
 
-    def offer(self, msg: PoseMessage) -> None:
-        """A validated parent sample; it is ingested at the first tick later than its timestamp."""
+    def knows(self, k: int) -> bool:
+        """Whether the parent's sample of tick k was already offered."""
+        return k in self.seen or k in self.pending_ks
+
+    def offer(self, msg: PoseMessage) -> bool:
+        """A validated parent sample, ingested at the first tick later than its timestamp; False if known."""
+        if self.knows(msg.k):
+            return False
+        self.pending_ks.add(msg.k)
         bisect.insort(self.pending, (msg.k, msg), key=lambda p: p[0])
+        return True
 
     def newest_parent_tick(self) -> int:
         """The highest parent tick received so far (ingested or pending), -1 if none."""
@@ -110,6 +120,7 @@ class RobotController:
             n += 1
         ready, self.pending = self.pending[:n], self.pending[n:]
         for k, msg in ready:
+            self.pending_ks.discard(k)
             if k in self.seen:
                 dup += 1
                 continue

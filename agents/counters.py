@@ -18,6 +18,7 @@ class RobotCounters:
     accepted: int = 0
     delivered: int = 0
     reattached: int = 0
+    recovered: int = 0
     late: int = 0
     duplicates: int = 0
     rejected: Counter[str] = field(default_factory=Counter)
@@ -43,6 +44,7 @@ class RobotCounters:
             "accepted": self.accepted,
             "delivered": self.delivered,
             "reattached": self.reattached,
+            "recovered": self.recovered,
             "late": self.late,
             "duplicates": self.duplicates,
             "rejected": dict(self.rejected),

@@ -8,6 +8,7 @@ import math
 import signal
 import sys
 import time
+from collections import deque
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -21,6 +22,7 @@ from launch.zenoh_config import client_config, open_session
 from swarm.body import SimulatedUnicycle
 from swarm.faults import FaultError, FaultSpec, LinkShaper, link_name, link_spec, parse_fault
 from swarm.messages import (
+    HISTORY_LEN,
     ClockMessage,
     PoseMessage,
     Rejected,
@@ -32,6 +34,7 @@ from swarm.messages import (
     decode_clock,
     decode_control,
     decode_pose,
+    history_samples,
     pose_key,
     status_key,
 )
@@ -97,6 +100,7 @@ class RobotNode:
         self.last_status = 0.0
         self.last_out: TickOutput | None = None
         self.next_k = 0
+        self.history: deque[tuple[float, ...]] = deque(maxlen=HISTORY_LEN)
 
     # --- links --------------------------------------------------------------------------------------
 
@@ -230,7 +234,13 @@ class RobotNode:
     def deliver(self, msg: PoseMessage) -> None:
         self.counters.delivered += 1
         self.counters.latencies.append(time.time() - msg.w)
-        self.ctrl.offer(msg)
+        if not self.ctrl.offer(msg):
+            self.counters.duplicates += 1
+        for old in history_samples(msg):
+            # The repeated previous samples fill the holes that lost messages left.
+            if not self.ctrl.knows(old.k) and old.k > self.ctrl.last_parent_k - HISTORY_LEN:
+                self.ctrl.offer(old)
+                self.counters.recovered += 1
 
     # --- one tick -------------------------------------------------------------------------------------
 
@@ -247,7 +257,9 @@ class RobotNode:
         self.counters.last_e12, self.counters.last_e3 = e12, abs(float(out.xi[2]))
         if self.record is not None:
             self.record.write(row_text(out.t, self.id, out.row()))
-        self.pub_pose.put(out.message(self.id, time.time()).encode())
+        msg = out.message(self.id, time.time(), tuple(self.history))
+        self.pub_pose.put(msg.encode())
+        self.history.appendleft((k, out.t, *(float(v) for v in out.q), *(float(v) for v in out.u)))
         self.last_out = out
         self.state = out.mode
         if out.mode == "stale":

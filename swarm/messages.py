@@ -23,6 +23,7 @@ SCHEMA_VERSION = 1
 MAX_PAYLOAD = 4096  # bytes: a pose message is ~200
 MAX_ABS = 1e6  # no coordinate, speed or time in this project is larger than this (time: a run's seconds)
 MAX_ID = 64
+HISTORY_LEN = 8  # previous samples repeated in each pose message: a loss costs nothing unless 9 in a row go
 
 
 def pose_key(swarm: str, robot: str) -> str:
@@ -67,7 +68,9 @@ class PoseMessage:
 
     id: robot id; k: tick; t: swarm time t_k (s); w: wall-clock time of publishing (UNIX s);
     q: measured pose [x, y, theta]; u: input [v, omega] applied from t_k; e: tracking error xi [e1, e2, e3];
-    g: target pose [x, y, theta] (reference or parent at t - T); o: observer error of the parent or None.
+    g: target pose [x, y, theta] (reference or parent at t - T); o: observer error of the parent or None;
+    h: the robot's previous samples, newest first, each (k, t, x, y, theta, v, omega), up to HISTORY_LEN, so a
+    follower recovers a lost message from the next one that arrives.
     """
 
     id: str
@@ -79,10 +82,12 @@ class PoseMessage:
     e: tuple[float, float, float]
     g: tuple[float, float, float]
     o: tuple[float, float, float] | None = None
+    h: tuple[tuple[float, ...], ...] = ()
 
     def encode(self) -> bytes:
         out: bytes = msgpack.packb(
             {
+                "h": [list(x) for x in self.h],
                 "v": SCHEMA_VERSION,
                 "id": self.id,
                 "k": self.k,
@@ -237,6 +242,9 @@ def decode_pose(payload: bytes, key_robot: str | None = None) -> PoseMessage | R
         o = _vec(obj, "o", 3)
         if o is None:
             return Rejected("not_finite", "o")
+    hist = _history(obj.get("h", []), k)
+    if isinstance(hist, Rejected):
+        return hist
     return PoseMessage(
         id=rid,
         k=k,
@@ -247,7 +255,32 @@ def decode_pose(payload: bytes, key_robot: str | None = None) -> PoseMessage | R
         e=(e[0], e[1], e[2]),
         g=(g[0], g[1], g[2]),
         o=None if o is None else (o[0], o[1], o[2]),
+        h=hist,
     )
+
+
+def _history(raw: Any, k: int) -> tuple[tuple[float, ...], ...] | Rejected:
+    """The repeated previous samples: at most HISTORY_LEN, each (k', t, x, y, theta, v, omega) with k' < k."""
+    if not isinstance(raw, list) or len(raw) > HISTORY_LEN:
+        return Rejected("type", "h")
+    out = []
+    for entry in raw:
+        if not isinstance(entry, list) or len(entry) != 7 or not all(_finite(x) for x in entry):
+            return Rejected("not_finite", "h")
+        hk = entry[0]
+        if not isinstance(hk, int) or isinstance(hk, bool) or not 0 <= hk < k:
+            return Rejected("type", "h.k")
+        out.append(tuple(float(x) for x in entry))
+    return tuple(out)
+
+
+def history_samples(msg: PoseMessage) -> list[PoseMessage]:
+    """The previous samples repeated in ``msg``, as pose messages carrying only (k, t, q, u)."""
+    zero = (0.0, 0.0, 0.0)
+    return [
+        PoseMessage(id=msg.id, k=int(h[0]), t=h[1], w=msg.w, q=(h[2], h[3], h[4]), u=(h[5], h[6]), e=zero, g=zero)
+        for h in msg.h
+    ]
 
 
 def check_freshness(msg: PoseMessage, now: float, last_k: int | None, max_age: float, future: float) -> Rejected | None:
