@@ -141,6 +141,8 @@ class RobotNode:
         if not changed or parent is None:
             return
         if parent in self.ever_alive and parent not in self.alive:
+            if self.raw_newest_k >= self.sc.ticks - 1:
+                return  # the parent finished its run: gone, but not lost
             if self.sc.policy.on_parent_loss == "reattach":
                 self.reattach()
             else:
