@@ -141,6 +141,8 @@ class RobotNode:
         if not changed or parent is None:
             return
         if parent in self.ever_alive and parent not in self.alive:
+            # The parent's last sample left before its token went: take it, then judge.
+            self.take_parent_samples(float(tick_time(self.next_k, self.sc.dt)))
             if self.raw_newest_k >= self.sc.ticks - 1:
                 return  # the parent finished its run: gone, but not lost
             if self.sc.policy.on_parent_loss == "reattach":
@@ -211,7 +213,7 @@ class RobotNode:
     def take_parent_samples(self, now_t: float) -> None:
         """Validate what arrived, pass it through the link's fault shaper, hand what is due to the controller."""
         shaper_now = self.swarm_now()
-        for payload, _key, _arrived in self.parent_inbox.drain():
+        for payload, _key, arrived in self.parent_inbox.drain():
             self.counters.received += 1
             msg = decode_pose(payload, key_robot=self.ctrl.parent_id)
             if isinstance(msg, Rejected):
@@ -223,6 +225,7 @@ class RobotNode:
                 self.counters.rejected[bad.reason] += 1
                 continue
             self.counters.accepted += 1
+            self.counters.latencies.append(arrived - msg.w)  # one-way, publish to arrival
             self.raw_newest_k = max(self.raw_newest_k, msg.k)
             if self.shaper is None:
                 self.deliver(msg)
@@ -235,7 +238,6 @@ class RobotNode:
 
     def deliver(self, msg: PoseMessage) -> None:
         self.counters.delivered += 1
-        self.counters.latencies.append(time.time() - msg.w)
         if not self.ctrl.offer(msg):
             self.counters.duplicates += 1
         for old in history_samples(msg):

@@ -1,0 +1,181 @@
+"""How many robots one machine runs in real time: ``swarm launch --robots N`` at 50 Hz, measured.
+
+For each N it runs a generated chain for the given duration with no dashboard and prints total CPU (all
+processes of the run, in cores), memory per robot (RSS and PSS), the router's CPU, the deadline-miss rate,
+the fraction of samples delivered, one-way latency p50/p99 (median and worst over robots) and the time from
+``swarm launch`` to every robot ticking.  A benchmark, not a test:
+
+    .venv/bin/python benchmarks/swarm_scale.py [--robots 10 50 100 200] [--duration 20] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parent.parent
+CLK = os.sysconf("SC_CLK_TCK")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _descendants(pid: int) -> dict[int, str]:
+    """pid -> command line of every process below pid."""
+    parents: dict[int, int] = {}
+    for e in Path("/proc").iterdir():
+        if e.name.isdigit():
+            try:
+                parents[int(e.name)] = int((e / "stat").read_text().rsplit(")", 1)[1].split()[1])
+            except OSError:
+                pass
+    out, frontier = {}, [pid]
+    while frontier:
+        p = frontier.pop()
+        for c, pp in parents.items():
+            if pp == p and c not in out:
+                try:
+                    out[c] = (Path(f"/proc/{c}/cmdline").read_bytes().replace(b"\0", b" ")).decode()
+                except OSError:
+                    out[c] = ""
+                frontier.append(c)
+    return out
+
+
+def _cpu_s(pid: int) -> float:
+    try:
+        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(f[11]) + int(f[12])) / CLK
+    except OSError:
+        return 0.0
+
+
+def _mem_kb(pid: int) -> tuple[float, float]:
+    rss = pss = 0.0
+    try:
+        for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+            if line.startswith("Rss:"):
+                rss = float(line.split()[1])
+            elif line.startswith("Pss:"):
+                pss = float(line.split()[1])
+    except OSError:
+        pass
+    return rss, pss
+
+
+def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> dict[str, Any]:
+    out = Path(tempfile.mkdtemp(prefix=f"swarm-scale-{n}-"))
+    port = _free_port()
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    cmd = [sys.executable, "-c", "import sys; from swarm.cli import main; sys.exit(main())", "launch", "paper",
+           "--robots", str(n), "--duration", repr(duration), "--dt", repr(dt), "--speed", repr(speed),
+           "--no-dashboard", "--quiet", "--out", str(out), "--listen", f"tcp/127.0.0.1:{port}"]
+    t0 = time.monotonic()
+    proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    cpu_start: dict[int, float] = {}
+    mem: dict[int, tuple[float, float]] = {}
+    kinds: dict[int, str] = {}
+    started = None
+    last_cpu: dict[int, float] = {}
+    try:
+        while proc.poll() is None:
+            time.sleep(0.5)
+            for pid, cmdline in _descendants(proc.pid).items():
+                kinds[pid] = "router" if "launch.router" in cmdline else "robot" if " agents " in cmdline else "other"
+                cpu_start.setdefault(pid, _cpu_s(pid))
+                if kinds[pid] == "robot":
+                    mem[pid] = _mem_kb(pid)
+            robots = out / "robots"
+            if started is None and robots.exists() and len(list(robots.glob("*.csv"))) >= n and all(
+                    p.stat().st_size > 0 for p in robots.glob("*.csv")):
+                started = time.monotonic() - t0
+                cpu_mark = {pid: _cpu_s(pid) for pid in kinds}
+                wall_mark = time.monotonic()
+            if started is not None:
+                for pid in kinds:
+                    # A process that has exited reads 0: keep the last figure it showed.
+                    last_cpu[pid] = max(last_cpu.get(pid, 0.0), _cpu_s(pid))
+                last_wall = time.monotonic()
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            proc.wait(timeout=10)
+    summary = json.loads((out / "summary.json").read_text())
+    counters = summary["counters"]
+    span = max(1e-9, last_wall - wall_mark) if started is not None else float("nan")
+    cpu_by = {"robot": 0.0, "router": 0.0, "other": 0.0}
+    for pid, kind in kinds.items():
+        if started is not None and pid in cpu_mark:
+            cpu_by[kind] += last_cpu.get(pid, cpu_mark[pid]) - cpu_mark[pid]
+    ticks = sum(c["ticks"] for c in counters.values())
+    misses = sum(c["deadline_misses"] for c in counters.values())
+    parent_of = {rid: r["parent"] for rid, r in summary["robots"].items()}
+    expected = sum(counters[parent_of[r]]["ticks"] for r in counters if parent_of[r] in counters)
+    delivered = sum(c["delivered"] for r, c in counters.items() if parent_of[r])
+    p50 = sorted(c["latency_p50_ms"] for r, c in counters.items() if parent_of[r])
+    p99 = [c["latency_p99_ms"] for r, c in counters.items() if parent_of[r]]
+    rss = [m[0] for m in mem.values()]
+    pss = [m[1] for m in mem.values()]
+    result = {
+        "robots": n,
+        "cpu_cores_total": sum(cpu_by.values()) / span,
+        "cpu_cores_robots": cpu_by["robot"] / span,
+        "cpu_cores_router": cpu_by["router"] / span,
+        "rss_mib_per_robot": sum(rss) / max(1, len(rss)) / 1024,
+        "pss_mib_per_robot": sum(pss) / max(1, len(pss)) / 1024,
+        "deadline_miss_rate": misses / max(1, ticks),
+        "delivered_fraction": delivered / max(1, expected),
+        "latency_p50_ms": p50[len(p50) // 2] if p50 else float("nan"),
+        "latency_p99_ms_worst": max(p99) if p99 else float("nan"),
+        "startup_s": started,
+        "failed": summary.get("failed", []),
+    }
+    subprocess.run(["rm", "-rf", str(out)], check=False)
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--robots", type=int, nargs="+", default=[10, 50, 100, 200])
+    p.add_argument("--duration", type=float, default=20.0)
+    p.add_argument("--dt", type=float, default=0.02)
+    p.add_argument("--json", type=Path)
+    args = p.parse_args(argv)
+    console = Console()
+    rows = []
+    for n in args.robots:
+        console.print(f"running {n} robots for {args.duration:g} s at {1 / args.dt:g} Hz ...")
+        rows.append(measure(n, args.duration, args.dt))
+    t = Table(title=f"swarm launch --robots N, real time at {1 / args.dt:g} Hz, {args.duration:g} s")
+    for col in ("N", "CPU (cores)", "router CPU", "RSS/robot MiB", "PSS/robot MiB", "deadline misses",
+                "delivered", "latency p50 ms", "p99 ms (worst)", "startup s"):
+        t.add_column(col, justify="right")
+    for r in rows:
+        t.add_row(str(r["robots"]), f"{r['cpu_cores_total']:.2f}", f"{r['cpu_cores_router']:.2f}",
+                  f"{r['rss_mib_per_robot']:.1f}", f"{r['pss_mib_per_robot']:.1f}",
+                  f"{100 * r['deadline_miss_rate']:.2f} %", f"{100 * r['delivered_fraction']:.2f} %",
+                  f"{r['latency_p50_ms']:.2f}", f"{r['latency_p99_ms_worst']:.1f}",
+                  "-" if r["startup_s"] is None else f"{r['startup_s']:.1f}")
+    console.print(t)
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,116 @@
+"""The distributed swarm as a user runs it: real processes on loopback, a router, a clock, one robot each."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm.record import read_trajectory
+from tests.procs import ROOT, alive, children_of, env, free_port, port_in_use, running, swarm_cmd, wait_for
+
+pytestmark = pytest.mark.slow
+
+
+def run_swarm(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(swarm_cmd(*args), capture_output=True, text=True, timeout=timeout, env=env(), cwd=ROOT)
+
+
+def sim(tmp: Path, *args: str) -> Path:
+    out = tmp / "sim"
+    res = run_swarm("sim", *args, "--out", str(out), "--quiet")
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+def test_lockstep_run_reproduces_the_simulator(tmp_path: Path) -> None:
+    port = free_port()
+    out = tmp_path / "launch"
+    res = run_swarm("launch", "paper", "--clock", "lockstep", "--no-dashboard", "--quiet", "--out", str(out),
+                    "--listen", f"tcp/127.0.0.1:{port}")
+    assert res.returncode == 0, res.stderr
+    a = read_trajectory(out / "trajectory.csv")
+    b = read_trajectory(sim(tmp_path, "paper") / "trajectory.csv")
+    assert a.ids == b.ids and np.array_equal(a.t, b.t)
+    assert np.array_equal(np.isnan(a.values), np.isnan(b.values))
+    assert np.nanmax(np.abs(a.values - b.values)) <= 1e-9
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["counters"]) == {"m", "s1", "s2"}
+    assert summary["counters"]["s1"]["delivered"] == 8000
+    assert (out / "trajectory.csv").read_text().splitlines()[0] == "t,robot,x,y,theta,v,omega,e1,e2,e3,obs_x,obs_y,obs_theta"
+
+
+def test_realtime_at_50_hz_ends_within_a_centimetre_of_the_simulator(tmp_path: Path) -> None:
+    port = free_port()
+    out = tmp_path / "launch"
+    opts = ("--dt", "0.02", "--duration", "30")
+    res = run_swarm("launch", "paper", *opts, "--no-dashboard", "--quiet", "--out", str(out),
+                    "--listen", f"tcp/127.0.0.1:{port}")
+    assert res.returncode == 0, res.stderr
+    got = json.loads((out / "summary.json").read_text())
+    want = json.loads((sim(tmp_path, "paper", *opts) / "summary.json").read_text())
+    for rid in ("m", "s1", "s2"):
+        assert abs(got["robots"][rid]["final_e12"] - want["robots"][rid]["final_e12"]) < 0.01, rid
+        assert got["counters"][rid]["ticks"] >= 1490, got["counters"][rid]
+    assert got["counters"]["s2"]["deadline_misses"] < 0.01 * got["counters"]["s2"]["ticks"]
+
+
+def test_generated_chain_of_20_converges(tmp_path: Path) -> None:
+    sc = tmp_path / "chain20.toml"
+    sc.write_text('name = "chain20"\nduration = 100.0\ndt = 0.05\ndelay = 3.0\n[reference]\ntype = "lissajous"\n'
+                  '[formation]\ntopology = "chain"\nrobots = 20\n')
+    out = tmp_path / "launch"
+    res = run_swarm("launch", str(sc), "--clock", "lockstep", "--no-dashboard", "--quiet", "--out", str(out),
+                    "--listen", f"tcp/127.0.0.1:{free_port()}")
+    assert res.returncode == 0, res.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert len(summary["robots"]) == 20
+    for rid, r in summary["robots"].items():
+        assert r["final_e12"] < 1e-3, rid
+        assert r["final_e12"] * 100 < r["initial_e12"], rid
+
+
+def test_ctrl_c_stops_every_process_within_two_seconds(tmp_path: Path) -> None:
+    port = free_port()
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--listen", f"tcp/127.0.0.1:{port}"),
+                 tmp_path / "launch.log") as proc:
+        assert wait_for(lambda: len(children_of(proc.pid)) >= 5, 20), (tmp_path / "launch.log").read_text()
+        kids = children_of(proc.pid)
+        assert wait_for(lambda: port_in_use(port), 10)
+        time.sleep(2.0)  # robots ticking
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=10)
+        took = time.monotonic() - t0
+    assert took < 2.5, took
+    assert [k for k in kids if alive(k)] == []
+    assert not port_in_use(port)
+    assert "stopping" in (tmp_path / "launch.log").read_text()
+
+
+def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    out = tmp_path / "launch"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "20",
+                           "--listen", ep, "--out", str(out)), tmp_path / "launch.log") as proc:
+        assert wait_for(lambda: (out / "robots" / "s1.csv").exists() and
+                        (out / "robots" / "s1.csv").stat().st_size > 0, 30), (tmp_path / "launch.log").read_text()
+        hand = tmp_path / "hand"
+        with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", "20",
+                      "--out", str(hand)], tmp_path / "s2.log") as robot:
+            robot.wait(timeout=60)
+            assert robot.returncode == 0, (tmp_path / "s2.log").read_text()
+        proc.wait(timeout=30)
+    counters = json.loads((hand / "s2.json").read_text())
+    assert counters["ticks"] > 100
+    assert counters["delivered"] > 100
+    rows = [ln.split(",") for ln in (hand / "s2.csv").read_text().splitlines()]
+    e12 = [np.hypot(float(r[7]), float(r[8])) for r in rows]
+    assert e12[-1] < 0.1 * e12[0]
