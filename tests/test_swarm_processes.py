@@ -43,7 +43,8 @@ def test_lockstep_run_reproduces_the_simulator(tmp_path: Path) -> None:
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["counters"]) == {"m", "s1", "s2"}
     assert summary["counters"]["s1"]["delivered"] == 8000
-    assert (out / "trajectory.csv").read_text().splitlines()[0] == "t,robot,x,y,theta,v,omega,e1,e2,e3,obs_x,obs_y,obs_theta"
+    header = (out / "trajectory.csv").read_text().splitlines()[0]
+    assert header == "t,robot,x,y,theta,v,omega,e1,e2,e3,obs_x,obs_y,obs_theta"
 
 
 def test_realtime_at_50_hz_ends_within_a_centimetre_of_the_simulator(tmp_path: Path) -> None:
