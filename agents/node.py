@@ -230,9 +230,13 @@ class RobotNode:
             if self.shaper is None:
                 self.deliver(msg)
             else:
-                self.shaper.offer(msg, msg.t, shaper_now)
+                # Lockstep counts fault delays in simulated time from the sample's own timestamp, so that
+                # a run does not depend on when the process happened to read the sample.
+                lockstep = self.clock is not None and self.clock.mode == "lockstep"
+                self.shaper.offer(msg, msg.t, msg.t if lockstep else shaper_now)
         if self.shaper is not None:
-            for msg in self.shaper.due(shaper_now):
+            for msg in self.shaper.due(now_t if self.clock is not None and self.clock.mode == "lockstep"
+                                       else shaper_now):
                 self.deliver(msg)
         self.counters.callback_errors = self.parent_inbox.errors + self.ctl_inbox.errors
 
