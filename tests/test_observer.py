@@ -20,7 +20,7 @@ from swarm.unicycle import unicycle_step, unicycle_velocity
 DT = 0.01
 PAPER_PATH = Lissajous(amplitude=(1.0, 1.0), frequency=(0.2, 0.1))
 
-# Measured by test_position_observer_steady_error_on_the_paper_path (and quoted in docs/scenario-keys.md):
+# Measured by test_position_observer_steady_error_on_the_paper_path (and quoted in the README):
 # with DEFAULT_GAINS["position"] = (10, 50) and dt = 0.01 s, after the first 10 s the position observer's
 # velocity error on the paper's path is at most 0.0079 m/s in (x', y') and 0.044 rad/s in theta'.
 POSITION_XY_BOUND = 0.0085  # m/s
