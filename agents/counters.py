@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -62,4 +63,6 @@ class RobotCounters:
     def status_numbers(self) -> dict[str, float]:
         """The flat numbers of a status message."""
         d = self.as_dict()
-        return {k: float(v) for k, v in d.items() if isinstance(v, int | float) and not isinstance(v, bool)}
+        # NaN (no latency measured yet, no parent) is left out: the wire carries finite numbers only.
+        return {k: float(v) for k, v in d.items()
+                if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)}
