@@ -73,6 +73,7 @@ class RobotNode:
         self.shaper: LinkShaper[Any] | None = None
         self.configure_shaper()
         self.raw_newest_k = -1  # newest parent tick received, before the fault shaper
+        self.first_raw_k = -1
         self.alive: set[str] = set()
         self.ever_alive: set[str] = set()
         self.out = out
@@ -227,6 +228,8 @@ class RobotNode:
             self.counters.accepted += 1
             self.counters.latencies.append(arrived - msg.w)  # one-way, publish to arrival
             self.raw_newest_k = max(self.raw_newest_k, msg.k)
+            if self.first_raw_k < 0 or msg.k < self.first_raw_k:
+                self.first_raw_k = msg.k
             if self.shaper is None:
                 self.deliver(msg)
             else:
@@ -281,6 +284,10 @@ class RobotNode:
         k = self.last_out.k if self.last_out else -1
         t = self.last_out.t if self.last_out else 0.0
         numbers = self.counters.status_numbers()
+        if self.first_raw_k >= 0:
+            # Messages of the parent's ticks since the first one seen that never reached the controller.
+            expected = self.raw_newest_k - self.first_raw_k + 1
+            numbers["drop_rate"] = max(0.0, 1.0 - self.counters.delivered / expected)
         if self.shaper is not None:
             numbers.update({f"shaper_{n}": float(v) for n, v in self.shaper.counters().items()})
         msg = StatusMessage(id=self.id, parent=self.ctrl.parent_id, state=self.state, k=k, t=t, counters=numbers)
@@ -389,7 +396,7 @@ class RobotNode:
 
     def close(self) -> None:
         try:
-            self.state = "stopped"
+            self.state = "done" if self.last_out is not None and self.last_out.k >= self.sc.ticks - 1 else "stopped"
             self.publish_status(force=True)
         except Exception:
             pass

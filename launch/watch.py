@@ -28,6 +28,8 @@ class RobotView:
     parent_ticks: float = float("nan")
 
     def state(self, now: float) -> str:
+        if self.status is not None and self.status.state in ("done", "stopped"):
+            return self.status.state
         if self.ever_alive and not self.alive:
             return "lost"
         if self.status is None:
@@ -103,7 +105,7 @@ class SwarmWatch:
             ticks = {v.id: v.counter("ticks") for v in views}
         rows = []
         for v in views:
-            received = v.counter("received")
+            received = v.counter("delivered")
             parent_ticks = ticks.get(v.parent, float("nan")) if v.parent else float("nan")
             drops = max(0.0, parent_ticks - received) if v.parent else float("nan")
             rows.append({
@@ -113,7 +115,10 @@ class SwarmWatch:
                 "rate_hz": v.rate_hz,
                 "deadline_misses": v.counter("deadline_misses"),
                 "latency_p50_ms": v.counter("latency_p50_ms"),
-                "drop_rate": drops / parent_ticks if v.parent and parent_ticks > 0 else float("nan"),
+                # The robot's own count (ticks of its parent it never got) is exact; the difference of
+                # two robots' counters read at different instants is only a fallback.
+                "drop_rate": v.counter("drop_rate") if v.status and "drop_rate" in v.status.counters
+                else drops / parent_ticks if v.parent and parent_ticks > 0 else float("nan"),
                 "rejected": v.counter("rejected_total"),
                 "e12": v.counter("last_e12"),
                 "e3": v.counter("last_e3"),
