@@ -1,0 +1,167 @@
+"""One-way latency of a pose sample through the project's stack, beside bare Zenoh, in the same run.
+
+A publisher process sends, at 50 Hz, the same encoded pose message on two keys: one received by a bare Zenoh
+subscriber that only timestamps it, one received the way a follower receives its parent (``agents.link.Inbox``
+callback, then ``decode_pose``, ``check_freshness``, the link shaper, the controller's ``offer`` and the
+observer/buffer ingestion of ``swarm.tick``), timestamped once the sample is in the delay buffer.  Both go
+through one router process.  The publisher stamps ``w`` just before ``put``; the receivers compare with their
+own clock (same host).  Prints p50/p99 of each, the ratio at p50 and ``codec_us`` (encode + decode + validate).
+
+    .venv/bin/python benchmarks/latency.py [--samples 1500] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+PUBLISHER = r"""
+import sys, time
+sys.path.insert(0, sys.argv[3])
+from launch.zenoh_config import client_config, open_session
+from swarm.messages import PoseMessage
+ep, n = sys.argv[1], int(sys.argv[2])
+s = open_session(client_config([ep]), "bench publisher")
+raw, stack = s.declare_publisher("bench/raw"), s.declare_publisher("swarm/bench/robot/m/pose")
+time.sleep(1.0)
+for k in range(n):
+    msg = PoseMessage(id="m", k=k, t=k * 0.02, w=time.time(), q=(0.1, 0.2, 0.3), u=(0.2, 0.1), e=(0.0, 0.0, 0.0),
+                      g=(0.1, 0.2, 0.3), h=tuple((k - i, (k - i) * 0.02, 0.1, 0.2, 0.3, 0.2, 0.1)
+                                                 for i in range(1, min(k, 8) + 1)))
+    data = msg.encode()
+    # Alternate which goes first, so neither path is always second in line.
+    pair = ((raw, data), (stack, data)) if k % 2 else ((stack, data), (raw, data))
+    for pub, d in pair:
+        pub.put(d)
+    time.sleep(0.02)
+time.sleep(0.5)
+s.close()
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def codec_us(repeats: int = 20000) -> float:
+    from swarm.messages import PoseMessage, check_freshness, decode_pose
+
+    msg = PoseMessage(id="m", k=100, t=2.0, w=time.time(), q=(0.1, 0.2, 0.3), u=(0.2, 0.1), e=(0.0, 0.0, 0.0),
+                      g=(0.1, 0.2, 0.3), h=tuple((100 - i, (100 - i) * 0.02, 0.1, 0.2, 0.3, 0.2, 0.1)
+                                                 for i in range(1, 9)))
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        m = decode_pose(msg.encode(), "m")
+        check_freshness(m, 2.0, None, 4.0, 1.0)  # type: ignore[arg-type]
+    return (time.perf_counter() - t0) / repeats * 1e6
+
+
+def measure(samples: int = 1500) -> dict[str, Any]:
+    import zenoh
+
+    from agents.controller import RobotController
+    from agents.link import Inbox
+    from launch.processes import child_env
+    from launch.zenoh_config import client_config, open_session
+    from swarm.body import SimulatedUnicycle
+    from swarm.faults import FaultSpec, LinkShaper
+    from swarm.messages import Rejected, check_freshness, decode_pose
+    from swarm.scenario import load_scenario, with_overrides
+
+    port = _free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    env = child_env()
+    router = subprocess.Popen([sys.executable, "-m", "launch.router", "--listen", ep], env=env, cwd=ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    assert router.stdout is not None
+    router.stdout.readline()
+    sc = with_overrides(load_scenario("paper"), dt=0.02)
+    ctrl = RobotController(sc, "s1", SimulatedUnicycle(np.array(sc.robot("s1").pose)))
+    shaper: LinkShaper[Any] = LinkShaper(FaultSpec(link="m->s1"), "m->s1")
+    raw_lat: list[float] = []
+    stack_lat: list[float] = []
+    inbox = Inbox()
+    stop = threading.Event()
+
+    def on_raw(sample: zenoh.Sample) -> None:
+        now = time.time()
+        m = decode_pose(sample.payload.to_bytes())
+        if not isinstance(m, Rejected):
+            raw_lat.append(now - m.w)
+
+    def consume() -> None:
+        # The follower's path, run as soon as a sample lands instead of at the next tick.
+        while not stop.is_set():
+            if not inbox.wait(0.05):
+                continue
+            for payload, _key, _arrived in inbox.drain():
+                m = decode_pose(payload, "m")
+                if isinstance(m, Rejected) or check_freshness(m, m.t, None, 4.0, 1.0) is not None:
+                    continue
+                shaper.offer(m, m.t, m.t)
+                for d in shaper.due(m.t):
+                    ctrl.offer(d)
+                ctrl._ingest(d.t + 1e-9)
+                stack_lat.append(time.time() - m.w)
+
+    session = open_session(client_config([ep]), "bench subscriber")
+    subs = [session.declare_subscriber("bench/raw", on_raw),
+            session.declare_subscriber("swarm/bench/robot/m/pose", inbox.callback())]
+    worker = threading.Thread(target=consume, daemon=True)
+    worker.start()
+    pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, ep, str(samples), str(ROOT)], env=env, cwd=ROOT)
+    try:
+        pub.wait(timeout=samples * 0.05 + 30)
+    finally:
+        stop.set()
+        worker.join(timeout=2)
+        for s in subs:
+            s.undeclare()
+        session.close()
+        router.terminate()
+        router.wait(timeout=5)
+    raw = np.array(raw_lat[50:]) * 1e6
+    stack = np.array(stack_lat[50:]) * 1e6
+    out = {
+        "raw_zenoh_latency_us_p50": float(np.percentile(raw, 50)),
+        "raw_zenoh_latency_us_p99": float(np.percentile(raw, 99)),
+        "pose_latency_us_p50": float(np.percentile(stack, 50)),
+        "pose_latency_us_p99": float(np.percentile(stack, 99)),
+        "samples": len(stack),
+        "codec_us": codec_us(),
+    }
+    out["latency_ratio_vs_raw_zenoh"] = out["pose_latency_us_p50"] / out["raw_zenoh_latency_us_p50"]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--samples", type=int, default=1500)
+    p.add_argument("--json", type=Path)
+    args = p.parse_args(argv)
+    os.environ.setdefault("PYTHONPATH", str(ROOT))
+    res = measure(args.samples)
+    for k, v in res.items():
+        print(f"{k:32s} {v:10.2f}" if isinstance(v, float) else f"{k:32s} {v:10d}")
+    if args.json:
+        args.json.write_text(json.dumps(res, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
