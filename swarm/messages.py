@@ -210,11 +210,28 @@ def _finite(x: Any) -> bool:
     )
 
 
+_NUMBER_TYPES = frozenset((float, int))
+
+
+def _all_finite(values: list[Any]) -> bool:
+    """Every item an int or a float (not a bool), finite and within MAX_ABS; checked in C-level passes
+    because a pose message holds ~70 numbers and this runs for every sample."""
+    if not values:
+        return True
+    if not _NUMBER_TYPES.issuperset(map(type, values)):
+        return False
+    try:
+        # max(abs) bounds each item; fsum is NaN if any item is (max alone can skip a NaN).
+        return max(map(abs, values)) <= MAX_ABS and math.isfinite(math.fsum(values))
+    except OverflowError:
+        return False
+
+
 def _vec(obj: dict[str, Any], key: str, n: int) -> tuple[float, ...] | None:
     v = obj.get(key)
-    if not isinstance(v, list) or len(v) != n or not all(_finite(x) for x in v):
+    if not isinstance(v, list) or len(v) != n or not _all_finite(v):
         return None
-    return tuple(float(x) for x in v)
+    return tuple(map(float, v))
 
 
 def decode_pose(payload: bytes, key_robot: str | None = None) -> PoseMessage | Rejected:
@@ -265,12 +282,12 @@ def _history(raw: Any, k: int) -> tuple[tuple[float, ...], ...] | Rejected:
         return Rejected("type", "h")
     out = []
     for entry in raw:
-        if not isinstance(entry, list) or len(entry) != 7 or not all(_finite(x) for x in entry):
+        if not isinstance(entry, list) or len(entry) != 7 or not _all_finite(entry):
             return Rejected("not_finite", "h")
         hk = entry[0]
-        if not isinstance(hk, int) or isinstance(hk, bool) or not 0 <= hk < k:
+        if type(hk) is not int or not 0 <= hk < k:
             return Rejected("type", "h.k")
-        out.append(tuple(float(x) for x in entry))
+        out.append(tuple(map(float, entry)))
     return tuple(out)
 
 
