@@ -32,19 +32,38 @@ class ReadKind(enum.IntEnum):
     PREDICTED = 2
 
 
-def interpolate_samples(t_q: Time, t_a: Time, s_a: Array, t_b: Time, s_b: Array) -> Array:
-    """Linear interpolation between samples a and b at t_q, with b's heading unwrapped next to a's."""
+def interpolate_samples(
+    t_q: Time, t_a: Time, s_a: Array, t_b: Time, s_b: Array, out: Array | None = None
+) -> Array:
+    """Linear interpolation between samples a and b at t_q, with b's heading unwrapped next to a's.
+
+    s_a + w (b - s_a) with w = (t_q - t_a) / (t_b - t_a) and b = s_b but for its heading
+    s_a + wrap(s_b - s_a); into ``out`` if given (it must not overlap s_a or s_b).
+    """
     w = np.asarray((t_q - t_a) / (t_b - t_a))[..., None]
-    b = s_b.copy()
-    b[..., 2] = s_a[..., 2] + wrap_angle(s_b[..., 2] - s_a[..., 2])
-    out: Array = s_a + w * (b - s_a)
-    return out
+    if out is None:
+        same = s_a.shape == s_b.shape and w.size == 1
+        out = np.empty(s_a.shape if same else np.broadcast_shapes(s_a.shape, s_b.shape, w.shape))
+    d = np.subtract(s_b, s_a, out=out)  # b - s_a, but for the heading:
+    d2, a2 = d[..., 2:3], s_a[..., 2:3]  # (..., 1) rather than 0-d views: numpy is slow on 0-d outputs
+    wrap_angle(d2, out=d2)
+    np.add(a2, d2, out=d2)  # b's heading
+    np.subtract(d2, a2, out=d2)
+    np.multiply(w, d, out=d)
+    return np.add(s_a, d, out=out)
 
 
-def predict_sample(t_q: Time, t_a: Time, s_a: Array) -> Array:
-    """The pose of sample a moved on to t_q by its own velocity estimate (the gap-bridging prediction)."""
-    out = s_a.copy()
-    out[..., :3] = s_a[..., :3] + np.asarray(t_q - t_a)[..., None] * s_a[..., 3:]
+def predict_sample(t_q: Time, t_a: Time, s_a: Array, out: Array | None = None) -> Array:
+    """The pose of sample a moved on to t_q by its own velocity estimate (the gap-bridging prediction).
+
+    Into ``out`` if given (it must not overlap s_a).
+    """
+    h = np.asarray(t_q - t_a)[..., None]
+    if out is None:
+        out = np.empty(s_a.shape if h.size == 1 else np.broadcast_shapes(s_a.shape, h.shape))
+    out[..., 3:] = s_a[..., 3:]
+    pose = np.multiply(h, s_a[..., 3:], out=out[..., :3])
+    np.add(s_a[..., :3], pose, out=pose)
     return out
 
 
@@ -142,23 +161,65 @@ class GridHistory:
     """
 
     def __init__(self, initial_poses: Array, capacity: int, times: Array) -> None:
-        self.initial = resting_sample(np.asarray(initial_poses, dtype=np.float64))
+        self.initial = np.asfortranarray(resting_sample(np.asarray(initial_poses, dtype=np.float64)))
         self.capacity = capacity
-        self.ring = np.zeros((capacity, len(self.initial), SAMPLE_WIDTH))
+        # ring[j] is the (F, 6) slot of tick j mod capacity, stored column by column (each of the six values
+        # of all followers contiguous), as the simulator's arrays are.
+        self.ring: Array = np.zeros((capacity, SAMPLE_WIDTH, len(self.initial))).transpose(0, 2, 1)
         self.times = times  # every tick time of the run, times[j] = j * dt
         self.count = 0
+        self._hint = -1  # the index of the last uniform read: the next one is usually one further
 
-    def push(self, samples: Array) -> None:
-        """Append the samples of tick ``count`` (one row per follower)."""
-        self.ring[self.count % self.capacity] = samples
+    def next_slot(self) -> Array:
+        """The (F, 6) slot that the next ``push`` appends; write the samples into it, then ``push()``."""
+        slot: Array = self.ring[self.count % self.capacity]
+        return slot
+
+    def push(self, samples: Array | None = None) -> None:
+        """Append the samples of tick ``count`` (one row per follower); None: they are in ``next_slot()``."""
+        if samples is not None:
+            self.ring[self.count % self.capacity] = samples
         self.count += 1
 
-    def read(self, t_q: Array) -> Array:
-        """(F, 6): each follower's parent at its own query time t_q (F,)."""
+    def _index(self, t_q: float) -> int:
+        """searchsorted(times[:count], t_q, "right") - 1, trying the last answer and the next one first."""
+        n, times = self.count, self.times
+        for i in (self._hint + 1, self._hint):
+            if 0 <= i < n and times[i] <= t_q and (i == n - 1 or t_q < times[i + 1]):
+                break
+        else:
+            i = int(np.searchsorted(times[:n], t_q, side="right")) - 1
+        self._hint = i
+        return i
+
+    def read(self, t_q: Array | float, out: Array | None = None) -> Array:
+        """(F, 6): each follower's parent at its own query time t_q (F,), or all at one time t_q (a scalar).
+
+        Into ``out`` if given.
+        """
         n = self.count
-        out = self.initial.copy()
+        if out is None:
+            out = np.empty(self.initial.shape, order="F")
         if n == 0:
+            out[...] = self.initial
             return out
+        if np.ndim(t_q) == 0 or len(t_q) == 1 or t_q.min() == t_q.max():  # type: ignore[arg-type, union-attr]
+            # One query time for every follower: one index, whole slots, no gathers.
+            tq = np.float64(t_q) if np.ndim(t_q) == 0 else np.asarray(t_q, dtype=np.float64).flat[0]
+            i0 = self._index(float(tq))
+            if 0 <= i0 < n - self.capacity + 1:
+                raise ValueError("GridHistory read beyond its capacity")
+            cap, times = self.capacity, self.times
+            if i0 < 0:
+                out[...] = self.initial
+            elif i0 < n - 1:
+                a, b = self.ring[i0 % cap], self.ring[(i0 + 1) % cap]
+                interpolate_samples(tq, times[i0], a, times[i0 + 1], b, out=out)
+            else:
+                predict_sample(tq, times[n - 1], self.ring[(n - 1) % cap], out=out)
+            return out
+        t_q = np.asarray(t_q, dtype=np.float64)
+        out[...] = self.initial
         i: IntArray = np.searchsorted(self.times[:n], t_q, side="right") - 1
         if np.any((i >= 0) & (i < n - self.capacity + 1)):
             raise ValueError("GridHistory read beyond its capacity")
