@@ -65,18 +65,19 @@ def body_frame_error(
     """xi = R(theta) e, the tracking error in the robot's own frame, eq. (9) (and (21) for a follower).
 
     ``cos_sin``: cos(theta) and sin(theta) when the caller already has them (the same numbers).
+    ``out`` may be e itself.
     """
     c, s = cos_sin if cos_sin is not None else (np.cos(theta), np.sin(theta))
     if out is None:
         out = np.empty((*np.broadcast_shapes(np.shape(c), e.shape[:-1]), 3))
     e0, e1 = e[..., 0], e[..., 1]
-    a = np.multiply(c, e0, out=np.empty(out.shape[:-1]))
-    b = np.multiply(s, e1, out=np.empty(out.shape[:-1]))
+    batch = out.shape[:-1]
+    a, b = np.multiply(c, e0, out=np.empty(batch)), np.multiply(s, e1, out=np.empty(batch))
+    a2, b2 = np.multiply(s, e0, out=np.empty(batch)), np.multiply(c, e1, out=np.empty(batch))
     np.add(a, b, out=out[..., 0])
-    np.multiply(s, e0, out=a)
-    np.multiply(c, e1, out=b)
-    np.subtract(b, a, out=out[..., 1])  # -s e0 + c e1, the same rounding as c e1 - s e0
-    out[..., 2] = e[..., 2]
+    np.subtract(b2, a2, out=out[..., 1])  # -s e0 + c e1, the same rounding as c e1 - s e0
+    if out is not e:
+        out[..., 2] = e[..., 2]
     return out
 
 

@@ -25,12 +25,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
 from swarm.control import LawGains, body_frame_error, saturate, tracking_error, tracking_input
 from swarm.observer import OBSERVER_KINDS, ObserverBank, observe
-from swarm.reference import Reference, reference_state
+from swarm.reference import Reference, ReferenceState, reference_state
 from swarm.scenario import RobotSpec
 from swarm.types import Array, BoolArray, IntArray
 
@@ -54,7 +55,7 @@ class BatchParams:
     def of(cls, robots: Sequence[RobotSpec]) -> BatchParams:
         return cls(
             gains=LawGains(
-                k=np.array([r.gains for r in robots], dtype=np.float64).reshape(-1, 3),
+                k=np.asfortranarray(np.array([r.gains for r in robots], dtype=np.float64).reshape(-1, 3)),
                 kappa=np.array([r.kappa for r in robots], dtype=np.float64),
                 alpha=np.array([r.alpha for r in robots], dtype=np.float64),
             ),
@@ -63,6 +64,24 @@ class BatchParams:
             delay=np.array([r.delay for r in robots], dtype=np.float64),
             is_root=np.array([r.parent is None for r in robots]),
         )
+
+    @cached_property
+    def rows(self) -> tuple[slice | IntArray | None, slice | IntArray | None]:
+        """Where the roots and where the followers are in the batch: a slice when they are contiguous (so that
+        their rows are views), else an index array; None for none."""
+
+        def select(mask: BoolArray) -> slice | IntArray | None:
+            idx = np.flatnonzero(mask)
+            if len(idx) == 0:
+                return None
+            return slice(int(idx[0]), int(idx[-1]) + 1) if idx[-1] - idx[0] + 1 == len(idx) else idx
+
+        return select(self.is_root), select(~self.is_root)
+
+    @cached_property
+    def limited(self) -> bool:
+        """Whether any robot has a finite v_max or omega_max (else saturation is the identity, skipped)."""
+        return bool(np.isfinite(self.v_max).any() or np.isfinite(self.omega_max).any())
 
 
 def observer_bank(followers: Sequence[RobotSpec], dt: float) -> ObserverBank:
@@ -79,42 +98,100 @@ def observer_bank(followers: Sequence[RobotSpec], dt: float) -> ObserverBank:
     )
 
 
-def ingest_parent_sample(bank: ObserverBank, rows: IntArray, t: Array, q: Array, u: Array) -> Array:
-    """Step 2: one parent sample per row through its observer; returns the (F, 6) buffer samples."""
-    velocity = observe(bank, rows, t, q, u)
-    return np.concatenate((q, velocity), axis=-1)
+def ingest_parent_sample(
+    bank: ObserverBank,
+    rows: IntArray | slice,
+    t: Array,
+    q: Array,
+    u: Array,
+    out: Array | None = None,
+    cos_sin: tuple[Array, Array] | None = None,
+) -> Array:
+    """Step 2: one parent sample per row through its observer; returns the (F, 6) buffer samples.
+
+    Into ``out`` if given; ``cos_sin``: cos and sin of the parents' headings, if the caller has them.
+    """
+    if out is None:
+        out = np.empty((len(q), 6))
+    out[..., :3] = q
+    observe(bank, rows, t, q, u, out=out[..., 3:], cos_sin=cos_sin)
+    return out
 
 
-def follower_reference(sample: Array) -> tuple[Array, Array, Array]:
+def _same_view(a: Array, b: Array) -> bool:
+    """Whether a and b are the very same elements (writing one into the other is a no-op)."""
+    return (
+        a.shape == b.shape
+        and a.strides == b.strides
+        and a.__array_interface__["data"][0] == b.__array_interface__["data"][0]
+    )
+
+
+def follower_reference(
+    sample: Array, out: tuple[Array, Array, Array] | None = None
+) -> tuple[Array, Array, Array]:
     """From the delayed sample to the follower's target: q_parent(t - T), nu_rm and omega_rm of (22)-(23).
 
     nu_rm = sqrt(x^_m'(t - T)^2 + y^_m'(t - T)^2), omega_rm = theta^_m'(t - T) (errata 9).
+    Without ``out`` the pose and omega_rm are views of ``sample``.
     """
-    return sample[..., :3], np.hypot(sample[..., 3], sample[..., 4]), sample[..., 5]
+    if out is None:
+        return sample[..., :3], np.hypot(sample[..., 3], sample[..., 4]), sample[..., 5]
+    q, nu, om = out
+    for dst, src in ((q, sample[..., :3]), (om, sample[..., 5])):
+        if not _same_view(dst, src):
+            dst[...] = src
+    np.hypot(sample[..., 3], sample[..., 4], out=nu)
+    return out
 
 
-def targets(params: BatchParams, reference: Reference, t: float, delayed: Array | None) -> tuple[Array, Array, Array]:
+def targets(
+    params: BatchParams,
+    reference: Reference,
+    t: float,
+    delayed: Array | None,
+    out: tuple[Array, Array, Array] | None = None,
+    root_state: ReferenceState | None = None,
+) -> tuple[Array, Array, Array]:
     """Step 3 for a batch: (q_target, nu_ref, omega_ref) per robot.
 
     ``delayed`` holds the followers' buffer reads at t - T, one row per follower in batch order.
+    Into ``out`` if given; ``root_state``: reference_state(reference, t) if the caller has it already.
     """
     n = len(params.is_root)
-    q_t, nu, om = np.empty((n, 3)), np.empty(n), np.empty(n)
-    if params.is_root.any():
-        r = reference_state(reference, t)
-        q_t[params.is_root], nu[params.is_root], om[params.is_root] = r.q, r.nu, r.omega
-    follow = ~params.is_root
-    if follow.any():
+    q_t, nu, om = (np.empty((n, 3)), np.empty(n), np.empty(n)) if out is None else out
+    roots, follow = params.rows
+    if roots is not None:
+        r = reference_state(reference, t) if root_state is None else root_state
+        q_t[roots], nu[roots], om[roots] = r.q, r.nu, r.omega
+    if follow is not None:
         if delayed is None:
             raise ValueError("followers need their delayed parent samples")
-        q_t[follow], nu[follow], om[follow] = follower_reference(delayed)
+        if isinstance(follow, slice):
+            follower_reference(delayed, out=(q_t[follow], nu[follow], om[follow]))
+        else:
+            q_t[follow], nu[follow], om[follow] = follower_reference(delayed)
     return q_t, nu, om
 
 
 def control_inputs(
-    params: BatchParams, q: Array, q_target: Array, nu_ref: Array, omega_ref: Array
+    params: BatchParams,
+    q: Array,
+    q_target: Array,
+    nu_ref: Array,
+    omega_ref: Array,
+    out: tuple[Array, Array] | None = None,
+    cos_sin: tuple[Array, Array] | None = None,
 ) -> tuple[Array, Array]:
-    """Step 4: the inputs (N, 2) to apply from t_k on, and the body-frame errors xi (N, 3) that produced them."""
-    xi = body_frame_error(q[:, 2], tracking_error(q_target, q))
-    u = tracking_input(xi, nu_ref, omega_ref, params.gains)
-    return saturate(u, params.v_max, params.omega_max), xi
+    """Step 4: the inputs (N, 2) to apply from t_k on, and the body-frame errors xi (N, 3) that produced them.
+
+    Into ``out`` = (u, xi) if given; ``cos_sin``: cos and sin of q's headings, if the caller has them.
+    """
+    n = len(q)
+    u, xi = (np.empty((n, 2)), np.empty((n, 3))) if out is None else out
+    tracking_error(q_target, q, out=xi)
+    body_frame_error(q[:, 2], xi, out=xi, cos_sin=cos_sin)
+    tracking_input(xi, nu_ref, omega_ref, params.gains, out=u)
+    if params.limited:  # else min(max(u, -inf), inf) is u itself, NaN included
+        saturate(u, params.v_max, params.omega_max, out=u)
+    return u, xi
