@@ -231,7 +231,7 @@ def observe(
     else:  # every row in order: no gathers
         whole = len(rows) == n and ((n == 1 and rows[0] == 0) or bool(np.array_equal(rows, np.arange(n))))
     m = len(rows)
-    t = np.broadcast_to(np.asarray(t, dtype=np.float64), (m,))
+    t = np.asarray(t, dtype=np.float64)  # (m,), or one time for every row
     q_m = np.asarray(q_m, dtype=np.float64).reshape(m, 3)
     u_m = np.asarray(u_m, dtype=np.float64).reshape(m, 2)
     velocity = np.empty((m, 3)) if out is None else out
@@ -244,6 +244,7 @@ def observe(
         _advance(bank, _Rows.of(bank, slice(None)), n_paper == m, n_first == m, t, q_m, u_m, velocity, cos_sin)
         return velocity
     idx = np.arange(n) if whole else np.asarray(rows)
+    t = np.broadcast_to(t, (m,))
     for is_first in (False, True):
         for is_paper in (True, False):
             sel = np.flatnonzero((first == is_first) & (paper == is_paper))

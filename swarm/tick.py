@@ -118,29 +118,20 @@ def ingest_parent_sample(
     return out
 
 
-def _same_view(a: Array, b: Array) -> bool:
-    """Whether a and b are the very same elements (writing one into the other is a no-op)."""
-    return (
-        a.shape == b.shape
-        and a.strides == b.strides
-        and a.__array_interface__["data"][0] == b.__array_interface__["data"][0]
-    )
-
-
 def follower_reference(
     sample: Array, out: tuple[Array, Array, Array] | None = None
 ) -> tuple[Array, Array, Array]:
     """From the delayed sample to the follower's target: q_parent(t - T), nu_rm and omega_rm of (22)-(23).
 
     nu_rm = sqrt(x^_m'(t - T)^2 + y^_m'(t - T)^2), omega_rm = theta^_m'(t - T) (errata 9).
-    Without ``out`` the pose and omega_rm are views of ``sample``.
+    Without ``out`` the pose and omega_rm are views of ``sample``; ``out`` may be views of sample itself
+    (numpy skips a copy of elements onto themselves).
     """
     if out is None:
         return sample[..., :3], np.hypot(sample[..., 3], sample[..., 4]), sample[..., 5]
     q, nu, om = out
-    for dst, src in ((q, sample[..., :3]), (om, sample[..., 5])):
-        if not _same_view(dst, src):
-            dst[...] = src
+    q[...] = sample[..., :3]
+    om[...] = sample[..., 5]
     np.hypot(sample[..., 3], sample[..., 4], out=nu)
     return out
 
