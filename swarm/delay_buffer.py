@@ -184,6 +184,9 @@ class GridHistory:
     def _index(self, t_q: float) -> int:
         """searchsorted(times[:count], t_q, "right") - 1, trying the last answer and the next one first."""
         n, times = self.count, self.times
+        if t_q < times[0]:  # before the history (NaN goes on to searchsorted)
+            self._hint = -1
+            return -1
         for i in (self._hint + 1, self._hint):
             if 0 <= i < n and times[i] <= t_q and (i == n - 1 or t_q < times[i + 1]):
                 break

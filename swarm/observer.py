@@ -159,7 +159,7 @@ class _Rows:
 
 def _advance(
     bank: ObserverBank,
-    r: _Rows,
+    r: _Rows | ObserverBank,
     paper: bool,
     first: bool,
     t: Array,
@@ -170,9 +170,10 @@ def _advance(
 ) -> None:
     """One sample through rows of one kind that all have (``first``) or all have not had a sample yet.
 
-    Updates r's arrays in place and writes the velocity estimates.  The operations are those of the
-    discretisation in the module docstring: (q^ + model) + h corr is computed as (q^ + model) - h (-corr),
-    which rounds the same (negation is exact), with -corr = L1 q~ + L2 sigma (paper) or L1 q~ (position).
+    Updates r's arrays in place (r: some rows, or the bank itself) and writes the velocity estimates.
+    The operations are those of the discretisation in the module docstring: (q^ + model) + h corr is
+    computed as (q^ + model) - h (-corr), which rounds the same (negation is exact), with
+    -corr = L1 q~ + L2 sigma (paper) or L1 q~ (position).
     """
     shape = r.q_hat.shape
     if first:
@@ -232,8 +233,10 @@ def observe(
         whole = len(rows) == n and ((n == 1 and rows[0] == 0) or bool(np.array_equal(rows, np.arange(n))))
     m = len(rows)
     t = np.asarray(t, dtype=np.float64)  # (m,), or one time for every row
-    q_m = np.asarray(q_m, dtype=np.float64).reshape(m, 3)
-    u_m = np.asarray(u_m, dtype=np.float64).reshape(m, 2)
+    if not (isinstance(q_m, np.ndarray) and q_m.shape == (m, 3) and q_m.dtype == np.float64):
+        q_m = np.asarray(q_m, dtype=np.float64).reshape(m, 3)
+    if not (isinstance(u_m, np.ndarray) and u_m.shape == (m, 2) and u_m.dtype == np.float64):
+        u_m = np.asarray(u_m, dtype=np.float64).reshape(m, 2)
     velocity = np.empty((m, 3)) if out is None else out
     kind = bank.kind if whole else bank.kind[rows]
     first: BoolArray = np.isnan(bank.t_last if whole else bank.t_last[rows])
@@ -241,7 +244,7 @@ def observe(
     n_first, n_paper = int(np.count_nonzero(first)), int(np.count_nonzero(paper))
     if whole and n_first in (0, m) and n_paper in (0, m):
         # Every row alike (the simulator and an agent, after their first sample): in place, no copies.
-        _advance(bank, _Rows.of(bank, slice(None)), n_paper == m, n_first == m, t, q_m, u_m, velocity, cos_sin)
+        _advance(bank, bank, n_paper == m, n_first == m, t, q_m, u_m, velocity, cos_sin)
         return velocity
     idx = np.arange(n) if whole else np.asarray(rows)
     t = np.broadcast_to(t, (m,))
