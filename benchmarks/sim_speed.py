@@ -17,6 +17,7 @@ import argparse
 import functools
 import json
 import math
+import os
 import statistics
 import sys
 import time
@@ -152,13 +153,18 @@ def scalar_run(
 # --- timing --------------------------------------------------------------------------------------------
 
 
-def median_time(fn: Callable[[], object], repeats: int) -> float:
-    times = []
+def median_time(fn: Callable[[], object], repeats: int) -> tuple[float, float]:
+    """Median wall time and median CPU time of this process over ``repeats`` calls.
+
+    The wall time is the figure; the CPU time shows how much of it other people's load on the machine took.
+    """
+    wall, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def robot_steps(sc: Scenario) -> int:
@@ -168,8 +174,8 @@ def robot_steps(sc: Scenario) -> int:
 def measure_size(n: int, vec_s: float, loop_s: float, repeats: int) -> dict[str, Any]:
     vec_sc, loop_sc = chain(n, vec_s), chain(n, loop_s)
     simulate(chain(n, 0.05), record_every=0)  # warm caches and imports
-    vec_t = median_time(lambda: simulate(vec_sc, record_every=0), repeats)
-    loop_t = median_time(lambda: scalar_run(loop_sc), max(1, min(repeats, 3)))
+    vec_t, vec_cpu = median_time(lambda: simulate(vec_sc, record_every=0), repeats)
+    loop_t, loop_cpu = median_time(lambda: scalar_run(loop_sc), max(1, min(repeats, 3)))
     vec_rate, loop_rate = robot_steps(vec_sc) / vec_t, robot_steps(loop_sc) / loop_t
     return {
         "n": n,
@@ -177,8 +183,11 @@ def measure_size(n: int, vec_s: float, loop_s: float, repeats: int) -> dict[str,
         "loop_ticks": loop_sc.ticks,
         "vectorised_s": vec_t,
         "loop_s": loop_t,
+        "vectorised_cpu_s": vec_cpu,
+        "loop_cpu_s": loop_cpu,
         "vectorised_robot_steps_per_s": vec_rate,
         "loop_robot_steps_per_s": loop_rate,
+        "vectorised_robot_steps_per_cpu_s": robot_steps(vec_sc) / vec_cpu,
         "speedup": vec_rate / loop_rate,
         "vectorised_us_per_tick": 1e6 * vec_t / vec_sc.ticks,
     }
@@ -198,9 +207,15 @@ def target_checks(quick: bool, repeats: int) -> dict[str, Any]:
     paper = with_overrides(load_scenario("paper"), duration=80.0 / scale, dt=0.001)
     big = chain(1000, 60.0 / scale, dt=0.01)
     r = 1 if quick else repeats
-    paper_s = scale * median_time(lambda: simulate(paper, record_every=0), r)
-    big_s = scale * median_time(lambda: simulate(big, record_every=0), r)
-    return {"estimated": quick, "paper_1ms_s": paper_s, "chain1000_60s_s": big_s}
+    paper_s, paper_cpu = (scale * v for v in median_time(lambda: simulate(paper, record_every=0), r))
+    big_s, big_cpu = (scale * v for v in median_time(lambda: simulate(big, record_every=0), r))
+    return {
+        "estimated": quick,
+        "paper_1ms_s": paper_s,
+        "chain1000_60s_s": big_s,
+        "paper_1ms_cpu_s": paper_cpu,
+        "chain1000_60s_cpu_s": big_cpu,
+    }
 
 
 def agreement(n: int = 3, duration: float = 4.0) -> float:
@@ -224,6 +239,7 @@ def run(quick: bool = False, sizes: tuple[int, ...] = SIZES, repeats: int | None
     rate_10k = next((r["vectorised_robot_steps_per_s"] for r in rows if r["n"] == 10000), math.nan)
     return {
         "quick": quick,
+        "load_average": os.getloadavg()[0],
         "rows": rows,
         "targets": {
             **checks,
@@ -242,8 +258,10 @@ def print_report(res: dict[str, Any]) -> None:
     from rich.table import Table
 
     console = Console()
-    table = Table(title="swarm.sim.simulate on generated chains" + (" (quick)" if res["quick"] else ""))
-    for col in ("N", "robot-steps/s vectorised", "robot-steps/s loop", "speedup", "us/tick vectorised"):
+    title = "swarm.sim.simulate on generated chains" + (" (quick)" if res["quick"] else "")
+    table = Table(title=f"{title}, load average {res['load_average']:.1f}")
+    for col in ("N", "robot-steps/s vectorised", "robot-steps/s loop", "speedup", "us/tick vectorised",
+                "robot-steps/CPU-s vectorised"):
         table.add_column(col, justify="right")
     for r in res["rows"]:
         table.add_row(
@@ -252,6 +270,7 @@ def print_report(res: dict[str, Any]) -> None:
             f"{r['loop_robot_steps_per_s']:,.0f}",
             f"{r['speedup']:,.1f}x",
             f"{r['vectorised_us_per_tick']:,.1f}",
+            f"{r['vectorised_robot_steps_per_cpu_s']:,.0f}",
         )
     console.print(table)
     tg = res["targets"]
@@ -261,9 +280,10 @@ def print_report(res: dict[str, Any]) -> None:
         return "[green]met[/]" if ok else "[red]NOT met[/]"
 
     console.print(f"paper, 3 robots, 80 s at dt 1 ms: {tg['paper_1ms_s']:.2f} s{est} "
-                  f"(target <= {TARGET_PAPER_S:g} s) {mark(tg['paper_1ms_ok'])}")
+                  f"(CPU {tg['paper_1ms_cpu_s']:.2f} s; target <= {TARGET_PAPER_S:g} s) {mark(tg['paper_1ms_ok'])}")
     console.print(f"chain of 1000, 60 s at dt 10 ms: {tg['chain1000_60s_s']:.2f} s{est} "
-                  f"(target <= {TARGET_CHAIN_S:g} s) {mark(tg['chain1000_60s_ok'])}")
+                  f"(CPU {tg['chain1000_60s_cpu_s']:.2f} s; target <= {TARGET_CHAIN_S:g} s) "
+                  f"{mark(tg['chain1000_60s_ok'])}")
     console.print(f"N = 10000: {tg['rate_10000']:,.0f} robot-steps/s "
                   f"(target >= {TARGET_RATE:,.0f}) {mark(tg['rate_10000_ok'])}")
     console.print(f"core_step_us: {res['core_step_us']:.1f}")
