@@ -35,3 +35,7 @@ def main(argv: list[str] | None = None) -> int:
     from launch.cli import main as run
 
     return int(run(argv))  # launch.* is not followed by mypy (pyproject), so run() is Any to it
+
+
+if __name__ == "__main__":
+    sys.exit(main())
