@@ -1,0 +1,182 @@
+"""``swarm bench``: every benchmark of the project in one go, one table, stable names for ``--json``.
+
+Each figure is printed beside its reference measured in the same run (these machines are noisy), and beside
+its target.  ``--quick`` keeps the whole under about two minutes; the full run takes about fifteen.
+``swarm bench faults`` runs the fault benchmark on its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.table import Table
+
+from swarm.cli import project_root
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    p = sub.add_parser(
+        "bench",
+        help="run the project's benchmarks and print one table",
+        description="Run every benchmark (simulator speed beside a per-robot loop, pose latency beside bare Zenoh, "
+        "the largest swarm that keeps real time at 50 Hz, lockstep speed, dashboard CPU, start-up) and print one "
+        "table; --json writes the same figures with stable names. `swarm bench faults` runs the fault benchmark.",
+    )
+    p.add_argument("--quick", action="store_true", help="short runs (under about 2 minutes)")
+    p.add_argument("--json", type=Path, metavar="FILE", help="also write the figures here")
+    p.add_argument("--skip", action="append", default=[], choices=("sim", "latency", "scale", "lockstep",
+                                                                       "dashboard"), help="leave a part out")
+    p.set_defaults(run=run)
+    p.add_subparsers(dest="bench", required=False, metavar="BENCHMARK")  # swarm bench faults joins here
+    return p
+
+
+def _swarm(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
+    from launch.processes import child_env
+
+    cmd = [sys.executable, "-c", "import sys; from swarm.cli import main; sys.exit(main())", *args]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=child_env(), cwd=project_root())
+
+
+def _lockstep(robots: int | None, duration: float, port: int) -> float:
+    with tempfile.TemporaryDirectory(prefix="swarm-bench-lockstep-") as tmp:
+        args = ["launch", "paper", "--clock", "lockstep", "--no-dashboard", "--quiet", "--duration", repr(duration),
+                "--out", tmp, "--listen", f"tcp/127.0.0.1:{port}"]
+        if robots is not None:
+            args += ["--robots", str(robots)]
+        t0 = time.perf_counter()
+        res = _swarm(*args)
+        wall = time.perf_counter() - t0
+        if res.returncode != 0:
+            raise RuntimeError(f"lockstep run failed: {res.stderr.strip().splitlines()[-1:]}")
+        return duration / wall
+
+
+def _port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def run(args: argparse.Namespace) -> int:
+    root = str(project_root())
+    if root not in sys.path:
+        sys.path.insert(0, root)
+    console = Console()
+    quick = bool(args.quick)
+    fig: dict[str, Any] = {"quick": quick, "load_average_start": os.getloadavg()[0]}
+    rows: list[tuple[str, str, str, str]] = []  # name, value, reference / target, verdict
+
+    def ok(flag: bool) -> str:
+        return "[green]met[/]" if flag else "[red]not met[/]"
+
+    if "sim" not in args.skip:
+        from benchmarks import sim_speed
+
+        console.print("simulator speed ...")
+        s = sim_speed.run(quick=quick)
+        fig["core_step_us"] = s["core_step_us"]
+        rows.append(("core_step_us", f"{s['core_step_us']:.1f}", "one robot, scalar path", ""))
+        for r in s["rows"]:
+            n = r["n"]
+            fig[f"sim_robot_steps_per_s_{n}"] = r["vectorised_robot_steps_per_s"]
+            fig[f"sim_speedup_vs_loop_{n}"] = r["speedup"]
+            rows.append((f"sim_robot_steps_per_s (N={n})", f"{r['vectorised_robot_steps_per_s']:.3g}",
+                         f"loop {r['loop_robot_steps_per_s']:.3g}: x{r['speedup']:.0f}", ""))
+        t = s["targets"]
+        fig.update({"sim_paper_1ms_s": t["paper_1ms_s"], "sim_chain1000_60s_s": t["chain1000_60s_s"]})
+        rows.append(("sim_paper_1ms_s", f"{t['paper_1ms_s']:.2f}", "<= 2 s", ok(t["paper_1ms_ok"])))
+        rows.append(("sim_chain1000_60s_s", f"{t['chain1000_60s_s']:.2f}", "<= 2 s", ok(t["chain1000_60s_ok"])))
+        rows.append(("sim_robot_steps_per_s (N=10000)", f"{t['rate_10000']:.3g}", ">= 1e7", ok(t["rate_10000_ok"])))
+
+    if "latency" not in args.skip:
+        from benchmarks import latency
+
+        console.print("pose latency ...")
+        lat = latency.measure(400 if quick else 2000)
+        fig.update(lat)
+        rows.append(("pose_latency_us_p50", f"{lat['pose_latency_us_p50']:.0f}",
+                     f"bare Zenoh {lat['raw_zenoh_latency_us_p50']:.0f}", ""))
+        rows.append(("pose_latency_us_p99", f"{lat['pose_latency_us_p99']:.0f}",
+                     f"bare Zenoh {lat['raw_zenoh_latency_us_p99']:.0f}", ""))
+        rows.append(("latency_ratio_vs_raw_zenoh", f"{lat['latency_ratio_vs_raw_zenoh']:.2f}", "<= 1.3 at p50",
+                     ok(lat["latency_ratio_vs_raw_zenoh"] <= 1.3)))
+        rows.append(("codec_us", f"{lat['codec_us']:.1f}", "encode + decode + validate", ""))
+
+    if "lockstep" not in args.skip:
+        console.print("lockstep speed ...")
+        paper = _lockstep(None, 20.0 if quick else 80.0, _port())
+        chain = _lockstep(50, 5.0 if quick else 20.0, _port())
+        fig.update({"lockstep_speedup_paper": paper, "lockstep_speedup_chain50": chain})
+        rows.append(("lockstep_speedup (paper)", f"{paper:.1f}x", ">= 20x real time", ok(paper >= 20)))
+        rows.append(("lockstep_speedup (chain of 50)", f"{chain:.1f}x", "", ""))
+
+    if "scale" not in args.skip:
+        from benchmarks import swarm_scale
+
+        sizes = [10, 25, 50] if quick else [10, 25, 50, 100, 150, 200, 250]
+        duration = 8.0 if quick else 20.0
+        best = 0
+        scale = []
+        for n in sizes:
+            console.print(f"real time at 50 Hz with {n} robots ...")
+            r = swarm_scale.measure(n, duration, 0.02)
+            scale.append(r)
+            good = r["deadline_miss_rate"] < 0.01 and r["delivered_fraction"] >= 0.99 and not r["failed"]
+            rows.append((f"realtime_50hz (N={n})", f"misses {100 * r['deadline_miss_rate']:.2f} %, delivered "
+                         f"{100 * r['delivered_fraction']:.1f} %", f"CPU {r['cpu_cores_total']:.2f} cores (router "
+                         f"{r['cpu_cores_router']:.2f}), PSS {r['pss_mib_per_robot']:.1f} MiB/robot",
+                         ok(good)))
+            if good:
+                best = n
+            elif n > 10:
+                break
+        fig["scale"] = scale
+        fig["max_robots_realtime_50hz"] = best
+        rows.append(("max_robots_realtime_50hz", str(best), ">= 100", ok(best >= 100)))
+        for r in scale:
+            if r["robots"] in (10, 100) and r["startup_s"] is not None:
+                fig[f"startup_s_{r['robots']}"] = r["startup_s"]
+                rows.append((f"startup_s (N={r['robots']})", f"{r['startup_s']:.1f}", "launch to all ticking", ""))
+
+    if "dashboard" not in args.skip:
+        console.print("dashboard CPU ...")
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "d.json"
+            cmd = [sys.executable, str(project_root() / "benchmarks" / "dashboard_cpu.py"), "--robots", "100",
+                   "--seconds", "10" if quick else "30", "--json", str(out)]
+            if quick:
+                cmd.append("--synthetic")
+            from launch.processes import child_env
+
+            res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=child_env())
+            if res.returncode == 0 and out.exists():
+                d = json.loads(out.read_text())
+                fig["dashboard_cpu_percent"] = d["dashboard_cpu_percent_of_one_core"]
+                rows.append(("dashboard_cpu_percent (100 robots)", f"{fig['dashboard_cpu_percent']:.1f}",
+                             "< 25 % of a core", ok(fig["dashboard_cpu_percent"] < 25)))
+            else:
+                rows.append(("dashboard_cpu_percent", "failed", res.stderr.strip()[-120:], ok(False)))
+
+    fig["load_average_end"] = os.getloadavg()[0]
+    table = Table(title=f"swarm bench{' --quick' if quick else ''} (load average {fig['load_average_start']:.1f} "
+                  f"-> {fig['load_average_end']:.1f}, {os.cpu_count()} cores)")
+    for col in ("figure", "value", "reference / target", ""):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(*r)
+    console.print(table)
+    if args.json:
+        args.json.write_text(json.dumps(fig, indent=2, default=float) + "\n")
+    return 0
