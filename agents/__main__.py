@@ -11,6 +11,7 @@ from swarm.scenario import ScenarioError
 
 def main(argv: list[str] | None = None) -> int:
     from agents.node import main_node
+    from launch.security import add_client_options, client_options_extra
     from launch.zenoh_config import DEFAULT_ENDPOINT
     from swarm.faults import FaultError, parse_fault
     from swarm.options import add_scenario_options, scenario_from_args
@@ -34,6 +35,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fault", action="append", default=[], metavar="LINK:ITEMS",
                    help='inject a fault on this robot\'s parent link, e.g. "m->s1:delay=0.5,drop=0.2" (repeatable)')
     p.add_argument("--start-pose", metavar="X,Y,THETA", help="start here instead of the scenario's pose (a restart)")
+    p.add_argument("--window", type=int, default=20, metavar="K",
+                   help="lockstep: the clock's --window (at most K ticks past its last one per clock message)")
+    add_client_options(p)
     args = p.parse_args(argv)
     try:
         sc = scenario_from_args(args)
@@ -45,11 +49,13 @@ def main(argv: list[str] | None = None) -> int:
             start = [float(v) for v in args.start_pose.split(",")]
             if len(start) != 3:
                 raise ValueError("--start-pose: expected X,Y,THETA")
+        extra = client_options_extra(args.credentials, args.tls_ca)
     except (ScenarioError, FaultError, ValueError) as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 2
     return main_node(sc, args.id, connect=args.connect or [DEFAULT_ENDPOINT], zenoh_config=args.zenoh_config,
-                     out=args.out, clock_mode=args.clock, faults=faults, start_pose=start)
+                     out=args.out, clock_mode=args.clock, faults=faults, start_pose=start, zenoh_extra=extra,
+                     window=args.window)
 
 
 if __name__ == "__main__":

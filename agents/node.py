@@ -17,6 +17,7 @@ import numpy as np
 
 from agents.controller import RobotController, TickOutput
 from agents.counters import RobotCounters
+from agents.guard import ClockGuard, RejectLog, tick_mismatch
 from agents.link import Inbox
 from launch.zenoh_config import client_config, open_session
 from swarm.body import SimulatedUnicycle
@@ -57,7 +58,8 @@ class Stop(Exception):  # noqa: N818 - a control-flow signal, not an error
 class RobotNode:
     def __init__(self, sc: Scenario, robot_id: str, *, connect: list[str], zenoh_config: Path | None,
                  out: Path | None, clock_mode: str, zenoh_extra: dict[str, Any] | None = None,
-                 faults: list[FaultSpec] | None = None, start_pose: list[float] | None = None) -> None:
+                 faults: list[FaultSpec] | None = None, start_pose: list[float] | None = None,
+                 window: int = 20) -> None:
         self.sc = sc
         self.id = robot_id
         self.spec = sc.robot(robot_id)
@@ -65,6 +67,8 @@ class RobotNode:
         self.body = SimulatedUnicycle(np.asarray(start_pose or self.spec.pose), self.spec.noise)
         self.ctrl = RobotController(sc, robot_id, self.body)
         self.counters = RobotCounters()
+        self.reject = RejectLog(f"robot {robot_id}", self.counters.rejected)  # counts and logs refusals
+        self.clock_guard = ClockGuard(clock_mode, sc.ticks, sc.dt, window)
         self.stopping = False
         self.state = "starting"
         self.clock: ClockMessage | None = None
@@ -87,6 +91,7 @@ class RobotNode:
         name = sc.name
         self.pub_pose = self.session.declare_publisher(pose_key(name, robot_id))
         self.pub_status = self.session.declare_publisher(status_key(name, robot_id))
+        self.clock_key = clock_key(name)
         self.subs = [
             self.session.declare_subscriber(clock_key(name), self.ctl_inbox.callback()),
             self.session.declare_subscriber(control_key(name, "**"), self.ctl_inbox.callback()),
@@ -172,10 +177,12 @@ class RobotNode:
 
     def handle_control(self) -> None:
         for payload, key, _ in self.ctl_inbox.drain():
-            if key.endswith("/clock"):
+            if key == self.clock_key:  # not control/clock: commanders may not drive the clock
                 msg = decode_clock(payload)
+                if not isinstance(msg, Rejected):
+                    msg = self.clock_guard.check(msg, self.last_out.k if self.last_out else -1)
                 if isinstance(msg, Rejected):
-                    self.counters.rejected["clock_" + msg.reason] += 1
+                    self.reject("clock_" + msg.reason, msg.detail)
                     continue
                 self.clock = msg
                 if msg.stop:
@@ -183,7 +190,7 @@ class RobotNode:
                 continue
             cmd = decode_control(payload)
             if isinstance(cmd, Rejected):
-                self.counters.rejected["control_" + cmd.reason] += 1
+                self.reject("control_" + cmd.reason, cmd.detail)
                 continue
             if cmd.command == "reset":
                 self.body.reset(np.asarray(self.spec.pose))
@@ -196,8 +203,8 @@ class RobotNode:
                     if not isinstance(spec, str):
                         raise FaultError('args.spec: expected a fault like "m->s1:drop=0.3"')
                     self.faults.append(parse_fault(spec))
-                except FaultError:
-                    self.counters.rejected["control_bad_fault"] += 1
+                except FaultError as exc:
+                    self.reject("control_bad_fault", str(exc))
                     continue
                 self.configure_shaper()
             elif cmd.command == "clear_faults":
@@ -218,12 +225,12 @@ class RobotNode:
             self.counters.received += 1
             msg = decode_pose(payload, key_robot=self.ctrl.parent_id)
             if isinstance(msg, Rejected):
-                self.counters.rejected[msg.reason] += 1
+                self.reject(msg.reason, msg.detail)
                 continue
-            bad = check_freshness(msg, now_t, None, max_age=float(self.ctrl.params.delay[0]) + 1.0,
-                                  future=FUTURE_TOLERANCE)
+            bad = tick_mismatch(msg, self.sc.dt) or check_freshness(
+                msg, now_t, None, max_age=float(self.ctrl.params.delay[0]) + 1.0, future=FUTURE_TOLERANCE)
             if bad is not None:
-                self.counters.rejected[bad.reason] += 1
+                self.reject(bad.reason, bad.detail)
                 continue
             self.counters.accepted += 1
             self.counters.latencies.append(arrived - msg.w)  # one-way, publish to arrival
@@ -290,6 +297,7 @@ class RobotNode:
             numbers["drop_rate"] = max(0.0, 1.0 - self.counters.delivered / expected)
         if self.shaper is not None:
             numbers.update({f"shaper_{n}": float(v) for n, v in self.shaper.counters().items()})
+        numbers.update({f"rejected_{r}": float(n) for r, n in self.counters.rejected.items()})
         msg = StatusMessage(id=self.id, parent=self.ctrl.parent_id, state=self.state, k=k, t=t, counters=numbers)
         self.pub_status.put(msg.encode())
 
@@ -310,9 +318,11 @@ class RobotNode:
         deadline = time.monotonic() + FIRST_CLOCK_TIMEOUT
         while self.clock is None:
             if time.monotonic() > deadline:
+                refused = sum(n for r, n in self.counters.rejected.items() if r.startswith("clock_"))
+                why = (f"; {refused} clock messages refused, e.g. of another --clock mode" if refused
+                       else " (is `swarm launch` running for this scenario?)")
                 raise RuntimeError(
-                    f"robot {self.id}: no clock on {clock_key(self.sc.name)} after {FIRST_CLOCK_TIMEOUT:.0f} s "
-                    "(is `swarm launch` running for this scenario?)"
+                    f"robot {self.id}: no clock on {clock_key(self.sc.name)} after {FIRST_CLOCK_TIMEOUT:.0f} s{why}"
                 )
             self.sleep(0.02)
         return self.clock
@@ -400,6 +410,7 @@ class RobotNode:
             self.publish_status(force=True)
         except Exception:
             pass
+        self.reject.flush()
         if self.record is not None:
             self.record.close()
         if self.out is not None:

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import zenoh
 
+from launch.security import SecurityError, add_client_options, client_options_extra
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session
 from swarm.messages import (
     ClockMessage,
@@ -165,13 +166,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--start-timeout", type=float, default=60.0)
     p.add_argument("--connect", action="append", metavar="ENDPOINT")
     p.add_argument("--zenoh-config", type=Path)
+    add_client_options(p)
     args = p.parse_args(argv)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     signal.signal(signal.SIGINT, lambda *_: stop.set())
     try:
-        session = open_session(client_config(args.connect or [DEFAULT_ENDPOINT], args.zenoh_config), "clock")
-    except ConnectionError as exc:
+        extra = client_options_extra(args.credentials, args.tls_ca)
+        session = open_session(client_config(args.connect or [DEFAULT_ENDPOINT], args.zenoh_config, extra), "clock")
+    except (ConnectionError, SecurityError) as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 3
     clock = None

@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from launch.security import SecurityError, add_client_options, client_options_extra
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session
 from swarm.faults import FaultError, parse_fault
 from swarm.messages import ControlMessage, control_key
@@ -26,6 +27,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--swarm", default="paper", help="the swarm's name (its scenario's name; default paper)")
     p.add_argument("--connect", action="append", metavar="ENDPOINT", help=f"router (default {DEFAULT_ENDPOINT})")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE")
+    add_client_options(p)  # --credentials: the operator's file of a `swarm launch --secure` run
     p.set_defaults(run=run)
 
 
@@ -39,7 +41,13 @@ def run(args: argparse.Namespace) -> int:
         except FaultError as exc:
             print(f"swarm fault: {exc}")
             return 2
-    session = open_session(client_config(args.connect or [DEFAULT_ENDPOINT], args.zenoh_config), "swarm fault")
+    try:
+        extra = client_options_extra(args.credentials, args.tls_ca)
+        session = open_session(client_config(args.connect or [DEFAULT_ENDPOINT], args.zenoh_config, extra),
+                               "swarm fault")
+    except (ConnectionError, SecurityError) as exc:
+        print(f"swarm fault: {exc}")
+        return 3
     try:
         cmd = ControlMessage("clear_faults") if args.clear else ControlMessage("fault", args={"spec": args.spec})
         pub = session.declare_publisher(control_key(args.swarm, cmd.command))

@@ -6,6 +6,7 @@ import argparse
 import json
 import shutil
 import signal
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -54,6 +55,15 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--fault", action="append", default=[], metavar="LINK:ITEMS",
                    help='inject a link fault, e.g. "m->s1:delay=0.5,drop=0.2" or "*:drop=0.1" (repeatable)')
     p.add_argument("--quiet", action="store_true", help="no live table")
+    p.add_argument("--secure", action="store_true",
+                   help="one login per process and the router's access rules (docs/security.md); the credentials "
+                   "go under DIR/secrets and DIR/hosts (--out DIR) or a temporary folder removed at the end")
+    p.add_argument("--tls", action="store_true",
+                   help="the router listens on tls/HOST:PORT (each --listen as tls/) with a certificate of a CA made "
+                   "for this run (or --tls-cert/--tls-key/--tls-ca); every process trusts only that CA")
+    p.add_argument("--tls-cert", type=Path, metavar="PEM", help="with --tls: your router certificate instead")
+    p.add_argument("--tls-key", type=Path, metavar="PEM", help="with --tls: its private key")
+    p.add_argument("--tls-ca", type=Path, metavar="PEM", help="with --tls: the CA certificate that signed it")
     p.set_defaults(run=run)
 
 
@@ -70,18 +80,72 @@ class Launch:
         self.children = Children(self.run_dir / "logs")
         shutil.rmtree(self.run_dir / "robots", ignore_errors=True)  # records are appended to: start empty
         self.endpoints: list[str] = args.connect or args.listen or [DEFAULT_ENDPOINT]
+        self.client_files: dict[str, Path] = {}  # principal -> its login file (--secure)
+        self.tls: Any = None  # launch.security.TlsFiles (--tls)
+        self.router_extra: Path | None = None
         self.stop_requested = False
         self.robots: dict[str, Any] = {}
         self.failed: list[str] = []
         self.restarts: dict[str, int] = {}
 
-    def common(self) -> list[str]:
+    def common(self, principal: str | None = None) -> list[str]:
+        """Endpoints and config of a child; under --secure/--tls, the login of ``principal`` and the CA."""
         out = []
         for ep in self.endpoints:
             out += ["--connect", ep]
         if self.args.zenoh_config:
             out += ["--zenoh-config", str(self.args.zenoh_config)]
+        if principal in self.client_files:
+            out += ["--credentials", str(self.client_files[principal])]  # login, and the CA inline under --tls
+        elif self.tls is not None:
+            out += ["--tls-ca", str(self.tls.ca_certificate)]
         return out
+
+    def client_extra(self, principal: str) -> dict[str, Any]:
+        """The same as ``common(principal)``, for a session of the launcher itself."""
+        from launch.security import client_options_extra
+
+        cred = self.client_files.get(principal)
+        ca = self.tls.ca_certificate if self.tls is not None and cred is None else None
+        return client_options_extra(cred, ca)
+
+    def setup_security(self) -> None:
+        """--secure: logins for every principal and the router's access rules; --tls: certificates, tls/ endpoints.
+
+        The launcher's own session (the live table) and the clock log in as ``clock``, the dashboard as
+        ``dashboard``, each robot as its id, each with ``--credentials RUN/hosts/<principal>.json5`` (login, and
+        the CA inline under --tls); ``RUN/hosts/operator.json5`` is for ``swarm fault --credentials``.
+        """
+        from launch import security as sec
+
+        a = self.args
+        if not (a.secure or a.tls or a.tls_cert or a.tls_key or a.tls_ca):
+            return
+        if a.connect:
+            raise sec.SecurityError("--secure/--tls secure the router this launcher starts; to join another "
+                                    "router, give your login and CA with --zenoh-config")
+        if (a.tls_cert or a.tls_key or a.tls_ca) and not a.tls:
+            raise sec.SecurityError("--tls-cert, --tls-key and --tls-ca go with --tls")
+        router_extra: dict[str, Any] = {}
+        if a.tls:
+            self.endpoints = [sec.as_tls_endpoint(ep) for ep in self.endpoints]
+            if a.tls_cert or a.tls_key or a.tls_ca:
+                if not (a.tls_cert and a.tls_key and a.tls_ca):
+                    raise sec.SecurityError("give all of --tls-cert, --tls-key and --tls-ca, or none")
+                self.tls = sec.TlsFiles.from_paths(a.tls_ca, a.tls_cert, a.tls_key)
+            else:
+                hosts = dict.fromkeys([*(sec.endpoint_host(ep) for ep in self.endpoints), "127.0.0.1", "localhost"])
+                self.tls = sec.make_tls(self.run_dir, list(hosts), name=self.sc.name)
+            router_extra.update(sec.router_tls_extra(self.tls))
+        if a.secure:
+            creds = sec.make_credentials(self.run_dir, self.sc.name, list(self.sc.tree.ids))
+            router_extra.update(sec.router_security_config(creds, self.sc.name))
+            self.client_files = {
+                who: sec.write_client_file(creds, who, self.run_dir / "hosts" / f"{who}.json5", self.endpoints,
+                                           self.tls)
+                for who in creds.principals
+            }
+        self.router_extra = sec.write_router_extra(self.run_dir, router_extra)
 
     def start_router(self) -> None:
         if self.args.connect:
@@ -89,6 +153,8 @@ class Launch:
         argv = [a for ep in self.endpoints for a in ("--listen", ep)]
         if self.args.zenoh_config:
             argv += ["--zenoh-config", str(self.args.zenoh_config)]
+        if self.router_extra is not None:
+            argv += ["--extra", str(self.router_extra)]
         router = self.children.start("router", "launch.router", argv)
         if not self.children.wait_for_line(router, "router ready", ROUTER_START_TIMEOUT):
             raise RuntimeError(router.tail(3) or f"router did not start within {ROUTER_START_TIMEOUT:.0f} s")
@@ -97,7 +163,7 @@ class Launch:
         expected = [r for r in self.sc.tree.ids if r not in self.args.skip]
         argv = ["--swarm", self.sc.name, "--mode", self.args.clock, "--dt", repr(self.sc.dt),
                 "--ticks", str(self.sc.ticks), "--speed", repr(self.args.speed), "--window", str(self.args.window),
-                "--expect", ",".join(expected), *self.common()]
+                "--expect", ",".join(expected), *self.common("clock")]
         self.clock = self.children.start("clock", "launch.clock", argv)
 
     def start_robots(self) -> None:
@@ -108,7 +174,7 @@ class Launch:
 
     def start_robot(self, rid: str, start_pose: str | None = None) -> Any:
         argv = [*scenario_options_argv(self.args), "--id", rid, "--clock", self.args.clock,
-                "--out", str(self.run_dir / "robots"), *self.common()]
+                "--out", str(self.run_dir / "robots"), "--window", str(self.args.window), *self.common(rid)]
         for f in self.args.fault:
             argv += ["--fault", f]
         if start_pose:
@@ -149,7 +215,8 @@ class Launch:
         return running
 
     def watch(self) -> None:
-        session = open_session(client_config(self.endpoints, self.args.zenoh_config), "launcher")
+        session = open_session(client_config(self.endpoints, self.args.zenoh_config, self.client_extra("clock")),
+                               "launcher")
         watch = SwarmWatch.start(session, self.sc.name, {r.id: r.parent for r in self.sc.robots})
         start = time.monotonic()
         try:
@@ -207,6 +274,14 @@ def run(args: argparse.Namespace) -> int:
             console.print(f"swarm: --skip: \"{rid}\" is not a robot of {sc.name}")
             return 2
     launch = Launch(args, sc, console)
+    from launch.security import SecurityError
+
+    try:
+        launch.setup_security()
+    except SecurityError as exc:
+        console.print(f"swarm: {exc}")
+        launch.cleanup()
+        return 2
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         launch.stop_requested = True
@@ -220,6 +295,11 @@ def run(args: argparse.Namespace) -> int:
         launch.start_robots()
         console.print(f"swarm {sc.name}: {len(launch.robots)} robots, clock {args.clock}, "
                       f"router {', '.join(launch.endpoints)}; Ctrl-C stops")
+        if "operator" in launch.client_files:
+            op = launch.client_files["operator"]
+            gone = " (removed when this run ends: use --out DIR to keep it)" if launch.tmp is not None else ""
+            print(f"operator's credentials: {op}{gone}\n  e.g. swarm fault --clear --swarm {sc.name} "
+                  f"--connect {launch.endpoints[0]} --credentials {op}", file=sys.stderr, flush=True)
         launch.watch()
         if launch.stop_requested:
             console.print("stopping")

@@ -187,7 +187,35 @@ def client_extra_from_file(path: Path) -> dict[str, Any]:
         raise SecurityError(f"{path} is not a readable Zenoh config with a login") from None
     if not isinstance(user, str) or not isinstance(password, str):
         raise SecurityError(f"{path} has no transport/auth/usrpwd user and password")
-    return {"transport/auth/usrpwd/user": _check_name(user), "transport/auth/usrpwd/password": password}
+    out: dict[str, Any] = {"transport/auth/usrpwd/user": _check_name(user), "transport/auth/usrpwd/password": password}
+    # A file of write_client_file also carries the CA that the client must trust: keep it.
+    for name in ("root_ca_certificate", "root_ca_certificate_base64"):
+        value = json.loads(cfg.get_json(f"transport/link/tls/{name}"))
+        if isinstance(value, str) and value:
+            if name == "root_ca_certificate" and not Path(value).is_absolute():
+                value = str(Path(path).resolve().parent / value)  # relative to the file, not to the cwd
+            out[f"transport/link/tls/{name}"] = value
+    return out
+
+
+def add_client_options(p: Any) -> None:
+    """``--credentials FILE`` and ``--tls-ca FILE`` of every client command (robot, clock, ``swarm fault``)."""
+    p.add_argument("--credentials", type=Path, metavar="FILE",
+                   help="this process's login: a principal's <principal>.json5 of a secured run "
+                   "(RUN/secrets/ or RUN/hosts/; a hosts/ file also carries the CA)")
+    p.add_argument("--tls-ca", type=Path, metavar="FILE",
+                   help="trust this CA certificate (PEM) when connecting to a tls/... router")
+
+
+def client_options_extra(credentials: Path | None, tls_ca: Path | None) -> dict[str, Any]:
+    """The ``extra=`` values of ``--credentials`` and ``--tls-ca`` (empty when neither is given)."""
+    out: dict[str, Any] = {}
+    if credentials is not None:
+        out.update(client_extra_from_file(credentials))
+    if tls_ca is not None:
+        TlsFiles.from_paths(tls_ca)  # readable PEM, or a clear error
+        out.update(client_tls_extra(tls_ca))
+    return out
 
 
 def write_client_file(
@@ -279,6 +307,12 @@ def access_control(swarm: str, robots: Iterable[str]) -> dict[str, Any]:
         "subjects": subjects,
         "policies": policies,
     }
+
+
+def write_router_extra(run_dir: Path, extra: dict[str, Any]) -> Path:
+    """``extra`` as the JSON file of ``python -m launch.router --extra``, private: ``run_dir/secrets/router.json``."""
+    sdir = _private_dir(Path(run_dir) / SECRETS_DIR)
+    return _write_private(sdir / "router.json", (json.dumps(extra, indent=1) + "\n").encode())
 
 
 def router_security_config(creds: Credentials, swarm: str) -> dict[str, Any]:
@@ -423,6 +457,21 @@ def tls_endpoint(host: str, port: int) -> str:
     except ValueError:
         pass
     return f"tls/{host}:{port}"
+
+
+def endpoint_host(endpoint: str) -> str:
+    """The host of ``proto/host:port`` (brackets of an IPv6 address removed; ``#``/``?`` metadata ignored)."""
+    addr = endpoint.split("/", 1)[-1].split("#", 1)[0].split("?", 1)[0]
+    host = addr.rsplit(":", 1)[0] if ":" in addr else addr
+    return host[1:-1] if host.startswith("[") and host.endswith("]") else host
+
+
+def as_tls_endpoint(endpoint: str) -> str:
+    """``tcp/H:P`` (or ``tls/H:P``) as ``tls/H:P``: TLS on the same address and port."""
+    proto, sep, rest = endpoint.partition("/")
+    if not sep or proto not in ("tcp", "tls"):
+        raise SecurityError(f"--tls: {endpoint!r} is not a tcp/HOST:PORT or tls/HOST:PORT endpoint")
+    return f"tls/{rest}"
 
 
 def router_tls_extra(tls: TlsFiles) -> dict[str, Any]:

@@ -1,0 +1,263 @@
+"""`swarm launch --secure [--tls]` as a user runs it: real processes on loopback, one login per process.
+
+What is proved here, against the launcher's own router (not a test router):
+
+* a client without a login, with a wrong password or an unknown user cannot connect; with --tls a client
+  without the run's CA (or with another run's CA) cannot connect, even with a valid login;
+* a robot's credential (s1's) cannot publish another robot's pose, a control command or the clock: forged
+  pose messages on m's key, "stop"/"reset" commands and forged clocks sent all through a lockstep run never
+  reach anyone, and the run still equals `swarm sim` to 1e-9 (so m's, s1's and s2's records are the
+  unattacked ones) and converges;
+* the operator's credential (what `swarm fault --credentials` uses) may command the swarm, over TLS.
+
+"Never delivered" is judged with a sentinel: after its forged puts the attacker's session publishes on a key
+it may use (``robot/s1/probe``, which no robot reads); samples of one session arrive in order, so once the
+sentinel is in, the forged samples would be too had the router let them through.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import re
+import subprocess
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import zenoh
+
+from launch import security as sec
+from launch.zenoh_config import client_config
+from swarm.messages import (
+    ClockMessage,
+    ControlMessage,
+    PoseMessage,
+    clock_key,
+    control_key,
+    decode_pose,
+    pose_key,
+    status_key,
+)
+from swarm.record import read_trajectory
+from tests.procs import ROOT, env, free_port, running, swarm_cmd, wait_for
+
+pytestmark = pytest.mark.slow
+
+SWARM = "paper"
+NO_SHM = {"transport/shared_memory/enabled": False}  # no /dev/shm files left behind by the test's sessions
+
+
+class Sessions:
+    """Client sessions of the test process, every one closed at teardown (an open one hangs the exit)."""
+
+    def __init__(self) -> None:
+        self.items: list[zenoh.Session] = []
+
+    def open(self, endpoint: str, config_file: Path | None = None, extra: dict[str, Any] | None = None
+             ) -> zenoh.Session:
+        s = zenoh.open(client_config([endpoint], config_file, {**NO_SHM, **(extra or {})}))
+        self.items.append(s)
+        return s
+
+    def refused(self, endpoint: str, config_file: Path | None = None, extra: dict[str, Any] | None = None) -> bool:
+        try:
+            self.open(endpoint, config_file, extra)
+        except zenoh.ZError:
+            return True
+        return False
+
+    def close(self) -> None:
+        for s in reversed(self.items):
+            with contextlib.suppress(Exception):
+                s.close()
+        self.items.clear()
+
+
+@pytest.fixture
+def sessions() -> Iterator[Sessions]:
+    s = Sessions()
+    try:
+        yield s
+    finally:
+        s.close()
+
+
+class Seen:
+    """(key, payload) of every sample a subscriber got."""
+
+    def __init__(self, session: zenoh.Session, key: str) -> None:
+        self.items: list[tuple[str, bytes]] = []
+        self.lock = threading.Lock()
+        self.sub = session.declare_subscriber(key, self._on)  # held: a dropped subscriber is undeclared
+
+    def _on(self, sample: zenoh.Sample) -> None:
+        with self.lock:
+            self.items.append((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def has(self, key: str, payload: bytes | None = None) -> bool:
+        with self.lock:
+            return any(k == key and (payload is None or p == payload) for k, p in self.items)
+
+    def payloads(self) -> set[bytes]:
+        with self.lock:
+            return {p for _, p in self.items}
+
+
+def start_launch(tmp: Path, *args: str) -> tuple[list[str], Path, str]:
+    port = free_port()
+    out = tmp / "run"
+    cmd = swarm_cmd("launch", SWARM, "--no-dashboard", "--quiet", "--secure", "--out", str(out),
+                    "--listen", f"tcp/127.0.0.1:{port}", *args)
+    scheme = "tls" if "--tls" in args else "tcp"
+    return cmd, out, f"{scheme}/127.0.0.1:{port}"
+
+
+def router_up(out: Path) -> bool:
+    log = out / "logs" / "router.log"
+    return log.exists() and "router ready" in log.read_text(errors="replace")
+
+
+def with_password(src: Path, dst: Path, password: str) -> Path:
+    """A copy of a client file whose password is replaced."""
+    text = re.sub(r'"password": "[^"]*"', f'"password": "{password}"', src.read_text())
+    dst.write_text(text)
+    dst.chmod(0o600)
+    return dst
+
+
+def forged_pose(k: int, rid: str = "m") -> bytes:
+    """A pose message of robot ``rid`` that the decoders accept (only the router can tell it is forged)."""
+    t = k * 0.01
+    msg = PoseMessage(id=rid, k=k, t=t, w=time.time(), q=(5.0, -5.0, 3.0), u=(2.0, -2.0), e=(1.0, 1.0, 1.0),
+                      g=(5.0, -5.0, 3.0))
+    payload = msg.encode()
+    assert isinstance(decode_pose(payload, rid), PoseMessage)
+    return payload
+
+
+def run_sim(tmp: Path) -> Path:
+    out = tmp / "sim"
+    res = subprocess.run(swarm_cmd("sim", SWARM, "--out", str(out), "--quiet"), capture_output=True, text=True,
+                         timeout=240, env=env(), cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    return out / "trajectory.csv"
+
+
+def test_secured_lockstep_run_refuses_strangers_and_a_robot_spoofing_others(tmp_path: Path, sessions: Sessions
+                                                                            ) -> None:
+    cmd, out, ep = start_launch(tmp_path, "--clock", "lockstep")
+    hosts = out / "hosts"
+    forged: set[bytes] = set()
+    rounds = 0
+    with running(cmd, tmp_path / "launch.log") as proc:
+        assert wait_for(lambda: router_up(out), 20), (tmp_path / "launch.log").read_text()
+        for p in ("m", "s1", "s2", "clock", "operator", "dashboard"):  # private files, one per principal
+            assert (hosts / f"{p}.json5").stat().st_mode & 0o077 == 0
+        assert (out / "secrets" / "router_users.txt").stat().st_mode & 0o077 == 0
+
+        # Strangers: no login, a wrong password, an unknown user.  (All give the same "unable to connect":
+        # the same endpoint with a good login connecting just below shows that the login is the cause.)
+        assert sessions.refused(ep)
+        assert sessions.refused(ep, with_password(hosts / "s1.json5", tmp_path / "bad.json5", "not-the-password"))
+        assert sessions.refused(ep, extra={"transport/auth/usrpwd/user": "mallory",
+                                           "transport/auth/usrpwd/password": "x" * 32})
+
+        observer = sessions.open(ep, hosts / "operator.json5")
+        seen = Seen(observer, f"swarm/{SWARM}/**")
+        attacker = sessions.open(ep, hosts / "s1.json5")  # a robot's own, valid credential
+        assert wait_for(lambda: seen.has(status_key(SWARM, "m")), 20), "the secured swarm does not run"
+        probe = f"swarm/{SWARM}/robot/s1/probe"
+
+        # All through the run: forged poses of m (and of s2) near the current tick, stop and reset commands,
+        # forged clocks (a huge tick, a stop), also on control/clock; then the sentinel.
+        while proc.poll() is None:
+            k = 100 * rounds
+            puts = [(pose_key(SWARM, "m"), forged_pose(k + j)) for j in range(0, 100, 10)]
+            puts += [(pose_key(SWARM, "s2"), forged_pose(k, "s2"))]
+            puts += [(control_key(SWARM, c), ControlMessage(c, sender="s1").encode()) for c in ("stop", "reset")]
+            clocks = [ClockMessage(mode="lockstep", k=1 << 40).encode(), ClockMessage(mode="lockstep", stop=True)
+                      .encode()]
+            puts += [(clock_key(SWARM), c) for c in clocks] + [(control_key(SWARM, "clock"), c) for c in clocks]
+            for key, payload in puts:
+                attacker.put(key, payload)
+                forged.add(payload)
+            sentinel = f"round {rounds}".encode()
+            attacker.put(probe, sentinel)
+            arrived = wait_for(lambda s=sentinel: seen.has(probe, s) or proc.poll() is not None, 10, 0.01)
+            if not seen.has(probe, sentinel):
+                assert arrived and proc.poll() is not None, "the attacker's sentinel never came"
+                break  # the run ended (and its router with it) in this round
+            rounds += 1
+            time.sleep(0.05)
+        assert proc.wait(timeout=240) == 0, (tmp_path / "launch.log").read_text()[-3000:]
+    assert rounds >= 3, "the run ended before the attack"
+    assert not (seen.payloads() & forged), "a forged message got through the router"
+
+    # The records are the unattacked run's: equal to the simulator to 1e-9, robot by robot.
+    a = read_trajectory(out / "trajectory.csv")
+    b = read_trajectory(run_sim(tmp_path))
+    assert a.ids == b.ids and np.array_equal(a.t, b.t)
+    assert np.array_equal(np.isnan(a.values), np.isnan(b.values))
+    assert np.nanmax(np.abs(a.values - b.values)) <= 1e-9
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failed"] == []
+    for rid in ("m", "s1", "s2"):
+        r = summary["robots"][rid]
+        assert r["final_e12"] < 0.05 and r["final_e12"] * 10 < r["initial_e12"], (rid, r)
+        c = summary["counters"][rid]
+        assert c["ticks"] == 8000 and c["rejected_total"] == 0, (rid, c)  # nothing forged even reached them
+
+
+def test_secured_tls_run_refuses_a_client_without_the_ca(tmp_path: Path, sessions: Sessions) -> None:
+    cmd, out, ep = start_launch(tmp_path, "--tls", "--duration", "6")
+    hosts = out / "hosts"
+    with running(cmd, tmp_path / "launch.log") as proc:
+        assert wait_for(lambda: router_up(out), 20), (tmp_path / "launch.log").read_text()
+        assert ep.startswith("tls/") and ep in (out / "logs" / "router.log").read_text()
+        login = sec.client_extra_from_file(out / "secrets" / "s1.json5")  # login only, no CA
+        assert sessions.refused(ep, extra=login)  # the system's CAs do not vouch for the run's certificate
+        stranger = sec.make_tls(tmp_path / "other")  # another run's CA
+        assert sessions.refused(ep, extra={**login, **sec.client_tls_extra(stranger)})
+        assert sessions.refused(ep, extra=sec.client_tls_extra(out / "tls" / "ca.pem"))  # the CA, no login
+        assert not any(p.suffix == ".key" for p in hosts.iterdir())
+        # The operator's one file (login + CA inline) is all a client needs: it sees the swarm run...
+        observer = sessions.open(ep, hosts / "operator.json5")
+        seen = Seen(observer, f"swarm/{SWARM}/robot/*/status")
+        assert wait_for(lambda: all(seen.has(status_key(SWARM, r)) for r in ("m", "s1", "s2")), 20)
+        # ... and `swarm fault --credentials` logs in with it and may command.
+        res = subprocess.run(swarm_cmd("fault", "--clear", "--swarm", SWARM, "--connect", ep,
+                                       "--credentials", str(hosts / "operator.json5")),
+                             capture_output=True, text=True, timeout=30, env=env(), cwd=ROOT)
+        assert res.returncode == 0 and "cleared" in res.stdout, res.stdout + res.stderr
+        # A robot's credential may not stop the swarm; the operator's may (the run is 6 s: it ends sooner).
+        sessions.open(ep, hosts / "s1.json5").put(control_key(SWARM, "stop"), ControlMessage("stop").encode())
+        time.sleep(0.5)
+        assert proc.poll() is None
+        t0 = time.monotonic()
+        observer.put(control_key(SWARM, "stop"), ControlMessage("stop").encode())
+        assert proc.wait(timeout=20) == 0, (tmp_path / "launch.log").read_text()[-3000:]
+        assert time.monotonic() - t0 < 4.0
+    counters = json.loads((out / "summary.json").read_text())["counters"]
+    assert all(counters[r]["ticks"] > 50 for r in ("m", "s1", "s2")), counters
+    assert all(counters[r]["ticks"] < 590 for r in ("m", "s1", "s2")), counters  # stopped before its end
+
+
+def test_secure_options_are_checked(tmp_path: Path) -> None:
+    for args in (["--tls-cert", "x.pem"], ["--secure", "--connect", "tcp/127.0.0.1:1"]):
+        res = subprocess.run(swarm_cmd("launch", SWARM, "--no-dashboard", "--quiet", *args), capture_output=True,
+                             text=True, timeout=60, env=env(), cwd=ROOT)
+        assert res.returncode == 2, res.stderr
+    # A run without --out keeps its credentials in a temporary folder, removed at the end.
+    port = free_port()
+    res = subprocess.run(swarm_cmd("launch", SWARM, "--no-dashboard", "--quiet", "--secure", "--clock", "lockstep",
+                                   "--duration", "1", "--listen", f"tcp/127.0.0.1:{port}"),
+                         capture_output=True, text=True, timeout=120, env=env(), cwd=ROOT)
+    assert res.returncode == 0, res.stderr
+    m = re.search(r"operator's credentials: (\S+)", res.stderr)
+    assert m, res.stderr
+    assert not Path(m.group(1)).exists() and not Path(m.group(1)).parent.parent.exists()
