@@ -16,6 +16,7 @@ SCENARIO is a TOML file or a built-in name ({builtins}); see the README for ever
 
 def build_parser() -> argparse.ArgumentParser:
     from launch import fault_cmd, launch_cmd, sim_cmd
+    from web import cli as dashboard_cmd
 
     p = argparse.ArgumentParser(
         prog="swarm",
@@ -26,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim_cmd.add_parser(sub)
     launch_cmd.add_parser(sub)
     fault_cmd.add_parser(sub)
+    dashboard_cmd.add_parser(sub)
     return p
 
 

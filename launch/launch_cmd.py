@@ -25,6 +25,7 @@ from swarm.record import merge_robot_records, summarize, write_merged_trajectory
 from swarm.scenario import Scenario
 
 ROUTER_START_TIMEOUT = 10.0
+DASHBOARD_START_TIMEOUT = 20.0
 
 
 def add_parser(sub: Any) -> None:
@@ -44,6 +45,10 @@ def add_parser(sub: Any) -> None:
                    help="lockstep only: ticks robots may run ahead of the slowest (1 = strict barrier; same result)")
     p.add_argument("--out", type=Path, metavar="DIR", help="write trajectory.csv, summary.json, logs and records here")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the web dashboard")
+    p.add_argument("--dashboard-port", type=int, default=8080, metavar="PORT",
+                   help="the dashboard's web port (default 8080)")
+    p.add_argument("--dashboard-host", default="127.0.0.1", metavar="HOST",
+                   help="the address the dashboard listens on (default 127.0.0.1: this machine only)")
     p.add_argument("--listen", action="append", metavar="ENDPOINT",
                    help=f"where the router listens (repeatable; default {DEFAULT_ENDPOINT})")
     p.add_argument("--connect", action="append", metavar="ENDPOINT",
@@ -172,6 +177,26 @@ class Launch:
                 continue
             self.robots[rid] = self.start_robot(rid)
 
+    def start_dashboard(self) -> None:
+        """The live web dashboard (``python -m web``, a Zenoh client like the robots), unless --no-dashboard."""
+        self.dashboard = None
+        if self.args.no_dashboard:
+            return
+        argv = [*scenario_options_argv(self.args), *self.common("dashboard"),
+                "--host", self.args.dashboard_host, "--port", str(self.args.dashboard_port)]
+        self.dashboard = self.children.start("dashboard", "web", argv)
+
+    def show_dashboard(self) -> None:
+        """Print the dashboard's address once it serves (or why it does not)."""
+        if self.dashboard is None:
+            return
+        host = self.args.dashboard_host
+        url = f"http://{f'[{host}]' if ':' in host else host}:{self.args.dashboard_port}"
+        if self.children.wait_for_line(self.dashboard, "dashboard ready", DASHBOARD_START_TIMEOUT):
+            print(f"dashboard: {url}", flush=True)
+        else:
+            self.console.print(f"[yellow]the dashboard did not start:[/] {self.dashboard.tail(2)}")
+
     def start_robot(self, rid: str, start_pose: str | None = None) -> Any:
         argv = [*scenario_options_argv(self.args), "--id", rid, "--clock", self.args.clock,
                 "--out", str(self.run_dir / "robots"), "--window", str(self.args.window), *self.common(rid)]
@@ -291,8 +316,10 @@ def run(args: argparse.Namespace) -> int:
     code = 0
     try:
         launch.start_router()
+        launch.start_dashboard()
         launch.start_clock()
         launch.start_robots()
+        launch.show_dashboard()
         console.print(f"swarm {sc.name}: {len(launch.robots)} robots, clock {args.clock}, "
                       f"router {', '.join(launch.endpoints)}; Ctrl-C stops")
         if "operator" in launch.client_files:

@@ -1,0 +1,315 @@
+"""The live dashboard in a real browser: headless Chromium (Playwright) on the dashboard of a real swarm.
+
+The paper swarm runs in real time (`swarm launch paper --speed 1`, which starts the dashboard itself) on free
+loopback ports; the test also subscribes to the swarm's pose and status keys to check what the buttons and
+sliders did to the robots.  The last test runs its own dashboard against a swarm that is stopped and started
+again.  Needs /usr/bin/chromium and the playwright package (never `playwright install`); without them the
+tests skip saying why, except under CI (the CI variable set), where they fail.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib.util
+import io
+import os
+import re
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from tests.procs import alive, free_port, running, swarm_cmd, wait_for
+
+pytestmark = [pytest.mark.browser, pytest.mark.slow]
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+ROBOTS = ("m", "s1", "s2")
+TIMEOUT_MS = 60_000  # SwiftShader renders on the CPU, beside the swarm: generous
+
+
+def require_browser() -> None:
+    problems = []
+    if not CHROMIUM.exists():
+        problems.append(f"{CHROMIUM} is missing (apt-get install chromium)")
+    if importlib.util.find_spec("playwright") is None:
+        problems.append("the playwright package is missing (pip install playwright; never `playwright install`)")
+    if problems:
+        why = "; ".join(problems)
+        if os.environ.get("CI"):
+            pytest.fail(f"the browser tests must run in CI, but {why}")
+        pytest.skip(why)
+
+
+# --- the test's own view of the swarm -------------------------------------------------------------------
+
+
+@dataclass
+class Tap:
+    """Subscribes to the swarm's pose and status keys: each robot's newest tick and status message."""
+
+    port: int
+    ticks: dict[str, int] = field(default_factory=dict)
+    status: dict[str, Any] = field(default_factory=dict)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def __post_init__(self) -> None:
+        import zenoh
+
+        from launch.zenoh_config import client_config
+
+        self.session = zenoh.open(client_config([f"tcp/127.0.0.1:{self.port}"]))
+        self.subs = [
+            self.session.declare_subscriber("swarm/paper/robot/*/pose", self._on_pose),
+            self.session.declare_subscriber("swarm/paper/robot/*/status", self._on_status),
+        ]
+
+    def _on_pose(self, sample: Any) -> None:
+        from swarm.messages import PoseMessage, decode_pose
+
+        msg = decode_pose(sample.payload.to_bytes())
+        if isinstance(msg, PoseMessage):
+            with self.lock:
+                self.ticks[msg.id] = msg.k
+
+    def _on_status(self, sample: Any) -> None:
+        from swarm.messages import StatusMessage, decode_status
+
+        msg = decode_status(sample.payload.to_bytes())
+        if isinstance(msg, StatusMessage):
+            with self.lock:
+                self.status[msg.id] = msg
+
+    def snapshot(self) -> dict[str, int]:
+        with self.lock:
+            return dict(self.ticks)
+
+    def all_ticking(self) -> bool:
+        a = self.snapshot()
+        time.sleep(0.3)
+        b = self.snapshot()
+        return all(b.get(r, -1) > a.get(r, -1) >= 0 for r in ROBOTS)
+
+    def rates(self, seconds: float) -> dict[str, float]:
+        """Per swarm second over ``seconds`` of wall time: each robot's ticks and deliveries (status counters)."""
+        with self.lock:
+            a = dict(self.status)
+        time.sleep(seconds)
+        with self.lock:
+            b = dict(self.status)
+        out = {}
+        for r in ROBOTS:
+            dt = b[r].t - a[r].t
+            assert dt > 0.5 * seconds, f"{r} did not tick"
+            out[f"{r}.ticks"] = (b[r].counters["ticks"] - a[r].counters["ticks"]) / dt
+            out[f"{r}.delivered"] = (b[r].counters.get("delivered", 0) - a[r].counters.get("delivered", 0)) / dt
+        return out
+
+    def close(self) -> None:
+        for s in self.subs:
+            with contextlib.suppress(Exception):
+                s.undeclare()
+        self.session.close()
+
+
+def drop_rates(r: dict[str, float]) -> dict[str, float]:
+    """Measured drop rate of each link: 1 - the child's deliveries / the parent's ticks."""
+    return {"m->s1": 1 - r["s1.delivered"] / r["m.ticks"], "s1->s2": 1 - r["s2.delivered"] / r["s1.ticks"]}
+
+
+# --- fixtures -------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Swarm:
+    url: str
+    tap: Tap
+    launcher: Any
+    log: Path
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[Any]:
+    require_browser()
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
+        try:
+            yield b
+        finally:
+            b.close()
+
+
+@pytest.fixture(scope="module")
+def swarm(browser: Any, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Swarm]:
+    """`swarm launch paper` in real time with its dashboard, on free ports; everything stopped at the end."""
+    tmp = tmp_path_factory.mktemp("browser")
+    port, web_port = free_port(), free_port()
+    log = tmp / "launch.log"
+    cmd = swarm_cmd("launch", "paper", "--speed", "1", "--duration", "400", "--quiet", "--out", str(tmp / "run"),
+                    "--listen", f"tcp/127.0.0.1:{port}", "--dashboard-port", str(web_port))
+    with running(cmd, log) as launcher:
+        url = f"http://127.0.0.1:{web_port}"
+        assert wait_for(lambda: f"dashboard: {url}" in log.read_text(), 90), log.read_text()
+        tap = Tap(port)
+        try:
+            assert wait_for(tap.all_ticking, 60), log.read_text()
+            yield Swarm(url, tap, launcher, tmp)
+        finally:
+            tap.close()
+
+
+def open_page(browser: Any, url: str) -> Any:
+    ctx = browser.new_context(viewport={"width": 1280, "height": 800})  # smaller: SwiftShader draws on the CPU
+    page = ctx.new_page()
+    page.set_default_timeout(TIMEOUT_MS)
+    page.goto(url)
+    page.wait_for_selector("canvas")
+    page.get_by_role("button", name="Pause").wait_for()
+    page.add_style_tag(content=".mantine-Notification-root{display:none !important}")
+    return page
+
+
+@pytest.fixture(scope="module")
+def page(browser: Any, swarm: Swarm) -> Iterator[Any]:
+    p = open_page(browser, swarm.url)
+    try:
+        yield p
+    finally:
+        p.context.close()
+
+
+def summary(page: Any) -> tuple[float, str]:
+    """The swarm time and the state counts of the panel's summary line."""
+    text = page.get_by_text(re.compile(r"t = [-\d.–]+ s")).first.inner_text()
+    m = re.search(r"t = ([\d.]+) s", text)
+    return (float(m.group(1)) if m else float("nan")), text
+
+
+def table_rows(page: Any) -> dict[str, list[str]]:
+    """The robots' table: id -> its cells (robot, parent, Hz, latency, drop, |e12|, |e3|, state)."""
+    rows = page.evaluate("() => Array.from(document.querySelectorAll('tbody tr'))"
+                         ".map(tr => Array.from(tr.cells).map(td => td.innerText.trim()))")
+    return {cells[0].lstrip("▲ ").strip(): cells for cells in rows if cells}
+
+
+def canvas_pixels(page: Any) -> np.ndarray:
+    from PIL import Image
+
+    png = page.locator("canvas").first.screenshot()
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
+
+
+# --- tests ----------------------------------------------------------------------------------------------
+
+
+def test_page_loads_connects_and_names_every_robot(page: Any) -> None:
+    for rid in ROBOTS:
+        page.get_by_text(rid, exact=True).first.wait_for()  # its label in the scene
+    assert wait_for(lambda: set(ROBOTS) <= set(table_rows(page)), 30)
+    rows = table_rows(page)
+    assert rows["s1"][1] == "m" and rows["s2"][1] == "s1"
+    assert wait_for(lambda: summary(page)[1].count(" ok") == 1 and "3 ok" in summary(page)[1], 30), summary(page)
+    for name in ("Pause", "Resume", "Reset", "Clear faults"):
+        assert page.get_by_role("button", name=name).is_visible()
+    assert page.get_by_role("slider").count() == 3
+    assert page.get_by_text("tracking error", exact=False).first.is_visible()
+    assert page.get_by_text("observer error", exact=False).first.is_visible()
+
+
+def test_the_scene_moves_with_the_robots(page: Any) -> None:
+    time.sleep(1.0)
+    a = canvas_pixels(page)
+    t_a = summary(page)[0]
+    assert wait_for(lambda: summary(page)[0] > t_a + 1.5, 20)
+    time.sleep(0.5)
+    b = canvas_pixels(page)
+    changed = np.mean(np.any(np.abs(a - b) > 24, axis=-1))
+    assert changed > 1e-4, f"only {changed:.2e} of the pixels changed"
+
+
+def test_pause_stops_the_ticks_and_resume_restarts_them(page: Any, swarm: Swarm) -> None:
+    tap = swarm.tap
+    page.get_by_role("button", name="Pause").click()
+    time.sleep(1.5)
+    held = tap.snapshot()
+    time.sleep(2.0)
+    assert tap.snapshot() == held, (held, tap.snapshot())
+    assert wait_for(lambda: "3 paused" in summary(page)[1], 20), summary(page)
+    page.get_by_role("button", name="Resume").click()
+    time.sleep(2.0)
+    now = tap.snapshot()
+    assert all(now[r] > held[r] + 50 for r in ROBOTS), (held, now)
+    assert wait_for(lambda: "3 ok" in summary(page)[1], 20), summary(page)
+
+
+def test_a_drop_slider_raises_that_links_drop_rate_only(page: Any, swarm: Swarm) -> None:
+    before = drop_rates(swarm.tap.rates(3.0))
+    assert before["m->s1"] < 0.05 and before["s1->s2"] < 0.05, before
+    page.get_by_role("combobox").first.click()
+    page.get_by_role("option", name="m->s1", exact=True).click()
+    slider = page.locator('[role="slider"][aria-valuemax="1"]')  # the drop rate (delay: 2 s, jitter: 0.5 s)
+    slider.focus()
+    for _ in range(10):
+        slider.press("ArrowRight")
+    assert slider.get_attribute("aria-valuenow") == "0.5"
+    page.get_by_text(re.compile(r"m->s1\s+delay 0\.00 s, jitter 0\.00 s, drop 50%")).wait_for()  # listed as active
+    time.sleep(1.0)
+    during = drop_rates(swarm.tap.rates(5.0))
+    assert 0.38 < during["m->s1"] < 0.62, during
+    assert during["s1->s2"] < 0.05, during
+    # The panel measures it too (over its last 4 s).
+    assert wait_for(lambda: 35 <= float(table_rows(page)["s1"][4].rstrip("%") or 0) <= 65, 15), table_rows(page)
+    page.get_by_role("button", name="Clear faults").click()
+    assert slider.get_attribute("aria-valuenow") == "0"
+    time.sleep(1.0)
+    after = drop_rates(swarm.tap.rates(3.0))
+    assert after["m->s1"] < 0.05 and after["s1->s2"] < 0.05, after
+
+
+def test_closing_the_browser_leaves_the_swarm_running(browser: Any, swarm: Swarm) -> None:
+    other = open_page(browser, swarm.url)
+    other.context.close()
+    time.sleep(1.0)
+    assert swarm.tap.all_ticking()
+    assert swarm.launcher.poll() is None
+    log = (swarm.log / "run" / "logs" / "dashboard.log").read_text()
+    assert "dashboard ready" in log and "Traceback" not in log, log
+
+
+def test_the_dashboard_rejoins_a_restarted_swarm(browser: Any, tmp_path: Path) -> None:
+    port, web_port = free_port(), free_port()
+
+    def launch(name: str) -> Any:
+        return running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--duration", "300",
+                                 "--listen", f"tcp/127.0.0.1:{port}"), tmp_path / f"{name}.log")
+
+    dash_cmd = [sys.executable, "-m", "web", "paper", "--duration", "300", "--connect", f"tcp/127.0.0.1:{port}",
+                "--port", str(web_port)]
+    with contextlib.ExitStack() as stack:
+        first = stack.enter_context(contextlib.ExitStack())
+        first.enter_context(launch("first"))
+        dash = stack.enter_context(running(dash_cmd, tmp_path / "dashboard.log"))
+        assert wait_for(lambda: "dashboard ready" in (tmp_path / "dashboard.log").read_text(), 60)
+        page = open_page(browser, f"http://127.0.0.1:{web_port}")
+        stack.callback(page.context.close)
+        assert wait_for(lambda: "3 ok" in summary(page)[1] and summary(page)[0] > 1.0, 60), summary(page)
+        first.close()  # the router and every robot stop
+        assert wait_for(lambda: " ok" not in summary(page)[1], 30), summary(page)
+        assert dash.poll() is None
+        restarted = time.monotonic()
+        stack.enter_context(launch("second"))
+        assert wait_for(lambda: "3 ok" in summary(page)[1], 60), summary(page)
+        t1 = summary(page)[0]
+        assert t1 < time.monotonic() - restarted + 2.0, "the panel still shows the first run's time"
+        assert wait_for(lambda: summary(page)[0] > t1 + 1.0, 20), summary(page)
+        assert alive(dash.pid)

@@ -1,0 +1,386 @@
+"""The dashboard's logic without a browser: colours by depth, close pairs, fault specs from the sliders, rates,
+states, trails and plots (web.model), the GUI's fault controls and table (web.panel), and the scene and panel
+built on a real viser server with 100 robots, to check that its node count does not grow with the robots."""
+
+from __future__ import annotations
+
+import math
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from swarm.faults import FaultError, FaultSpec, link_spec, parse_fault
+from swarm.messages import PoseMessage, StatusMessage
+from swarm.scenario import load_scenario, with_generated_formation
+from web import model as wm
+from web.model import (
+    RateWindow,
+    SwarmModel,
+    TrailBank,
+    close_pairs,
+    depth_color,
+    depth_colors,
+    depths_of,
+    drop_rate,
+    fault_spec,
+    heading_wxyz,
+    initial_link_values,
+    links_of,
+    robot_state,
+)
+from web.panel import FaultControls, robots_table, summary_html
+
+
+def pose(rid: str, k: int, x: float, y: float, *, dt: float = 0.01, th: float = 0.0,
+         e: tuple[float, float, float] = (0.0, 0.0, 0.0), g: tuple[float, float, float] | None = None,
+         o: tuple[float, float, float] | None = None) -> PoseMessage:
+    return PoseMessage(id=rid, k=k, t=k * dt, w=time.time(), q=(x, y, th), u=(0.1, 0.0), e=e,
+                       g=g if g is not None else (x, y, th), o=o)
+
+
+def status(rid: str, parent: str | None, k: int, *, dt: float = 0.01, state: str = "ok",
+           **counters: float) -> StatusMessage:
+    return StatusMessage(id=rid, parent=parent, state=state, k=k, t=k * dt, counters=dict(counters))
+
+
+# --- colours by depth -----------------------------------------------------------------------------------
+
+
+def test_paper_depths_are_the_trees_and_each_depth_has_its_own_colour() -> None:
+    sc = load_scenario("paper")
+    m = SwarmModel({r.id: r.parent for r in sc.robots}, sc.delta)
+    assert m.depths().tolist() == sc.tree.depth().tolist() == [0, 1, 2]
+    colors = m.colors()
+    assert colors.shape == (3, 3) and colors.dtype == np.uint8
+    assert len({tuple(c) for c in colors}) == 3
+
+
+@pytest.mark.parametrize("topology", ["chain", "tree", "star"])
+def test_generated_formations_colour_robots_of_one_depth_alike(topology: str) -> None:
+    sc = with_generated_formation(load_scenario("paper"), topology, 30)
+    m = SwarmModel({r.id: r.parent for r in sc.robots}, sc.delta)
+    depths = m.depths()
+    assert depths.tolist() == sc.tree.depth().tolist()
+    colors = m.colors()
+    for d in set(depths.tolist()):
+        same = colors[depths == d]
+        assert (same == same[0]).all()
+    root = int(np.flatnonzero(depths == 0)[0])
+    assert all(tuple(colors[root]) != tuple(c) for c in colors[depths > 0])
+
+
+def test_the_colour_ramp_spans_deep_chains_without_leaving_it() -> None:
+    top = 99
+    ramp = [depth_color(d, top) for d in range(1, top + 1)]
+    assert ramp[0] == tuple(int(v) for v in wm.DEPTH_ANCHORS[1])
+    assert ramp[-1] == tuple(int(v) for v in wm.DEPTH_ANCHORS[-1])
+    assert len(set(ramp)) > 50
+    assert depth_colors([]).shape == (0, 3)
+
+
+def test_depths_follow_current_parents_and_survive_unknown_parents_and_cycles() -> None:
+    assert depths_of({"m": None, "a": "m", "b": "a", "c": "m"}) == {"m": 0, "a": 1, "b": 2, "c": 1}
+    assert depths_of({"x": "ghost", "y": "x"}) == {"x": 0, "y": 1}  # the parent is not (yet) known
+    d = depths_of({"p": "q", "q": "p"})  # a transient cycle during a re-attachment: finite, no hang
+    assert set(d) == {"p", "q"} and all(v >= 0 for v in d.values())
+
+
+# --- close pairs ----------------------------------------------------------------------------------------
+
+
+def test_a_pair_is_close_only_when_nearer_than_two_delta() -> None:
+    delta = 0.1
+    xy = np.array([[0.0, 0.0], [0.19, 0.0], [1.0, 1.0], [1.2001, 1.0], [5.0, 5.0]])
+    assert close_pairs(xy, delta).tolist() == [[0, 1]]
+    xy[4] = (0.0, 0.05)  # now 0-4 and 1-4 too
+    assert sorted(map(tuple, close_pairs(xy, delta).tolist())) == [(0, 1), (0, 4), (1, 4)]
+
+
+def test_close_pairs_ignore_robots_without_a_position() -> None:
+    xy = np.array([[0.0, 0.0], [np.nan, np.nan], [0.05, 0.0]])
+    assert close_pairs(xy, 0.1).tolist() == [[0, 2]]
+    assert close_pairs(np.zeros((1, 2)), 0.1).shape == (0, 2)
+
+
+def test_many_robots_use_a_kd_tree_with_the_same_answer() -> None:
+    rng = np.random.default_rng(3)
+    xy = rng.uniform(0, 20, size=(700, 2))
+    big = {tuple(p) for p in close_pairs(xy, 0.1).tolist()}
+    d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+    a, b = np.nonzero(np.triu(d < 0.2, k=1))
+    assert big == set(zip(a.tolist(), b.tolist(), strict=True)) and big
+
+
+def test_the_model_counts_close_pairs_and_leaves_dead_robots_out() -> None:
+    m = SwarmModel({"m": None, "s1": "m", "s2": "s1"}, 0.1)
+    now = 100.0
+    for rid, x in (("m", 0.0), ("s1", 0.15), ("s2", 0.3)):
+        m.on_pose(pose(rid, 10, x, 0.0), now)
+        m.on_status(rid, None, alive=True, ever_alive=True)
+    pairs, flag = m.update_close_pairs(now)
+    assert m.close_now == 2 and flag.tolist() == [True, True, True]
+    m.on_status("s2", None, alive=False, ever_alive=True)  # s2 died where it stood
+    pairs, flag = m.update_close_pairs(now)
+    assert pairs.tolist() == [[0, 1]] and flag.tolist() == [True, True, False]
+    assert m.close_max == 2
+
+
+# --- faults from the sliders ----------------------------------------------------------------------------
+
+
+def test_the_slider_spec_parses_back_to_the_same_values() -> None:
+    text = fault_spec("m->s1", 0.5, 0.05, 0.3)
+    spec = parse_fault(text)
+    assert (spec.link, spec.delay, spec.jitter, spec.drop) == ("m->s1", 0.5, 0.05, 0.3)
+    assert spec.fields_given == {"delay", "jitter", "drop"}
+    star = parse_fault(fault_spec("*", 0.0, 0.0, 0.2))
+    assert star.link == "*" and star.drop == 0.2
+    # A link's own values override "*" field by field, zeros included.
+    merged = link_spec([star, parse_fault(fault_spec("m->s1", 0.0, 0.0, 0.0))], "m", "s1")
+    assert merged is not None and merged.drop == 0.0
+    assert link_spec([star], "s1", "s2").drop == 0.2  # type: ignore[union-attr]
+
+
+def test_slider_values_are_rounded_and_bad_ones_refused() -> None:
+    assert parse_fault(fault_spec("*", 0.30000000000000004, 0, 0)).delay == 0.3
+    with pytest.raises(FaultError):
+        fault_spec("m-s1", 0, 0, 0.1)
+    with pytest.raises(FaultError):
+        fault_spec("*", 0, 0, 1.5)
+
+
+def test_the_dropdown_lists_star_then_every_link() -> None:
+    sc = load_scenario("paper")
+    assert links_of({r.id: r.parent for r in sc.robots}) == ["*", "m->s1", "s1->s2"]
+
+
+def test_initial_slider_values_come_from_the_scenarios_faults() -> None:
+    parents = {"m": None, "s1": "m", "s2": "s1"}
+    faults = [FaultSpec(link="*", drop=0.1), FaultSpec(link="s1->s2", delay=0.4, given=frozenset({"delay"}))]
+    v = initial_link_values(faults, parents)
+    assert v["*"] == (0.0, 0.0, 0.1)
+    assert v["m->s1"] == (0.0, 0.0, 0.1)
+    assert v["s1->s2"] == (0.4, 0.0, 0.1)
+
+
+def test_fault_controls_publish_one_full_spec_per_change_and_clear() -> None:
+    sent: list[tuple[str, dict[str, object]]] = []
+    fc = FaultControls(["*", "m->s1", "s1->s2"], {}, lambda c, a: sent.append((c, a)))
+    fc.set("*", 0.2, 0.0, 0.0)
+    assert fc.shown("s1->s2") == (0.2, 0.0, 0.0)  # not set on its own: shows "*"
+    spec = fc.set("m->s1", 0.0, 0.0, 0.5)
+    assert sent[-1] == ("fault", {"spec": spec})
+    assert parse_fault(spec).drop == 0.5
+    assert fc.shown("m->s1") == (0.0, 0.0, 0.5) and fc.shown("s1->s2") == (0.2, 0.0, 0.0)
+    assert [ln for ln, _ in fc.active()] == ["*", "m->s1"]
+    fc.clear()
+    assert sent[-1] == ("clear_faults", {})
+    assert fc.active() == [] and fc.shown("m->s1") == (0.0, 0.0, 0.0)
+
+
+# --- rates, states, trails ------------------------------------------------------------------------------
+
+
+def test_rate_window_measures_over_the_window_and_restarts() -> None:
+    w = RateWindow(window=2.0)
+    for i in range(60):
+        w.add(i * 0.1, i * 10.0)  # 100 per second
+    assert w.rate() == pytest.approx(100.0)
+    assert w.samples[0][0] >= 5.9 - 2.0 - 0.1 - 1e-9
+    w.add(5.9, 590.0)  # no time passed (paused): ignored
+    assert w.rate() == pytest.approx(100.0)
+    w.add(0.1, 3.0)  # time and count went back: a restart
+    assert math.isnan(w.rate())
+
+
+def test_drop_rate_is_the_share_of_parent_samples_not_delivered() -> None:
+    assert drop_rate(50.0, 100.0) == pytest.approx(0.5)
+    assert drop_rate(101.0, 100.0) == 0.0
+    assert math.isnan(drop_rate(50.0, float("nan"))) and math.isnan(drop_rate(5.0, 0.0))
+
+
+def test_the_model_measures_one_links_drop_rate_from_status_counters() -> None:
+    m = SwarmModel({"m": None, "s1": "m", "s2": "s1"}, 0.1)
+    for j in range(40):  # 4 s of statuses every 0.1 s: m ticks at 100/s, s1 gets half, s2 all of s1's
+        k = 10 * j
+        m.on_status("m", status("m", None, k, ticks=k + 1), True, True)
+        m.on_status("s1", status("s1", "m", k, ticks=k + 1, delivered=k // 2), True, True)
+        m.on_status("s2", status("s2", "s1", k, ticks=k + 1, delivered=k), True, True)
+    assert m.drop_rate("s1") == pytest.approx(0.5, abs=0.01)
+    assert m.drop_rate("s2") == pytest.approx(0.0, abs=0.01)
+    assert math.isnan(m.drop_rate("m"))
+
+
+def test_without_the_parents_status_its_pose_samples_count_its_ticks() -> None:
+    m = SwarmModel({"m": None, "s1": "m"}, 0.1)
+    for j in range(40):
+        k = 10 * j
+        m.on_pose(pose("m", k, 0.0, 0.0), 1000.0 + k * 0.01)
+        m.on_status("s1", status("s1", "m", k, ticks=k + 1, delivered=int(k * 0.8)), True, True)
+    assert m.drop_rate("s1") == pytest.approx(0.2, abs=0.01)
+    assert m.tick_rate("m", 1000.0 + 3.9) == pytest.approx(100.0)
+    assert m.tick_rate("m", 1000.0 + 3.9 + 5.0) == 0.0  # samples stopped
+
+
+@pytest.mark.parametrize(("alive", "ever", "st", "age", "expected"), [
+    (True, True, "ok", 0.1, "ok"),
+    (True, True, "ok", 3.0, "stale"),
+    (True, True, "stale", 0.1, "stale"),  # braking: its parent's samples stopped
+    (True, True, "lost", 0.1, "stale"),  # its parent is gone; it is alive
+    (True, True, "paused", 3.0, "paused"),
+    (False, True, "ok", 0.1, "lost"),  # its token went away
+    (False, False, None, 5.0, "lost"),  # never seen alive and silent
+    (False, True, "done", 2.0, "done"),
+    (False, True, "done", 0.1, "done"),  # its token went just after its last word
+    (True, True, "done", 0.1, "ok"),  # restarted: the old word is stale
+    (True, True, "done", 2.0, "done"),  # said so, token not yet gone
+    (False, True, "stopped", 2.0, "stopped"),
+    (False, False, None, None, "waiting"),
+])
+def test_robot_states(alive: bool, ever: bool, st: str | None, age: float | None, expected: str) -> None:
+    assert robot_state(alive=alive, ever_alive=ever, status_state=st, sample_age=age) == expected
+
+
+def test_trails_keep_twenty_seconds_at_their_spacing_and_restart() -> None:
+    bank = TrailBank(2, spacing=0.5, horizon=20.0)
+    for k in range(3001):
+        t = k * 0.01
+        bank.add(np.array([t, t]), np.array([[float(k), 0.0], [0.0, float(k)]]), np.array([True, k < 1000]))
+    a, b = bank.points(0), bank.points(1)
+    assert a[-1, 0] == pytest.approx(30.0) and a[0, 0] >= 10.0 - 1e-9
+    assert np.all(np.diff(a[:, 0]) >= 0.5 - 1e-9) and len(a) == 41
+    assert b[-1, 0] == pytest.approx(9.5) and len(b) == 20  # its samples stopped at 10 s
+    newest, has = bank.newest()
+    assert has.all() and newest[0].tolist() == [3000.0, 0.0]
+    bank.add(np.array([1.0, np.nan]), np.array([[7.0, 7.0], [0.0, 0.0]]), np.array([True, False]))  # a restart
+    assert bank.points(0).tolist() == [[1.0, 7.0, 7.0]] and len(bank.points(1)) == 20
+
+
+def test_trail_segments_join_consecutive_points_of_one_robot_only() -> None:
+    bank = TrailBank(2, spacing=1.0, horizon=10.0)
+    for t in range(4):
+        bank.add(np.full(2, float(t)), np.array([[t, 0.0], [t, 5.0]]), np.array([True, t < 2]))
+    segs, cols = bank.segments(np.array([[200, 0, 0], [0, 0, 200]], dtype=np.uint8))
+    assert segs.shape == (4, 2, 2) and cols.shape == (4, 2, 3)
+    assert segs[:, 0, 1].tolist() == [0.0, 0.0, 0.0, 5.0]  # three of robot 0, one of robot 1
+    assert (segs[:, 1, 0] - segs[:, 0, 0] == 1.0).all()
+    assert cols[2, 1].tolist() == pytest.approx(wm.faded((200, 0, 0), 0.1).tolist())  # the newest, least faded
+    assert cols[0, 0, 1] > cols[2, 1, 1]  # the oldest is the most faded toward white
+
+
+def test_trail_spacing_keeps_every_trail_within_the_budget() -> None:
+    sc = with_generated_formation(load_scenario("paper"), "chain", 100)
+    m = SwarmModel({r.id: r.parent for r in sc.robots}, sc.delta)
+    for k in range(0, 2501, 5):  # 25 s at 100 Hz, seen every 5 ticks
+        for i, rid in enumerate(m.ids):
+            m.on_pose(pose(rid, k, 0.001 * k, float(i)), 1000 + k * 0.01)
+        m.sample_trails()
+    segs, cols = m.trail_segments()
+    assert len(segs) > 100 * 50
+    assert len(segs) <= wm.TRAIL_BUDGET + len(m.ids) and segs.shape[1:] == (2, 2) and cols.shape[1:] == (2, 3)
+    assert (cols >= 0).all() and (cols <= 255).all()
+
+
+# --- what the scene and the panel get -------------------------------------------------------------------
+
+
+def test_links_ghosts_and_headings() -> None:
+    m = SwarmModel({"m": None, "s1": "m"}, 0.1, starts={"m": (0.0, 0.0, 0.0), "s1": (-1.0, 0.0, 0.0)})
+    q, has = m.poses()
+    assert has.tolist() == [True, True] and q[1, 0] == -1.0  # start poses before any sample
+    m.on_pose(pose("m", 5, 1.0, 2.0, g=(9.0, 9.0, 0.0)), 1.0)
+    m.on_pose(pose("s1", 5, 0.0, 2.0, g=(0.5, 2.0, 0.3)), 1.0)
+    assert m.link_segments().tolist() == [[[0.0, 2.0], [1.0, 2.0]]]
+    g, has_g = m.targets()
+    assert has_g.tolist() == [False, True] and g[1].tolist() == [0.5, 2.0, 0.3]  # no ghost for the root
+    w = heading_wxyz(np.array([0.0, math.pi / 2]))
+    assert w[0].tolist() == [1.0, 0.0, 0.0, 0.0]
+    assert w[1] == pytest.approx([math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)])
+
+
+def test_rows_and_plots() -> None:
+    m = SwarmModel({"m": None, "s1": "m"}, 0.1)
+    m.on_pose(pose("m", 100, 0, 0, e=(0.3, 0.4, -0.2)), 10.0)
+    m.on_pose(pose("s1", 100, 1, 0, e=(0.0, 0.1, 0.05), o=(0.1, 0.2, 0.2)), 10.0)
+    m.on_status("m", None, True, True)
+    m.on_status("s1", status("s1", "m", 100, latency_p50_ms=1.5), True, True)
+    rows = {r["id"]: r for r in m.rows(10.1)}
+    assert rows["m"]["e12"] == pytest.approx(0.5) and rows["m"]["e3"] == pytest.approx(0.2)
+    assert rows["s1"]["parent"] == "m" and rows["s1"]["latency_ms"] == 1.5 and rows["s1"]["state"] == "ok"
+    assert m.sample_plots() and not m.sample_plots()  # nothing new at the same swarm time
+    m.on_pose(pose("m", 120, 0, 0), 10.2)
+    assert m.sample_plots()
+    t, obs = m.plot_arrays("obs")
+    assert t.tolist() == [1.0, 1.2] and obs.shape == (2, 2)
+    assert math.isnan(obs[0, 0]) and obs[1, 0] == pytest.approx(0.3)  # m has no observer; s1's |o| = 0.3
+    m.on_pose(pose("m", 3, 0, 0), 11.5)  # the swarm restarted (s1 not yet): the history goes
+    assert m.swarm_time(11.5) == pytest.approx(0.03) and m.swarm_time() == pytest.approx(1.0)
+    m.sample_plots(11.5)
+    assert m.plot_arrays("e12")[0].tolist() == [pytest.approx(0.03)]
+
+
+def test_an_unknown_robot_on_the_wire_is_added() -> None:
+    m = SwarmModel({}, 0.1)
+    v = m.version
+    m.on_status("r7", status("r7", "r3", 1), True, True)
+    m.on_pose(pose("r3", 1, 0, 0), 1.0)
+    assert m.ids == ["r7", "r3"] and m.version == v + 2
+    assert m.parents() == {"r7": "r3", "r3": None} and m.depths().tolist() == [1, 0]
+
+
+def test_table_and_summary_html() -> None:
+    rows = [{"id": "m", "parent": None, "rate_hz": 100.0, "latency_ms": float("nan"), "drop_rate": float("nan"),
+             "e12": 0.01, "e3": 0.002, "t": 1.0, "state": "ok"},
+            {"id": "s<1>", "parent": "m", "rate_hz": 99.6, "latency_ms": 1.23, "drop_rate": 0.5, "e12": 0.2,
+             "e3": 0.1, "t": 1.0, "state": "lost"}]
+    html = robots_table(rows, depth_colors([0, 1]))
+    assert "s&lt;1&gt;" in html and "50%" in html and "1.2" in html and ">lost<" in html and ">ok<" in html
+    s = summary_html("paper", 12.34, ["ok", "ok", "lost"], 1, 3)
+    assert "t = 12.3 s" in s and "2 ok" in s and "1 lost" in s and ">1</b>" in s
+
+
+# --- on a real viser server (no browser) ----------------------------------------------------------------
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_scene_and_panel_keep_a_fixed_number_of_nodes_for_100_robots() -> None:
+    viser = pytest.importorskip("viser")
+    from web.panel import Panel
+    from web.scene import Scene
+
+    sc = with_generated_formation(load_scenario("paper"), "tree", 100)
+    m = SwarmModel({r.id: r.parent for r in sc.robots}, sc.delta, {r.id: r.pose for r in sc.robots})
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    sent: list[str] = []
+    try:
+        scene = Scene(server, m, sc.reference, sc.duration)
+        panel = Panel(server, m, sc.name, lambda c, a: sent.append(c))
+        times = []
+        for f in range(30):
+            now = 1000.0 + f * 0.05
+            for i, r in enumerate(sc.robots):
+                m.on_pose(pose(r.id, 5 * f, r.pose[0] + 0.01 * f, r.pose[1], e=(0.1, 0, 0)), now)
+                if f % 4 == 0:
+                    m.on_status(r.id, status(r.id, r.parent, 5 * f, ticks=5 * f + 1, delivered=5 * f), True, True)
+                del i
+            t0 = time.perf_counter()
+            with server.atomic():
+                scene.update(now, trails=f % 4 == 0)
+                if f % 4 == 0:
+                    panel.update(now)
+            times.append(time.perf_counter() - t0)
+        assert set(scene.handles) == {"bodies", "ghosts", "circles", "links", "trails", "heads"}
+        assert len(scene.labels) == 100
+        assert scene.handles["bodies"].batched_positions.shape == (100, 3)
+        assert len(panel.plots) == 3 and panel.faults is not None and len(panel.faults.links) == 100
+        # One frame's Python work for 100 robots stays far below the 50 ms of a 20 Hz frame.
+        assert float(np.median(times)) < 0.025, times
+    finally:
+        server.stop()

@@ -1,0 +1,274 @@
+"""The dashboard process: a viser server fed by a Zenoh client of the swarm.
+
+Inputs (all under ``swarm/<swarm>/``): each robot's ``robot/<id>/pose`` through a one-slot ring channel
+(the newest sample waits in Zenoh; the 100 Hz stream never reaches Python, only one sample per frame),
+``robot/*/status`` and ``alive/*`` through ``launch.watch.SwarmWatch``.  Outputs: only
+``control/<command>`` (pause, resume, reset, fault, clear_faults).  The scene is redrawn at 20 Hz, the
+panel's numbers and plots at 5 Hz.  A robot seen for the first time (on the wire, not in the scenario) is
+added on the fly; a router that goes away and comes back is rejoined by Zenoh itself.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import signal
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session
+from swarm.messages import CONTROL_COMMANDS, ControlMessage, Rejected, control_key, decode_pose, pose_key
+from swarm.scenario import Scenario
+from web.model import SwarmModel, initial_link_values
+
+FRAME_HZ = 20.0
+GUI_HZ = 5.0
+RETRY = 1.0  # s between attempts to reach the router
+DEFAULT_PORT = 8080
+DEFAULT_HOST = "127.0.0.1"
+
+
+def port_free(host: str, port: int) -> bool:
+    """Whether ``host:port`` can be bound now (viser would silently move to the next port otherwise)."""
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+class Dashboard:
+    def __init__(self, swarm: str, sc: Scenario | None, *, connect: list[str], zenoh_config: Path | None,
+                 host: str, port: int, reference_sc: Scenario | None = None, labels: bool = True,
+                 zenoh_extra: dict[str, Any] | None = None, stats_every: float = 0.0) -> None:
+        self.swarm, self.sc = swarm, sc
+        self.connect, self.zenoh_config, self.zenoh_extra = connect, zenoh_config, zenoh_extra
+        self.host, self.port = host, port
+        look = sc or reference_sc
+        parents = {r.id: r.parent for r in sc.robots} if sc else {}
+        starts = {r.id: r.pose for r in sc.robots} if sc else {}
+        self.model = SwarmModel(parents, look.delta if look else 0.1, starts)
+        self.initial_faults = initial_link_values(sc.faults, parents) if sc else {}
+        self.reference = look.reference if look else None
+        self.duration = look.duration if look else 60.0
+        self.labels = labels
+        self.session: Any = None
+        self.watch: Any = None
+        self.pose_subs: dict[str, Any] = {}
+        self.pubs: dict[str, Any] = {}
+        self.rejected = 0
+        self.frames = 0
+        self.open_error = ""
+        self.stats_every = stats_every
+        self.server: Any = None
+        self.frame_seconds = 0.0
+
+    # --- Zenoh ---
+
+    def open(self) -> bool:
+        """One attempt to reach the router; once there, subscribe and declare the control publishers."""
+        from launch.watch import SwarmWatch
+
+        try:
+            self.session = open_session(client_config(self.connect, self.zenoh_config, self.zenoh_extra),
+                                        "dashboard")
+        except ConnectionError as exc:
+            if str(exc) != self.open_error:
+                print(f"swarm: {exc}; retrying every {RETRY:.0f} s", flush=True)
+                self.open_error = str(exc)
+            return False
+        self.watch = SwarmWatch.start(self.session, self.swarm, dict(self.model.parents()))
+        for cmd in CONTROL_COMMANDS:
+            if cmd != "stop":  # the dashboard never stops the swarm
+                self.pubs[cmd] = self.session.declare_publisher(control_key(self.swarm, cmd))
+        for rid in self.model.ids:
+            self.subscribe(rid)
+        print(f"dashboard connected to {', '.join(self.connect)}, swarm {self.swarm}", flush=True)
+        return True
+
+    def subscribe(self, rid: str) -> None:
+        import zenoh
+
+        if rid not in self.pose_subs and self.session is not None:
+            self.pose_subs[rid] = self.session.declare_subscriber(pose_key(self.swarm, rid),
+                                                                  zenoh.handlers.RingChannel(1))
+
+    def send(self, command: str, args: dict[str, Any]) -> None:
+        pub = self.pubs.get(command)
+        if pub is None:
+            print(f"dashboard: not connected: {command} not sent", flush=True)
+            return
+        pub.put(ControlMessage(command, sender="dashboard", args=args).encode())
+        print(f"dashboard: sent {command} {args or ''}".rstrip(), flush=True)
+
+    # --- inputs ---
+
+    def poll_poses(self, now: float) -> None:
+        for rid, sub in list(self.pose_subs.items()):
+            try:
+                sample = sub.try_recv()
+            except Exception:
+                continue
+            if sample is None:
+                continue
+            msg = decode_pose(sample.payload.to_bytes(), rid)
+            if isinstance(msg, Rejected):
+                self.rejected += 1
+                continue
+            self.model.on_pose(msg, now)
+
+    def poll_status(self) -> None:
+        if self.watch is None:
+            return
+        with self.watch.lock:
+            views = [(v.id, v.status, v.alive, v.ever_alive) for v in self.watch.robots.values()]
+        for rid, status, alive, ever in views:
+            self.model.on_status(rid, status, alive, ever)
+            self.subscribe(rid)
+
+    # --- the loop ---
+
+    def run(self, stop: threading.Event) -> int:
+        import viser
+
+        from web.panel import Panel
+        from web.scene import Scene
+
+        if not port_free(self.host, self.port):
+            print(f"swarm: dashboard: cannot listen on {self.host}:{self.port} (in use?); choose another with "
+                  "--port/--dashboard-port", file=sys.stderr, flush=True)
+            return 3
+        server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        self.server = server
+        try:
+            self.scene = Scene(server, self.model, self.reference, self.duration, show_labels=self.labels)
+            self.panel = Panel(server, self.model, self.swarm, self.send, self.initial_faults)
+            print(f"dashboard ready on http://{self.host}:{server.get_port()}", flush=True)
+            period, gui_period = 1.0 / FRAME_HZ, 1.0 / GUI_HZ
+            next_frame = next_gui = next_open = time.monotonic()
+            stats = (next_frame, time.process_time(), 0)
+            while not stop.is_set():
+                now = time.monotonic()
+                if self.session is None and now >= next_open:
+                    self.open()
+                    next_open = now + RETRY
+                self.poll_poses(now)
+                gui = now >= next_gui
+                if gui:
+                    self.poll_status()
+                    next_gui = max(next_gui + gui_period, now)
+                with server.atomic():
+                    self.scene.update(now, trails=gui)
+                    if gui:
+                        self.panel.update(now)
+                self.frames += 1
+                self.frame_seconds += time.monotonic() - now
+                if self.stats_every > 0 and now - stats[0] >= self.stats_every:
+                    stats = self.print_stats(now, stats)
+                next_frame = max(next_frame + period, time.monotonic() - period)
+                stop.wait(max(0.0, next_frame - time.monotonic()))
+        finally:
+            self.close()
+            with contextlib.suppress(Exception):
+                server.stop()
+        return 0
+
+    def print_stats(self, now: float, since: tuple[float, float, int]) -> tuple[float, float, int]:
+        """One line of the dashboard's own figures since the last one (``--stats``)."""
+        wall, cpu, frames = since
+        n = self.frames - frames
+        states = self.model.states(now)
+        print(f"stats: {n / (now - wall):.1f} frames/s, frame {1e3 * self.frame_seconds / max(n, 1):.1f} ms, "
+              f"cpu {100 * (time.process_time() - cpu) / (now - wall):.1f} %, robots {len(states)}, "
+              f"ok {states.count('ok')}, clients {len(self.server.get_clients()) if self.server else 0}",
+              flush=True)
+        self.frame_seconds = 0.0
+        return now, time.process_time(), self.frames
+
+    def close(self) -> None:
+        if self.watch is not None:
+            self.watch.close()
+        for s in [*self.pose_subs.values(), *self.pubs.values()]:
+            with contextlib.suppress(Exception):
+                s.undeclare()
+        if self.session is not None:
+            with contextlib.suppress(Exception):
+                self.session.close()
+        self.session = None
+
+
+# --- command line ---------------------------------------------------------------------------------------
+
+
+def add_dashboard_options(p: argparse.ArgumentParser) -> None:
+    from swarm.formation import TOPOLOGIES
+
+    p.add_argument("scenario", nargs="?", metavar="SCENARIO",
+                   help="the running swarm's scenario (file or built-in name); without it the robots and their "
+                   "parents are discovered from the wire")
+    p.add_argument("--robots", type=int, metavar="N", help="as given to `swarm launch` (a generated formation)")
+    p.add_argument("--topology", default="chain", choices=TOPOLOGIES, help="as given to `swarm launch`")
+    p.add_argument("--branching", type=int, default=2, help="as given to `swarm launch`")
+    p.add_argument("--duration", type=float, metavar="S", help="as given to `swarm launch`")
+    p.add_argument("--dt", type=float, metavar="S", help="as given to `swarm launch`")
+    p.add_argument("--swarm", metavar="NAME", help="the swarm's name (default: the scenario's, else paper)")
+    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+                   help=f"the swarm's Zenoh router (repeatable; default {DEFAULT_ENDPOINT})")
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a standard Zenoh JSON5 config to start from")
+    p.add_argument("--host", default=DEFAULT_HOST,
+                   help=f"address the web server listens on (default {DEFAULT_HOST}: this machine only)")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"web server port (default {DEFAULT_PORT})")
+    p.add_argument("--no-labels", action="store_true", help="do not label the robots in the scene")
+    p.add_argument("--stats", type=float, default=0.0, metavar="S",
+                   help="print the dashboard's frame rate, frame time and CPU every S seconds")
+    security = _security()
+    if security is not None:
+        security.add_client_options(p)  # --credentials: the dashboard's login of a `swarm launch --secure` run
+
+
+def _security() -> Any:
+    """launch.security, if this checkout has its client options (--credentials, --tls-ca)."""
+    try:
+        from launch import security
+    except ImportError:
+        return None
+    return security if hasattr(security, "add_client_options") else None
+
+
+def dashboard_from_args(args: argparse.Namespace) -> Dashboard:
+    from swarm.options import scenario_from_args
+    from swarm.scenario import builtin_names, load_scenario
+
+    sc = scenario_from_args(args) if args.scenario else None
+    swarm = args.swarm or (sc.name if sc else "paper")
+    reference_sc = None
+    if sc is None and swarm in builtin_names():
+        reference_sc = load_scenario(swarm)  # its path and delta; the robots come from the wire
+    security = _security()
+    extra = None
+    if security is not None and (getattr(args, "credentials", None) or getattr(args, "tls_ca", None)):
+        extra = security.client_options_extra(args.credentials, args.tls_ca)
+    return Dashboard(swarm, sc, connect=args.connect or [DEFAULT_ENDPOINT], zenoh_config=args.zenoh_config,
+                     host=args.host, port=args.port, reference_sc=reference_sc, labels=not args.no_labels,
+                     zenoh_extra=extra, stats_every=args.stats)
+
+
+def run_args(args: argparse.Namespace) -> int:
+    try:
+        dash = dashboard_from_args(args)
+    except ValueError as exc:  # ScenarioError, SecurityError: one line naming what is wrong
+        print(f"swarm: {exc}", file=sys.stderr)
+        return 2
+    stop = threading.Event()
+    old = [signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGTERM, signal.SIGINT)]
+    try:
+        return dash.run(stop)
+    finally:
+        signal.signal(signal.SIGTERM, old[0])
+        signal.signal(signal.SIGINT, old[1])

@@ -1,0 +1,555 @@
+"""What the dashboard shows, computed without viser or Zenoh (unit-tested in tests/test_dashboard.py).
+
+``SwarmModel`` keeps, per robot, the newest pose sample (q, g, e, o), a trail of the last 20 s, windowed
+counter rates from the status messages, and a 60 s history of the errors for the plots; it answers the
+scene's questions (colours by depth, links, close pairs) and the panel's (one row per robot).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from swarm.faults import FaultSpec, format_fault, link_name, link_spec, split_link
+from swarm.messages import PoseMessage, StatusMessage
+
+STALE_AFTER = 1.0  # s of wall time without a new pose sample: the robot is "stale"
+TRAIL_SECONDS = 20.0  # s of swarm time behind each robot
+PLOT_SECONDS = 60.0  # s of swarm time in the plots
+TRAIL_BUDGET = 6000  # trail points of all robots together (what one line-segments update carries)
+RATE_WINDOW = 4.0  # s of swarm time over which tick, delivery and drop rates are measured
+RESTART_JUMP = 0.5  # s: a sample this much older than the last one means the robot (or the swarm) restarted
+
+GREY = (165, 165, 170)
+RED = (225, 45, 45)
+# Colours by depth in the tree: the root, then a ramp from blue through teal and green to purple.
+DEPTH_ANCHORS = np.array(
+    [(222, 80, 10), (30, 95, 210), (0, 145, 150), (60, 155, 35), (135, 60, 195)], dtype=np.float64
+)
+STATE_STYLE = {"ok": "#2f9e44", "stale": "#e8890c", "paused": "#1c7ed6", "lost": "#c92a2a", "stopped": "#868e96",
+               "done": "#868e96", "waiting": "#adb5bd"}
+DEAD_STATES = ("lost", "stopped", "done", "waiting")  # drawn grey
+FINISHED = ("done", "stopped")  # what a robot says as it leaves: the end of its run, or a stop
+
+
+# --- colours -------------------------------------------------------------------------------------------
+
+
+def depth_color(depth: int, max_depth: int) -> tuple[int, int, int]:
+    """The colour of a robot ``depth`` links below the root: the root's own colour, then the followers along
+    the ramp (depth 1 its start, ``max_depth`` its end; deep trees interpolate)."""
+    if depth <= 0:
+        return tuple(int(v) for v in DEPTH_ANCHORS[0])  # type: ignore[return-value]
+    ramp = DEPTH_ANCHORS[1:]
+    x = 0.0 if max_depth <= 1 else (depth - 1) / (max_depth - 1) * (len(ramp) - 1)
+    x = min(max(x, 0.0), len(ramp) - 1)
+    i = min(int(x), len(ramp) - 2)
+    c = ramp[i] + (ramp[i + 1] - ramp[i]) * (x - i)
+    r, g, b = (int(v) for v in np.rint(c))
+    return (r, g, b)
+
+
+def depth_colors(depths: Sequence[int] | np.ndarray) -> np.ndarray:
+    """(N, 3) uint8 colours of robots at these depths."""
+    d = [int(x) for x in depths]
+    top = max(d, default=0)
+    return np.array([depth_color(x, top) for x in d], dtype=np.uint8).reshape(-1, 3)
+
+
+def hex_color(rgb: Sequence[int]) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*(int(v) for v in rgb[:3]))
+
+
+def faded(rgb: Sequence[int] | np.ndarray, amount: float, toward: Sequence[int] = (255, 255, 255)) -> np.ndarray:
+    """Colour(s) mixed ``amount`` (0..1) of the way toward ``toward``."""
+    c = np.asarray(rgb, dtype=np.float64)
+    return c + (np.asarray(toward, dtype=np.float64) - c) * amount
+
+
+# --- the tree -------------------------------------------------------------------------------------------
+
+
+def depths_of(parents: Mapping[str, str | None]) -> dict[str, int]:
+    """Links from the root to each robot, following ``parents``; a robot whose parent is unknown counts as a
+    root (depth 0), a cycle (a transient of re-attachment) stops at its first repeat."""
+    out: dict[str, int] = {}
+    for rid in parents:
+        chain, cur = [], rid
+        while cur is not None and cur in parents and cur not in out and cur not in chain:
+            chain.append(cur)
+            cur = parents[cur]
+        base = out.get(cur, -1) if cur is not None and cur in out else -1
+        for i, r in enumerate(reversed(chain)):
+            out[r] = base + 1 + i
+    return out
+
+
+def links_of(parents: Mapping[str, str | None]) -> list[str]:
+    """The dropdown's choices: "*" (every link), then each PARENT->CHILD link in the robots' order."""
+    return ["*", *(link_name(p, c) for c, p in parents.items() if p is not None)]
+
+
+# --- faults ---------------------------------------------------------------------------------------------
+
+
+def fault_spec(link: str, delay: float, jitter: float, drop: float) -> str:
+    """The ``swarm.faults`` text of the sliders' values on one link (or "*"): all three items are written, so
+    a link's own values replace the "*" ones field by field (``link_spec``)."""
+    split_link(link)  # raises FaultError for anything but "*" or PARENT->CHILD
+    spec = FaultSpec(link=link, delay=round(float(delay), 4), jitter=round(float(jitter), 4),
+                     drop=round(float(drop), 4), given=frozenset({"delay", "jitter", "drop"}))
+    return format_fault(spec)
+
+
+def initial_link_values(faults: Iterable[FaultSpec], parents: Mapping[str, str | None]) -> dict[str, tuple[float, ...]]:
+    """(delay, jitter, drop) in force on each link and on "*" from a scenario's own faults."""
+    faults = list(faults)
+    star = {"delay": 0.0, "jitter": 0.0, "drop": 0.0}
+    for f in faults:
+        if f.link == "*":
+            star.update({n: getattr(f, n) for n in star if n in f.fields_given})
+    out: dict[str, tuple[float, ...]] = {"*": (star["delay"], star["jitter"], star["drop"])}
+    for c, p in parents.items():
+        if p is not None:
+            spec = link_spec(faults, p, c)
+            out[link_name(p, c)] = (spec.delay, spec.jitter, spec.drop) if spec else (0.0, 0.0, 0.0)
+    return out
+
+
+# --- geometry -------------------------------------------------------------------------------------------
+
+
+def close_pairs(xy: np.ndarray, delta: float) -> np.ndarray:
+    """(P, 2) index pairs i < j of robots whose centres are closer than 2 delta (their delta discs overlap)."""
+    xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+    ok = np.isfinite(xy).all(axis=1)
+    idx = np.flatnonzero(ok)
+    if len(idx) < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    pts = xy[idx]
+    if len(idx) <= 512:
+        d = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
+        a, b = np.nonzero(np.triu(d < 2.0 * delta, k=1))
+        pairs = np.stack((idx[a], idx[b]), axis=1)
+    else:
+        from scipy.spatial import cKDTree
+
+        found = cKDTree(pts).query_pairs(2.0 * delta, output_type="ndarray")
+        if len(found):
+            dist = np.hypot(*(pts[found[:, 0]] - pts[found[:, 1]]).T)
+            found = found[dist < 2.0 * delta]
+        pairs = np.sort(idx[found], axis=1) if len(found) else np.zeros((0, 2), dtype=np.int64)
+    return pairs.astype(np.int64).reshape(-1, 2)
+
+
+def heading_wxyz(theta: np.ndarray) -> np.ndarray:
+    """(N, 4) quaternions of rotations by theta about +z."""
+    h = 0.5 * np.asarray(theta, dtype=np.float64)
+    z = np.zeros_like(h)
+    return np.stack((np.cos(h), z, z, np.sin(h)), axis=-1)
+
+
+def reference_polyline(ref: object, duration: float, n: int = 800) -> np.ndarray:
+    """(n, 2) points of the reference path over one period (closed paths) or the run's duration."""
+    period = getattr(ref, "period", None)
+    span = period if period is not None and period > 0 else duration
+    t = np.linspace(0.0, span, n)
+    f = ref.flat_outputs(t)  # type: ignore[attr-defined]
+    return np.stack((np.asarray(f.x), np.asarray(f.y)), axis=1)
+
+
+# --- time series ----------------------------------------------------------------------------------------
+
+
+class TrailBank:
+    """Every robot's trail in one ring array: (t, x, y) points at least ``spacing`` s of swarm time apart over
+    the last ``horizon`` s, sampled for all robots at once (``add``) and turned into segments at once."""
+
+    def __init__(self, n: int, spacing: float, horizon: float = TRAIL_SECONDS) -> None:
+        self.spacing, self.horizon = spacing, horizon
+        self.cap = math.ceil(horizon / spacing) + 2
+        self.buf = np.full((n, self.cap, 3), np.nan)
+        self.count = np.zeros(n, dtype=np.int64)
+        self.head = np.zeros(n, dtype=np.int64)  # where each robot's next point goes
+        self.last_t = np.full(n, -np.inf)
+
+    def add(self, t: np.ndarray, xy: np.ndarray, ok: np.ndarray) -> None:
+        """Offer each robot's newest (t, x, y) (rows where ``ok``); a time that went back restarts its trail."""
+        t = np.asarray(t, dtype=np.float64)
+        back = ok & (t < self.last_t - RESTART_JUMP)
+        self.count[back], self.last_t[back] = 0, -np.inf
+        idx = np.flatnonzero(ok & (t >= self.last_t + self.spacing))
+        if len(idx):
+            self.buf[idx, self.head[idx], 0] = t[idx]
+            self.buf[idx, self.head[idx], 1:] = xy[idx]
+            self.head[idx] = (self.head[idx] + 1) % self.cap
+            self.count[idx] = np.minimum(self.count[idx] + 1, self.cap)
+            self.last_t[idx] = t[idx]
+
+    def clear(self, i: int | None = None) -> None:
+        if i is None:
+            self.count[:], self.last_t[:] = 0, -np.inf
+        else:
+            self.count[i], self.last_t[i] = 0, -np.inf
+
+    def ordered(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, cap, 3) points oldest first and (N, cap) which are there and within the horizon."""
+        j = np.arange(self.cap)
+        order = (self.head[:, None] - self.count[:, None] + j[None, :]) % self.cap
+        pts = np.take_along_axis(self.buf, order[:, :, None], axis=1)
+        valid = (j[None, :] < self.count[:, None]) & (pts[..., 0] >= self.last_t[:, None] - self.horizon)
+        return pts, valid
+
+    def newest(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 2) each robot's newest trail point and (N,) whether it has one."""
+        pts = self.buf[np.arange(len(self.count)), (self.head - 1) % self.cap, 1:]
+        return pts, self.count > 0
+
+    def points(self, i: int) -> np.ndarray:
+        """(M, 3) robot i's trail, oldest first."""
+        pts, valid = self.ordered()
+        return pts[i][valid[i]]
+
+    def segments(self, colors: np.ndarray, fade: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+        """(S, 2, 2) segments of every trail and their (S, 2, 3) colours, fading with age toward white."""
+        pts, valid = self.ordered()
+        seg = valid[:, :-1] & valid[:, 1:]
+        robot = np.nonzero(seg)[0]
+        a, b = pts[:, :-1][seg], pts[:, 1:][seg]
+        newest = self.last_t[robot]
+        base = np.asarray(colors, dtype=np.float64)[robot]
+        ca = faded(base, 0.1 + fade * np.clip((newest - a[:, 0]) / self.horizon, 0, 1)[:, None])
+        cb = faded(base, 0.1 + fade * np.clip((newest - b[:, 0]) / self.horizon, 0, 1)[:, None])
+        return np.stack((a[:, 1:], b[:, 1:]), axis=1), np.stack((ca, cb), axis=1)
+
+
+class RateWindow:
+    """d(count)/d(swarm time) over the last ``window`` s, from (t, count) samples (counters of status messages)."""
+
+    def __init__(self, window: float = RATE_WINDOW) -> None:
+        self.window = window
+        self.samples: deque[tuple[float, float]] = deque()
+
+    def add(self, t: float, count: float) -> None:
+        if not (math.isfinite(t) and math.isfinite(count)):
+            return
+        if self.samples and (t < self.samples[-1][0] - 1e-9 or count < self.samples[-1][1]):
+            self.samples.clear()  # a restart: counters and time start again
+        if self.samples and t <= self.samples[-1][0] + 1e-9:
+            return  # no tick since the last one (paused): nothing new
+        self.samples.append((t, count))
+        while len(self.samples) > 2 and self.samples[1][0] <= t - self.window:
+            self.samples.popleft()
+
+    def rate(self, min_span: float = 0.5) -> float:
+        if len(self.samples) < 2:
+            return float("nan")
+        (t0, c0), (t1, c1) = self.samples[0], self.samples[-1]
+        return (c1 - c0) / (t1 - t0) if t1 - t0 >= min_span else float("nan")
+
+    def clear(self) -> None:
+        self.samples.clear()
+
+
+def drop_rate(delivered_per_s: float, parent_ticks_per_s: float) -> float:
+    """The share of the parent's samples that were not delivered to the child, in [0, 1]; nan if unknown."""
+    if not (math.isfinite(delivered_per_s) and math.isfinite(parent_ticks_per_s)) or parent_ticks_per_s <= 0:
+        return float("nan")
+    return min(1.0, max(0.0, 1.0 - delivered_per_s / parent_ticks_per_s))
+
+
+def robot_state(*, alive: bool, ever_alive: bool, status_state: str | None, sample_age: float | None) -> str:
+    """ok / stale / paused / lost / done / stopped / waiting, from liveliness and the newest pose sample's age.
+
+    lost: its liveliness token went away (or it was never seen alive and its samples stopped) without a word;
+    done / stopped: it said so before leaving (its run ended / it was stopped); paused: the swarm's clock holds
+    it; stale: alive, but no pose for STALE_AFTER s, or it brakes because its parent's samples stopped;
+    waiting: nothing seen yet."""
+    fresh = sample_age is not None and sample_age <= STALE_AFTER
+    if status_state in FINISHED and (not alive or not fresh):
+        return status_state  # (alive with fresh samples after it said so: restarted, its new status is due)
+    if not alive and (ever_alive or (sample_age is not None and not fresh)):
+        return "lost"
+    if not alive and sample_age is None:
+        return "waiting"
+    if status_state == "paused":
+        return "paused"
+    if not fresh or status_state in ("stale", "lost"):
+        return "stale"
+    return "ok"
+
+
+# --- the model ------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Track:
+    """One robot as the dashboard knows it."""
+
+    id: str
+    parent: str | None  # the scenario's (or first reported) parent
+    start: tuple[float, float, float] | None = None  # the scenario's initial pose
+    msg: PoseMessage | None = None
+    sample_wall: float | None = None  # monotonic time of the newest pose sample
+    samples: int = 0
+    alive: bool = False
+    ever_alive: bool = False
+    status: StatusMessage | None = None
+    ticks: RateWindow = field(default_factory=RateWindow)  # its status' tick counter per swarm second
+    delivered: RateWindow = field(default_factory=RateWindow)  # its status' delivered counter per swarm second
+    pose_ticks: RateWindow = field(default_factory=RateWindow)  # its pose samples' k per swarm second
+    wall_ticks: RateWindow = field(default_factory=RateWindow)  # its pose samples' k per wall second
+    restarts: int = 0
+
+    @property
+    def current_parent(self) -> str | None:
+        """The parent the robot follows now (its status says so after a re-attachment)."""
+        return self.status.parent if self.status is not None else self.parent
+
+    def state(self, now: float) -> str:
+        age = None if self.sample_wall is None else now - self.sample_wall
+        return robot_state(alive=self.alive, ever_alive=self.ever_alive,
+                           status_state=self.status.state if self.status else None, sample_age=age)
+
+
+class SwarmModel:
+    """Every robot's newest data, trails, rates and error history; all methods run on one thread."""
+
+    def __init__(self, parents: Mapping[str, str | None], delta: float,
+                 starts: Mapping[str, tuple[float, float, float]] | None = None,
+                 trail_seconds: float = TRAIL_SECONDS, plot_seconds: float = PLOT_SECONDS) -> None:
+        self.delta = delta
+        self.trail_seconds, self.plot_seconds = trail_seconds, plot_seconds
+        self.tracks: dict[str, Track] = {}
+        self.version = 0  # bumped when the set of robots changes (the scene rebuilds its batched nodes)
+        self.plot_t: deque[float] = deque()
+        self.plot_e12: deque[np.ndarray] = deque()
+        self.plot_e3: deque[np.ndarray] = deque()
+        self.plot_obs: deque[np.ndarray] = deque()
+        self.close_now = 0
+        self.close_max = 0
+        self.trails = TrailBank(0, 0.05, trail_seconds)
+        self._tree_sig: tuple[str | None, ...] | None = None
+        self._depths = np.zeros(0, dtype=np.int64)
+        self._colors = np.zeros((0, 3), dtype=np.uint8)
+        self._parent_index = np.zeros(0, dtype=np.int64)
+        for rid, p in parents.items():
+            self.add_robot(rid, p, (starts or {}).get(rid))
+
+    # --- robots ---
+
+    @property
+    def ids(self) -> list[str]:
+        return list(self.tracks)
+
+    def add_robot(self, rid: str, parent: str | None, start: tuple[float, float, float] | None = None) -> Track:
+        if rid in self.tracks:
+            return self.tracks[rid]
+        tr = Track(rid, parent, start)
+        self.tracks[rid] = tr
+        self.version += 1
+        self._reset_plots()  # the plots' series are one per robot
+        self._respace_trails()
+        return tr
+
+    def _respace_trails(self) -> None:
+        """A new set of robots: trails spaced so that all of them together stay within TRAIL_BUDGET points."""
+        spacing = max(0.05, self.trail_seconds * len(self.tracks) / TRAIL_BUDGET)
+        self.trails = TrailBank(len(self.tracks), spacing, self.trail_seconds)
+
+    def parents(self) -> dict[str, str | None]:
+        return {rid: tr.current_parent for rid, tr in self.tracks.items()}
+
+    def _tree(self) -> None:
+        """Depths, colours and parent indices, recomputed only when some robot's parent changed."""
+        sig = tuple(tr.current_parent for tr in self.tracks.values())
+        if sig == self._tree_sig:
+            return
+        parents = self.parents()
+        d = depths_of(parents)
+        self._depths = np.array([d.get(rid, 0) for rid in self.tracks], dtype=np.int64)
+        self._colors = depth_colors(self._depths)
+        index = {rid: i for i, rid in enumerate(self.tracks)}
+        self._parent_index = np.array([index.get(p, -1) if p is not None else -1 for p in sig], dtype=np.int64)
+        self._tree_sig = sig
+
+    def depths(self) -> np.ndarray:
+        self._tree()
+        return self._depths
+
+    def colors(self) -> np.ndarray:
+        """(N, 3) uint8 depth colours."""
+        self._tree()
+        return self._colors
+
+    def parent_index(self) -> np.ndarray:
+        """(N,) index of each robot's current parent, -1 for none (or one not known)."""
+        self._tree()
+        return self._parent_index
+
+    # --- inputs ---
+
+    def on_pose(self, msg: PoseMessage, now: float) -> None:
+        tr = self.tracks.get(msg.id) or self.add_robot(msg.id, None)
+        if tr.msg is not None and msg.t < tr.msg.t - RESTART_JUMP:
+            tr.restarts += 1  # restarted (its trail restarts at the next sample_trails)
+        tr.msg, tr.sample_wall = msg, now
+        tr.samples += 1
+        tr.pose_ticks.add(msg.t, msg.k)
+        tr.wall_ticks.add(now, msg.k)
+
+    def on_status(self, rid: str, status: StatusMessage | None, alive: bool, ever_alive: bool) -> None:
+        tr = self.tracks.get(rid) or self.add_robot(rid, status.parent if status else None)
+        tr.alive, tr.ever_alive = alive, ever_alive or tr.ever_alive
+        if status is None or status is tr.status:
+            return
+        tr.status = status
+        tr.ticks.add(status.t, status.counters.get("ticks", float("nan")))
+        tr.delivered.add(status.t, status.counters.get("delivered", float("nan")))
+
+    # --- what the scene draws ---
+
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) newest poses (the scenario's start pose before any sample; nan if neither) and (N,) has-pose."""
+        nan3 = (np.nan, np.nan, np.nan)
+        q = np.array([tr.msg.q if tr.msg is not None else tr.start or nan3 for tr in self.tracks.values()],
+                     dtype=np.float64).reshape(-1, 3)
+        return q, np.isfinite(q).all(axis=1)
+
+    def targets(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 3) each follower's target pose g (the ghost) and (N,) whether it has one (roots do not)."""
+        g = np.full((len(self.tracks), 3), np.nan)
+        for i, tr in enumerate(self.tracks.values()):
+            if tr.msg is not None and tr.current_parent is not None:
+                g[i] = tr.msg.g
+        return g, np.isfinite(g).all(axis=1)
+
+    def states(self, now: float) -> list[str]:
+        return [tr.state(now) for tr in self.tracks.values()]
+
+    def link_segments(self, q: np.ndarray | None = None, has: np.ndarray | None = None) -> np.ndarray:
+        """(L, 2, 2) from each follower to its current parent, both with a pose."""
+        if q is None or has is None:
+            q, has = self.poses()
+        par = self.parent_index()
+        i = np.flatnonzero((par >= 0) & has)
+        i = i[has[par[i]]]
+        return np.stack((q[i, :2], q[par[i], :2]), axis=1) if len(i) else np.zeros((0, 2, 2))
+
+    def sample_trails(self, q: np.ndarray | None = None) -> None:
+        """Offer every robot's newest sample to its trail (call once a frame; ``q`` from ``poses``)."""
+        t = np.array([tr.msg.t if tr.msg is not None else np.nan for tr in self.tracks.values()])
+        if q is None:
+            q = self.poses()[0]
+        self.trails.add(t, q[:, :2], np.isfinite(t))
+
+    def trail_segments(self, colors: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(S, 2, 2) segments of every trail and their (S, 2, 3) colours, fading with age toward white."""
+        return self.trails.segments(self.colors() if colors is None else colors)
+
+    def update_close_pairs(self, now: float, q: np.ndarray | None = None, ok: np.ndarray | None = None,
+                           states: list[str] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The pairs closer than 2 delta among robots that are not dead, and (N,) whether each is in one."""
+        if q is None or ok is None:
+            q, ok = self.poses()
+        xy = q[:, :2].copy()
+        dead = np.array([s in DEAD_STATES for s in (states or self.states(now))], dtype=bool)
+        xy[dead | ~ok] = np.nan
+        pairs = close_pairs(xy, self.delta)
+        flag = np.zeros(len(self.tracks), dtype=bool)
+        flag[pairs.ravel()] = True
+        self.close_now = len(pairs)
+        self.close_max = max(self.close_max, self.close_now)
+        return pairs, flag
+
+    # --- what the panel shows ---
+
+    def swarm_time(self, now: float | None = None) -> float:
+        """The newest swarm time of the robots whose samples are fresh at ``now`` (of all if none is, e.g. while
+        paused; nan before any sample): a robot gone silent does not hold the clock of a restarted swarm."""
+        seen = [tr for tr in self.tracks.values() if tr.msg is not None]
+        if now is not None:
+            fresh = [tr for tr in seen if tr.sample_wall is not None and now - tr.sample_wall <= STALE_AFTER]
+            seen = fresh or seen
+        return max((tr.msg.t for tr in seen), default=float("nan"))  # type: ignore[union-attr]
+
+    def drop_rate(self, rid: str) -> float:
+        """The share of the parent's samples that did not reach ``rid``, over the last RATE_WINDOW s."""
+        tr = self.tracks[rid]
+        p = self.tracks.get(tr.current_parent) if tr.current_parent else None
+        if p is None:
+            return float("nan")
+        published = p.ticks.rate()
+        if not math.isfinite(published):  # no status from the parent: count its pose samples instead
+            published = p.pose_ticks.rate()
+        return drop_rate(tr.delivered.rate(), published)
+
+    def tick_rate(self, rid: str, now: float) -> float:
+        """Ticks per wall-clock second, from the pose samples (0 once they stopped)."""
+        tr = self.tracks[rid]
+        if tr.sample_wall is None:
+            return float("nan")
+        return 0.0 if now - tr.sample_wall > STALE_AFTER else tr.wall_ticks.rate()
+
+    def rows(self, now: float) -> list[dict[str, object]]:
+        """One row per robot: parent, tick rate, sample latency, drop rate, |(e1,e2)|, |e3|, state."""
+        out = []
+        for rid, tr in self.tracks.items():
+            e = tr.msg.e if tr.msg is not None else (math.nan,) * 3
+            lat = tr.status.counters.get("latency_p50_ms", math.nan) if tr.status else math.nan
+            out.append({
+                "id": rid,
+                "parent": tr.current_parent,
+                "rate_hz": self.tick_rate(rid, now),
+                "latency_ms": lat if tr.current_parent else math.nan,
+                "drop_rate": self.drop_rate(rid),
+                "e12": math.hypot(e[0], e[1]),
+                "e3": abs(e[2]),
+                "t": tr.msg.t if tr.msg is not None else math.nan,
+                "state": tr.state(now),
+            })
+        return out
+
+    # --- plots ---
+
+    def _reset_plots(self) -> None:
+        for d in (self.plot_t, self.plot_e12, self.plot_e3, self.plot_obs):
+            d.clear()
+
+    def sample_plots(self, now: float | None = None) -> bool:
+        """Append the newest errors at the current swarm time, if it moved on; False if nothing was added."""
+        t = self.swarm_time(now)
+        if not math.isfinite(t):
+            return False
+        if self.plot_t and t < self.plot_t[-1] - RESTART_JUMP:
+            self._reset_plots()  # the swarm restarted
+        if self.plot_t and t <= self.plot_t[-1]:
+            return False
+        n = len(self.tracks)
+        e12, e3, obs = np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan)
+        for i, tr in enumerate(self.tracks.values()):
+            m = tr.msg
+            if m is None or m.t < t - 2.0:  # a robot whose samples stopped leaves a gap
+                continue
+            e12[i], e3[i] = math.hypot(m.e[0], m.e[1]), abs(m.e[2])
+            if m.o is not None:
+                obs[i] = math.sqrt(m.o[0] ** 2 + m.o[1] ** 2 + m.o[2] ** 2)
+        self.plot_t.append(t)
+        self.plot_e12.append(e12)
+        self.plot_e3.append(e3)
+        self.plot_obs.append(obs)
+        while self.plot_t and self.plot_t[0] < t - self.plot_seconds:
+            for d in (self.plot_t, self.plot_e12, self.plot_e3, self.plot_obs):
+                d.popleft()
+        return True
+
+    def plot_arrays(self, which: str = "e12") -> tuple[np.ndarray, np.ndarray]:
+        """(M,) swarm times and (N, M) values of one error ("e12", "e3" or "obs") per robot."""
+        src = {"e12": self.plot_e12, "e3": self.plot_e3, "obs": self.plot_obs}[which]
+        t = np.array(self.plot_t, dtype=np.float64)
+        v = np.array(src, dtype=np.float64).reshape(len(t), len(self.tracks)).T
+        return t, v

@@ -1,0 +1,283 @@
+"""The dashboard's GUI: swarm controls, per-link fault sliders, the robots' table and the error plots."""
+
+from __future__ import annotations
+
+import html
+import math
+import threading
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from web.model import DEAD_STATES, STATE_STYLE, SwarmModel, depth_colors, fault_spec, hex_color, links_of
+
+SLIDERS = (  # name, label, max, step
+    ("delay", "Delay (s)", 2.0, 0.05),
+    ("jitter", "Jitter (s)", 0.5, 0.01),
+    ("drop", "Drop rate", 1.0, 0.05),
+)
+MAX_LEGEND = 10  # robots: more than this and the plots' legends are hidden
+PLOT_ASPECT = 1.7  # width / height of each plot
+PANEL_WIDTH = 430  # px: the controls and the table, docked right
+PLOTS_WIDTH = 430  # px: the plots, docked left
+
+Send = Callable[[str, dict[str, Any]], None]
+
+
+def _num(v: object, spec: str, scale: float = 1.0, suffix: str = "") -> str:
+    if not isinstance(v, int | float) or not math.isfinite(v):
+        return "–"
+    return format(v * scale, spec) + suffix
+
+
+class FaultControls:
+    """The link dropdown and the delay/jitter/drop sliders: each change publishes the link's full spec.
+
+    Values are remembered per link; a link never set on its own shows (and has) the "*" values."""
+
+    def __init__(self, links: list[str], initial: Mapping[str, tuple[float, ...]], send: Send) -> None:
+        self.links = links
+        self.send = send
+        self.values: dict[str, tuple[float, float, float]] = {ln: (0.0, 0.0, 0.0) for ln in links}
+        self.explicit: set[str] = set()
+        for ln, v in initial.items():
+            if ln in self.values:
+                self.values[ln] = (float(v[0]), float(v[1]), float(v[2]))
+                if ln != "*" and any(v):
+                    self.explicit.add(ln)
+        self.lock = threading.Lock()
+        self.sent: list[str] = []
+
+    def shown(self, link: str) -> tuple[float, float, float]:
+        """What the sliders show for ``link``: its own values, or the "*" ones if it has none."""
+        return self.values[link] if link == "*" or link in self.explicit else self.values["*"]
+
+    def set(self, link: str, delay: float, jitter: float, drop: float) -> str:
+        """Record and publish the link's new values; returns the fault spec sent."""
+        spec = fault_spec(link, delay, jitter, drop)
+        with self.lock:
+            self.values[link] = (float(delay), float(jitter), float(drop))
+            if link != "*":
+                self.explicit.add(link)
+            self.sent.append(spec)
+        self.send("fault", {"spec": spec})
+        return spec
+
+    def clear(self) -> None:
+        with self.lock:
+            self.values = {ln: (0.0, 0.0, 0.0) for ln in self.links}
+            self.explicit.clear()
+            self.sent.append("clear")
+        self.send("clear_faults", {})
+
+    def active(self) -> list[tuple[str, tuple[float, float, float]]]:
+        """The links (and "*") with a fault in force, with their values."""
+        out = []
+        for ln in self.links:
+            v = self.shown(ln)
+            if any(v) and (ln == "*" or ln in self.explicit):
+                out.append((ln, v))
+        return out
+
+
+def robots_table(rows: list[dict[str, Any]], colors: np.ndarray) -> str:
+    """The robots' table as HTML: one row per robot, its id in its depth colour, its state coloured."""
+    head = "".join(f"<th style='text-align:{a};padding:2px 4px;font-weight:600'>{h}</th>" for h, a in (
+        ("robot", "left"), ("parent", "left"), ("Hz", "right"), ("lat ms", "right"), ("drop", "right"),
+        ("|e₁₂|", "right"), ("|e₃|", "right"), ("state", "left")))
+    body = []
+    for i, r in enumerate(rows):
+        st = str(r["state"])
+        dead = st in DEAD_STATES
+        color = "#9aa0a6" if dead else hex_color(colors[i])
+        cells = [
+            f"<td style='padding:1px 4px'><span style='color:{color};font-weight:700'>&#9650;</span> "
+            f"{html.escape(str(r['id']))}</td>",
+            f"<td style='padding:1px 4px;color:#666'>{html.escape(str(r['parent'] or '–'))}</td>",
+            f"<td style='text-align:right;padding:1px 4px'>{_num(r['rate_hz'], '.0f')}</td>",
+            f"<td style='text-align:right;padding:1px 4px'>{_num(r['latency_ms'], '.1f')}</td>",
+            f"<td style='text-align:right;padding:1px 4px'>{_num(r['drop_rate'], '.0f', 100, '%')}</td>",
+            f"<td style='text-align:right;padding:1px 4px'>{_num(r['e12'], '.3f')}</td>",
+            f"<td style='text-align:right;padding:1px 4px'>{_num(r['e3'], '.3f')}</td>",
+            f"<td style='padding:1px 4px;color:{STATE_STYLE.get(st, '#444')};font-weight:600'>{st}</td>",
+        ]
+        body.append(f"<tr style='border-top:1px solid #eee{';opacity:0.6' if dead else ''}'>{''.join(cells)}</tr>")
+    return ("<div style='max-height:340px;overflow-y:auto'><table style='width:100%;border-collapse:collapse;"
+            "font-size:12px;font-variant-numeric:tabular-nums'>"
+            f"<thead><tr style='color:#555'>{head}</tr></thead><tbody>{''.join(body)}</tbody></table></div>")
+
+
+def summary_html(swarm: str, t: float, states: list[str], close_now: int, close_max: int, n_trail: int = 0) -> str:
+    counts = {s: states.count(s) for s in dict.fromkeys(states)}
+    chips = " ".join(
+        f"<span style='color:{STATE_STYLE.get(s, '#444')};font-weight:600'>{n} {s}</span>" for s, n in counts.items())
+    close_color = "#e03131" if close_now else "#2f9e44"
+    return (f"<div style='font-size:13px;line-height:1.5'>"
+            f"<div><b>swarm {html.escape(swarm)}</b> &nbsp; t = {_num(t, '.1f')} s &nbsp; {chips}</div>"
+            f"<div>pairs closer than 2&delta;: <b style='color:{close_color}' data-testid='close-pairs'>{close_now}</b>"
+            f" <span style='color:#888'>(most at once: {close_max})</span></div></div>")
+
+
+class Panel:
+    """Builds the GUI and refreshes its numbers and plots (call ``update`` at ~5 Hz)."""
+
+    def __init__(self, server: Any, model: SwarmModel, swarm: str, send: Send,
+                 initial_faults: Mapping[str, tuple[float, ...]] | None = None) -> None:
+        import viser
+
+        self.server, self.model, self.swarm, self.send = server, model, swarm, send
+        self.viser = viser
+        gui = server.gui
+        gui.configure_theme(control_width="large", show_logo=False, show_share_button=False,
+                            brand_color=(45, 110, 220))
+        gui.set_panel_label(f"swarm {swarm}")
+        self.summary = gui.add_html(summary_html(swarm, math.nan, [], 0, 0))
+        with gui.add_folder("Swarm"):
+            pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE, color="blue",
+                                   hint="hold the swarm's clock (every robot stops at the same tick)")
+            resume = gui.add_button("Resume", icon=viser.Icon.PLAYER_PLAY, color="green")
+            reset = gui.add_button("Reset", icon=viser.Icon.REFRESH, color="gray",
+                                   hint="every robot back to its initial pose")
+        pause.on_click(lambda _: self.send("pause", {}))
+        resume.on_click(lambda _: self.send("resume", {}))
+        reset.on_click(lambda _: self._reset())
+        self.version = -1
+        self.links: list[str] = []
+        self.faults: FaultControls | None = None
+        self.fault_gui: dict[str, Any] = {}
+        self._initial_faults = dict(initial_faults or {})
+        self.fault_folder = gui.add_folder("Link faults")
+        self.robots_folder = gui.add_folder("Robots")
+        with self.robots_folder:
+            self.table = gui.add_html("")
+        gui.main_panel.dock_right()
+        gui.main_panel.set_width(PANEL_WIDTH)
+        self.plots_panel = gui.add_panel()
+        self.plots_folder = self.plots_panel.add_tab("Errors, last 60 s", icon=viser.Icon.CHART_LINE)
+        self.plots_panel.dock_left()
+        self.plots_panel.set_width(PLOTS_WIDTH)
+        self.plots: dict[str, Any] = {}
+        self.plot_rev = -1
+
+    def _reset(self) -> None:
+        self.send("reset", {})
+        self.model.trails.clear()
+
+    # --- faults ---
+
+    def _build_faults(self) -> None:
+        links = links_of(self.model.parents())
+        if links == self.links and self.faults is not None:
+            return
+        old = self.faults
+        self.links = links
+        self.faults = FaultControls(links, old.values if old else self._initial_faults, self.send)
+        if old is not None:
+            self.faults.explicit = {ln for ln in old.explicit if ln in links}
+        for h in self.fault_gui.values():
+            h.remove()
+        gui = self.server.gui
+        with self.fault_folder:
+            link = gui.add_dropdown("Link", links, initial_value="*",
+                                    hint='"*": every link; PARENT->CHILD: that link only (overrides "*")')
+            sliders = {}
+            for name, label, hi, step in SLIDERS:
+                sliders[name] = gui.add_slider(label, min=0.0, max=hi, step=step,
+                                               initial_value=self.faults.shown("*")[len(sliders)])
+            clear = gui.add_button("Clear faults", icon=self.viser.Icon.ERASER, color="red")
+            active = gui.add_html("")
+        self.fault_gui = {"link": link, **sliders, "clear": clear, "active": active}
+
+        def load(event: Any) -> None:  # another link chosen: show its values (no command is sent)
+            assert self.faults is not None
+            for (name, *_), v in zip(SLIDERS, self.faults.shown(link.value), strict=True):
+                sliders[name].value = v
+
+        def moved(event: Any) -> None:
+            if event.client is None or self.faults is None:
+                return  # set by the dashboard itself (load, clear), not by a user
+            self.faults.set(link.value, *(float(sliders[n].value) for n, *_ in SLIDERS))
+            self._show_active()
+
+        def cleared(event: Any) -> None:
+            assert self.faults is not None
+            self.faults.clear()
+            for name, *_ in SLIDERS:
+                sliders[name].value = 0.0
+            self._show_active()
+
+        link.on_update(load)
+        for s in sliders.values():
+            s.on_update(moved)
+        clear.on_click(cleared)
+        self._show_active()
+
+    def _show_active(self) -> None:
+        if self.faults is None:
+            return
+        items = self.faults.active()
+        if not items:
+            text = "<span style='color:#888;font-size:12px'>no faults added from here</span>"
+        else:
+            text = "<div style='font-size:12px'>" + "<br>".join(
+                f"<code>{html.escape(ln)}</code> delay {v[0]:.2f} s, jitter {v[1]:.2f} s, drop {v[2] * 100:.0f}%"
+                for ln, v in items) + "</div>"
+        self.fault_gui["active"].content = text
+
+    # --- plots ---
+
+    def _build_plots(self) -> None:
+        for p in self.plots.values():
+            p.remove()
+        self.plots = {}
+        viser = self.viser
+        m = self.model
+        ids = m.ids
+        colors = depth_colors(m.depths())
+        followers = [i for i, tr in enumerate(m.tracks.values()) if tr.current_parent is not None]
+        legend = {"show": len(ids) <= MAX_LEGEND, "live": False}
+        scales = {"x": {"time": False, "auto": True}, "y": {"auto": True, "range": {"min": {"soft": 0, "mode": 1},
+                                                                                  "max": {"soft": 0.05, "mode": 1}}}}
+        grid = {"stroke": "#eceef2", "width": 1}
+        axes = ({"size": 30, "ticks": {"show": False}, "grid": grid},
+                {"size": 48, "ticks": {"show": False}, "grid": grid})
+        everyone = list(range(len(ids)))
+        with self.plots_folder:
+            for key, title, which in (("e12", "tracking error |(e₁, e₂)| (m)", everyone),
+                                      ("e3", "heading error |e₃| (rad)", everyone),
+                                      ("obs", "observer error |x̃| of the parent", followers)):
+                series = [viser.uplot.Series(label="t (s)")] + [
+                    viser.uplot.Series(label=ids[i], stroke=hex_color(colors[i]), width=1.5,
+                                       points={"show": False}) for i in which]
+                data = (np.array([0.0, 1.0]), *(np.array([np.nan, np.nan]) for _ in which))
+                self.plots[key] = self.server.gui.add_uplot(
+                    data=data, series=tuple(series), title=title, scales=scales, axes=axes, legend=legend,
+                    cursor={"show": True, "drag": {"x": False, "y": False}}, aspect=PLOT_ASPECT,
+                    padding=(14, 12, 0, 2))
+                self.plots[key].which = which  # type: ignore[attr-defined]
+        self.plot_rev = m.version
+
+    def _update_plots(self) -> None:
+        m = self.model
+        for key, plot in self.plots.items():
+            t, v = m.plot_arrays(key)
+            if len(t) < 2:
+                continue
+            plot.data = (t, *v[plot.which])
+
+    # --- refresh ---
+
+    def update(self, now: float) -> None:
+        m = self.model
+        if m.version != self.version:
+            self._build_faults()
+            self.version = m.version
+        if self.plot_rev != m.version:
+            self._build_plots()
+        rows = m.rows(now)
+        states = [str(r["state"]) for r in rows]
+        self.summary.content = summary_html(self.swarm, m.swarm_time(now), states, m.close_now, m.close_max)
+        self.table.content = robots_table(rows, m.colors())
+        if m.sample_plots(now):
+            self._update_plots()

@@ -1,0 +1,245 @@
+"""The dashboard's 3-D scene, in a few batched viser nodes whatever the number of robots.
+
+bodies    one batched mesh: a dart per robot, pointing along its heading, coloured by depth (grey when dead)
+ghosts    one batched mesh: a faint dart at each follower's target g (its parent's pose T s ago)
+circles   one batched mesh: each robot's delta disc outline, red while it is in a pair closer than 2 delta
+links     one line-segments node: follower -> parent
+trails    one line-segments node: the last 20 s of every robot (refreshed at the GUI rate), plus one node of
+          "trail heads" from each trail's newest point to its body (refreshed every frame)
+labels    one label per robot (its id), moved only when its robot moved visibly
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from web.model import DEAD_STATES, GREY, RED, SwarmModel, faded, heading_wxyz, reference_polyline
+
+Z_BODY = 0.01  # bodies float just above the ground so that the grid never hides them
+Z_LINES = 0.004
+LABEL_MOVE = 0.01  # m: a label is moved once its robot has moved this much (each move is one message)
+LABEL_BUDGET = 25  # labels moved per frame at most
+
+
+def dart_mesh(length: float, width: float, height: float) -> tuple[np.ndarray, np.ndarray]:
+    """A flat arrowhead along +x centred on the origin: vertices (8, 3) and faces (12, 3)."""
+    outline = np.array([(0.6 * length, 0.0), (-0.4 * length, 0.5 * width), (-0.15 * length, 0.0),
+                        (-0.4 * length, -0.5 * width)])
+    bottom = np.column_stack((outline, np.zeros(4)))
+    top = np.column_stack((outline, np.full(4, height)))
+    v = np.vstack((bottom, top))
+    faces = [(0, 2, 1), (0, 3, 2), (4, 5, 6), (4, 6, 7)]  # the two faces of the (concave) dart
+    for i in range(4):
+        j = (i + 1) % 4
+        faces += [(i, j, 4 + j), (i, 4 + j, 4 + i)]
+    return v.astype(np.float32), np.array(faces, dtype=np.uint32)
+
+
+def ring_mesh(radius: float, width: float, segments: int = 48) -> tuple[np.ndarray, np.ndarray]:
+    """A flat annulus of outer radius ``radius`` in the xy plane: vertices (2S, 3), faces (2S, 3)."""
+    a = np.linspace(0.0, 2 * math.pi, segments, endpoint=False)
+    outer = np.column_stack((radius * np.cos(a), radius * np.sin(a), np.zeros(segments)))
+    inner = np.column_stack(((radius - width) * np.cos(a), (radius - width) * np.sin(a), np.zeros(segments)))
+    faces = []
+    for i in range(segments):
+        j = (i + 1) % segments
+        faces += [(i, j, segments + j), (i, segments + j, segments + i)]
+    return np.vstack((outer, inner)).astype(np.float32), np.array(faces, dtype=np.uint32)
+
+
+def nice_step(x: float) -> float:
+    """The 1-2-5 number nearest above x (grid cells)."""
+    e = 10 ** math.floor(math.log10(max(x, 1e-6)))
+    return next(m * e for m in (1, 2, 5, 10) if m * e >= x)
+
+
+def _segments3(segs2: np.ndarray, z: float) -> np.ndarray:
+    """(S, 2, 2) -> (S, 2, 3) at height z; an empty set becomes one invisible zero-length segment."""
+    if len(segs2) == 0:
+        return np.zeros((1, 2, 3), dtype=np.float32)
+    out = np.empty((len(segs2), 2, 3), dtype=np.float32)
+    out[..., :2] = segs2
+    out[..., 2] = z
+    return out
+
+
+class Scene:
+    """Builds the scene once per set of robots and updates it from a SwarmModel every frame."""
+
+    def __init__(self, server: Any, model: SwarmModel, reference: object | None, duration: float,
+                 show_labels: bool = True) -> None:
+        self.server, self.model = server, model
+        self.delta = model.delta
+        self.version = -1
+        self.handles: dict[str, Any] = {}
+        self.labels: dict[str, Any] = {}
+        self.label_list: list[Any] = []
+        self.label_at: np.ndarray | None = None
+        self.show_labels = show_labels
+        self.last_colors: np.ndarray | None = None
+        self.last_ring_colors: np.ndarray | None = None
+        self.last_scales: np.ndarray | None = None
+        self.last_ghost_scales: np.ndarray | None = None
+        self.pairs = np.zeros((0, 2), dtype=np.int64)
+        self.extent = self._static(reference, duration)
+
+    # --- static parts ---
+
+    def _static(self, reference: object | None, duration: float) -> tuple[float, float, float]:
+        """Ground grid and reference path; returns the view's centre x, y and size."""
+        sc = self.server.scene
+        sc.set_up_direction("+z")
+        pts = np.zeros((0, 2))
+        if reference is not None:
+            pts = reference_polyline(reference, duration)
+            ring = np.concatenate((pts, pts[:1]))
+            segs = np.stack((ring[:-1], ring[1:]), axis=1)
+            sc.add_line_segments("/reference", _segments3(segs, Z_LINES * 0.5), colors=(120, 130, 150),
+                                 thickness=2.0, thickness_units="screen")
+        starts = [tr.start[:2] for tr in self.model.tracks.values() if tr.start is not None]
+        allpts = np.vstack([pts, *(np.array(starts).reshape(-1, 2),)]) if starts or len(pts) else np.zeros((1, 2))
+        lo, hi = allpts.min(axis=0), allpts.max(axis=0)
+        cx, cy = (lo + hi) / 2
+        size = float(max(hi - lo)) + 4 * self.delta + 0.2
+        cell = nice_step(size / 12)
+        side = math.ceil(size * 2.5 / (5 * cell)) * 5 * cell
+        sc.add_grid("/ground", width=side, height=side, plane="xy", cell_size=cell, section_size=cell * 5,
+                    position=(float(cx), float(cy), 0.0), cell_color=(222, 225, 231),
+                    section_color=(186, 191, 201), shadow_opacity=0.0, plane_color=(250, 251, 252),
+                    plane_opacity=1.0)
+        cam = self.server.initial_camera
+        cam.position = (float(cx), float(cy) - 0.5 * size, 0.85 * size)
+        cam.look_at = (float(cx), float(cy), 0.0)
+        cam.up = (0.0, 0.0, 1.0)
+        return float(cx), float(cy), size
+
+    # --- batched nodes ---
+
+    def _rebuild(self) -> None:
+        """(Re)create the batched nodes for the current set of robots."""
+        sc = self.server.scene
+        for h in [*self.handles.values(), *self.labels.values()]:
+            h.remove()
+        self.handles, self.labels, self.label_list, self.label_at = {}, {}, [], None
+        m = self.model
+        n = max(1, len(m.tracks))
+        d = self.delta
+        body_v, body_f = dart_mesh(2.0 * d, 1.2 * d, 0.2 * d)
+        ring_v, ring_f = ring_mesh(d, 0.12 * d)
+        colors = m.colors() if m.tracks else np.array([GREY], dtype=np.uint8)
+        zero_q = np.tile((1.0, 0.0, 0.0, 0.0), (n, 1))
+        zero_p = np.zeros((n, 3))
+        self.handles["ghosts"] = sc.add_batched_meshes_simple(
+            "/ghosts", body_v * np.float32(0.9), body_f, zero_q, zero_p, batched_scales=np.zeros(n),
+            batched_colors=colors, opacity=0.35, flat_shading=True, side="double", cast_shadow=False,
+            receive_shadow=False, lod="off")
+        self.handles["circles"] = sc.add_batched_meshes_simple(
+            "/circles", ring_v, ring_f, zero_q, zero_p + np.array((0.0, 0.0, Z_LINES)), batched_colors=colors,
+            flat_shading=True, side="double", cast_shadow=False, receive_shadow=False, lod="off", material="toon3")
+        self.handles["bodies"] = sc.add_batched_meshes_simple(
+            "/bodies", body_v, body_f, zero_q, zero_p, batched_scales=np.zeros(n), batched_colors=colors,
+            flat_shading=True, side="double", cast_shadow=False, receive_shadow=False, lod="off", material="toon3")
+        self.handles["links"] = sc.add_line_segments("/links", _segments3(np.zeros((0, 2, 2)), Z_LINES),
+                                                     colors=(110, 110, 120), thickness=1.2, thickness_units="screen")
+        self.handles["trails"] = sc.add_line_segments("/trails", _segments3(np.zeros((0, 2, 2)), Z_LINES),
+                                                      colors=(200, 200, 200), thickness=2.0, thickness_units="screen")
+        self.handles["heads"] = sc.add_line_segments("/trail_heads", _segments3(np.zeros((0, 2, 2)), Z_LINES),
+                                                     colors=(200, 200, 200), thickness=2.0, thickness_units="screen")
+        if self.show_labels:
+            for rid in m.tracks:
+                self.labels[rid] = sc.add_label(f"/labels/{rid}", rid, position=(0.0, 0.0, 0.0),
+                                                anchor="bottom-left", font_screen_scale=1.15, visible=False)
+            self.label_list = list(self.labels.values())
+        self.last_colors = self.last_ring_colors = self.last_scales = self.last_ghost_scales = None
+        self.version = m.version
+
+    # --- per frame ---
+
+    def update(self, now: float, trails: bool) -> None:
+        """One frame: bodies, ghosts, circles, links, labels; the full trails too when ``trails``."""
+        m = self.model
+        if self.version != m.version:
+            self._rebuild()
+            trails = True
+        if not m.tracks:
+            return
+        q, has = m.poses()
+        m.sample_trails(q)
+        states = m.states(now)
+        dead = np.array([s in DEAD_STATES for s in states], dtype=bool)
+        stale = np.array([s == "stale" for s in states], dtype=bool)
+        colors = m.colors()
+        if dead.any() or stale.any():
+            colors = colors.astype(np.float64)
+            colors[stale] = faded(colors[stale], 0.45, GREY)
+            colors[dead] = GREY
+            colors = colors.astype(np.uint8)
+        self.pairs, close = m.update_close_pairs(now, q, has, states)
+        qq = np.where(has[:, None], q, 0.0)
+        pos = np.column_stack((qq[:, :2], np.full(len(qq), Z_BODY)))
+        h = self.handles
+        h["bodies"].batched_positions = pos
+        h["bodies"].batched_wxyzs = heading_wxyz(qq[:, 2])
+        scales = has.astype(np.float32)
+        if self.last_scales is None or not np.array_equal(scales, self.last_scales):
+            h["bodies"].batched_scales = scales
+            self.last_scales = scales
+        if self.last_colors is None or not np.array_equal(colors, self.last_colors):
+            h["bodies"].batched_colors = colors
+            h["ghosts"].batched_colors = colors
+            self.last_colors = colors
+        ring_colors = faded(colors, 0.35).astype(np.uint8)
+        ring_colors[close] = RED
+        if self.last_ring_colors is None or not np.array_equal(ring_colors, self.last_ring_colors):
+            h["circles"].batched_colors = ring_colors
+            self.last_ring_colors = ring_colors
+        pos[:, 2] = Z_LINES
+        h["circles"].batched_positions = pos
+        g, has_g = m.targets()
+        gg = np.where(has_g[:, None], g, 0.0)
+        ghost_scales = (has_g & ~dead).astype(np.float32)
+        h["ghosts"].batched_positions = np.column_stack((gg[:, :2], np.full(len(gg), Z_BODY * 0.5)))
+        h["ghosts"].batched_wxyzs = heading_wxyz(gg[:, 2])
+        if self.last_ghost_scales is None or not np.array_equal(ghost_scales, self.last_ghost_scales):
+            h["ghosts"].batched_scales = ghost_scales
+            self.last_ghost_scales = ghost_scales
+        h["links"].points = _segments3(m.link_segments(q, has), Z_LINES)
+        self._update_trails(colors, q, has, full=trails)
+        self._update_labels(q, has)
+
+    def _update_trails(self, colors: np.ndarray, q: np.ndarray, has: np.ndarray, full: bool) -> None:
+        h = self.handles
+        if full:
+            segs, cols = self.model.trail_segments(colors)
+            h["trails"].points = _segments3(segs, Z_LINES)
+            h["trails"].colors = cols.astype(np.uint8) if len(segs) else np.array((200, 200, 200), dtype=np.uint8)
+        last, has_last = self.model.trails.newest()
+        i = np.flatnonzero(has & has_last)
+        h["heads"].points = _segments3(np.stack((last[i], q[i, :2]), axis=1), Z_LINES)
+        if len(i):
+            c = faded(colors[i], 0.1).astype(np.uint8)
+            h["heads"].colors = np.stack((c, c), axis=1)
+        else:
+            h["heads"].colors = np.array((200, 200, 200), dtype=np.uint8)
+
+    def _update_labels(self, q: np.ndarray, has: np.ndarray) -> None:
+        """Move the labels whose robots moved more than LABEL_MOVE, the farthest first, at most LABEL_BUDGET a
+        frame (each move is one message: with 100 robots a label follows its robot at ~5 Hz, not 20)."""
+        if not self.labels:
+            return
+        if self.label_at is None or len(self.label_at) != len(q):
+            self.label_at = np.full((len(q), 2), np.inf)
+        moved = np.hypot(*(q[:, :2] - self.label_at).T)
+        moved[~has] = -1.0
+        due = np.flatnonzero(moved > LABEL_MOVE)
+        if len(due) > LABEL_BUDGET:
+            due = due[np.argsort(-moved[due])[:LABEL_BUDGET]]
+        for i in due:
+            lab = self.label_list[i]
+            lab.position = (float(q[i, 0]) + 0.7 * self.delta, float(q[i, 1]) + 0.7 * self.delta, Z_BODY)
+            if not np.isfinite(self.label_at[i, 0]):
+                lab.visible = True
+            self.label_at[i] = q[i, :2]
