@@ -360,8 +360,10 @@ def test_fuzz_at_live_robots_crashes_nothing(tmp_path: Path, session_box: list[z
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     out = tmp_path / "run"
+    no_shm = tmp_path / "no_shm.json5"  # every process: no /dev/shm file left behind by its Zenoh session
+    no_shm.write_text("{ transport: { shared_memory: { enabled: false } } }\n")
     cmd = swarm_cmd("launch", SWARM, "--duration", repr(DURATION), "--no-dashboard", "--quiet", "--out", str(out),
-                    "--listen", ep)
+                    "--listen", ep, "--zenoh-config", str(no_shm))
     launch_log = tmp_path / "launch.log"
     with running(cmd, launch_log) as proc:
         router_log = out / "logs" / "router.log"

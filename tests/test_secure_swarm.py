@@ -108,11 +108,19 @@ class Seen:
             return {p for _, p in self.items}
 
 
+def no_shm_config(tmp: Path) -> Path:
+    """A Zenoh config for every process the test starts: shared memory off, or each Zenoh session would leave a
+    file in /dev/shm behind (the project's messages are far below the 3 KiB that would use it anyway)."""
+    path = tmp / "no_shm.json5"
+    path.write_text('{ transport: { shared_memory: { enabled: false } } }\n')
+    return path
+
+
 def start_launch(tmp: Path, *args: str) -> tuple[list[str], Path, str]:
     port = free_port()
     out = tmp / "run"
     cmd = swarm_cmd("launch", SWARM, "--no-dashboard", "--quiet", "--secure", "--out", str(out),
-                    "--listen", f"tcp/127.0.0.1:{port}", *args)
+                    "--listen", f"tcp/127.0.0.1:{port}", "--zenoh-config", str(no_shm_config(tmp)), *args)
     scheme = "tls" if "--tls" in args else "tcp"
     return cmd, out, f"{scheme}/127.0.0.1:{port}"
 
@@ -231,7 +239,8 @@ def test_secured_tls_run_refuses_a_client_without_the_ca(tmp_path: Path, session
         assert wait_for(lambda: all(seen.has(status_key(SWARM, r)) for r in ("m", "s1", "s2")), 20)
         # ... and `swarm fault --credentials` logs in with it and may command.
         res = subprocess.run(swarm_cmd("fault", "--clear", "--swarm", SWARM, "--connect", ep,
-                                       "--credentials", str(hosts / "operator.json5")),
+                                       "--credentials", str(hosts / "operator.json5"),
+                                       "--zenoh-config", str(no_shm_config(tmp_path))),
                              capture_output=True, text=True, timeout=30, env=env(), cwd=ROOT)
         assert res.returncode == 0 and "cleared" in res.stdout, res.stdout + res.stderr
         # A robot's credential may not stop the swarm; the operator's may (the run is 6 s: it ends sooner).
@@ -255,7 +264,8 @@ def test_secure_options_are_checked(tmp_path: Path) -> None:
     # A run without --out keeps its credentials in a temporary folder, removed at the end.
     port = free_port()
     res = subprocess.run(swarm_cmd("launch", SWARM, "--no-dashboard", "--quiet", "--secure", "--clock", "lockstep",
-                                   "--duration", "1", "--listen", f"tcp/127.0.0.1:{port}"),
+                                   "--duration", "1", "--listen", f"tcp/127.0.0.1:{port}",
+                                   "--zenoh-config", str(no_shm_config(tmp_path))),
                          capture_output=True, text=True, timeout=120, env=env(), cwd=ROOT)
     assert res.returncode == 0, res.stderr
     m = re.search(r"operator's credentials: (\S+)", res.stderr)
