@@ -257,7 +257,7 @@ def print_report(res: dict[str, Any]) -> None:
     from rich.console import Console
     from rich.table import Table
 
-    console = Console()
+    console = Console(width=max(Console().width, 110))
     title = "swarm.sim.simulate on generated chains" + (" (quick)" if res["quick"] else "")
     table = Table(title=f"{title}, load average {res['load_average']:.1f}")
     for col in ("N", "robot-steps/s vectorised", "robot-steps/s loop", "speedup", "us/tick vectorised",

@@ -77,7 +77,7 @@ def simulate(sc: Scenario, record_every: int = 1, progress: Progress | None = No
     follower_delay = params.delay[follow]
     # One query time t - T for every follower (generated formations): whole-slot reads of the history.
     uniform_delay = nf > 0 and bool(np.all(follower_delay == follower_delay[0]))
-    ref_table = _ReferenceTable(sc.reference, times) if isinstance(sc.reference, _VECTOR_REFERENCES) else None
+    ref_table = _ReferenceTable(sc.reference, times) if type(sc.reference) in _VECTOR_REFERENCES else None
 
     noisy = [i for i, r in enumerate(robots) if r.noise is not None]
     rngs = [np.random.default_rng(robots[i].noise.seed) for i in noisy]  # type: ignore[union-attr]
