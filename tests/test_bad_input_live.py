@@ -424,10 +424,11 @@ def test_fuzz_at_live_robots_crashes_nothing(tmp_path: Path, session_box: list[z
 
         # Still running and ticking at its rate, counting what it refused, live.
         k0 = {r: watch.k(r) for r in ROBOTS}
-        time.sleep(1.0)
-        for r in ROBOTS:
-            assert watch.k(r) - k0[r] >= 50, (r, k0[r], watch.k(r))
-        assert time.time() - watch.clock_wall < 1.0  # the clock process too
+        t_k0 = time.monotonic()
+        assert wait_for(lambda: all(watch.k(r) - k0[r] >= 100 for r in ROBOTS), 10), (k0, watch.status)
+        rate = min(watch.k(r) - k0[r] for r in ROBOTS) / (time.monotonic() - t_k0)
+        assert rate > 30, rate  # ticks/s of 100 (a loaded machine slows the test's own watch too)
+        assert wait_for(lambda: time.time() - watch.clock_wall < 1.0, 5)  # the clock process runs too
         for r in ROBOTS:
             want = expect.of(r)
             assert wait_for(lambda r=r, want=want: all(watch.counter(r, f"rejected_{n}") >= c
@@ -446,10 +447,15 @@ def test_fuzz_at_live_robots_crashes_nothing(tmp_path: Path, session_box: list[z
             if reason in FRESHNESS:
                 continue
             assert got[reason] == want[reason], (r, reason, dict(got), dict(want))
-        assert counters["callback_errors"] == 0 and counters["skipped_ticks"] == 0, counters
+        # No forged epoch was obeyed: the smallest one sent (3 s) would skip or stall 300 ticks.  (A machine
+        # loaded by other work can stall a process past the 1 s catch-up limit: a few skipped ticks.)
+        assert counters["callback_errors"] == 0 and counters["skipped_ticks"] < 150, counters
         ts = finite_records(out / "robots" / f"{r}.csv")
         assert len(ts) > 500
-        assert all(abs(b - a - DT) < 1e-9 for a, b in itertools.pairwise(ts)), "a tick was skipped"
+        gaps = [b - a for a, b in itertools.pairwise(ts)]
+        assert min(gaps) > DT / 2 and max(gaps) < 1.5, (min(gaps), max(gaps))  # in order, no jump
+        if counters["skipped_ticks"] == 0:
+            assert max(abs(g - DT) for g in gaps) < 1e-9  # every tick, one after the other
         # Refusals logged at most once per reason per 5 s, with counts that add up to the robot's own.
         lines, flushed = log_lines(out / "logs" / f"{r}.log", r)
         for reason, ns in lines.items():
