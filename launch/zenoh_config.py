@@ -22,6 +22,9 @@ def _base(config_file: Path | None) -> zenoh.Config:
     cfg = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("scouting/gossip/enabled", "false")
+    # Pose messages are far below shared memory's 3 KiB threshold, and every session would leave a file in
+    # /dev/shm behind.
+    cfg.insert_json5("transport/shared_memory/enabled", "false")
     return cfg
 
 
