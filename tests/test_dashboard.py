@@ -330,6 +330,21 @@ def test_an_unknown_robot_on_the_wire_is_added() -> None:
     assert m.parents() == {"r7": "r3", "r3": None} and m.depths().tolist() == [1, 0]
 
 
+def test_robots_found_on_the_wire_are_shown_in_tree_order() -> None:
+    m = SwarmModel({}, 0.1)
+    for rid, parent in (("s10", "s1"), ("m", None), ("s2", "m"), ("s1", "m")):
+        m.on_status(rid, status(rid, parent, 1), True, True)
+    assert [m.ids[i] for i in m.display_order()] == ["m", "s1", "s2", "s10"]
+    v = m.tree_version
+    m.colors()
+    assert m.tree_version == v  # nothing changed
+    m.on_status("s10", status("s10", "s2", 2), True, True)  # re-attached
+    m.colors()
+    assert m.tree_version == v + 1
+    sc = SwarmModel({"b": None, "a": "b"}, 0.1)
+    assert sc.display_order() == [0, 1]  # a scenario's order is kept
+
+
 def test_table_and_summary_html() -> None:
     rows = [{"id": "m", "parent": None, "rate_hz": 100.0, "latency_ms": float("nan"), "drop_rate": float("nan"),
              "e12": 0.01, "e3": 0.002, "t": 1.0, "state": "ok"},
@@ -382,5 +397,27 @@ def test_scene_and_panel_keep_a_fixed_number_of_nodes_for_100_robots() -> None:
         assert len(panel.plots) == 3 and panel.faults is not None and len(panel.faults.links) == 100
         # One frame's Python work for 100 robots stays far below the 50 ms of a 20 Hz frame.
         assert float(np.median(times)) < 0.025, times
+    finally:
+        server.stop()
+
+
+def test_the_panel_copes_with_robots_appearing_one_by_one() -> None:
+    viser = pytest.importorskip("viser")
+    from web.panel import Panel
+    from web.scene import Scene
+
+    m = SwarmModel({}, 0.1)
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        scene, panel = Scene(server, m, None, 60.0), Panel(server, m, "found", lambda c, a: None)
+        for f, (rid, parent) in enumerate((("m", None), ("s1", None), ("s1", "m"), ("s2", "s1"))):
+            m.on_status(rid, status(rid, parent, f), True, True)
+            m.on_pose(pose(rid, 10 * f, float(f), 0.0), 100.0 + f)
+            scene.update(100.0 + f, trails=True)
+            panel.update(100.0 + f)
+        assert set(panel.plots) == {"e12", "e3", "obs"}  # the observer plot once there is a follower
+        assert panel.plots["obs"].which == [1, 2]
+        assert panel.faults is not None and panel.faults.links == ["*", "m->s1", "s1->s2"]
+        assert len(scene.labels) == 3
     finally:
         server.stop()

@@ -65,6 +65,7 @@ class Dashboard:
         self.rejected = 0
         self.frames = 0
         self.open_error = ""
+        self.errors: dict[str, int] = {}
         self.stats_every = stats_every
         self.server: Any = None
         self.frame_seconds = 0.0
@@ -163,10 +164,13 @@ class Dashboard:
                 if gui:
                     self.poll_status()
                     next_gui = max(next_gui + gui_period, now)
-                with server.atomic():
-                    self.scene.update(now, trails=gui)
-                    if gui:
-                        self.panel.update(now)
+                try:
+                    with server.atomic():
+                        self.scene.update(now, trails=gui)
+                        if gui:
+                            self.panel.update(now)
+                except Exception as exc:  # a bad frame must not end the dashboard: say so (once) and go on
+                    self.frame_error(exc)
                 self.frames += 1
                 self.frame_seconds += time.monotonic() - now
                 if self.stats_every > 0 and now - stats[0] >= self.stats_every:
@@ -178,6 +182,14 @@ class Dashboard:
             with contextlib.suppress(Exception):
                 server.stop()
         return 0
+
+    def frame_error(self, exc: Exception) -> None:
+        import traceback
+
+        key = f"{type(exc).__name__}: {exc}"
+        self.errors[key] = self.errors.get(key, 0) + 1
+        if self.errors[key] == 1:
+            print(f"dashboard: a frame failed ({key}); going on\n{traceback.format_exc()}", flush=True)
 
     def print_stats(self, now: float, since: tuple[float, float, int]) -> tuple[float, float, int]:
         """One line of the dashboard's own figures since the last one (``--stats``)."""

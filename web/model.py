@@ -8,6 +8,7 @@ scene's questions (colours by depth, links, close pairs) and the panel's (one ro
 from __future__ import annotations
 
 import math
+import re
 from collections import deque
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -86,6 +87,11 @@ def depths_of(parents: Mapping[str, str | None]) -> dict[str, int]:
         for i, r in enumerate(reversed(chain)):
             out[r] = base + 1 + i
     return out
+
+
+def natural_key(text: str) -> tuple[tuple[int, int | str], ...]:
+    """Sort key that puts "s2" before "s10"."""
+    return tuple((0, int(part)) if part.isdigit() else (1, part) for part in re.findall(r"\d+|\D+", text))
 
 
 def links_of(parents: Mapping[str, str | None]) -> list[str]:
@@ -326,6 +332,8 @@ class SwarmModel:
         self.trail_seconds, self.plot_seconds = trail_seconds, plot_seconds
         self.tracks: dict[str, Track] = {}
         self.version = 0  # bumped when the set of robots changes (the scene rebuilds its batched nodes)
+        self.tree_version = 0  # bumped when some robot's parent changes (colours, links, plots' series)
+        self.discovered = not parents  # robots come from the wire only: order them by the tree for display
         self.plot_t: deque[float] = deque()
         self.plot_e12: deque[np.ndarray] = deque()
         self.plot_e3: deque[np.ndarray] = deque()
@@ -376,10 +384,20 @@ class SwarmModel:
         index = {rid: i for i, rid in enumerate(self.tracks)}
         self._parent_index = np.array([index.get(p, -1) if p is not None else -1 for p in sig], dtype=np.int64)
         self._tree_sig = sig
+        self.tree_version += 1
 
     def depths(self) -> np.ndarray:
         self._tree()
         return self._depths
+
+    def display_order(self) -> list[int]:
+        """Robot indices in the order of the panel: the scenario's, or (robots found on the wire) by depth, then
+        by id with numbers in numeric order (s2 before s10)."""
+        if not self.discovered:
+            return list(range(len(self.tracks)))
+        depths = self.depths()
+        ids = self.ids
+        return sorted(range(len(ids)), key=lambda i: (int(depths[i]), natural_key(ids[i])))
 
     def colors(self) -> np.ndarray:
         """(N, 3) uint8 depth colours."""

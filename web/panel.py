@@ -142,7 +142,7 @@ class Panel:
         pause.on_click(lambda _: self.send("pause", {}))
         resume.on_click(lambda _: self.send("resume", {}))
         reset.on_click(lambda _: self._reset())
-        self.version = -1
+        self.version: tuple[int, int] = (-1, -1)
         self.links: list[str] = []
         self.faults: FaultControls | None = None
         self.fault_gui: dict[str, Any] = {}
@@ -158,7 +158,7 @@ class Panel:
         self.plots_panel.dock_left()
         self.plots_panel.set_width(PLOTS_WIDTH)
         self.plots: dict[str, Any] = {}
-        self.plot_rev = -1
+        self.plot_rev: tuple[int, int] = (-1, -1)
 
     def _reset(self) -> None:
         self.send("reset", {})
@@ -167,7 +167,9 @@ class Panel:
     # --- faults ---
 
     def _build_faults(self) -> None:
-        links = links_of(self.model.parents())
+        parents = self.model.parents()
+        ids = self.model.ids
+        links = links_of({ids[i]: parents[ids[i]] for i in self.model.display_order()})
         if links == self.links and self.faults is not None:
             return
         old = self.faults
@@ -235,18 +237,21 @@ class Panel:
         m = self.model
         ids = m.ids
         colors = depth_colors(m.depths())
-        followers = [i for i, tr in enumerate(m.tracks.values()) if tr.current_parent is not None]
+        tracks = list(m.tracks.values())
+        everyone = m.display_order()
+        followers = [i for i in everyone if tracks[i].current_parent is not None]
         legend = {"show": len(ids) <= MAX_LEGEND, "live": False}
         scales = {"x": {"time": False, "auto": True}, "y": {"auto": True, "range": {"min": {"soft": 0, "mode": 1},
                                                                                   "max": {"soft": 0.05, "mode": 1}}}}
         grid = {"stroke": "#eceef2", "width": 1}
         axes = ({"size": 30, "ticks": {"show": False}, "grid": grid},
                 {"size": 48, "ticks": {"show": False}, "grid": grid})
-        everyone = list(range(len(ids)))
         with self.plots_folder:
             for key, title, which in (("e12", "tracking error |(e₁, e₂)| (m)", everyone),
                                       ("e3", "heading error |e₃| (rad)", everyone),
                                       ("obs", "observer error |x̃| of the parent", followers)):
+                if not which:
+                    continue  # no follower (yet): no observer
                 series = [viser.uplot.Series(label="t (s)")] + [
                     viser.uplot.Series(label=ids[i], stroke=hex_color(colors[i]), width=1.5,
                                        points={"show": False}) for i in which]
@@ -256,7 +261,7 @@ class Panel:
                     cursor={"show": True, "drag": {"x": False, "y": False}}, aspect=PLOT_ASPECT,
                     padding=(14, 12, 0, 2))
                 self.plots[key].which = which  # type: ignore[attr-defined]
-        self.plot_rev = m.version
+        self.plot_rev = (m.version, m.tree_version)
 
     def _update_plots(self) -> None:
         m = self.model
@@ -270,14 +275,17 @@ class Panel:
 
     def update(self, now: float) -> None:
         m = self.model
-        if m.version != self.version:
+        m.colors()  # brings the tree up to date
+        rev = (m.version, m.tree_version)
+        if rev != self.version:
             self._build_faults()
-            self.version = m.version
-        if self.plot_rev != m.version:
+            self.version = rev
+        if self.plot_rev != rev:
             self._build_plots()
         rows = m.rows(now)
         states = [str(r["state"]) for r in rows]
         self.summary.content = summary_html(self.swarm, m.swarm_time(now), states, m.close_now, m.close_max)
-        self.table.content = robots_table(rows, m.colors())
+        order = m.display_order()
+        self.table.content = robots_table([rows[i] for i in order], m.colors()[order])
         if m.sample_plots(now):
             self._update_plots()
