@@ -17,6 +17,7 @@ import re
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -58,6 +59,7 @@ class Tap:
 
     port: int
     ticks: dict[str, int] = field(default_factory=dict)
+    poses: dict[str, deque[tuple[float, float, float]]] = field(default_factory=dict)  # the last 5 s of each
     status: dict[str, Any] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -79,6 +81,7 @@ class Tap:
         if isinstance(msg, PoseMessage):
             with self.lock:
                 self.ticks[msg.id] = msg.k
+                self.poses.setdefault(msg.id, deque(maxlen=500)).append(msg.q)
 
     def _on_status(self, sample: Any) -> None:
         from swarm.messages import StatusMessage, decode_status
@@ -274,6 +277,23 @@ def test_a_drop_slider_raises_that_links_drop_rate_only(page: Any, swarm: Swarm)
     time.sleep(1.0)
     after = drop_rates(swarm.tap.rates(3.0))
     assert after["m->s1"] < 0.05 and after["s1->s2"] < 0.05, after
+
+
+def test_reset_puts_every_robot_back_at_its_initial_pose(page: Any, swarm: Swarm) -> None:
+    from swarm.scenario import load_scenario
+
+    start = {r.id: r.pose for r in load_scenario("paper").robots}
+
+    def closest() -> dict[str, float]:
+        """Each robot's closest approach to its initial pose over its last 5 s of poses."""
+        with swarm.tap.lock:
+            q = {r: np.array(swarm.tap.poses[r]) for r in ROBOTS}
+        return {r: float(np.hypot(q[r][:, 0] - start[r][0], q[r][:, 1] - start[r][1]).min()) for r in ROBOTS}
+
+    assert min(closest().values()) > 0.1  # a while into the run, far from where they began
+    page.get_by_role("button", name="Reset").click()
+    assert wait_for(lambda: max(closest().values()) < 0.03, 10), closest()  # each was back (and drives on)
+    assert swarm.tap.all_ticking()
 
 
 def test_closing_the_browser_leaves_the_swarm_running(browser: Any, swarm: Swarm) -> None:
