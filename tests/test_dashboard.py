@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import socket
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -421,3 +422,19 @@ def test_the_panel_copes_with_robots_appearing_one_by_one() -> None:
         assert len(scene.labels) == 3
     finally:
         server.stop()
+
+
+@pytest.mark.slow
+def test_the_cpu_benchmark_runs_and_prints_a_figure(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # benchmarks/ is not an installed package
+    from benchmarks import dashboard_cpu
+
+    out = tmp_path / "cpu.json"
+    assert dashboard_cpu.main(["--robots", "5", "--seconds", "3", "--synthetic", "--json", str(out)]) == 0
+    assert "% of one core" in capsys.readouterr().out
+    res = json.loads(out.read_text())
+    assert res["robots"] == 5 and 0 < res["dashboard_cpu_percent_of_one_core"] < 100
+    assert res["last_stats"]["robots"] == 5
