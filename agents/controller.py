@@ -21,6 +21,11 @@ from swarm.types import Array
 
 ROW0 = np.zeros(1, dtype=np.int64)
 BUFFER_MARGIN = 1.0  # s kept beyond T, so a read at t - T always finds the sample before it
+STILL_SPEED = 1e-9  # m/s: a parent whose last input is slower stands still (braked: exactly 0); a tracking law
+# passing through v = 0 is below this for a nanosecond, not at a tick
+HOLD_MARGIN = 0.02  # m kept beyond 2 delta when stopping behind a parent that stands still
+BRIDGE_LIMIT = 2.0  # s: a hole in the parent's history with samples after it is bridged by interpolation up to this
+# long (on the paper's path the chord of 2 s is within 2 cm of the arc); stale_timeout bounds prediction only
 
 
 @dataclass(frozen=True)
@@ -35,7 +40,9 @@ class TickOutput:
     target: Array
     obs: Array | None  # observer error of the parent, None for the root (NaN before the first sample)
     read: ReadKind | None  # how the delayed target was obtained (None for the root)
-    mode: str = "ok"  # ok | stale (parent's history has a hole: braking) | lost (parent gone: braking)
+    # ok | stale (parent's history has a hole: braking) | lost (parent gone: braking) |
+    # hold (parent stands still within this robot's braking distance beyond 2 delta: braking)
+    mode: str = "ok"
 
     def row(self) -> list[float]:
         obs = self.obs if self.obs is not None else np.full(3, np.nan)
@@ -66,6 +73,7 @@ class RobotController:
         self.pending: list[tuple[int, PoseMessage]] = []
         self.parent_id = self.spec.parent
         self.halted = False  # the parent is lost and the policy says stop
+        self.holding = False  # stopped behind a parent that stands still
         self.brake: tuple[float, Array] | None = None  # (start time, input at the start) while braking
         self.last_u = np.zeros(2)
         self.reset_link()
@@ -83,6 +91,9 @@ class RobotController:
         self.pending.clear()
         self.pending_ks: set[int] = set()
         self.last_parent_k = -1
+        self.parent_now: PoseMessage | None = None  # the parent's newest sample ingested
+        self.holding = False
+        self.hold_at = (0.0, 0.0)  # where the parent stood when this robot began to hold
         self.seen: set[int] = set()
         if self.parent_id is None:
             self.bank = None
@@ -139,10 +150,31 @@ class RobotController:
             )
             self.buffer.insert(msg.t, sample[0])
             self.last_parent_k = k
+            self.parent_now = msg
         if len(self.seen) > 4096:
             floor = self.last_parent_k - 2048
             self.seen = {k for k in self.seen if k >= floor}
         return dup, late
+
+    def parent_close_and_still(self, q: Array, v_law: float) -> bool:
+        """Whether to hold: the parent stands still (it braked) and this robot, following its path T behind, would
+        come within 2 delta of it.  Held from within 2 delta + braking distance (at the speed it has or the law
+        asks for) + margin, until the parent has left the place where it stood by 2 delta + margin: this robot's
+        path leads through that place."""
+        p = self.parent_now
+        if p is None:
+            self.holding = False
+            return False
+        still = abs(p.u[0]) < STILL_SPEED
+        if self.holding:
+            left = np.hypot(p.q[0] - self.hold_at[0], p.q[1] - self.hold_at[1]) > 2.0 * self.sc.delta + HOLD_MARGIN
+            self.holding = still or not left
+        elif still:
+            v = max(abs(float(self.last_u[0])), abs(v_law))
+            reach = 2.0 * self.sc.delta + v * self.sc.policy.brake_time / 2.0 + HOLD_MARGIN
+            self.holding = bool(np.hypot(q[0] - p.q[0], q[1] - p.q[1]) < reach)
+            self.hold_at = (float(p.q[0]), float(p.q[1]))
+        return self.holding
 
     def step(self, k: int) -> tuple[TickOutput, int, int]:
         """Steps 1-6 of tick k; the caller publishes and records.  Returns (output, duplicates, late)."""
@@ -154,10 +186,19 @@ class RobotController:
             t_q = t - float(self.params.delay[0])
             s, how = self.buffer.read(t_q)
             gap = self.buffer.gap_at(t_q)
+            if how is ReadKind.BEFORE and t_q >= 0.0:
+                # The parent's run began at t = 0; this robot holds nothing from there to its first sample (it
+                # joined, restarted or re-attached late): a hole like any other, not the parent at rest.
+                gap = self.buffer.times[0] if len(self.buffer) else t_q
             delayed = s.reshape(1, 6)
         q_t, nu, om = targets(self.params, self.sc.reference, t, delayed)
         u, xi = control_inputs(self.params, q, q_t, nu, om)
-        mode = "lost" if self.halted else "stale" if gap > self.sc.policy.stale_timeout else "ok"
+        limit = self.sc.policy.stale_timeout
+        if how is ReadKind.INTERPOLATED:
+            limit = max(limit, BRIDGE_LIMIT)
+        mode = "lost" if self.halted else "stale" if gap > limit else "ok"
+        if mode == "ok" and self.parent_close_and_still(q[0], float(u[0, 0])):
+            mode = "hold"
         if mode != "ok":
             # Fail safe: without a trustworthy target, brake to a stop on the current arc.
             if self.brake is None:

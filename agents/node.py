@@ -49,6 +49,8 @@ LOCKSTEP_PARENT_WAIT = 5.0  # s to wait for the parent's previous tick in lockst
 CATCH_UP_LIMIT = 1.0  # s: later than this, skip ticks instead of running them back to back
 FUTURE_TOLERANCE = 1.0  # s of swarm time a sample may be ahead of this robot
 ROBOT_LEASE_MS = 1000  # a hung robot's liveliness token disappears after about this long
+MAX_EVENTS = 10_000  # mode changes kept for the robot's .json
+PARENT_GONE_GRACE = 0.05  # s of wall time to wait for a vanished parent's last samples
 
 
 class Stop(Exception):  # noqa: N818 - a control-flow signal, not an error
@@ -77,6 +79,7 @@ class RobotNode:
         self.shaper: LinkShaper[Any] | None = None
         self.configure_shaper()
         self.raw_newest_k = -1  # newest parent tick received, before the fault shaper
+        self.lost_at_k = -1  # raw_newest_k when the parent was lost
         self.first_raw_k = -1
         self.alive: set[str] = set()
         self.ever_alive: set[str] = set()
@@ -84,8 +87,12 @@ class RobotNode:
         self.record = None
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
-            # Appended to: a restarted robot continues its own record.
-            self.record = (out / f"{robot_id}.csv").open("a", buffering=1 << 16)
+            # Appended to: a restarted robot continues its own record.  Line-buffered: one write per tick, so
+            # the record is complete up to the last tick even if the process is killed (SIGKILL, a crash).
+            self.record = (out / f"{robot_id}.csv").open("a", buffering=1)
+        self.restarted = start_pose is not None
+        self.mode = "ok"
+        self.events: list[tuple[float, str]] = []  # (swarm time, new mode or "reattached to ID"), in the .json
         extra = {"transport/link/tx/lease": ROBOT_LEASE_MS, **(zenoh_extra or {})}
         self.session = open_session(client_config(connect, zenoh_config, extra), f"robot {robot_id}")
         name = sc.name
@@ -144,18 +151,26 @@ class RobotNode:
                 self.ever_alive.add(rid)
             changed = True
         parent = self.ctrl.parent_id
-        if not changed or parent is None:
+        if parent is None:
             return
-        if parent in self.ever_alive and parent not in self.alive:
-            # The parent's last sample left before its token went: take it, then judge.
+        if changed and parent in self.ever_alive and parent not in self.alive:
+            # The parent's last samples left before its token went but may arrive just after it: take them, then
+            # judge (a parent that finished its run is gone, but not lost).
+            grace = time.monotonic() + PARENT_GONE_GRACE
             self.take_parent_samples(float(tick_time(self.next_k, self.sc.dt)))
+            while self.raw_newest_k < self.sc.ticks - 1 and time.monotonic() < grace:
+                self.parent_inbox.wait(0.005)
+                self.take_parent_samples(float(tick_time(self.next_k, self.sc.dt)))
             if self.raw_newest_k >= self.sc.ticks - 1:
-                return  # the parent finished its run: gone, but not lost
+                return
+            self.lost_at_k = self.raw_newest_k
             if self.sc.policy.on_parent_loss == "reattach":
                 self.reattach()
             else:
                 self.ctrl.halted = True
-        elif parent in self.alive and self.ctrl.halted:
+        elif self.ctrl.halted and parent in self.alive and self.raw_newest_k > self.lost_at_k:
+            # The parent is back (restarted): go on once it has published again, so that its state (it may
+            # stand still) is known before this robot moves.
             self.ctrl.halted = False
 
     def reattach(self) -> None:
@@ -167,6 +182,7 @@ class RobotNode:
             if aid != self.ctrl.parent_id and aid in self.alive:
                 self.ctrl.reattach(aid, delay)
                 self.counters.reattached += 1
+                self.event(float(tick_time(self.next_k, self.sc.dt)), f"reattached to {aid}")
                 self.subscribe_parent()
                 self.configure_shaper()
                 return
@@ -262,6 +278,10 @@ class RobotNode:
 
     # --- one tick -------------------------------------------------------------------------------------
 
+    def event(self, t: float, what: str) -> None:
+        if len(self.events) < MAX_EVENTS:
+            self.events.append((t, what))
+
     def run_tick(self, k: int) -> None:
         self.next_k = k
         t = float(tick_time(k, self.sc.dt))
@@ -280,6 +300,9 @@ class RobotNode:
         self.history.appendleft((k, out.t, *(float(v) for v in out.q), *(float(v) for v in out.u)))
         self.last_out = out
         self.state = out.mode
+        if out.mode != self.mode:
+            self.event(out.t, out.mode)
+            self.mode = out.mode
         if out.mode == "stale":
             self.counters.stale_ticks += 1
 
@@ -341,6 +364,12 @@ class RobotNode:
     def run_lockstep(self, ticks: int) -> None:
         """Run every tick from 0, each as soon as the clock allows it (clock.k is the highest allowed)."""
         k = 0
+        if self.restarted:
+            # A restarted robot joins at the tick the swarm has reached, as a joiner in real time does: the ticks
+            # it was dead for stay out of its record instead of being run again from 0.
+            while self.clock is None or self.clock.k < 0:
+                self.sleep(0.02)
+            k = self.clock.k
         while k < ticks:
             self.handle_control()
             assert self.clock is not None
@@ -359,10 +388,14 @@ class RobotNode:
     def wait_parent_tick(self, needed: int) -> None:
         """Lockstep: the tick-k semantics needs the parent's sample k-1 (the sim has it by construction)."""
         deadline = time.monotonic() + LOCKSTEP_PARENT_WAIT
+        parent = self.ctrl.parent_id
         while True:
             self.take_parent_samples(float(tick_time(needed + 1, self.sc.dt)))
             if self.raw_newest_k >= needed:
                 return
+            self.watch_liveliness()
+            if self.ctrl.halted or self.ctrl.parent_id != parent:
+                return  # the parent is gone (stop) or replaced (reattach): its tick will not come
             if time.monotonic() > deadline:
                 self.counters.lockstep_timeouts += 1
                 return
@@ -414,7 +447,8 @@ class RobotNode:
         if self.record is not None:
             self.record.close()
         if self.out is not None:
-            (self.out / f"{self.id}.json").write_text(json.dumps(self.counters.as_dict(), indent=1) + "\n")
+            counters = {**self.counters.as_dict(), "events": self.events}
+            (self.out / f"{self.id}.json").write_text(json.dumps(counters, indent=1) + "\n")
         for s in [*self.subs, self.parent_sub]:
             if s is not None:
                 with contextlib.suppress(Exception):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import signal
 import sys
@@ -20,11 +21,13 @@ from launch.processes import Children
 from launch.table import render
 from launch.watch import SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session
+from swarm.messages import Rejected, decode_pose, pose_key
 from swarm.options import add_scenario_options, scenario_from_args, scenario_options_argv
 from swarm.record import merge_robot_records, summarize, write_merged_trajectory
 from swarm.scenario import Scenario
 
 ROUTER_START_TIMEOUT = 10.0
+MAX_RESTARTS = 5  # per robot (restart = true): one that keeps dying is a failure, not restarted forever
 DASHBOARD_START_TIMEOUT = 20.0
 
 
@@ -59,6 +62,9 @@ def add_parser(sub: Any) -> None:
                    help="do not start this robot (it is started elsewhere, e.g. by hand on another host)")
     p.add_argument("--fault", action="append", default=[], metavar="LINK:ITEMS",
                    help='inject a link fault, e.g. "m->s1:delay=0.5,drop=0.2" or "*:drop=0.1" (repeatable)')
+    p.add_argument("--kill", action="append", default=[], metavar="ID@T",
+                   help="kill robot ID with SIGKILL once it has published its pose of swarm time T s (a crash, "
+                   "to test parent loss and restart; repeatable)")
     p.add_argument("--quiet", action="store_true", help="no live table")
     p.add_argument("--secure", action="store_true",
                    help="one login per process and the router's access rules (docs/security.md); the credentials "
@@ -92,6 +98,9 @@ class Launch:
         self.robots: dict[str, Any] = {}
         self.failed: list[str] = []
         self.restarts: dict[str, int] = {}
+        self.kills: dict[str, float] = dict(parse_kill(k) for k in args.kill)  # robot -> swarm time to kill it
+        self.killed: dict[str, float] = {}  # robot -> swarm time of its pose that triggered the kill
+        self.gone: set[str] = set()  # killed by --kill and not restarted: down, but not a failure
 
     def common(self, principal: str | None = None) -> list[str]:
         """Endpoints and config of a child; under --secure/--tls, the login of ``principal`` and the CA."""
@@ -197,14 +206,14 @@ class Launch:
         else:
             self.console.print(f"[yellow]the dashboard did not start:[/] {self.dashboard.tail(2)}")
 
-    def start_robot(self, rid: str, start_pose: str | None = None) -> Any:
+    def start_robot(self, rid: str, start_pose: str | None = None, log_name: str | None = None) -> Any:
         argv = [*scenario_options_argv(self.args), "--id", rid, "--clock", self.args.clock,
                 "--out", str(self.run_dir / "robots"), "--window", str(self.args.window), *self.common(rid)]
         for f in self.args.fault:
             argv += ["--fault", f]
         if start_pose:
-            argv += ["--start-pose", start_pose]
-        return self.children.start(rid, "agents", argv)
+            argv += [f"--start-pose={start_pose}"]  # one word: a pose may start with "-"
+        return self.children.start(log_name or rid, "agents", argv)
 
     def restart(self, rid: str) -> None:
         """Start a dead robot again from its last recorded pose (``restart = true``)."""
@@ -215,7 +224,7 @@ class Launch:
             if lines:
                 pose = ",".join(lines[-1].split(",")[2:5])
         self.restarts[rid] = self.restarts.get(rid, 0) + 1
-        self.robots[rid] = self.start_robot(rid, pose)
+        self.robots[rid] = self.start_robot(rid, pose, f"{rid}.restart{self.restarts[rid]}")  # keeps the old log
         self.console.print(f"restarted robot {rid} from {pose or 'its initial pose'}")
 
     def check_children(self) -> bool:
@@ -225,11 +234,17 @@ class Launch:
             rc = child.proc.poll()
             if rc is None:
                 running = True
-            elif rc != 0 and rid not in self.failed:
-                self.console.print(f"[red]robot {rid} died (exit code {rc}); its last output:[/]\n{child.tail()}")
-                if self.sc.policy.restart and not self.stop_requested:
+            elif rc != 0 and rid not in self.failed and rid not in self.gone:
+                by_us = rid in self.killed and rid not in self.restarts
+                if by_us:
+                    self.console.print(f"killed robot {rid} at t = {self.killed[rid]:.2f} s (--kill)")
+                else:
+                    self.console.print(f"[red]robot {rid} died (exit code {rc}); its last output:[/]\n{child.tail()}")
+                if self.sc.policy.restart and not self.stop_requested and self.restarts.get(rid, 0) < MAX_RESTARTS:
                     self.restart(rid)
                     running = True
+                elif by_us:
+                    self.gone.add(rid)
                 else:
                     self.failed.append(rid)
         if self.clock.proc.poll() not in (None, 0) and "clock" not in self.failed:
@@ -239,10 +254,30 @@ class Launch:
             return False
         return running
 
+    def kill_when_due(self, rid: str, at: float) -> Any:
+        """A pose callback that SIGKILLs robot rid (once) as soon as it has published its tick of time >= at."""
+
+        def on_pose(sample: Any) -> None:
+            if rid in self.killed:
+                return
+            msg = decode_pose(sample.payload.to_bytes(), rid)
+            child = self.robots.get(rid)
+            if isinstance(msg, Rejected) or msg.t < at - 1e-9 or child is None or child.proc.poll() is not None:
+                return
+            self.killed[rid] = msg.t
+            try:
+                os.kill(child.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+
+        return on_pose
+
     def watch(self) -> None:
         session = open_session(client_config(self.endpoints, self.args.zenoh_config, self.client_extra("clock")),
                                "launcher")
         watch = SwarmWatch.start(session, self.sc.name, {r.id: r.parent for r in self.sc.robots})
+        kill_subs = [session.declare_subscriber(pose_key(self.sc.name, rid), self.kill_when_due(rid, at))
+                     for rid, at in self.kills.items()]
         start = time.monotonic()
         try:
             with Live(render(self.sc, watch.snapshot(), start, self.args), console=self.console,
@@ -251,6 +286,8 @@ class Launch:
                     time.sleep(0.25)
                     live.update(render(self.sc, watch.snapshot(), start, self.args))
         finally:
+            for s in kill_subs:
+                s.undeclare()
             watch.close()
             session.close()
 
@@ -269,7 +306,8 @@ class Launch:
             if p.exists():
                 counters[rid] = json.loads(p.read_text())
         summary = summarize(self.sc, rec, wall, extra={"clock": self.args.clock, "counters": counters,
-                                                       "failed": self.failed})
+                                                       "failed": self.failed, "killed": self.killed,
+                                                       "restarts": self.restarts})
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         return summary
 
@@ -277,6 +315,18 @@ class Launch:
         self.children.stop()
         if self.tmp is not None:
             shutil.rmtree(self.tmp, ignore_errors=True)
+
+
+def parse_kill(text: str) -> tuple[str, float]:
+    """("ID", T) of a --kill ID@T; raises ValueError with a one-line message."""
+    rid, sep, when = text.rpartition("@")
+    try:
+        at = float(when)
+    except ValueError:
+        at = float("nan")
+    if not sep or not rid or not 0.0 <= at < float("inf"):
+        raise ValueError(f'"{text}": expected ID@T, T a swarm time in seconds >= 0 (e.g. s1@20)')
+    return rid, at
 
 
 def run(args: argparse.Namespace) -> int:
@@ -297,6 +347,15 @@ def run(args: argparse.Namespace) -> int:
     for rid in args.skip:
         if rid not in sc.tree.ids:
             console.print(f"swarm: --skip: \"{rid}\" is not a robot of {sc.name}")
+            return 2
+    for k in args.kill:
+        try:
+            rid, _ = parse_kill(k)
+        except ValueError as exc:
+            console.print(f"swarm: --kill: {exc}")
+            return 2
+        if rid not in sc.tree.ids or rid in args.skip:
+            console.print(f"swarm: --kill: \"{rid}\" is not a robot this launcher starts")
             return 2
     launch = Launch(args, sc, console)
     from launch.security import SecurityError

@@ -1,0 +1,229 @@
+"""The bounds the fault design promises, on the real swarm: one OS process per robot over Zenoh on loopback.
+
+Latency below T is invisible, 30 % loss nearly so (each pose message repeats the last 8 samples), a 5 s
+blackout is bridged by braking and the follower tracks again soon after, a killed middle robot is detected
+by liveliness and its child re-attaches behind the grandparent, and a killed robot restarts.  Every robot's
+own record stays complete (one row per tick it ran) and nothing crashes.  Runs are the paper scenario
+shortened to 40 s, in lockstep (deterministic) except where the wall clock is the point.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from launch.bench_faults import (
+    Case,
+    CaseResult,
+    analyse_run,
+    free_from_run,
+    free_reference,
+    launch_case,
+    read_robot,
+    scenario_file,
+)
+from swarm.scenario import Scenario, load_scenario, with_overrides
+
+DURATION = 40.0
+T = 3.0
+
+
+@pytest.fixture(scope="module")
+def paper() -> Scenario:
+    return with_overrides(load_scenario("paper"), duration=DURATION)
+
+
+@pytest.fixture(scope="module")
+def free(paper: Scenario) -> dict[str, np.ndarray]:
+    """The fault-free |(e1,e2)| by tick (the simulator; a lockstep launch is the same to the bit)."""
+    return free_reference(paper)
+
+
+@pytest.fixture
+def work() -> Iterator[Path]:
+    """A folder removed after the test, whatever happened (the runs' processes are stopped by launch_case)."""
+    d = Path(tempfile.mkdtemp(prefix="swarm-faults-test-"))
+    try:
+        yield d
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+
+
+def launch(work: Path, case: Case, clock: str = "lockstep", duration: float = DURATION,
+           dt: float | None = None) -> Path:
+    out = work / "run"
+    proc = launch_case(case, clock, duration, out, scenario_file(work, case.policy, case.restart), dt=dt,
+                       timeout=240.0)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return out
+
+
+def check_records(res: CaseResult) -> None:
+    assert res.problems == [], res.problems
+
+
+def modes_between(out: Path, rid: str, dt: float, a: float, b: float) -> set[str]:
+    r = read_robot(out / "robots", rid, dt)
+    sel = (r.t >= a - 1e-9) & (r.t < b - 1e-9)
+    return set(r.modes(r.t)[sel])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [0.5, 2.98])
+def test_delay_up_to_t_minus_2dt_changes_no_follower_by_1_percent(work: Path, paper: Scenario,
+                                                                   free: dict[str, np.ndarray], delay: float) -> None:
+    out = launch(work, Case("delay", (f"*:delay={delay}",)))
+    res = analyse_run(paper, out, "lockstep", free)
+    check_records(res)
+    for rid, f in res.followers.items():
+        assert abs(f.ratio - 1.0) < 0.01, (rid, f)
+        assert f.braking == 0.0, (rid, f)  # every sample arrived before it was needed, T after it was sent
+
+
+@pytest.mark.slow
+def test_30_percent_bernoulli_drop_changes_no_follower_by_5_percent(work: Path, paper: Scenario,
+                                                                    free: dict[str, np.ndarray]) -> None:
+    out = launch(work, Case("drop", ("*:drop=0.3,seed=3",)))
+    res = analyse_run(paper, out, "lockstep", free)
+    check_records(res)
+    for rid, f in res.followers.items():
+        assert abs(f.ratio - 1.0) < 0.05, (rid, f)
+        counters = json.loads((out / "robots" / f"{rid}.json").read_text())
+        assert 0.25 * paper.ticks < counters["ticks"] - counters["delivered"] < 0.35 * paper.ticks, counters
+        assert counters["recovered"] > 0.2 * paper.ticks, counters  # the repeated samples filled the holes
+
+
+@pytest.mark.slow
+def test_5_s_blackout_brakes_without_collision_and_tracks_again_within_10_s(
+        work: Path, paper: Scenario, free: dict[str, np.ndarray]) -> None:
+    a, b = 10.0, 15.0
+    case = Case("blackout", (f"m->s1:blackout={a:g}-{b:g}",), window=(a, b))
+    out = launch(work, case)
+    res = analyse_run(paper, out, "lockstep", free, case.window)
+    check_records(res)
+    s1, s2 = res.followers["s1"], res.followers["s2"]
+    # T s of the parent's past are buffered: s1 needs no sample of the blackout before a + T, brakes once its
+    # prediction past the last sample exceeds stale_timeout, and stands still until t - T leaves the hole.
+    assert s1.detect is not None and abs(s1.detect - (T + paper.policy.stale_timeout)) < 0.05, s1
+    assert modes_between(out, "s1", paper.dt, a + T + 0.6, b + T - 0.1) == {"stale"}
+    r1 = read_robot(out / "robots", "s1", paper.dt)
+    v = np.array([float(line.split(",")[5]) for line in (out / "robots" / "s1.csv").read_text().splitlines()])
+    stopped = (r1.t > a + T + paper.policy.stale_timeout + paper.policy.brake_time) & (r1.t < b + T - 0.1)
+    assert stopped.sum() > 200 and np.all(v[stopped] == 0.0)  # braked to a stop, and stands
+    # s2 follows s1's path T behind and would run into it; it holds where it is, 2 delta and more away.
+    assert "hold" in modes_between(out, "s2", paper.dt, a, b + T)
+    assert res.min_distance > 2 * paper.delta, res.min_distance
+    # Tracking again: mode ok and |(e1,e2)| within max(2 x fault-free, delta / 2) from then on.
+    assert s1.recover is not None and s1.recover < 10.0, s1
+    assert s2.recover is not None and s2.recover < 10.0, s2
+    assert r1.e12[-1] < 0.01
+
+
+@pytest.mark.slow
+def test_killed_middle_robot_is_detected_and_its_child_reattaches_behind_the_grandparent(
+        work: Path, paper: Scenario, free: dict[str, np.ndarray]) -> None:
+    case = Case("kill", kill="s1@8", policy="reattach")
+    out = launch(work, case)
+    res = analyse_run(paper, out, "lockstep", free, kill=case.kill)
+    check_records(res)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failed"] == [] and 8.0 <= summary["killed"]["s1"] < 8.1
+    s1 = read_robot(out / "robots", "s1", paper.dt)
+    assert np.array_equal(s1.k, np.arange(len(s1.k))) and s1.t[-1] >= 8.0  # complete up to its death
+    assert s1.counters is None  # SIGKILL: no chance to write its counters
+    s2 = res.followers["s2"]
+    assert s2.detect is not None and s2.detect < 1.0, s2
+    assert s2.reattached == 1
+    counters = json.loads((out / "robots" / "s2.json").read_text())
+    assert counters["events"][0][1] == "reattached to m"
+    assert counters["ticks"] == paper.ticks
+    r2 = read_robot(out / "robots", "s2", paper.dt)
+    # No history of m from T_s1 + T_s2 back: it brakes until that much of m's path has arrived, then converges.
+    assert modes_between(out, "s2", paper.dt, s1.t[-1] + 0.1, s1.t[-1] + 2 * T - 0.2) == {"stale"}
+    assert r2.e12[-1] < 0.05, r2.e12[-1]
+    assert np.sqrt(np.mean(r2.e12[-100:] ** 2)) < 0.05
+
+
+@pytest.mark.slow
+def test_killed_robot_restarts_and_its_loss_is_seen_within_1_s_in_real_time(work: Path) -> None:
+    dt, duration = 0.02, 25.0
+    sc = with_overrides(load_scenario("paper"), duration=duration, dt=dt)
+    case = Case("restart", kill="s1@8", policy="stop", restart=True)
+    out = launch(work, case, clock="realtime", duration=duration, dt=dt)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failed"] == [] and summary["restarts"] == {"s1": 1}
+    res = analyse_run(sc, out, "realtime", free_from_run(sc, out), kill=case.kill)
+    check_records(res)
+    s1 = read_robot(out / "robots", "s1", dt)
+    gap = int(np.argmax(np.diff(s1.k)))
+    died, back = float(s1.t[gap]), float(s1.t[gap + 1])
+    assert 8.0 <= died < 8.5 and died < back < died + 10.0, (died, back)
+    # The restarted robot starts where it died and has no history of its parent: it waits T, then tracks.
+    assert np.hypot(*(s1.xy[gap + 1] - s1.xy[gap])) < 1e-9
+    assert s1.counters is not None and s1.counters["ticks"] == len(s1.k) - gap - 1
+    assert s1.modes(s1.t)[-1] == "ok"
+    events = json.loads((out / "robots" / "s2.json").read_text())["events"]
+    lost = [when for when, what in events if what == "lost" and when >= died]
+    assert lost and lost[0] - died < 1.0, events  # liveliness: well within one lease
+    r2 = read_robot(out / "robots", "s2", dt)
+    # Braking from the loss until the restarted parent has published again (it stands still, waiting for T
+    # of its own parent's past), then holding or braking while s1's history has the hole of its death.
+    assert set(r2.modes(r2.t)[(r2.t >= lost[0]) & (r2.t < back)]) == {"lost"}
+    assert r2.modes(r2.t)[-1] == "ok"
+    assert res.min_distance > 2 * sc.delta, res.min_distance
+
+
+def test_bad_kill_options_are_refused_before_anything_starts() -> None:
+    from swarm.cli import main
+
+    for bad in ("s1", "s1@", "s1@-1", "s1@x", "nobody@3", "@3"):
+        assert main(["launch", "paper", "--kill", bad, "--quiet", "--no-dashboard"]) == 2, bad
+
+
+def _controller(robot: str = "s1"):  # type: ignore[no-untyped-def]
+    from agents.controller import RobotController
+    from swarm.body import SimulatedUnicycle
+
+    sc = load_scenario("paper")
+    spec = sc.robot(robot)
+    return sc, RobotController(sc, robot, SimulatedUnicycle(np.asarray(spec.pose), spec.noise))
+
+
+def _sample(k: int, dt: float, q: tuple[float, float, float], v: float = 0.2):  # type: ignore[no-untyped-def]
+    from swarm.messages import PoseMessage
+
+    return PoseMessage(id="m", k=k, t=k * dt, w=0.0, q=q, u=(v, 0.0), e=(0.0, 0.0, 0.0), g=q)
+
+
+def test_a_follower_that_joins_late_brakes_until_it_holds_t_of_its_parents_past() -> None:
+    sc, ctrl = _controller()
+    k0 = 1000  # joined at t = 10 s: nothing of the parent's first 10 s
+    for k in range(k0, k0 + 400):
+        ctrl.offer(_sample(k - 1, sc.dt, (0.1 * k * sc.dt, 0.0, 0.0)))
+        out, _, _ = ctrl.step(k)
+        late = k * sc.dt - T < (k0 - 1) * sc.dt - 1e-9
+        assert out.mode == ("stale" if late else "ok"), (k, out.mode)
+
+
+def test_a_follower_holds_behind_a_parent_that_stands_still_and_goes_on_when_it_moves() -> None:
+    sc, ctrl = _controller()
+    here = sc.robot("s1").pose
+    for k in range(1, 5):
+        ctrl.offer(_sample(k - 1, sc.dt, (here[0] + 3.0, here[1], 0.0), v=0.0))  # still, but far
+        assert ctrl.step(k)[0].mode == "ok"
+    ctrl.offer(_sample(4, sc.dt, (here[0] + 0.25, here[1], 0.0), v=0.0))  # still, within 2 delta + margin
+    first = ctrl.step(5)[0]
+    assert first.mode == "hold"
+    ctrl.offer(_sample(5, sc.dt, (here[0] + 0.25, here[1], 0.0), v=0.0))
+    out = ctrl.step(6)[0]
+    assert out.mode == "hold" and abs(out.u[0]) < abs(first.u[0])  # braking
+    ctrl.offer(_sample(6, sc.dt, (here[0] + 0.3, here[1], 0.0), v=0.1))  # it moves again, but is not yet
+    assert ctrl.step(7)[0].mode == "hold"  # 2 delta + margin away from where it stood (this robot's way)
+    ctrl.offer(_sample(7, sc.dt, (here[0] + 0.5, here[1], 0.0), v=0.1))
+    assert ctrl.step(8)[0].mode == "ok"
