@@ -174,7 +174,9 @@ class Launch:
             raise RuntimeError(router.tail(3) or f"router did not start within {ROUTER_START_TIMEOUT:.0f} s")
 
     def start_clock(self) -> None:
-        expected = [r for r in self.sc.tree.ids if r not in self.args.skip]
+        # Lockstep must not start before robots started elsewhere have subscribed, or they miss ticks;
+        # real time starts with the robots launched here and lets the others join late.
+        expected = [r for r in self.sc.tree.ids if self.args.clock == "lockstep" or r not in self.args.skip]
         argv = ["--swarm", self.sc.name, "--mode", self.args.clock, "--dt", repr(self.sc.dt),
                 "--ticks", str(self.sc.ticks), "--speed", repr(self.args.speed), "--window", str(self.args.window),
                 "--expect", ",".join(expected), *self.common("clock")]

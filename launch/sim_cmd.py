@@ -47,7 +47,8 @@ def print_summary(console: Console, summary: dict[str, Any]) -> None:
                       f(r["final_e3"]), f(r["observer_rms"]), f(r["min_distance"], ".3f"),
                       f(r["collision_margin"], "+.3f"))
     console.print(table)
-    console.print(f"closest approach {summary['min_distance']:.3f} m (2 delta = {summary['two_delta']:.3f} m), "
+    closest = "-" if summary["min_distance"] is None else f"{summary['min_distance']:.3f} m"
+    console.print(f"closest approach {closest} (2 delta = {summary['two_delta']:.3f} m), "
                   f"wall time {summary['wall_time_s']:.2f} s")
 
 

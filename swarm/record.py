@@ -83,6 +83,16 @@ def _rms(x: Array) -> float:
     return float(np.sqrt(np.mean(x * x))) if x.size else float("nan")
 
 
+def _nearest_present(xy: Array) -> Array:
+    """Nearest-neighbour distances among the robots recorded at a tick; NaN for a robot not recorded there
+    (it had not joined yet, or was dead)."""
+    out = np.full(len(xy), np.nan)
+    here = np.isfinite(xy).all(axis=1)
+    if here.sum() >= 2:
+        out[here] = nearest_distances(xy[here])
+    return out
+
+
 def summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Per robot: final and RMS (last 20 s) |(e1, e2)| and |e3|, the observer's RMS error, the minimum
     distance to any other robot, and the collision condition's margin for its own delay."""
@@ -90,7 +100,7 @@ def summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, A
     e3 = np.abs(rec.column("e3"))
     obs = np.sqrt(rec.column("obs_x") ** 2 + rec.column("obs_y") ** 2 + rec.column("obs_theta") ** 2)
     window = rec.t >= rec.t[-1] - RMS_WINDOW
-    nearest = np.stack([nearest_distances(rec.values[r, :, 0:2]) for r in range(len(rec.t))])
+    nearest = np.stack([_nearest_present(rec.values[r, :, 0:2]) for r in range(len(rec.t))])
     robots: dict[str, Any] = {}
     for i, rid in enumerate(rec.ids):
         spec = sc.robot(rid)
@@ -104,7 +114,7 @@ def summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, A
             "rms_e3": _rms(e3[window, i]),
             "observer_rms": None if spec.parent is None else _rms(obs[window, i]),
             "observer_final": None if spec.parent is None else float(obs[-1, i]),
-            "min_distance": float(nearest[:, i].min()),
+            "min_distance": float(np.nanmin(nearest[:, i])) if np.isfinite(nearest[:, i]).any() else None,
             "collision_margin": margin,
         }
     out: dict[str, Any] = {
@@ -112,7 +122,7 @@ def summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, A
         "duration": sc.duration,
         "dt": sc.dt,
         "robots": robots,
-        "min_distance": float(nearest.min()),
+        "min_distance": float(np.nanmin(nearest)) if np.isfinite(nearest).any() else None,
         "two_delta": 2 * sc.delta,
         "wall_time_s": wall_time_s,
     }
