@@ -18,6 +18,7 @@ from rich.console import Console
 from rich.live import Live
 
 from launch.processes import Children
+from launch.sim_cmd import wide_console
 from launch.table import render
 from launch.watch import SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session
@@ -335,7 +336,7 @@ def run(args: argparse.Namespace) -> int:
     from launch.sim_cmd import print_summary
 
     sc = scenario_from_args(args)
-    console = Console(stderr=True, quiet=args.quiet)
+    console = wide_console(args.quiet)
     for w in sc.warnings:
         console.print(f"[yellow]warning:[/] {w}")
     from swarm.faults import FaultError, parse_fault

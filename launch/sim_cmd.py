@@ -17,6 +17,12 @@ from swarm.record import summarize, write_trajectory
 from swarm.sim import simulate
 
 
+def wide_console(quiet: bool) -> Console:
+    """Progress and tables on stderr; a pipe or a file gets whole tables, not 80 columns of them."""
+    c = Console(stderr=True, quiet=quiet)
+    return c if c.is_terminal else Console(stderr=True, quiet=quiet, width=160)
+
+
 def add_parser(sub: Any) -> None:
     p = sub.add_parser(
         "sim",
@@ -54,7 +60,7 @@ def print_summary(console: Console, summary: dict[str, Any]) -> None:
 
 def run(args: argparse.Namespace) -> int:
     sc = scenario_from_args(args)
-    console = Console(stderr=True, quiet=args.quiet)
+    console = wide_console(args.quiet)
     for w in sc.warnings:
         console.print(f"[yellow]warning:[/] {w}")
     out: Path = args.out or Path("runs") / f"{sc.name}-sim"
