@@ -104,12 +104,19 @@ def build_tree(ids: list[str], parents: list[str | None], delays: list[float]) -
             "parent",
             f"several robots have no parent ({', '.join(roots)}): the formation needs exactly one root",
         )
+    # Walk up from each robot until a robot already known to reach the root: linear in the robot count.
+    reaches_root = parent < 0
     for i in range(len(ids)):
-        j, steps = i, 0
-        while parent[j] >= 0:
-            j, steps = int(parent[j]), steps + 1
-            if steps > len(ids):
+        path: list[int] = []
+        on_path: set[int] = set()
+        j = i
+        while not reaches_root[j]:
+            if j in on_path:
                 raise TreeError(i, "parent", f'"{ids[i]}" is in a cycle of parents')
+            path.append(j)
+            on_path.add(j)
+            j = int(parent[j])
+        reaches_root[path] = True
     return Tree(ids=tuple(ids), parent=parent, delay=np.asarray(delays, dtype=np.float64))
 
 
