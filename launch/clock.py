@@ -22,7 +22,7 @@ from pathlib import Path
 import zenoh
 
 from launch.security import SecurityError, add_client_options, client_options_extra
-from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session
+from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session, undeclare_all
 from swarm.messages import (
     ClockMessage,
     Rejected,
@@ -147,11 +147,7 @@ class Clock:
                 self.lock.wait(0.1)
 
     def close(self) -> None:
-        for s in self.subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
+        undeclare_all(self.subs)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,6 +10,7 @@ from typing import Any
 
 import zenoh
 
+from launch.zenoh_config import undeclare_all
 from swarm.messages import Rejected, StatusMessage, alive_key, decode_status, robot_of_key, status_key
 
 STALE_AFTER = 1.0  # s without a status message: the robot is "stale"
@@ -127,8 +128,4 @@ class SwarmWatch:
         return rows
 
     def close(self) -> None:
-        for s in self.subs:
-            try:
-                s.undeclare()
-            except Exception:
-                pass
+        undeclare_all(self.subs)

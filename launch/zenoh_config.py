@@ -82,3 +82,12 @@ def open_session(cfg: zenoh.Config, what: str) -> zenoh.Session:
             f"{what}: cannot reach a Zenoh router at {eps} ({str(exc).splitlines()[0][:120]}); "
             "is `swarm launch` running, or pass --connect/--zenoh-config"
         ) from None
+
+
+def undeclare_all(handles: Sequence[Any]) -> None:
+    """Undeclare subscribers/tokens on the way out; one that is already gone must not stop the others."""
+    for h in handles:
+        try:
+            h.undeclare()
+        except Exception:
+            pass

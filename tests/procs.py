@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -11,6 +12,8 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -92,3 +95,13 @@ def wait_for(pred, timeout: float, step: float = 0.1) -> bool:  # type: ignore[n
             return True
         time.sleep(step)
     return bool(pred())
+
+
+@pytest.fixture(autouse=True)
+def remove_run_folder(tmp_path: Path) -> Iterator[None]:
+    """The run's folder (its secrets, records and logs) goes after the test, pass or fail; a test module
+    that imports this fixture gets it for every test."""
+    try:
+        yield
+    finally:
+        shutil.rmtree(tmp_path, ignore_errors=True)

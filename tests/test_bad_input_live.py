@@ -22,7 +22,6 @@ import json
 import math
 import os
 import re
-import shutil
 import threading
 import time
 from collections import Counter
@@ -343,15 +342,6 @@ def log_lines(path: Path, rid: str) -> tuple[dict[str, list[int]], Counter[str]]
                 r, n = item.rsplit("=", 1)
                 flushed[r] += int(n)
     return lines, flushed
-
-
-@pytest.fixture(autouse=True)
-def remove_run_folder(tmp_path: Path) -> Iterator[None]:
-    """The run's folder (its secrets, records and logs) goes after the test, pass or fail."""
-    try:
-        yield
-    finally:
-        shutil.rmtree(tmp_path, ignore_errors=True)
 
 
 @pytest.fixture

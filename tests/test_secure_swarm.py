@@ -20,7 +20,6 @@ from __future__ import annotations
 import contextlib
 import json
 import re
-import shutil
 import subprocess
 import threading
 import time
@@ -77,15 +76,6 @@ class Sessions:
             with contextlib.suppress(Exception):
                 s.close()
         self.items.clear()
-
-
-@pytest.fixture(autouse=True)
-def remove_run_folder(tmp_path: Path) -> Iterator[None]:
-    """The run's folder (its secrets, records and logs) goes after the test, pass or fail."""
-    try:
-        yield
-    finally:
-        shutil.rmtree(tmp_path, ignore_errors=True)
 
 
 @pytest.fixture
