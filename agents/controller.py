@@ -41,7 +41,8 @@ class TickOutput:
     obs: Array | None  # observer error of the parent, None for the root (NaN before the first sample)
     read: ReadKind | None  # how the delayed target was obtained (None for the root)
     # ok | stale (parent's history has a hole: braking) | lost (parent gone: braking) |
-    # hold (parent stands still within this robot's braking distance beyond 2 delta: braking)
+    # hold (the parent says it brakes, or stands still within this robot's braking distance beyond 2 delta:
+    # braking).  Every mode but ok is published as the braking flag.
     mode: str = "ok"
 
     def row(self) -> list[float]:
@@ -59,6 +60,7 @@ class TickOutput:
             g=(float(self.target[0]), float(self.target[1]), float(self.target[2])),
             o=o,
             h=history,
+            braking=self.mode != "ok",
         )
 
 
@@ -93,7 +95,7 @@ class RobotController:
         self.last_parent_k = -1
         self.parent_now: PoseMessage | None = None  # the parent's newest sample ingested
         self.holding = False
-        self.hold_at = (0.0, 0.0)  # where the parent stood when this robot began to hold
+        self.hold_at = (0.0, 0.0)  # where the parent stood (or, braking, was last seen) while this robot held
         self.seen: set[int] = set()
         if self.parent_id is None:
             self.bank = None
@@ -156,20 +158,29 @@ class RobotController:
             self.seen = {k for k in self.seen if k >= floor}
         return dup, late
 
-    def parent_close_and_still(self, q: Array, v_law: float) -> bool:
-        """Whether to hold: the parent stands still (it braked) and this robot, following its path T behind, would
-        come within 2 delta of it.  Held from within 2 delta + braking distance (at the speed it has or the law
-        asks for) + margin, until the parent has left the place where it stood by 2 delta + margin: this robot's
-        path leads through that place."""
+    def holds_for_parent(self, q: Array, v_law: float) -> bool:
+        """Whether to hold: the parent is stopping (its flag ``b`` says it brakes: any mode but ok) or stands still
+        (an input of exactly zero), and this robot, following its path T behind, would come within 2 delta of it.
+
+        Held from within 2 delta + braking distance (at the speed this robot has or the law asks for) + margin of
+        where the parent is, until the parent tracks again and has left the place where it stood by 2 delta +
+        margin: this robot's path leads through that place.  The flag makes the guard act from the parent's first
+        braking tick: a braking parent ends up standing ahead of where it is, so the distance to it now bounds
+        the distance to where it will stand.  Without the flag the guard could only start once the parent stood
+        still, ``brake_time`` later, after this robot had closed in.  A parent far away does not stop this robot
+        (standing while the target moves on costs a long recovery); it is held for once it is within reach, and
+        this robot's own flag then does the same for its children, down the chain."""
         p = self.parent_now
         if p is None:
             self.holding = False
             return False
-        still = abs(p.u[0]) < STILL_SPEED
+        stopping = p.braking or abs(p.u[0]) < STILL_SPEED
         if self.holding:
+            if p.braking:  # still moving while it brakes: "left" counts from where it comes to stand
+                self.hold_at = (float(p.q[0]), float(p.q[1]))
             left = np.hypot(p.q[0] - self.hold_at[0], p.q[1] - self.hold_at[1]) > 2.0 * self.sc.delta + HOLD_MARGIN
-            self.holding = still or not left
-        elif still:
+            self.holding = stopping or not left
+        elif stopping:
             v = max(abs(float(self.last_u[0])), abs(v_law))
             reach = 2.0 * self.sc.delta + v * self.sc.policy.brake_time / 2.0 + HOLD_MARGIN
             self.holding = bool(np.hypot(q[0] - p.q[0], q[1] - p.q[1]) < reach)
@@ -197,7 +208,10 @@ class RobotController:
         if how is ReadKind.INTERPOLATED:
             limit = max(limit, BRIDGE_LIMIT)
         mode = "lost" if self.halted else "stale" if gap > limit else "ok"
-        if mode == "ok" and self.parent_close_and_still(q[0], float(u[0, 0])):
+        # Judged at every tick, whatever the mode: a parent that began to brake while this robot was stale is
+        # still held for when the hole has passed (lost and stale outrank hold; all three brake alike).
+        hold = self.holds_for_parent(q[0], float(u[0, 0]))
+        if mode == "ok" and hold:
             mode = "hold"
         if mode != "ok":
             # Fail safe: without a trustworthy target, brake to a stop on the current arc.

@@ -70,7 +70,9 @@ class PoseMessage:
     q: measured pose [x, y, theta]; u: input [v, omega] applied from t_k; e: tracking error xi [e1, e2, e3];
     g: target pose [x, y, theta] (reference or parent at t - T); o: observer error of the parent or None;
     h: the robot's previous samples, newest first, each (k, t, x, y, theta, v, omega), up to HISTORY_LEN, so a
-    follower recovers a lost message from the next one that arrives.
+    follower recovers a lost message from the next one that arrives;
+    b (``braking``): the robot brakes or stands by its fail-safe (any mode but "ok"), so that its child brakes
+    with it instead of closing in on it.  Additive within v1: a message without it means False.
     """
 
     id: str
@@ -83,11 +85,13 @@ class PoseMessage:
     g: tuple[float, float, float]
     o: tuple[float, float, float] | None = None
     h: tuple[tuple[float, ...], ...] = ()
+    braking: bool = False
 
     def encode(self) -> bytes:
         out: bytes = msgpack.packb(
             {
                 "h": [list(x) for x in self.h],
+                "b": self.braking,
                 "v": SCHEMA_VERSION,
                 "id": self.id,
                 "k": self.k,
@@ -259,6 +263,9 @@ def decode_pose(payload: bytes, key_robot: str | None = None) -> PoseMessage | R
         o = _vec(obj, "o", 3)
         if o is None:
             return Rejected("not_finite", "o")
+    b = obj.get("b", False)
+    if b is not True and b is not False:  # msgpack decodes only its bool type to these two singletons
+        return Rejected("type", "b")
     hist = _history(obj.get("h", []), k)
     if isinstance(hist, Rejected):
         return hist
@@ -273,6 +280,7 @@ def decode_pose(payload: bytes, key_robot: str | None = None) -> PoseMessage | R
         g=(g[0], g[1], g[2]),
         o=None if o is None else (o[0], o[1], o[2]),
         h=hist,
+        braking=b,
     )
 
 
@@ -292,10 +300,14 @@ def _history(raw: Any, k: int) -> tuple[tuple[float, ...], ...] | Rejected:
 
 
 def history_samples(msg: PoseMessage) -> list[PoseMessage]:
-    """The previous samples repeated in ``msg``, as pose messages carrying only (k, t, q, u)."""
+    """The previous samples repeated in ``msg``, as pose messages carrying only (k, t, q, u) and the braking flag
+    of ``msg`` itself (the entries have none): one of them may be ingested a tick before ``msg`` and is then the
+    child's newest sample, which must not say "not braking" for a sender that brakes."""
     zero = (0.0, 0.0, 0.0)
+    b = msg.braking
     return [
-        PoseMessage(id=msg.id, k=int(h[0]), t=h[1], w=msg.w, q=(h[2], h[3], h[4]), u=(h[5], h[6]), e=zero, g=zero)
+        PoseMessage(id=msg.id, k=int(h[0]), t=h[1], w=msg.w, q=(h[2], h[3], h[4]), u=(h[5], h[6]), e=zero, g=zero,
+                    braking=b)
         for h in msg.h
     ]
 

@@ -12,10 +12,16 @@ At tick k each robot, in this order:
 3. computes its target (``targets``): the root reads the reference (5) at t_k; a follower reads its
    buffer at t_k - T (interpolated, or predicted past the newest sample);
 4. computes its input (``control_inputs``): error (8)/(21), body frame (9), law (11)-(12)/(22)-(23),
-   then the optional saturation;
+   then the optional saturation.  A follower replaces it by its fail-safe, braking from its last input to
+   a stop along its arc (``braking_input``, ``agents.controller``), while its target is not trustworthy
+   (a hole in the parent's history longer than the robot may bridge: "stale"; the parent gone: "lost") or
+   while it holds for its parent ("hold": the parent's newest sample says it brakes, or it stands still in
+   the follower's way).  None of this happens in a fault-free run, so the simulator has no such step;
 5. records the row of ``trajectory.csv`` for t_k;
 6. applies the input to its body for one tick (``Body.apply``: the exact arc of (1));
-7. publishes (k, t_k, q_k, u_k).
+7. publishes (k, t_k, q_k, u_k) and whether it brakes by step 4's fail-safe (``PoseMessage.braking``);
+   a child learns it with the sample, at its next tick (step 2), and holds from then on (step 4), so a
+   braking robot stops the chain below it one tick per generation.
 
 Because a follower reads t_k - T with T >= dt, the one-tick lag of step 2 never reaches the newest
 sample in a fault-free run: the delayed target is always an interpolation.

@@ -195,10 +195,11 @@ def _controller(robot: str = "s1"):  # type: ignore[no-untyped-def]
     return sc, RobotController(sc, robot, SimulatedUnicycle(np.asarray(spec.pose), spec.noise))
 
 
-def _sample(k: int, dt: float, q: tuple[float, float, float], v: float = 0.2):  # type: ignore[no-untyped-def]
+def _sample(k: int, dt: float, q: tuple[float, float, float], v: float = 0.2,  # type: ignore[no-untyped-def]
+            braking: bool = False):
     from swarm.messages import PoseMessage
 
-    return PoseMessage(id="m", k=k, t=k * dt, w=0.0, q=q, u=(v, 0.0), e=(0.0, 0.0, 0.0), g=q)
+    return PoseMessage(id="m", k=k, t=k * dt, w=0.0, q=q, u=(v, 0.0), e=(0.0, 0.0, 0.0), g=q, braking=braking)
 
 
 def test_a_follower_that_joins_late_brakes_until_it_holds_t_of_its_parents_past() -> None:
@@ -227,3 +228,54 @@ def test_a_follower_holds_behind_a_parent_that_stands_still_and_goes_on_when_it_
     assert ctrl.step(7)[0].mode == "hold"  # 2 delta + margin away from where it stood (this robot's way)
     ctrl.offer(_sample(7, sc.dt, (here[0] + 0.5, here[1], 0.0), v=0.1))
     assert ctrl.step(8)[0].mode == "ok"
+
+
+def test_a_follower_brakes_with_a_braking_parent_within_reach_and_goes_on_when_it_tracks_and_has_left() -> None:
+    sc, ctrl = _controller()
+    here = sc.robot("s1").pose
+    for k in range(1, 5):
+        ctrl.offer(_sample(k - 1, sc.dt, (here[0] + 3.0, here[1], 0.0), braking=True))  # braking, but far away
+        out = ctrl.step(k)[0]
+        assert out.mode == "ok" and out.message("s1", 0.0).braking is False, k
+    # Braking and still moving (an input of 0.2 m/s: the guard on a standing parent alone would not see it).
+    ctrl.offer(_sample(4, sc.dt, (here[0] + 0.25, here[1], 0.0), braking=True))
+    first = ctrl.step(5)[0]
+    assert first.mode == "hold"
+    assert first.message("s1", 0.0).braking is True  # and says so to its own children, who hold in turn
+    ctrl.offer(_sample(5, sc.dt, (here[0] + 0.3, here[1], 0.0), v=0.1, braking=True))  # stops 5 cm further on
+    out = ctrl.step(6)[0]
+    assert out.mode == "hold" and abs(out.u[0]) < abs(first.u[0])  # braking
+    ctrl.offer(_sample(6, sc.dt, (here[0] + 0.3, here[1], 0.0), v=0.0, braking=False))  # tracks again, stands
+    assert ctrl.step(7)[0].mode == "hold"
+    ctrl.offer(_sample(7, sc.dt, (here[0] + 0.45, here[1], 0.0), v=0.1))  # moves, not yet 2 delta + margin away
+    assert ctrl.step(8)[0].mode == "hold"  # from where it came to stand (this robot's way)
+    ctrl.offer(_sample(8, sc.dt, (here[0] + 0.55, here[1], 0.0), v=0.1))
+    out = ctrl.step(9)[0]
+    assert out.mode == "ok" and out.message("s1", 0.0).braking is False
+
+
+def test_a_follower_that_was_stale_while_its_parent_began_to_brake_holds_when_the_hole_has_passed() -> None:
+    sc, ctrl = _controller()
+    here = sc.robot("s1").pose
+    ctrl.halted = True  # braking for its own reason ("lost" here: it outranks hold)
+    ctrl.offer(_sample(0, sc.dt, (here[0] + 0.25, here[1], 0.0), braking=True))
+    assert ctrl.step(1)[0].mode == "lost"
+    ctrl.halted = False
+    ctrl.offer(_sample(1, sc.dt, (here[0] + 0.3, here[1], 0.0), v=0.1))  # tracks again, 5 cm from where it stood
+    assert ctrl.step(2)[0].mode == "hold"
+
+
+@pytest.mark.slow
+def test_bursty_loss_brakes_the_child_with_its_parent_and_nobody_comes_within_2_delta(work: Path) -> None:
+    # The benchmark's lockstep case "burst 0.5 s, 20 %" (seed 1), cut after its worst moment: s1 brakes for
+    # holes of 2.2-2.5 s at 12.7 s and 41.8 s; before the braking flag s2 held only once s1 stood still and
+    # came within 0.165 m of it at 43.8 s.
+    duration = 46.0
+    sc = with_overrides(load_scenario("paper"), duration=duration)
+    case = Case("burst", ("*:drop=0.2,burst=0.5,seed=1",), window=(0.0, None))
+    out = launch(work, case, duration=duration)
+    res = analyse_run(sc, out, "lockstep", free_reference(sc), case.window)
+    check_records(res)
+    assert modes_between(out, "s1", sc.dt, 41.9, 44.3) == {"stale"}  # the long hole is there
+    assert "hold" in modes_between(out, "s2", sc.dt, 41.9, 42.7)  # before s1 stands still (42.82 s)
+    assert res.min_distance >= 2 * sc.delta, res.min_distance

@@ -90,6 +90,7 @@ def check_message(m: Any) -> None:
         assert _bounded_float(m.t) and type(m.w) is float
         assert _vec(m.q, 3) and _vec(m.u, 2) and _vec(m.e, 3) and _vec(m.g, 3)
         assert m.o is None or _vec(m.o, 3)
+        assert type(m.braking) is bool
     elif isinstance(m, StatusMessage):
         assert isinstance(m.id, str) and (m.parent is None or isinstance(m.parent, str))
         assert isinstance(m.state, str) and len(m.state) <= 16
@@ -145,6 +146,7 @@ poses = st.builds(
     e=vec3,
     g=vec3,
     o=st.none() | vec3,
+    braking=st.booleans(),
 )
 statuses = st.builds(
     StatusMessage,
@@ -351,7 +353,7 @@ def test_any_msgpack_value(value: Any) -> None:
 @given(
     st.sampled_from(sorted(VALID)),
     st.dictionaries(
-        st.sampled_from(["v", "id", "k", "t", "w", "q", "u", "e", "g", "o", "parent", "state", "c"])
+        st.sampled_from(["v", "id", "k", "t", "w", "q", "u", "e", "g", "o", "b", "parent", "state", "c"])
         | st.sampled_from(["mode", "epoch", "speed", "paused_at", "stop", "cmd", "from", "args"]),
         msgpack_values,
         max_size=12,
@@ -412,3 +414,39 @@ def test_control_args_must_be_plain() -> None:
     for args in ({"x": math.nan}, {"x": [1.0, math.inf]}, {"x": {"y": 1}}, {"x": [[1]]}, {1: 2}, [1], "a"):
         result = check("control", pack({**base, "args": args}))
         assert isinstance(result, Rejected), (args, result)
+
+
+def _pose(braking: bool = False) -> PoseMessage:
+    return PoseMessage("s1", 3, 0.03, 1.7e9, (1, 2, 3), (1, 0), (0, 0, 0), (1, 2, 3), None,
+                       ((2, 0.02, 1.0, 2.0, 3.0, 1.0, 0.0),), braking=braking)
+
+
+@pytest.mark.parametrize("braking", [True, False])
+def test_pose_braking_flag_round_trips(braking: bool) -> None:
+    m = _pose(braking)
+    assert fields_of(m)["b"] is braking
+    decoded = check("pose", m.encode())
+    assert decoded == m and decoded.braking is braking
+
+
+def test_pose_without_braking_flag_is_not_braking() -> None:
+    # Schema v1 before the flag: senders that never write it are decoded as not braking, nothing refused.
+    obj = fields_of(_pose(True))
+    del obj["b"]
+    decoded = check("pose", pack(obj))
+    assert isinstance(decoded, PoseMessage) and decoded.braking is False
+    assert decoded == _pose(False)
+
+
+@pytest.mark.parametrize("bad", [1, 0, 1.0, 0.0, "true", None, [True], {"b": True}])
+def test_pose_braking_flag_must_be_a_bool(bad: Any) -> None:
+    obj = fields_of(_pose())
+    obj["b"] = bad
+    result = check("pose", pack(obj))
+    assert result == Rejected("type", "b"), (bad, result)
+
+
+@pytest.mark.parametrize("braking", [True, False])
+def test_repeated_samples_carry_the_flag_of_their_message(braking: bool) -> None:
+    (old,) = msg.history_samples(_pose(braking))
+    assert old.k == 2 and old.braking is braking
