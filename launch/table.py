@@ -14,7 +14,7 @@ from rich.text import Text
 
 from swarm.scenario import Scenario
 
-STATE_STYLE = {"ok": "green", "stale": "yellow", "lost": "red", "stopped": "dim", "paused": "cyan"}
+STATE_STYLE = {"ok": "green", "stale": "yellow", "hold": "yellow", "lost": "red", "stopped": "dim", "paused": "cyan"}
 MAX_ROWS = 40
 
 
