@@ -123,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
         rows.append(("lockstep_speedup (chain of 50)", f"{chain:.1f}x", "", ""))
 
     if "scale" not in args.skip:
-        from benchmarks import swarm_scale
+        from benchmarks import swarm_scale, zenoh_floor
 
         sizes = [10, 25, 50] if quick else [10, 25, 50, 100, 150, 200, 250]
         duration = 8.0 if quick else 20.0
@@ -132,12 +132,15 @@ def run(args: argparse.Namespace) -> int:
         for n in sizes:
             console.print(f"real time at 50 Hz with {n} robots ...")
             r = swarm_scale.measure(n, duration, 0.02)
+            # The same N as bare Zenoh processes (publish + subscribe at 50 Hz, no control): the floor under
+            # the swarm's CPU, measured beside it.
+            r.update(zenoh_floor.measure(n, min(duration, 10.0)))
             scale.append(r)
             good = r["deadline_miss_rate"] < 0.01 and r["delivered_fraction"] >= 0.99 and not r["failed"]
             rows.append((f"realtime_50hz (N={n})", f"misses {100 * r['deadline_miss_rate']:.2f} %, delivered "
                          f"{100 * r['delivered_fraction']:.1f} %", f"CPU {r['cpu_cores_total']:.2f} cores (router "
-                         f"{r['cpu_cores_router']:.2f}), PSS {r['pss_mib_per_robot']:.1f} MiB/robot",
-                         ok(good)))
+                         f"{r['cpu_cores_router']:.2f}; bare Zenoh floor {r['floor_cores_total']:.2f}), PSS "
+                         f"{r['pss_mib_per_robot']:.1f} MiB/robot", ok(good)))
             if good:
                 best = n
             elif n > 10:

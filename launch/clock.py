@@ -5,7 +5,8 @@ realtime  publishes the shared epoch (again every half second for robots that jo
 lockstep  publishes the highest tick robots may run; each robot runs a tick only once it holds its
           parent's previous one, so every run is the simulator's, bit for bit.  With ``--window 1`` the
           clock announces tick k + 1 only after every robot has published tick k; a wider window lets
-          robots pipeline (a follower one tick behind its parent) with the same result, faster.
+          robots pipeline (a follower one tick behind its parent) with the same result, faster; the bound moves in
+          steps of half the window.
 Both start once every expected robot's liveliness token is up, and skip robots whose token goes away.
 """
 
@@ -46,6 +47,7 @@ class Clock:
         self.swarm, self.mode, self.dt, self.speed, self.ticks = swarm, mode, dt, speed, ticks
         self.expected = set(expected)
         self.window = max(1, window)
+        self.step = max(1, self.window // 2)
         self.alive: set[str] = set()
         self.done: dict[str, int] = {}  # robot -> highest tick published
         self.lock = threading.Condition()
@@ -132,6 +134,7 @@ class Clock:
             return
         bound = self.window - 1
         last_pub = 0.0
+        sent = -2  # the last tick bound announced (-1: paused)
         while not stop.is_set():
             with self.lock:
                 live = [r for r in self.done.keys() | self.alive if r in self.alive]
@@ -140,9 +143,13 @@ class Clock:
                     return
                 if not self.paused:
                     bound = max(bound, low + self.window)
-                if time.monotonic() - last_pub > REPUBLISH or bound != getattr(self, "_sent", None):
-                    self.publish(-1 if self.paused else min(bound, self.ticks))
-                    self._sent = bound
+                allowed = -1 if self.paused else min(bound, self.ticks)
+                # Announce in steps of half the window, not every tick: robots keep at least half a window of
+                # ticks in hand, and the clock's messages (one per robot per announcement) drop tenfold.
+                step = allowed == -1 or allowed == self.ticks or allowed - sent >= self.step
+                if time.monotonic() - last_pub > REPUBLISH or (allowed != sent and step):
+                    self.publish(allowed)
+                    sent = allowed
                     last_pub = time.monotonic()
                 self.lock.wait(0.1)
 
