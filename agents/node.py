@@ -26,6 +26,7 @@ from swarm.messages import (
     HISTORY_LEN,
     ClockMessage,
     PoseMessage,
+    ProgressMessage,
     Rejected,
     StatusMessage,
     alive_key,
@@ -36,7 +37,9 @@ from swarm.messages import (
     decode_control,
     decode_pose,
     history_samples,
+    lockstep_report_every,
     pose_key,
+    progress_key,
     status_key,
 )
 from swarm.record import row_text
@@ -98,6 +101,10 @@ class RobotNode:
         name = sc.name
         self.pub_pose = self.session.declare_publisher(pose_key(name, robot_id))
         self.pub_status = self.session.declare_publisher(status_key(name, robot_id))
+        # Lockstep: the clock learns this robot's progress from a small report every half window of ticks,
+        # instead of receiving every pose message.
+        self.report_every = lockstep_report_every(window)
+        self.pub_progress = self.session.declare_publisher(progress_key(name, robot_id))
         self.clock_key = clock_key(name)
         self.subs = [
             self.session.declare_subscriber(clock_key(name), self.ctl_inbox.callback()),
@@ -382,6 +389,8 @@ class RobotNode:
             if self.spec.parent is not None and k > 0:
                 self.wait_parent_tick(k - 1)
             self.run_tick(k)
+            if (k + 1) % self.report_every == 0 or k == ticks - 1:
+                self.pub_progress.put(ProgressMessage(id=self.id, k=k).encode())
             self.publish_status()
             k += 1
 

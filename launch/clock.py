@@ -2,7 +2,8 @@
 
 realtime  publishes the shared epoch (again every half second for robots that join late); ``pause``
           fixes the swarm time at which every robot stops, ``resume`` moves the epoch on.
-lockstep  publishes the highest tick robots may run; each robot runs a tick only once it holds its
+lockstep  publishes the highest tick robots may run, from the progress each robot reports (``robot/<id>/tick``,
+          every half window of ticks); each robot runs a tick only once it holds its
           parent's previous one, so every run is the simulator's, bit for bit.  With ``--window 1`` the
           clock announces tick k + 1 only after every robot has published tick k; a wider window lets
           robots pipeline (a follower one tick behind its parent) with the same result, faster; the bound moves in
@@ -31,8 +32,9 @@ from swarm.messages import (
     clock_key,
     control_key,
     decode_control,
-    decode_pose,
-    pose_key,
+    decode_progress,
+    lockstep_report_every,
+    progress_key,
     robot_of_key,
 )
 
@@ -47,7 +49,7 @@ class Clock:
         self.swarm, self.mode, self.dt, self.speed, self.ticks = swarm, mode, dt, speed, ticks
         self.expected = set(expected)
         self.window = max(1, window)
-        self.step = max(1, self.window // 2)
+        self.step = lockstep_report_every(self.window)
         self.alive: set[str] = set()
         self.done: dict[str, int] = {}  # robot -> highest tick published
         self.lock = threading.Condition()
@@ -60,7 +62,7 @@ class Clock:
             self.s.declare_subscriber(control_key(swarm, "**"), self._on_control),
         ]
         if mode == "lockstep":
-            self.subs.append(self.s.declare_subscriber(pose_key(swarm, "*"), self._on_pose))
+            self.subs.append(self.s.declare_subscriber(progress_key(swarm, "*"), self._on_progress))
 
     def _on_alive(self, sample: object) -> None:
         rid = robot_of_key(str(sample.key_expr))  # type: ignore[attr-defined]
@@ -73,8 +75,9 @@ class Clock:
                 self.alive.add(rid)
             self.lock.notify_all()
 
-    def _on_pose(self, sample: object) -> None:
-        msg = decode_pose(sample.payload.to_bytes(), robot_of_key(str(sample.key_expr)))  # type: ignore[attr-defined]
+    def _on_progress(self, sample: object) -> None:
+        key_robot = robot_of_key(str(sample.key_expr))  # type: ignore[attr-defined]
+        msg = decode_progress(sample.payload.to_bytes(), key_robot)  # type: ignore[attr-defined]
         if isinstance(msg, Rejected):
             return
         with self.lock:

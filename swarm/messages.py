@@ -4,6 +4,7 @@ Keys (``<swarm>`` is the scenario's name):
 
 * ``swarm/<swarm>/robot/<id>/pose``   one ``PoseMessage`` per tick of robot <id>
 * ``swarm/<swarm>/robot/<id>/status`` a ``StatusMessage`` a few times a second (counters, state)
+* ``swarm/<swarm>/robot/<id>/tick``   lockstep only: a ``ProgressMessage`` every half clock window of ticks
 * ``swarm/<swarm>/alive/<id>``        the robot's liveliness token
 * ``swarm/<swarm>/clock``             ``ClockMessage``: the shared epoch (real time) or the tick to run (lockstep)
 * ``swarm/<swarm>/control/<command>`` ``ControlMessage`` from an operator or the dashboard
@@ -36,6 +37,16 @@ def status_key(swarm: str, robot: str) -> str:
 
 def alive_key(swarm: str, robot: str) -> str:
     return f"swarm/{swarm}/alive/{robot}"
+
+
+def progress_key(swarm: str, robot: str) -> str:
+    return f"swarm/{swarm}/robot/{robot}/tick"
+
+
+def lockstep_report_every(window: int) -> int:
+    """Lockstep: ticks between a robot's progress reports, and the step in which the clock moves its bound:
+    half the window, so that a robot always holds at least half a window of ticks it may run."""
+    return max(1, window // 2)
 
 
 def clock_key(swarm: str) -> str:
@@ -105,6 +116,18 @@ class PoseMessage:
             },
             use_bin_type=True,
         )
+        return out
+
+
+@dataclass(frozen=True)
+class ProgressMessage:
+    """Lockstep: robot ``id`` has run and published every tick up to ``k`` (schema v1)."""
+
+    id: str
+    k: int
+
+    def encode(self) -> bytes:
+        out: bytes = msgpack.packb({"v": SCHEMA_VERSION, "id": self.id, "k": self.k}, use_bin_type=True)
         return out
 
 
@@ -340,6 +363,21 @@ def decode_status(payload: bytes, key_robot: str | None = None) -> StatusMessage
     return StatusMessage(
         id=rid, parent=parent, state=state[:16], k=k, t=float(obj["t"]), counters={n: float(v) for n, v in c.items()}
     )
+
+
+def decode_progress(payload: bytes, key_robot: str | None = None) -> ProgressMessage | Rejected:
+    """Decode a lockstep progress report; the sender id must match the key's robot when given."""
+    obj = _unpack(payload)
+    if isinstance(obj, Rejected):
+        return obj
+    rid, k = obj.get("id"), obj.get("k")
+    if not isinstance(rid, str) or not 0 < len(rid) <= MAX_ID:
+        return Rejected("type", "id")
+    if key_robot is not None and rid != key_robot:
+        return Rejected("spoofed_id", f"{rid!r} on the key of {key_robot!r}")
+    if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k <= 1 << 40:
+        return Rejected("type", "k")
+    return ProgressMessage(id=rid, k=k)
 
 
 def decode_clock(payload: bytes) -> ClockMessage | Rejected:

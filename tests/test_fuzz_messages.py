@@ -26,6 +26,7 @@ from swarm.messages import (
     ClockMessage,
     ControlMessage,
     PoseMessage,
+    ProgressMessage,
     Rejected,
     StatusMessage,
 )
@@ -47,6 +48,8 @@ DECODERS: dict[str, tuple[Decoder, type]] = {
     "status": (msg.decode_status, StatusMessage),
     "status@key": (lambda p: msg.decode_status(p, key_robot="s1"), StatusMessage),
     "clock": (msg.decode_clock, ClockMessage),
+    "progress": (msg.decode_progress, ProgressMessage),
+    "progress@key": (lambda p: msg.decode_progress(p, key_robot="s1"), ProgressMessage),
     "control": (msg.decode_control, ControlMessage),
 }
 
@@ -102,6 +105,9 @@ def check_message(m: Any) -> None:
         assert _plain_int(m.k) and -1 <= m.k <= 1 << 40
         assert m.paused_at is None or _bounded_float(m.paused_at)
         assert type(m.stop) is bool
+    elif isinstance(m, ProgressMessage):
+        assert isinstance(m.id, str) and 0 < len(m.id) <= MAX_ID
+        assert _plain_int(m.k) and 0 <= m.k <= 1 << 40
     elif isinstance(m, ControlMessage):
         assert m.command in CONTROL_COMMANDS and isinstance(m.sender, str) and len(m.sender) <= 64
         assert isinstance(m.args, dict) and all(isinstance(k, str) for k in m.args)
@@ -173,7 +179,8 @@ controls = st.builds(
     sender=st.text(max_size=64),
     args=st.dictionaries(short_text, arg_scalar | st.lists(arg_scalar, max_size=4), max_size=8),
 )
-VALID = {"pose": poses, "status": statuses, "clock": clocks, "control": controls}
+progresses = st.builds(ProgressMessage, id=robot_id, k=st.integers(0, 1 << 40))
+VALID = {"pose": poses, "status": statuses, "clock": clocks, "control": controls, "progress": progresses}
 ANY_VALID = st.one_of(*VALID.values())
 
 # Numbers chosen to break checks: non-finite, huge, just past the bounds, and the ends of msgpack's integers.
@@ -217,7 +224,8 @@ def pack(obj: Any) -> bytes:
 
 
 def decoder_of(m: Any) -> str:
-    return {PoseMessage: "pose", StatusMessage: "status", ClockMessage: "clock", ControlMessage: "control"}[type(m)]
+    return {PoseMessage: "pose", StatusMessage: "status", ClockMessage: "clock", ControlMessage: "control",
+            ProgressMessage: "progress"}[type(m)]
 
 
 def fields_of(m: Any) -> dict[str, Any]:
@@ -271,8 +279,8 @@ def test_valid_messages_round_trip(m: Any) -> None:
     payload = m.encode()
     assert len(payload) <= MAX_PAYLOAD
     assert check(name, payload) == m
-    if name in ("pose", "status"):  # published on its own key: accepted; on another robot's key: spoofed
-        fn = msg.decode_pose if name == "pose" else msg.decode_status
+    if name in ("pose", "status", "progress"):  # on its own key: accepted; on another robot's key: spoofed
+        fn = {"pose": msg.decode_pose, "status": msg.decode_status, "progress": msg.decode_progress}[name]
         assert fn(payload, key_robot=m.id) == m
         spoofed = fn(payload, key_robot=m.id + "x")
         assert isinstance(spoofed, Rejected) and spoofed.reason == "spoofed_id"
