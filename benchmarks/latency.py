@@ -1,11 +1,17 @@
 """One-way latency of a pose sample through the project's stack, beside bare Zenoh, in the same run.
 
 A publisher process sends, at 50 Hz, the same encoded pose message on two keys: one received by a bare Zenoh
-subscriber that only timestamps it, one received the way a follower receives its parent (``agents.link.Inbox``
-callback, then ``decode_pose``, ``check_freshness``, the link shaper, the controller's ``offer`` and the
-observer/buffer ingestion of ``swarm.tick``), timestamped once the sample is in the delay buffer.  Both go
-through one router process.  The publisher stamps ``w`` just before ``put``; the receivers compare with their
-own clock (same host).  Prints p50/p99 of each, the ratio at p50 and ``codec_us`` (encode + decode + validate).
+subscriber that only decodes it to read its publish time, one received the way a follower receives its parent
+(``agents.link.Inbox``, then ``decode_pose``, ``check_freshness``, the link shaper, the controller's ``offer``
+and the observer/buffer ingestion of ``swarm.tick``), timestamped once the sample is in the delay buffer.  Both
+go through one router process.  The publisher stamps ``w`` just before ``put``; the receivers compare with
+their own clock (same host).
+
+The stack's path runs in the subscriber's callback, as soon as the sample lands: that is the latency the
+stack adds.  A robot itself takes its parent's samples at its next tick (the wait, up to one dt, is the tick
+semantics of ``swarm/tick.py``), and in lockstep it is woken by the callback; ``woken`` measures that
+variant, a waiting thread woken through ``Inbox.wait``, in a second run.  Prints p50/p99 of each, the ratio
+at p50 and ``codec_us`` (encode + decode + validate).
 
     .venv/bin/python benchmarks/latency.py [--samples 1500] [--json FILE]
 """
@@ -72,6 +78,17 @@ def codec_us(repeats: int = 20000) -> float:
 
 
 def measure(samples: int = 1500) -> dict[str, Any]:
+    """The stack in the callback (the figures and the ratio), then woken through a waiting thread."""
+    out = _run(samples, woken=False)
+    woken = _run(samples, woken=True)
+    out["pose_latency_woken_us_p50"] = woken["pose_latency_us_p50"]
+    out["pose_latency_woken_us_p99"] = woken["pose_latency_us_p99"]
+    out["latency_ratio_woken_vs_raw_zenoh"] = woken["pose_latency_us_p50"] / woken["raw_zenoh_latency_us_p50"]
+    out["codec_us"] = codec_us()
+    return out
+
+
+def _run(samples: int, woken: bool) -> dict[str, Any]:
     import zenoh
 
     from agents.controller import RobotController
@@ -104,32 +121,42 @@ def measure(samples: int = 1500) -> dict[str, Any]:
         if not isinstance(m, Rejected):
             raw_lat.append(now - m.w)
 
-    def consume() -> None:
+    def follow() -> None:
         # The follower's path, run as soon as a sample lands instead of at the next tick.
-        while not stop.is_set():
-            if not inbox.wait(0.05):
+        for payload, _key, _arrived in inbox.drain():
+            m = decode_pose(payload, "m")
+            if isinstance(m, Rejected) or check_freshness(m, m.t, None, 4.0, 1.0) is not None:
                 continue
-            for payload, _key, _arrived in inbox.drain():
-                m = decode_pose(payload, "m")
-                if isinstance(m, Rejected) or check_freshness(m, m.t, None, 4.0, 1.0) is not None:
-                    continue
-                shaper.offer(m, m.t, m.t)
-                for d in shaper.due(m.t):
-                    ctrl.offer(d)
-                ctrl._ingest(d.t + 1e-9)
-                stack_lat.append(time.time() - m.w)
+            shaper.offer(m, m.t, m.t)
+            for d in shaper.due(m.t):
+                ctrl.offer(d)
+            ctrl._ingest(d.t + 1e-9)
+            stack_lat.append(time.time() - m.w)
+
+    def consume() -> None:
+        while not stop.is_set():
+            if inbox.wait(0.05):
+                follow()
+
+    on_inbox = inbox.callback()
+
+    def on_stack(sample: zenoh.Sample) -> None:
+        on_inbox(sample)
+        follow()
 
     session = open_session(client_config([ep]), "bench subscriber")
     subs = [session.declare_subscriber("bench/raw", on_raw),
-            session.declare_subscriber("swarm/bench/robot/m/pose", inbox.callback())]
+            session.declare_subscriber("swarm/bench/robot/m/pose", on_inbox if woken else on_stack)]
     worker = threading.Thread(target=consume, daemon=True)
-    worker.start()
+    if woken:
+        worker.start()
     pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, ep, str(samples), str(ROOT)], env=env, cwd=ROOT)
     try:
         pub.wait(timeout=samples * 0.05 + 30)
     finally:
         stop.set()
-        worker.join(timeout=2)
+        if woken:
+            worker.join(timeout=2)
         for s in subs:
             s.undeclare()
         session.close()
@@ -143,7 +170,6 @@ def measure(samples: int = 1500) -> dict[str, Any]:
         "pose_latency_us_p50": float(np.percentile(stack, 50)),
         "pose_latency_us_p99": float(np.percentile(stack, 99)),
         "samples": len(stack),
-        "codec_us": codec_us(),
     }
     out["latency_ratio_vs_raw_zenoh"] = out["pose_latency_us_p50"] / out["raw_zenoh_latency_us_p50"]
     return out

@@ -112,6 +112,8 @@ def run(args: argparse.Namespace) -> int:
                      f"bare Zenoh {lat['raw_zenoh_latency_us_p99']:.0f}", ""))
         rows.append(("latency_ratio_vs_raw_zenoh", f"{lat['latency_ratio_vs_raw_zenoh']:.2f}", "<= 1.3 at p50",
                      ok(lat["latency_ratio_vs_raw_zenoh"] <= 1.3)))
+        rows.append(("pose_latency_woken_us_p50", f"{lat['pose_latency_woken_us_p50']:.0f}",
+                     f"x{lat['latency_ratio_woken_vs_raw_zenoh']:.2f} bare Zenoh, woken thread (lockstep)", ""))
         rows.append(("codec_us", f"{lat['codec_us']:.1f}", "encode + decode + validate", ""))
 
     if "lockstep" not in args.skip:
