@@ -31,12 +31,15 @@ class RobotCounters:
     last_e12: float = float("nan")
     last_e3: float = float("nan")
 
-    def latency_ms(self, q: float) -> float:
+    def latency_percentiles_ms(self, qs: tuple[float, ...]) -> tuple[float, ...]:
+        """Percentiles of the recent one-way latencies in ms, from one pass over them (NaN before any)."""
         if not self.latencies:
-            return float("nan")
-        return float(np.percentile(np.asarray(self.latencies), q) * 1e3)
+            return tuple(float("nan") for _ in qs)
+        lat = np.fromiter(self.latencies, dtype=np.float64, count=len(self.latencies))
+        return tuple(float(v) * 1e3 for v in np.percentile(lat, qs))
 
     def as_dict(self) -> dict[str, Any]:
+        p50, p99 = self.latency_percentiles_ms((50.0, 99.0))
         return {
             "ticks": self.ticks,
             "deadline_misses": self.deadline_misses,
@@ -54,8 +57,8 @@ class RobotCounters:
             "lockstep_timeouts": self.lockstep_timeouts,
             "predicted_ticks": self.predicted_ticks,
             "stale_ticks": self.stale_ticks,
-            "latency_p50_ms": self.latency_ms(50),
-            "latency_p99_ms": self.latency_ms(99),
+            "latency_p50_ms": p50,
+            "latency_p99_ms": p99,
             "last_e12": self.last_e12,
             "last_e3": self.last_e3,
         }

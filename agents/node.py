@@ -260,8 +260,8 @@ class RobotNode:
             self.raw_newest_k = max(self.raw_newest_k, msg.k)
             if self.first_raw_k < 0 or msg.k < self.first_raw_k:
                 self.first_raw_k = msg.k
-            if self.shaper is None:
-                self.deliver(msg)
+            if self.shaper is None or (not self.shaper.spec.active and not self.shaper.pending()):
+                self.deliver(msg)  # a fault-free link (a fault may be set at run time): no draws, no queue
             else:
                 # Lockstep counts fault delays in simulated time from the sample's own timestamp, so that
                 # a run does not depend on when the process happened to read the sample.
@@ -277,11 +277,12 @@ class RobotNode:
         self.counters.delivered += 1
         if not self.ctrl.offer(msg):
             self.counters.duplicates += 1
-        for old in history_samples(msg):
-            # The repeated previous samples fill the holes that lost messages left.
-            if not self.ctrl.knows(old.k) and old.k > self.ctrl.last_parent_k - HISTORY_LEN:
-                self.ctrl.offer(old)
-                self.counters.recovered += 1
+        # The repeated previous samples fill the holes that lost messages left; usually none is missing, and
+        # only the missing ones are built.
+        floor = self.ctrl.last_parent_k - HISTORY_LEN
+        for old in history_samples(msg, lambda k: k > floor and not self.ctrl.knows(k)):
+            self.ctrl.offer(old)
+            self.counters.recovered += 1
 
     # --- one tick -------------------------------------------------------------------------------------
 

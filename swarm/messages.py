@@ -15,6 +15,7 @@ Every decoder returns either the message or a ``Rejected`` reason; no input rais
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -322,16 +323,18 @@ def _history(raw: Any, k: int) -> tuple[tuple[float, ...], ...] | Rejected:
     return tuple(out)
 
 
-def history_samples(msg: PoseMessage) -> list[PoseMessage]:
-    """The previous samples repeated in ``msg``, as pose messages carrying only (k, t, q, u) and the braking flag
-    of ``msg`` itself (the entries have none): one of them may be ingested a tick before ``msg`` and is then the
-    child's newest sample, which must not say "not braking" for a sender that brakes."""
+def history_samples(msg: PoseMessage, wanted: Callable[[int], bool] | None = None) -> list[PoseMessage]:
+    """The previous samples repeated in ``msg`` (those whose tick ``wanted`` accepts, if given), as pose messages
+    carrying only (k, t, q, u) and the braking flag of ``msg`` itself (the entries have none): one of them may be
+    ingested a tick before ``msg`` and is then the child's newest sample, which must not say "not braking" for a
+    sender that brakes."""
     zero = (0.0, 0.0, 0.0)
     b = msg.braking
     return [
         PoseMessage(id=msg.id, k=int(h[0]), t=h[1], w=msg.w, q=(h[2], h[3], h[4]), u=(h[5], h[6]), e=zero, g=zero,
                     braking=b)
         for h in msg.h
+        if wanted is None or wanted(int(h[0]))
     ]
 
 

@@ -40,7 +40,10 @@ def format_value(v: float) -> str:
 
 
 def row_text(t: float, robot: str, values: Iterable[float]) -> str:
-    return ",".join([format_value(t), robot, *(format_value(v) for v in values)]) + "\n"
+    """One trajectory.csv row: the same text as format_value for every number (written every tick by every robot,
+    so the finite numbers take repr directly)."""
+    cells = [repr(v) if v == v else "" for v in map(float, values)]
+    return f"{format_value(t)},{robot},{','.join(cells)}\n"
 
 
 def write_trajectory(path: Path, rec: Records) -> None:
