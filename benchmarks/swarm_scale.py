@@ -3,7 +3,9 @@
 For each N it runs a generated chain for the given duration with no dashboard and prints total CPU (all
 processes of the run, in cores), memory per robot (RSS and PSS), the router's CPU, the deadline-miss rate,
 the fraction of samples delivered, one-way latency p50/p99 (median and worst over robots) and the time from
-``swarm launch`` to every robot ticking.  A benchmark, not a test:
+``swarm launch`` to every robot ticking; beside it, the same N as bare Zenoh processes
+(``benchmarks/zenoh_floor.py``: publish and subscribe at the same rate, no control), the floor under the
+swarm's CPU.  A benchmark, not a test:
 
     .venv/bin/python benchmarks/swarm_scale.py [--robots 10 50 100 200] [--duration 20] [--json FILE]
 """
@@ -155,22 +157,31 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=20.0)
     p.add_argument("--dt", type=float, default=0.02)
     p.add_argument("--json", type=Path)
+    p.add_argument("--no-floor", action="store_true",
+                   help="skip the bare-Zenoh floor (benchmarks/zenoh_floor.py) measured beside each N")
     args = p.parse_args(argv)
     console = Console()
     rows = []
     for n in args.robots:
         console.print(f"running {n} robots for {args.duration:g} s at {1 / args.dt:g} Hz ...")
-        rows.append(measure(n, args.duration, args.dt))
+        r = measure(n, args.duration, args.dt)
+        if not args.no_floor:
+            sys.path.insert(0, str(ROOT))
+            from benchmarks import zenoh_floor
+
+            r.update(zenoh_floor.measure(n, min(args.duration, 10.0), args.dt))
+        rows.append(r)
     t = Table(title=f"swarm launch --robots N, real time at {1 / args.dt:g} Hz, {args.duration:g} s")
     for col in ("N", "CPU (cores)", "router CPU", "RSS/robot MiB", "PSS/robot MiB", "deadline misses",
-                "delivered", "latency p50 ms", "p99 ms (worst)", "startup s"):
+                "delivered", "latency p50 ms", "p99 ms (worst)", "startup s", "bare Zenoh floor (cores)"):
         t.add_column(col, justify="right")
     for r in rows:
         t.add_row(str(r["robots"]), f"{r['cpu_cores_total']:.2f}", f"{r['cpu_cores_router']:.2f}",
                   f"{r['rss_mib_per_robot']:.1f}", f"{r['pss_mib_per_robot']:.1f}",
                   f"{100 * r['deadline_miss_rate']:.2f} %", f"{100 * r['delivered_fraction']:.2f} %",
                   f"{r['latency_p50_ms']:.2f}", f"{r['latency_p99_ms_worst']:.1f}",
-                  "-" if r["startup_s"] is None else f"{r['startup_s']:.1f}")
+                  "-" if r["startup_s"] is None else f"{r['startup_s']:.1f}",
+                  f"{r['floor_cores_total']:.2f}" if "floor_cores_total" in r else "-")
     console.print(t)
     if args.json:
         args.json.write_text(json.dumps(rows, indent=2) + "\n")
