@@ -12,7 +12,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from swarm.body import Body
-from swarm.control import braking_input
+from swarm.control import braking_input, forward_only, on_track
 from swarm.delay_buffer import DelayBuffer, InsertResult, ReadKind
 from swarm.messages import PoseMessage
 from swarm.scenario import Scenario
@@ -25,7 +25,8 @@ STILL_SPEED = 1e-9  # m/s: a parent whose last input is slower stands still (bra
 # passing through v = 0 is below this for a nanosecond, not at a tick
 HOLD_MARGIN = 0.02  # m kept beyond 2 delta when stopping behind a parent that stands still
 BRIDGE_LIMIT = 2.0  # s: a hole in the parent's history with samples after it is bridged by interpolation up to this
-# long (on the paper's path the chord of 2 s is within 2 cm of the arc); stale_timeout bounds prediction only
+# long (on the paper's paths the Hermite cubic across 2 s stays within about 1 cm of the arc, the chord within 7 cm);
+# stale_timeout bounds prediction only
 
 
 @dataclass(frozen=True)
@@ -77,6 +78,7 @@ class RobotController:
         self.halted = False  # the parent is lost and the policy says stop
         self.holding = False  # stopped behind a parent that stands still
         self.brake: tuple[float, Array] | None = None  # (start time, input at the start) while braking
+        self.resuming = False  # braked (any mode but ok) and not yet back on track: no reversing
         self.last_u = np.zeros(2)
         self.reset_link()
 
@@ -105,6 +107,7 @@ class RobotController:
         self.buffer = DelayBuffer(
             initial_pose=np.asarray(self.sc.robot(self.parent_id).pose, dtype=np.float64),
             horizon=float(self.params.delay[0]) + BUFFER_MARGIN + self.sc.policy.stale_timeout,
+            tick=self.sc.dt,
         )
 
     def knows(self, k: int) -> bool:
@@ -218,8 +221,17 @@ class RobotController:
             if self.brake is None:
                 self.brake = (t, self.last_u.copy())
             u = braking_input(self.brake[1], t - self.brake[0], self.sc.policy.brake_time).reshape(1, 2)
+            self.resuming = True
         else:
             self.brake = None
+            if self.resuming and on_track(xi[0], self.sc.delta):
+                self.resuming = False
+            if self.resuming:
+                # Resuming after a fail-safe stop: the target moved on while this robot braked, and the law may
+                # ask to back towards it.  This robot's children follow its past path, so they are behind it:
+                # reversing is the one motion that drives it into a child holding there.  It turns and drives
+                # forward instead until it is back on track, then the plain law again.
+                u = forward_only(u)
         self.last_u = u[0].copy()
         obs = None if self.bank is None else self.bank.q_tilde[0].copy()
         self.body.apply(float(u[0, 0]), float(u[0, 1]), self.sc.dt)

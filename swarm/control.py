@@ -176,6 +176,28 @@ def saturate(u: Array, v_max: Array, omega_max: Array, out: Array | None = None)
     return out
 
 
+def forward_only(u: Array, out: Array | None = None) -> Array:
+    """u with its speed nu clipped at >= 0 (omega as it is): the input of a robot that may not reverse.
+
+    ``out`` may be u itself.  (max(nu, 0) keeps a NaN, as ``saturate`` does.)
+    """
+    if out is None:
+        out = np.empty(u.shape)
+    np.maximum(u[..., 0], 0.0, out=out[..., 0])
+    if out is not u:
+        out[..., 1] = u[..., 1]
+    return out
+
+
+def on_track(xi: Array, delta: float) -> bool:
+    """Whether the body-frame error xi is back on track: |(xi1, xi2)| below delta and |xi3| below pi/2.
+
+    Both, since the law reverses for either a target behind (k1 phi(xi1) < 0) or a heading turned away from
+    the target's (nu_ref cos(xi3) < 0); within delta, facing the target's way, what is left of either is small.
+    """
+    return bool(np.hypot(xi[..., 0], xi[..., 1]) < delta and abs(float(xi[..., 2])) < np.pi / 2.0)
+
+
 def braking_input(u_start: Array, elapsed: float, brake_time: float) -> Array:
     """A fail-safe stop: the input at the moment of braking scaled down linearly to zero over brake_time.
 

@@ -6,7 +6,10 @@ A sample is 6 floats: the parent's measured pose (x, y, theta) and the child's e
 (every follower at once on the common tick grid, used by the simulator).  The rule is:
 
 * t_q before the history (or no history yet): the parent rests at its initial pose, velocity zero;
-* t_q between two samples: linear interpolation, the heading unwrapped across the pair;
+* t_q between two samples: linear interpolation, the heading unwrapped across the pair.  Across a hole (a
+  ``DelayBuffer`` that knows the tick: samples more than ``HOLE_TICKS`` ticks apart) a cubic Hermite
+  instead, since the chord of a hole cuts the parent's curve (``hermite_samples``, slopes by ``hole_slopes``).
+  Samples one tick apart (every read of the simulator and of a fault-free run) stay linear, to the bit;
 * t_q at or after the newest sample: the newest pose moved on by its velocity estimate (prediction).
 """
 
@@ -14,6 +17,7 @@ from __future__ import annotations
 
 import bisect
 import enum
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,6 +28,8 @@ from swarm.types import Array, IntArray
 Time = Array | np.float64  # one time per row, or one for all
 
 SAMPLE_WIDTH = 6
+HOLE_TICKS = 1.5  # samples further apart than this many ticks have a hole between them (one or more lost);
+# halfway between one tick and two, so that the rounding of k dt never decides
 
 
 class ReadKind(enum.IntEnum):
@@ -51,6 +57,45 @@ def interpolate_samples(
     np.subtract(d2, a2, out=d2)
     np.multiply(w, d, out=d)
     return np.add(s_a, d, out=out)
+
+
+def hermite_samples(t_q: Time, t_a: Time, s_a: Array, t_b: Time, s_b: Array) -> Array:
+    """The cubic Hermite between samples a and b at t_q: through both poses with the samples' velocities as
+    slopes (b's heading unwrapped next to a's, as in linear interpolation), and as velocity its derivative, so
+    that the target's speed and turn rate are those of the path it follows.
+
+    With h = t_b - t_a and s = (t_q - t_a) / h: p = h00 p_a + h01 p_b + h (h10 v_a + h11 v_b) and
+    p' = h00' (p_a - p_b) / h + h10' v_a + h11' v_b (h01' = -h00').
+    """
+    h = np.asarray(np.subtract(t_b, t_a))[..., None]
+    s = np.asarray(np.subtract(t_q, t_a))[..., None] / h
+    p_a, v_a, v_b = s_a[..., :3], s_a[..., 3:], s_b[..., 3:]
+    p_b = np.array(s_b[..., :3], dtype=np.float64)
+    p_b[..., 2] = p_a[..., 2] + wrap_angle(s_b[..., 2] - p_a[..., 2])
+    s2, s3 = s * s, s * s * s
+    h00, h10, h01, h11 = 2.0 * s3 - 3.0 * s2 + 1.0, s3 - 2.0 * s2 + s, 3.0 * s2 - 2.0 * s3, s3 - s2
+    d00, d10, d11 = 6.0 * s2 - 6.0 * s, 3.0 * s2 - 4.0 * s + 1.0, 3.0 * s2 - 2.0 * s
+    pose = h00 * p_a + h01 * p_b + h * (h10 * v_a + h11 * v_b)
+    velocity = d00 * (p_a - p_b) / h + d10 * v_a + d11 * v_b
+    return np.concatenate((pose, velocity), axis=-1)
+
+
+def arc_velocity(t_0: float, s_0: Array, t_1: float, s_1: Array, heading: float) -> Array:
+    """(x', y', theta') at ``heading`` on the arc a unicycle drove from pose s_0 to pose s_1 under one held input.
+
+    The arc turns by d theta = wrap(theta_1 - theta_0) and its chord is 2 (v / omega) sin(d theta / 2) long
+    along the mean heading: v = +-|chord| / ((t_1 - t_0) sinc(d theta / 2)), forwards when the chord points the
+    way of the mean heading.  Exact for the parent's body, which holds its input over a tick (measured poses
+    with noise bring it in divided by the tick).
+    """
+    h = t_1 - t_0
+    dx, dy = float(s_1[0] - s_0[0]), float(s_1[1] - s_0[1])
+    turn = float(wrap_angle(s_1[2] - s_0[2]))
+    mid = float(s_0[2]) + turn / 2.0
+    v = np.hypot(dx, dy) / (h * float(np.sinc(turn / 2.0 / np.pi)))
+    if dx * np.cos(mid) + dy * np.sin(mid) < 0.0:
+        v = -v
+    return np.array([v * np.cos(heading), v * np.sin(heading), turn / h])
 
 
 def predict_sample(t_q: Time, t_a: Time, s_a: Array, out: Array | None = None) -> Array:
@@ -84,6 +129,8 @@ class DelayBuffer:
 
     ``horizon`` is how far back reads will go (the child's T plus margin); samples older than the newest
     sample minus the horizon are dropped, except the one just before that limit which interpolation needs.
+    ``tick``: the parent's tick; given it, reads across a hole (samples over ``HOLE_TICKS`` ticks apart)
+    follow a Hermite cubic.  Without it every read between samples is linear.
     """
 
     initial_pose: Array
@@ -92,6 +139,7 @@ class DelayBuffer:
     times: list[float] = field(default_factory=list)
     samples: list[Array] = field(default_factory=list)
     pruned: bool = False
+    tick: float = math.inf
 
     def insert(self, t: float, sample: Array) -> InsertResult:
         """Add one sample in time order; a repeated timestamp or one older than the horizon is ignored."""
@@ -134,10 +182,30 @@ class DelayBuffer:
         tq = np.float64(t_q)
         if i == n - 1:
             return predict_sample(tq, np.float64(self.times[i]), self.samples[i]), ReadKind.PREDICTED
-        s = interpolate_samples(
-            tq, np.float64(self.times[i]), self.samples[i], np.float64(self.times[i + 1]), self.samples[i + 1]
-        )
+        t_a, t_b = self.times[i], self.times[i + 1]
+        if t_b - t_a > HOLE_TICKS * self.tick:
+            s_a, s_b = self.hole_slopes(i)
+            return hermite_samples(tq, np.float64(t_a), s_a, np.float64(t_b), s_b), ReadKind.INTERPOLATED
+        s = interpolate_samples(tq, np.float64(t_a), self.samples[i], np.float64(t_b), self.samples[i + 1])
         return s, ReadKind.INTERPOLATED
+
+    def hole_slopes(self, i: int) -> tuple[Array, Array]:
+        """The samples i and i + 1 around a hole, each with the velocity a Hermite across it should leave and
+        reach: its velocity on the parent's arc over the tick beyond it on the side away from the hole (what the
+        parent's body did, from the two poses: ``arc_velocity``), else the stored estimate.
+
+        Not the stored estimate first: the one after the hole is the observer's first step across it, whose
+        correction jumped by the hole's prediction error (on the paper's paths a turn rate off by up to 1.2 rad/s
+        after holes of 1-2 s); with it the cubic was little better than the chord, and worse across 2 s.
+        The message after a hole repeats the parent's last 8 samples, so the neighbour is nearly always there.
+        """
+        s_a, s_b = self.samples[i].copy(), self.samples[i + 1].copy()
+        one_tick = HOLE_TICKS * self.tick
+        if i > 0 and self.times[i] - self.times[i - 1] <= one_tick:
+            s_a[3:] = arc_velocity(self.times[i - 1], self.samples[i - 1], self.times[i], s_a, float(s_a[2]))
+        if i + 2 < len(self.times) and self.times[i + 2] - self.times[i + 1] <= one_tick:
+            s_b[3:] = arc_velocity(self.times[i + 1], s_b, self.times[i + 2], self.samples[i + 2], float(s_b[2]))
+        return s_a, s_b
 
     def __len__(self) -> int:
         return len(self.times)
@@ -157,7 +225,8 @@ class DelayBuffer:
 class GridHistory:
     """Histories of F parents at once on the common tick grid t_j = j dt, in a ring of ``capacity`` ticks.
 
-    Reads follow the same rule as ``DelayBuffer.read`` (same index search, same interpolation).
+    Reads follow the same rule as ``DelayBuffer.read`` (same index search, same interpolation); its samples
+    are one tick apart, never across a hole, so its interpolation is always the linear one.
     """
 
     def __init__(self, initial_poses: Array, capacity: int, times: Array) -> None:

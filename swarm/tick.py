@@ -10,13 +10,18 @@ At tick k each robot, in this order:
    (t_j, q_j, u_j).  In the simulator and in a lockstep run exactly the parent's samples up to tick k-1
    are there; in real time whatever has arrived;
 3. computes its target (``targets``): the root reads the reference (5) at t_k; a follower reads its
-   buffer at t_k - T (interpolated, or predicted past the newest sample);
+   buffer at t_k - T (interpolated: linearly between samples one tick apart, by a Hermite cubic across a
+   hole in them; or predicted past the newest sample);
 4. computes its input (``control_inputs``): error (8)/(21), body frame (9), law (11)-(12)/(22)-(23),
    then the optional saturation.  A follower replaces it by its fail-safe, braking from its last input to
    a stop along its arc (``braking_input``, ``agents.controller``), while its target is not trustworthy
    (a hole in the parent's history longer than the robot may bridge: "stale"; the parent gone: "lost") or
    while it holds for its parent ("hold": the parent's newest sample says it brakes, or it stands still in
-   the follower's way).  None of this happens in a fault-free run, so the simulator has no such step;
+   the follower's way).  Once it tracks again after any such stop it may not reverse: its nu is clipped
+   at >= 0 (``forward_only``) until it is back on track (``on_track``: |(e1, e2)| < delta and |e3| < pi/2),
+   then the plain law again; its children follow its past path, so they are behind it, and backing is the
+   one motion that drives it into a child holding there.  None of this happens in a fault-free run (it never
+   stops), so the simulator has no such step;
 5. records the row of ``trajectory.csv`` for t_k;
 6. applies the input to its body for one tick (``Body.apply``: the exact arc of (1));
 7. publishes (k, t_k, q_k, u_k) and whether it brakes by step 4's fail-safe (``PoseMessage.braking``);

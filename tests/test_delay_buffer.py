@@ -151,14 +151,16 @@ def test_helpers() -> None:
     np.testing.assert_array_equal(resting_sample(np.array([[1.0, 2.0, 3.0]])), [[1, 2, 3, 0, 0, 0]])
 
 
-def test_grid_history_reads_bit_for_bit_like_delay_buffers() -> None:
-    """Same samples, same queries: GridHistory.read equals DelayBuffer.read exactly, for every follower."""
+@pytest.mark.parametrize("knows_tick", [False, True])
+def test_grid_history_reads_bit_for_bit_like_delay_buffers(knows_tick: bool) -> None:
+    """Same samples, same queries: GridHistory.read equals DelayBuffer.read exactly, for every follower (whether
+    the buffer knows the tick or not: samples one tick apart are never across a hole)."""
     rng = np.random.default_rng(5)
     f, dt, ticks = 4, 0.01, 400
     times = np.arange(ticks + 1) * dt
     initial = rng.normal(size=(f, 3))
     grid = GridHistory(initial, capacity=ticks + 1, times=times)
-    bufs = [DelayBuffer(initial_pose=initial[i], horizon=1e9) for i in range(f)]
+    bufs = [DelayBuffer(initial_pose=initial[i], horizon=1e9, tick=dt if knows_tick else np.inf) for i in range(f)]
     # Headings that cross +-pi often, so unwrapping is exercised.
     heading = np.cumsum(rng.normal(0.0, 1.0, size=(ticks, f)), axis=0)
     heading = np.angle(np.exp(1j * heading))
@@ -193,3 +195,88 @@ def test_grid_history_refuses_to_read_beyond_its_capacity() -> None:
     grid.read(np.array([times[19] - 0.25]))  # inside the ring
     with pytest.raises(ValueError, match="capacity"):
         grid.read(np.array([times[19] - 1.0]))
+
+
+def circle(t: float, radius: float = 1.0, rate: float = 0.5) -> np.ndarray:
+    """A parent on a circle at constant speed, with its exact velocity; the heading wraps at +-pi."""
+    th = rate * t + np.pi / 2.0
+    return np.array([radius * np.cos(rate * t), radius * np.sin(rate * t), np.angle(np.exp(1j * th)),
+                     -radius * rate * np.sin(rate * t), radius * rate * np.cos(rate * t), rate])
+
+
+def _hole_errors(with_neighbours: bool) -> tuple[float, float]:
+    """Worst position and heading error of reads across a 1 s hole of a circle sampled every 0.02 s, the hole
+    placed where the heading wraps from +pi to -pi.  ``with_neighbours``: the ticks around the hole are there
+    (the slopes come from them), else only the two samples bracketing it (their exact velocities are the slopes)."""
+    dt, t_a, t_b = 0.02, np.pi - 0.5, np.pi + 0.5  # the heading passes pi at t = pi
+    ticks = [t_a - k * dt for k in range(3, -1, -1)] + [t_b + k * dt for k in range(4)]
+    buf = DelayBuffer(initial_pose=INITIAL, horizon=1e9, tick=dt)
+    for t in ticks if with_neighbours else (t_a, t_b):
+        buf.insert(t, circle(t))
+    pos = head = 0.0
+    for tq in np.linspace(t_a, t_b, 100, endpoint=False):
+        s, kind = buf.read(float(tq))
+        assert kind is ReadKind.INTERPOLATED
+        want = circle(float(tq))
+        pos = max(pos, float(np.hypot(*(s[:2] - want[:2]))))
+        head = max(head, abs(float(np.angle(np.exp(1j * (s[2] - want[2]))))))
+    return pos, head
+
+
+@pytest.mark.parametrize("with_neighbours", [True, False])
+def test_a_hole_is_bridged_by_a_hermite_cubic_far_closer_to_the_curve_than_the_chord(with_neighbours: bool) -> None:
+    pos, head = _hole_errors(with_neighbours)
+    # The chord of 0.5 rad of a unit circle lies up to 1 - cos(0.25) = 3.1 cm inside it.
+    chord = DelayBuffer(initial_pose=INITIAL, horizon=1e9)  # no tick: linear, as before
+    t_a, t_b = np.pi - 0.5, np.pi + 0.5
+    chord.insert(t_a, circle(t_a))
+    chord.insert(t_b, circle(t_b))
+    chord_err = max(float(np.hypot(*(chord.read(float(tq))[0][:2] - circle(float(tq))[:2])))
+                    for tq in np.linspace(t_a, t_b, 100, endpoint=False))
+    assert chord_err == pytest.approx(1.0 - np.cos(0.25), rel=1e-3)
+    assert pos < 1e-3 and pos < chord_err / 50.0, (pos, chord_err)
+    assert head < 1e-3  # unwrapped across +-pi, not turned the long way round
+
+
+def test_a_hermite_read_moves_with_the_derivative_of_its_cubic() -> None:
+    """The velocity of a read across a hole is the cubic's slope: the circle's speed and turn rate."""
+    dt = 0.02
+    buf = DelayBuffer(initial_pose=INITIAL, horizon=1e9, tick=dt)
+    for t in (1.0, 2.0):
+        buf.insert(t, circle(t))
+    s, _ = buf.read(1.5)
+    np.testing.assert_allclose(s[3:], circle(1.5)[3:], atol=2e-3)
+
+
+def test_the_slope_after_a_hole_is_the_parents_own_tick_not_the_stored_estimate() -> None:
+    """The sample after a hole carries the observer's first step across it (a wrong estimate); the slope there is
+    what the parent's body did over the next tick."""
+    dt = 0.02
+    buf = DelayBuffer(initial_pose=INITIAL, horizon=1e9, tick=dt)
+    wrong = circle(2.0)
+    wrong[3:] = (0.3, -0.4, 1.2)
+    for t, s in ((1.0 - dt, circle(1.0 - dt)), (1.0, circle(1.0)), (2.0, wrong), (2.0 + dt, circle(2.0 + dt))):
+        buf.insert(t, s)
+    s_a, s_b = buf.hole_slopes(1)
+    np.testing.assert_array_equal(s_b[:3], wrong[:3])
+    np.testing.assert_allclose(s_b[3:], circle(2.0)[3:], atol=1e-9)
+    np.testing.assert_allclose(s_a[3:], circle(1.0)[3:], atol=1e-9)
+
+
+def test_reads_between_samples_one_tick_apart_stay_linear_to_the_bit() -> None:
+    dt = 0.02
+    ticked = DelayBuffer(initial_pose=INITIAL, horizon=1e9, tick=dt)
+    plain = DelayBuffer(initial_pose=INITIAL, horizon=1e9)
+    for k in range(200):
+        t = float(k * dt)  # the swarm's tick times, as tick_time computes them
+        ticked.insert(t, sample(t))
+        plain.insert(t, sample(t))
+    for tq in np.linspace(-0.1, 4.1, 977):
+        a, b = ticked.read(float(tq)), plain.read(float(tq))
+        assert a[1] is b[1] and np.array_equal(a[0], b[0]), tq
+    i = 57
+    np.testing.assert_array_equal(
+        ticked.read(i * dt + 0.007)[0],
+        interpolate_samples(np.float64(i * dt + 0.007), np.float64(i * dt), sample(i * dt),
+                            np.float64((i + 1) * dt), sample((i + 1) * dt)),
+    )

@@ -265,6 +265,53 @@ def test_a_follower_that_was_stale_while_its_parent_began_to_brake_holds_when_th
     assert ctrl.step(2)[0].mode == "hold"
 
 
+def _behind(k: int, dt: float) -> tuple[float, float, float]:
+    """A parent driving along +x at 0.2 m/s on s1's line, starting 1.4 m behind s1 (whose heading is 0.3 rad)."""
+    return (-2.0 + 0.2 * k * dt, -0.8, 0.0)
+
+
+def test_a_follower_resuming_after_a_fail_safe_stop_never_reverses_until_it_is_back_on_track() -> None:
+    """Its target is behind it (it moved on while the robot stood, or the robot stood ahead of it): the plain law
+    backs towards it, into the child that holds behind this robot.  It turns and waits for the target instead,
+    then drives forward, and once within delta of it, facing its way, follows the plain law again."""
+    from swarm.control import on_track
+
+    sc, ctrl = _controller()
+    stand = 350  # lost for 3.5 s: at its end t - T is inside the parent's history
+    ctrl.halted = True
+    for k in range(1, stand):
+        ctrl.offer(_sample(k - 1, sc.dt, _behind(k - 1, sc.dt)))
+        assert ctrl.step(k)[0].mode == "lost"
+    ctrl.halted = False
+    clamped = 0
+    for k in range(stand, stand + 3000):
+        ctrl.offer(_sample(k - 1, sc.dt, _behind(k - 1, sc.dt)))
+        out = ctrl.step(k)[0]
+        assert out.mode == "ok"
+        if not ctrl.resuming:
+            assert on_track(out.xi, sc.delta), k
+            break
+        assert out.u[0] >= 0.0, (k, out.u)
+        clamped += out.u[0] == 0.0
+    else:
+        raise AssertionError("never back on track")
+    assert clamped > 100  # the law did ask to reverse, for seconds: the rule was exercised
+    back = k
+    for j in range(back + 1, back + 200):  # then the plain law: tracking, and nothing held back any more
+        ctrl.offer(_sample(j - 1, sc.dt, _behind(j - 1, sc.dt)))
+        assert ctrl.step(j)[0].mode == "ok" and not ctrl.resuming
+
+
+def test_a_follower_that_never_braked_follows_the_plain_law_backwards_too() -> None:
+    """The rule is for resuming only: fault-free runs never stop, so their inputs are the law's to the bit."""
+    sc, ctrl = _controller()
+    for k in range(1, 400):
+        ctrl.offer(_sample(k - 1, sc.dt, _behind(k - 1, sc.dt)))
+        out = ctrl.step(k)[0]
+    assert out.mode == "ok" and not ctrl.resuming
+    assert out.u[0] < 0.0  # what the law says for a target behind it
+
+
 @pytest.mark.slow
 def test_bursty_loss_brakes_the_child_with_its_parent_and_nobody_comes_within_2_delta(work: Path) -> None:
     # The benchmark's lockstep case "burst 0.5 s, 20 %" (seed 1), cut after its worst moment: s1 brakes for
