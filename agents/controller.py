@@ -48,7 +48,7 @@ class TickOutput:
 
     def row(self) -> list[float]:
         obs = self.obs if self.obs is not None else np.full(3, np.nan)
-        return [*self.q, *self.u, *self.xi, *obs]
+        return [*self.q.tolist(), *self.u.tolist(), *self.xi.tolist(), *obs.tolist()]  # Python floats: cheap to print
 
     def message(self, robot: str, wall: float, history: tuple[tuple[float, ...], ...] = ()) -> PoseMessage:
         o = None if self.obs is None or np.isnan(self.obs).any() else (float(self.obs[0]), float(self.obs[1]),
