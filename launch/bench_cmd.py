@@ -159,18 +159,26 @@ def run(args: argparse.Namespace) -> int:
         console.print("dashboard CPU ...")
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "d.json"
+            # One process publishes 100 robots' messages (--synthetic): 100 robot processes do not fit on this
+            # machine beside a dashboard (see realtime_50hz), and the figure is the dashboard's own cost.  The
+            # full run also connects a headless Chromium, so that viser encodes and sends every update.
             cmd = [sys.executable, str(project_root() / "benchmarks" / "dashboard_cpu.py"), "--robots", "100",
-                   "--seconds", "10" if quick else "30", "--json", str(out)]
-            if quick:
-                cmd.append("--synthetic")
+                   "--seconds", "10" if quick else "30", "--json", str(out), "--synthetic"]
+            if not quick and Path("/usr/bin/chromium").exists():
+                cmd.append("--browser")
             from launch.processes import child_env
 
             res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=child_env())
             if res.returncode == 0 and out.exists():
                 d = json.loads(out.read_text())
                 fig["dashboard_cpu_percent"] = d["dashboard_cpu_percent_of_one_core"]
+                st = d.get("last_stats") or {}
+                fig["dashboard_frames_per_s"] = st.get("frames_per_s", 0.0)
+                shown = (f"{st.get('frames_per_s', 0.0):.1f} frames/s, {st.get('ok', 0):.0f}/{st.get('robots', 0):.0f} "
+                         f"robots, {st.get('clients', 0):.0f} browser(s)")
+                good = fig["dashboard_cpu_percent"] < 25 and fig["dashboard_frames_per_s"] >= 19
                 rows.append(("dashboard_cpu_percent (100 robots)", f"{fig['dashboard_cpu_percent']:.1f}",
-                             "< 25 % of a core", ok(fig["dashboard_cpu_percent"] < 25)))
+                             f"< 25 % of a core at 20 frames/s; {shown}", ok(good)))
             else:
                 rows.append(("dashboard_cpu_percent", "failed", res.stderr.strip()[-120:], ok(False)))
 
