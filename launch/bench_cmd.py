@@ -150,10 +150,16 @@ def run(args: argparse.Namespace) -> int:
         fig["scale"] = scale
         fig["max_robots_realtime_50hz"] = best
         rows.append(("max_robots_realtime_50hz", str(best), ">= 100", ok(best >= 100)))
-        for r in scale:
-            if r["robots"] in (10, 100) and r["startup_s"] is not None:
-                fig[f"startup_s_{r['robots']}"] = r["startup_s"]
-                rows.append((f"startup_s (N={r['robots']})", f"{r['startup_s']:.1f}", "launch to all ticking", ""))
+        starts = {r["robots"]: r for r in scale}
+        if not quick and 100 not in starts:
+            # The search stopped below 100: start 100 robots once more, for the start-up figure only.
+            console.print("start-up of 100 robots ...")
+            starts[100] = swarm_scale.measure(100, 3.0, 0.02)
+        for n in (10, 100):
+            r = starts.get(n)
+            if r is not None and r["startup_s"] is not None:
+                fig[f"startup_s_{n}"] = r["startup_s"]
+                rows.append((f"startup_s (N={n})", f"{r['startup_s']:.1f}", "launch to all ticking", ""))
 
     if "dashboard" not in args.skip:
         console.print("dashboard CPU ...")
