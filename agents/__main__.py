@@ -37,6 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--start-pose", metavar="X,Y,THETA", help="start here instead of the scenario's pose (a restart)")
     p.add_argument("--window", type=int, default=20, metavar="K",
                    help="lockstep: the clock's --window (at most K ticks past its last one per clock message)")
+    p.add_argument("--connect-timeout", type=float, default=2.0, metavar="S",
+                   help="keep trying to reach the router for S seconds before giving up (default 2; the launcher, "
+                   "starting many robots at once beside a busy router, gives 60)")
     add_client_options(p)
     args = p.parse_args(argv)
     try:
@@ -49,7 +52,10 @@ def main(argv: list[str] | None = None) -> int:
             start = [float(v) for v in args.start_pose.split(",")]
             if len(start) != 3:
                 raise ValueError("--start-pose: expected X,Y,THETA")
-        extra = client_options_extra(args.credentials, args.tls_ca)
+        if not args.connect_timeout > 0:
+            raise ValueError(f"--connect-timeout: expected a positive number of seconds, got {args.connect_timeout:g}")
+        extra = {**client_options_extra(args.credentials, args.tls_ca),
+                 "connect/timeout_ms": round(args.connect_timeout * 1000)}
     except (ScenarioError, FaultError, ValueError) as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 2

@@ -114,6 +114,15 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)
             proc.wait(timeout=10)
+    if not (out / "summary.json").exists():
+        # The launch itself failed (e.g. robots that never reached the router): say why, measure nothing.
+        err = (proc.stderr.read().decode(errors="replace") if proc.stderr else "").strip().splitlines()
+        subprocess.run(["rm", "-rf", str(out)], check=False)
+        nan = float("nan")
+        return {"robots": n, "cpu_cores_total": nan, "cpu_cores_robots": nan, "cpu_cores_router": nan,
+                "rss_mib_per_robot": nan, "pss_mib_per_robot": nan, "deadline_miss_rate": 1.0,
+                "delivered_fraction": 0.0, "latency_p50_ms": nan, "latency_p99_ms_worst": nan, "startup_s": None,
+                "failed": [f"swarm launch exited {proc.returncode}: {err[-1][:160] if err else 'no output'}"]}
     summary = json.loads((out / "summary.json").read_text())
     counters = summary["counters"]
     span = max(1e-9, last_wall - wall_mark) if started is not None else float("nan")

@@ -30,6 +30,7 @@ from swarm.scenario import Scenario
 ROUTER_START_TIMEOUT = 10.0
 MAX_RESTARTS = 5  # per robot (restart = true): one that keeps dying is a failure, not restarted forever
 DASHBOARD_START_TIMEOUT = 20.0
+ROBOT_CONNECT_TIMEOUT = 60.0  # s a launched robot keeps trying the router: 200 starting at once queue for it
 
 
 def add_parser(sub: Any) -> None:
@@ -211,7 +212,8 @@ class Launch:
 
     def start_robot(self, rid: str, start_pose: str | None = None, log_name: str | None = None) -> Any:
         argv = [*scenario_options_argv(self.args), "--id", rid, "--clock", self.args.clock,
-                "--out", str(self.run_dir / "robots"), "--window", str(self.args.window), *self.common(rid)]
+                "--out", str(self.run_dir / "robots"), "--window", str(self.args.window),
+                "--connect-timeout", repr(ROBOT_CONNECT_TIMEOUT), *self.common(rid)]
         for f in self.args.fault:
             argv += ["--fault", f]
         if start_pose:
