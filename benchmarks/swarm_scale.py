@@ -85,7 +85,9 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
            "--robots", str(n), "--duration", repr(duration), "--dt", repr(dt), "--speed", repr(speed),
            "--no-dashboard", "--quiet", "--out", str(out), "--listen", f"tcp/127.0.0.1:{port}"]
     t0 = time.monotonic()
-    proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    # stderr to a file, not a pipe: a launch that reports many failed robots must never block on a full pipe.
+    err_file = tempfile.TemporaryFile()  # noqa: SIM115 - read back after the run, closed on both exits
+    proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err_file)
     cpu_start: dict[int, float] = {}
     mem: dict[int, tuple[float, float]] = {}
     kinds: dict[int, str] = {}
@@ -116,13 +118,16 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
             proc.wait(timeout=10)
     if not (out / "summary.json").exists():
         # The launch itself failed (e.g. robots that never reached the router): say why, measure nothing.
-        err = (proc.stderr.read().decode(errors="replace") if proc.stderr else "").strip().splitlines()
+        err_file.seek(0)
+        err = err_file.read().decode(errors="replace").strip().splitlines()
+        err_file.close()
         subprocess.run(["rm", "-rf", str(out)], check=False)
         nan = float("nan")
         return {"robots": n, "cpu_cores_total": nan, "cpu_cores_robots": nan, "cpu_cores_router": nan,
                 "rss_mib_per_robot": nan, "pss_mib_per_robot": nan, "deadline_miss_rate": 1.0,
                 "delivered_fraction": 0.0, "latency_p50_ms": nan, "latency_p99_ms_worst": nan, "startup_s": None,
                 "failed": [f"swarm launch exited {proc.returncode}: {err[-1][:160] if err else 'no output'}"]}
+    err_file.close()
     summary = json.loads((out / "summary.json").read_text())
     counters = summary["counters"]
     span = max(1e-9, last_wall - wall_mark) if started is not None else float("nan")
