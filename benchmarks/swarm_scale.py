@@ -110,7 +110,7 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
             if started is not None:
                 for pid in kinds:
                     # A process that has exited reads 0: keep the last figure it showed.
-                    last_cpu[pid] = max(last_cpu.get(pid, 0.0), _cpu_s(pid))
+                    last_cpu[pid] = max(last_cpu.get(pid, cpu_mark.get(pid, 0.0)), _cpu_s(pid))
                 last_wall = time.monotonic()
     finally:
         if proc.poll() is None:
