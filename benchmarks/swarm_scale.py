@@ -13,6 +13,7 @@ swarm's CPU.  A benchmark, not a test:
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import signal
@@ -64,6 +65,17 @@ def _cpu_s(pid: int) -> float:
         return 0.0
 
 
+def _default_priority() -> None:
+    os.setpriority(os.PRIO_PROCESS, 0, 0)  # the swarm at normal priority, whatever this sampler runs at
+
+
+def _machine_busy_s() -> float:
+    """CPU seconds the whole machine has spent busy (every core; /proc/stat: all but idle and iowait)."""
+    f = Path("/proc/stat").read_text().splitlines()[0].split()[1:]
+    ticks = [int(x) for x in f]
+    return (sum(ticks[:8]) - ticks[3] - ticks[4]) / CLK
+
+
 def _mem_kb(pid: int) -> tuple[float, float]:
     rss = pss = 0.0
     try:
@@ -87,31 +99,48 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
     t0 = time.monotonic()
     # stderr to a file, not a pipe: a launch that reports many failed robots must never block on a full pipe.
     err_file = tempfile.TemporaryFile()  # noqa: SIM115 - read back after the run, closed on both exits
-    proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err_file)
+    proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err_file,
+                            preexec_fn=_default_priority)
     cpu_start: dict[int, float] = {}
     mem: dict[int, tuple[float, float]] = {}
     kinds: dict[int, str] = {}
     started = None
+    first_tick: float | None = None
     last_cpu: dict[int, float] = {}
+    with contextlib.suppress(PermissionError):
+        # Above the swarm it measures (its processes, started before this, keep their priority): a starved
+        # sampler reads the window late.
+        os.setpriority(os.PRIO_PROCESS, 0, -10)
     try:
         while proc.poll() is None:
             time.sleep(0.5)
-            for pid, cmdline in _descendants(proc.pid).items():
-                kinds[pid] = "router" if "launch.router" in cmdline else "robot" if " agents " in cmdline else "other"
+            # Scan /proc until every robot is known (nothing new starts afterwards), then sample only those.
+            known = sum(1 for k in kinds.values() if k == "robot") >= n
+            found = {pid: "" for pid in kinds} if known else _descendants(proc.pid)
+            for pid, cmdline in found.items():
+                if pid not in kinds:
+                    kinds[pid] = ("router" if "launch.router" in cmdline else "robot" if " agents " in cmdline
+                                  else "other")
                 cpu_start.setdefault(pid, _cpu_s(pid))
-                if kinds[pid] == "robot":
-                    mem[pid] = _mem_kb(pid)
             robots = out / "robots"
-            if started is None and robots.exists() and len(list(robots.glob("*.csv"))) >= n and all(
-                    p.stat().st_size > 0 for p in robots.glob("*.csv")):
-                started = time.monotonic() - t0
+            records = list(robots.glob("*.csv")) if robots.exists() else []
+            if first_tick is None and any(p.stat().st_size > 0 for p in records):
+                # The shared epoch has come (every robot ticks from it): CPU is counted from here for `duration`.
+                first_tick = time.monotonic()
                 cpu_mark = {pid: _cpu_s(pid) for pid in kinds}
-                wall_mark = time.monotonic()
-            if started is not None:
+                wall_mark = last_wall = first_tick
+                busy_mark = last_busy = _machine_busy_s()
+            if started is None and len(records) >= n and all(p.stat().st_size > 0 for p in records):
+                started = time.monotonic() - t0
+            if first_tick is not None and not mem and time.monotonic() >= first_tick + duration / 2:
+                # Memory once, mid-run: PSS walks every page table, too heavy to read twice a second.
+                mem = {pid: _mem_kb(pid) for pid, kind in kinds.items() if kind == "robot"}
+            if first_tick is not None and time.monotonic() <= first_tick + duration:
                 for pid in kinds:
                     # A process that has exited reads 0: keep the last figure it showed.
                     last_cpu[pid] = max(last_cpu.get(pid, cpu_mark.get(pid, 0.0)), _cpu_s(pid))
                 last_wall = time.monotonic()
+                last_busy = _machine_busy_s()
     finally:
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)
@@ -123,17 +152,18 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
         err_file.close()
         subprocess.run(["rm", "-rf", str(out)], check=False)
         nan = float("nan")
-        return {"robots": n, "cpu_cores_total": nan, "cpu_cores_robots": nan, "cpu_cores_router": nan,
+        return {"robots": n, "cpu_cores_total": nan, "machine_busy_cores": nan, "cpu_cores_robots": nan,
+                "cpu_cores_router": nan,
                 "rss_mib_per_robot": nan, "pss_mib_per_robot": nan, "deadline_miss_rate": 1.0,
                 "delivered_fraction": 0.0, "latency_p50_ms": nan, "latency_p99_ms_worst": nan, "startup_s": None,
                 "failed": [f"swarm launch exited {proc.returncode}: {err[-1][:160] if err else 'no output'}"]}
     err_file.close()
     summary = json.loads((out / "summary.json").read_text())
     counters = summary["counters"]
-    span = max(1e-9, last_wall - wall_mark) if started is not None else float("nan")
+    span = max(1e-9, last_wall - wall_mark) if first_tick is not None else float("nan")
     cpu_by = {"robot": 0.0, "router": 0.0, "other": 0.0}
     for pid, kind in kinds.items():
-        if started is not None and pid in cpu_mark:
+        if first_tick is not None and pid in cpu_mark:
             cpu_by[kind] += last_cpu.get(pid, cpu_mark[pid]) - cpu_mark[pid]
     ticks = sum(c["ticks"] for c in counters.values())
     misses = sum(c["deadline_misses"] for c in counters.values())
@@ -147,6 +177,9 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
     result = {
         "robots": n,
         "cpu_cores_total": sum(cpu_by.values()) / span,
+        # The whole machine's busy cores over the same span: the check on the per-process sum, which misses
+        # what processes spend before they are first seen or after their last reading.
+        "machine_busy_cores": (last_busy - busy_mark) / span if first_tick is not None else float("nan"),
         "cpu_cores_robots": cpu_by["robot"] / span,
         "cpu_cores_router": cpu_by["router"] / span,
         "rss_mib_per_robot": sum(rss) / max(1, len(rss)) / 1024,
@@ -186,11 +219,12 @@ def main(argv: list[str] | None = None) -> int:
             r.update(zenoh_floor.measure(n, min(args.duration, 10.0), args.dt))
         rows.append(r)
     t = Table(title=f"swarm launch --robots N, real time at {1 / args.dt:g} Hz, {args.duration:g} s")
-    for col in ("N", "CPU (cores)", "router CPU", "RSS/robot MiB", "PSS/robot MiB", "deadline misses",
+    for col in ("N", "CPU (cores)", "machine busy", "router CPU", "RSS/robot MiB", "PSS/robot MiB", "deadline misses",
                 "delivered", "latency p50 ms", "p99 ms (worst)", "startup s", "bare Zenoh floor (cores)"):
         t.add_column(col, justify="right")
     for r in rows:
-        t.add_row(str(r["robots"]), f"{r['cpu_cores_total']:.2f}", f"{r['cpu_cores_router']:.2f}",
+        t.add_row(str(r["robots"]), f"{r['cpu_cores_total']:.2f}", f"{r['machine_busy_cores']:.2f}",
+                  f"{r['cpu_cores_router']:.2f}",
                   f"{r['rss_mib_per_robot']:.1f}", f"{r['pss_mib_per_robot']:.1f}",
                   f"{100 * r['deadline_miss_rate']:.2f} %", f"{100 * r['delivered_fraction']:.2f} %",
                   f"{r['latency_p50_ms']:.2f}", f"{r['latency_p99_ms_worst']:.1f}",
