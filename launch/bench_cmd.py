@@ -140,8 +140,9 @@ def run(args: argparse.Namespace) -> int:
             scale.append(r)
             good = r["deadline_miss_rate"] < 0.01 and r["delivered_fraction"] >= 0.99 and not r["failed"]
             rows.append((f"realtime_50hz (N={n})", f"misses {100 * r['deadline_miss_rate']:.2f} %, delivered "
-                         f"{100 * r['delivered_fraction']:.1f} %", f"CPU {r['cpu_cores_total']:.2f} cores (router "
-                         f"{r['cpu_cores_router']:.2f}; bare Zenoh floor {r['floor_cores_total']:.2f}), PSS "
+                         f"{100 * r['delivered_fraction']:.1f} %", f"CPU {r['cpu_cores_total']:.2f} cores (machine "
+                         f"{r['machine_busy_cores']:.2f}, router {r['cpu_cores_router']:.2f}; bare Zenoh floor "
+                         f"{r['floor_cores_total']:.2f}), PSS "
                          f"{r['pss_mib_per_robot']:.1f} MiB/robot", ok(good)))
             if good:
                 best = n
