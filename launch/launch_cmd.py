@@ -30,6 +30,7 @@ from swarm.scenario import Scenario
 ROUTER_START_TIMEOUT = 10.0
 MAX_RESTARTS = 5  # per robot (restart = true): one that keeps dying is a failure, not restarted forever
 DASHBOARD_START_TIMEOUT = 20.0
+CLOCK_START_TIMEOUT = 60.0  # s the clock waits for every robot, plus 0.5 s per robot (200 start in ~60 s here)
 ROBOT_CONNECT_TIMEOUT = 60.0  # s a launched robot keeps trying the router: 200 starting at once queue for it
 
 
@@ -181,7 +182,8 @@ class Launch:
         expected = [r for r in self.sc.tree.ids if self.args.clock == "lockstep" or r not in self.args.skip]
         argv = ["--swarm", self.sc.name, "--mode", self.args.clock, "--dt", repr(self.sc.dt),
                 "--ticks", str(self.sc.ticks), "--speed", repr(self.args.speed), "--window", str(self.args.window),
-                "--expect", ",".join(expected), *self.common("clock")]
+                "--expect", ",".join(expected), "--start-timeout", repr(CLOCK_START_TIMEOUT + 0.5 * len(expected)),
+                *self.common("clock")]
         self.clock = self.children.start("clock", "launch.clock", argv)
 
     def start_robots(self) -> None:
