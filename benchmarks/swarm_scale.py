@@ -29,7 +29,7 @@ ROOT = Path(__file__).resolve().parent.parent
 CLK = os.sysconf("SC_CLK_TCK")
 
 
-def _free_port() -> int:
+def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
@@ -57,7 +57,7 @@ def _descendants(pid: int) -> dict[int, str]:
     return out
 
 
-def _cpu_s(pid: int) -> float:
+def process_cpu_s(pid: int) -> float:
     try:
         f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
         return (int(f[11]) + int(f[12])) / CLK
@@ -91,7 +91,7 @@ def _mem_kb(pid: int) -> tuple[float, float]:
 
 def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> dict[str, Any]:
     out = Path(tempfile.mkdtemp(prefix=f"swarm-scale-{n}-"))
-    port = _free_port()
+    port = free_port()
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     cmd = [sys.executable, "-c", "import sys; from swarm.cli import main; sys.exit(main())", "launch", "paper",
            "--robots", str(n), "--duration", repr(duration), "--dt", repr(dt), "--speed", repr(speed),
@@ -101,7 +101,6 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
     err_file = tempfile.TemporaryFile()  # noqa: SIM115 - read back after the run, closed on both exits
     proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err_file,
                             preexec_fn=_default_priority)
-    cpu_start: dict[int, float] = {}
     mem: dict[int, tuple[float, float]] = {}
     kinds: dict[int, str] = {}
     started = None
@@ -115,19 +114,16 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
         while proc.poll() is None:
             time.sleep(0.5)
             # Scan /proc until every robot is known (nothing new starts afterwards), then sample only those.
-            known = sum(1 for k in kinds.values() if k == "robot") >= n
-            found = {pid: "" for pid in kinds} if known else _descendants(proc.pid)
-            for pid, cmdline in found.items():
-                if pid not in kinds:
-                    kinds[pid] = ("router" if "launch.router" in cmdline else "robot" if " agents " in cmdline
-                                  else "other")
-                cpu_start.setdefault(pid, _cpu_s(pid))
+            if sum(1 for k in kinds.values() if k == "robot") < n:
+                for pid, cmdline in _descendants(proc.pid).items():
+                    kinds.setdefault(pid, "router" if "launch.router" in cmdline else "robot" if " agents " in cmdline
+                                     else "other")
             robots = out / "robots"
             records = list(robots.glob("*.csv")) if robots.exists() else []
             if first_tick is None and any(p.stat().st_size > 0 for p in records):
                 # The shared epoch has come (every robot ticks from it): CPU is counted from here for `duration`.
                 first_tick = time.monotonic()
-                cpu_mark = {pid: _cpu_s(pid) for pid in kinds}
+                cpu_mark = {pid: process_cpu_s(pid) for pid in kinds}
                 wall_mark = last_wall = first_tick
                 busy_mark = last_busy = _machine_busy_s()
             if started is None and len(records) >= n and all(p.stat().st_size > 0 for p in records):
@@ -138,7 +134,7 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
             if first_tick is not None and time.monotonic() <= first_tick + duration:
                 for pid in kinds:
                     # A process that has exited reads 0: keep the last figure it showed.
-                    last_cpu[pid] = max(last_cpu.get(pid, cpu_mark.get(pid, 0.0)), _cpu_s(pid))
+                    last_cpu[pid] = max(last_cpu.get(pid, cpu_mark.get(pid, 0.0)), process_cpu_s(pid))
                 last_wall = time.monotonic()
                 last_busy = _machine_busy_s()
     finally:

@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import socket
 import subprocess
 import sys
 import time
@@ -22,7 +20,10 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
-CLK = os.sysconf("SC_CLK_TCK")
+sys.path.insert(0, str(ROOT))  # run as a script: the project importable
+
+from benchmarks.swarm_scale import free_port, process_cpu_s  # noqa: E402
+
 PAYLOAD_BYTES = 420  # a pose message with its 8 repeated samples
 
 NODE = r"""
@@ -56,25 +57,11 @@ print(got[0])
 """
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def _cpu_s(pid: int) -> float:
-    try:
-        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(f[11]) + int(f[12])) / CLK
-    except OSError:
-        return 0.0
-
-
 def measure(n: int, duration: float = 10.0, dt: float = 0.02) -> dict[str, Any]:
     """Total CPU (cores) of n bare nodes and of their router over the middle of a run of ``duration`` s."""
     from launch.processes import child_env
 
-    ep = f"tcp/127.0.0.1:{_free_port()}"
+    ep = f"tcp/127.0.0.1:{free_port()}"
     env = child_env()
     router = subprocess.Popen([sys.executable, "-m", "launch.router", "--listen", ep], env=env, cwd=ROOT,
                               stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
@@ -88,11 +75,11 @@ def measure(n: int, duration: float = 10.0, dt: float = 0.02) -> dict[str, Any]:
                  for i in range(n)]
         time.sleep(1.0 + min(3.0, duration / 4))  # started, connected, ticking
         window = duration / 2
-        c0 = [_cpu_s(p.pid) for p in nodes]
-        r0, w0 = _cpu_s(router.pid), time.monotonic()
+        c0 = [process_cpu_s(p.pid) for p in nodes]
+        r0, w0 = process_cpu_s(router.pid), time.monotonic()
         time.sleep(window)
-        c1 = [_cpu_s(p.pid) for p in nodes]
-        r1, w1 = _cpu_s(router.pid), time.monotonic()
+        c1 = [process_cpu_s(p.pid) for p in nodes]
+        r1, w1 = process_cpu_s(router.pid), time.monotonic()
         received = []
         for p in nodes:
             out, _ = p.communicate(timeout=duration + 30)
@@ -127,7 +114,6 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--duration", type=float, default=10.0)
     p.add_argument("--json", type=Path)
     args = p.parse_args(argv)
-    sys.path.insert(0, str(ROOT))
     rows = []
     for n in args.robots:
         r = measure(n, args.duration)

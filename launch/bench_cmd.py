@@ -171,7 +171,9 @@ def run(args: argparse.Namespace) -> int:
             # full run also connects a headless Chromium, so that viser encodes and sends every update.
             cmd = [sys.executable, str(project_root() / "benchmarks" / "dashboard_cpu.py"), "--robots", "100",
                    "--seconds", "10" if quick else "30", "--json", str(out), "--synthetic"]
-            if not quick and Path("/usr/bin/chromium").exists():
+            from benchmarks.dashboard_cpu import CHROMIUM
+
+            if not quick and Path(CHROMIUM).exists():
                 cmd.append("--browser")
             from launch.processes import child_env
 

@@ -262,11 +262,8 @@ def _vec(obj: dict[str, Any], key: str, n: int) -> tuple[float, ...] | None:
     return tuple(map(float, v))
 
 
-def decode_pose(payload: bytes, key_robot: str | None = None) -> PoseMessage | Rejected:
-    """Decode and check a pose message: types, finite bounded numbers, and (if given) the key's robot id."""
-    obj = _unpack(payload)
-    if isinstance(obj, Rejected):
-        return obj
+def _sender_and_tick(obj: dict[str, Any], key_robot: str | None) -> tuple[str, int] | Rejected:
+    """The sender id (matching the key's robot when given) and the tick of a robot's message."""
     rid, k = obj.get("id"), obj.get("k")
     if not isinstance(rid, str) or not 0 < len(rid) <= MAX_ID:
         return Rejected("type", "id")
@@ -274,6 +271,18 @@ def decode_pose(payload: bytes, key_robot: str | None = None) -> PoseMessage | R
         return Rejected("spoofed_id", f"{rid!r} on the key of {key_robot!r}")
     if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k <= 1 << 40:
         return Rejected("type", "k")
+    return rid, k
+
+
+def decode_pose(payload: bytes, key_robot: str | None = None) -> PoseMessage | Rejected:
+    """Decode and check a pose message: types, finite bounded numbers, and (if given) the key's robot id."""
+    obj = _unpack(payload)
+    if isinstance(obj, Rejected):
+        return obj
+    sender = _sender_and_tick(obj, key_robot)
+    if isinstance(sender, Rejected):
+        return sender
+    rid, k = sender
     if not _finite(obj.get("t")):
         return Rejected("not_finite", "t")
     w = obj.get("w")
@@ -373,13 +382,10 @@ def decode_progress(payload: bytes, key_robot: str | None = None) -> ProgressMes
     obj = _unpack(payload)
     if isinstance(obj, Rejected):
         return obj
-    rid, k = obj.get("id"), obj.get("k")
-    if not isinstance(rid, str) or not 0 < len(rid) <= MAX_ID:
-        return Rejected("type", "id")
-    if key_robot is not None and rid != key_robot:
-        return Rejected("spoofed_id", f"{rid!r} on the key of {key_robot!r}")
-    if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k <= 1 << 40:
-        return Rejected("type", "k")
+    sender = _sender_and_tick(obj, key_robot)
+    if isinstance(sender, Rejected):
+        return sender
+    rid, k = sender
     return ProgressMessage(id=rid, k=k)
 
 
