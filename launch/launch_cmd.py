@@ -24,7 +24,7 @@ from launch.watch import SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session
 from swarm.messages import Rejected, decode_pose, pose_key
 from swarm.options import add_scenario_options, scenario_from_args, scenario_options_argv
-from swarm.record import merge_robot_records, summarize, write_merged_trajectory
+from swarm.record import merge_robot_files, summarize, write_rows
 from swarm.scenario import Scenario
 
 ROUTER_START_TIMEOUT = 10.0
@@ -303,10 +303,10 @@ class Launch:
         files = {rid: robots_dir / f"{rid}.csv" for rid in self.sc.tree.ids}
         if self.args.out is None or not any(p.exists() for p in files.values()):
             return None
-        rec = merge_robot_records(files, self.sc.tree.ids, self.sc.dt)
+        rec, rows = merge_robot_files(files, self.sc.tree.ids, self.sc.dt)
         if len(rec.t) == 0:
             return None
-        write_merged_trajectory(self.run_dir / "trajectory.csv", rec)
+        write_rows(self.run_dir / "trajectory.csv", rows)
         counters = {}
         for rid in self.sc.tree.ids:
             p = robots_dir / f"{rid}.json"

@@ -51,9 +51,9 @@ def write_trajectory(path: Path, rec: Records) -> None:
     with path.open("w", newline="") as f:
         f.write(",".join(COLUMNS) + "\n")
         buf = io.StringIO()
-        for r, t in enumerate(rec.t):
-            for i, rid in enumerate(rec.ids):
-                buf.write(row_text(float(t), rid, rec.values[r, i]))
+        for t, tick in zip(rec.t.tolist(), rec.values.tolist(), strict=True):  # Python floats: 3x faster rows
+            for rid, values in zip(rec.ids, tick, strict=True):
+                buf.write(row_text(t, rid, values))
             if buf.tell() > 1 << 20:
                 f.write(buf.getvalue())
                 buf = io.StringIO()
@@ -139,34 +139,43 @@ def merge_robot_records(files: dict[str, Path], ids: tuple[str, ...], dt: float)
 
     Ticks that a robot did not run (it joined late or skipped) stay NaN for that robot.
     """
-    per_robot: dict[str, dict[int, list[float]]] = {}
+    return merge_robot_files(files, ids, dt)[0]
+
+
+def merge_robot_files(files: dict[str, Path], ids: tuple[str, ...], dt: float) -> tuple[Records, list[str]]:
+    """``merge_robot_records``, and the rows of the merged ``trajectory.csv`` in its order (ticks in time order,
+    robots in scenario order, no row for a tick a robot did not run): each robot wrote its rows with
+    ``row_text``, as ``write_trajectory`` does, so they are taken as they are instead of formatted again.
+    A line without its newline (cut short by a crash) or of another robot is left out."""
+    per_robot: dict[str, dict[int, tuple[list[float], str]]] = {}
     times: dict[int, float] = {}
     for rid, path in files.items():
-        rows: dict[int, list[float]] = {}
+        rows: dict[int, tuple[list[float], str]] = {}
         if path.exists():
-            with path.open(newline="") as f:
-                for row in csv.reader(f):
-                    if len(row) != len(COLUMNS) or row[1] != rid:
-                        continue  # a line cut short by a crash
-                    t = float(row[0])
-                    k = round(t / dt)
-                    times[k] = t
-                    rows[k] = [float(c) if c else np.nan for c in row[2:]]
+            for line in path.read_text().splitlines(keepends=True):
+                row = line.rstrip("\n").split(",")
+                if not line.endswith("\n") or len(row) != len(COLUMNS) or row[1] != rid:
+                    continue
+                t = float(row[0])
+                k = round(t / dt)
+                times[k] = t
+                rows[k] = ([float(c) if c else np.nan for c in row[2:]], line)
         per_robot[rid] = rows
     ticks = sorted(times)
     values = np.full((len(ticks), len(ids), len(FIELDS)), np.nan)
     index = {k: r for r, k in enumerate(ticks)}
+    lines: list[tuple[int, int, str]] = []
     for i, rid in enumerate(ids):
-        for k, vals in per_robot.get(rid, {}).items():
+        for k, (vals, line) in per_robot.get(rid, {}).items():
             values[index[k], i] = vals
-    return Records(t=np.array([times[k] for k in ticks]), values=values, ids=ids)
+            lines.append((index[k], i, line))
+    lines.sort(key=lambda x: (x[0], x[1]))
+    rec = Records(t=np.array([times[k] for k in ticks]), values=values, ids=ids)
+    return rec, [line for _, _, line in lines]
 
 
-def write_merged_trajectory(path: Path, rec: Records) -> None:
-    """Like ``write_trajectory`` but leaves out the rows of ticks a robot did not run."""
+def write_rows(path: Path, rows: list[str]) -> None:
+    """A ``trajectory.csv`` of the given rows (``merge_robot_files``) under the header."""
     with path.open("w", newline="") as f:
         f.write(",".join(COLUMNS) + "\n")
-        for r, t in enumerate(rec.t):
-            for i, rid in enumerate(rec.ids):
-                if not np.isnan(rec.values[r, i, 0]):
-                    f.write(row_text(float(t), rid, rec.values[r, i]))
+        f.writelines(rows)

@@ -6,6 +6,7 @@ the file and the key at fault, e.g. ``robot[2].parent: "s9" is not a robot``.
 
 from __future__ import annotations
 
+import json
 import math
 import tomllib
 from dataclasses import dataclass, field, replace
@@ -251,8 +252,9 @@ def _robot(raw: Any, i: int, d: dict[str, float]) -> RobotSpec:
     t = _table(raw, key)
     _no_unknown(t, _ROBOT, f"{key}.")
     rid = _str(t.get("id"), f"{key}.id")
-    if "/" in rid or "*" in rid or "$" in rid or "#" in rid or "?" in rid or " " in rid:
-        raise _fail(f"{key}.id", f'"{rid}" may not contain "/", "*", "$", "#", "?" or spaces (it is a Zenoh key)')
+    if any(c in rid for c in '/*$#? ,"\n\r'):
+        raise _fail(f"{key}.id", f'{json.dumps(rid)} may not contain "/", "*", "$", "#", "?", spaces (it is a Zenoh '
+                    'key), commas, quotes or line breaks (it is a trajectory.csv cell)')
     parent = _str(t["parent"], f"{key}.parent") if "parent" in t else None
     if "pose" not in t:
         raise _fail(f"{key}.pose", "missing: every robot needs its initial [x, y, theta]")

@@ -523,3 +523,12 @@ def test_id_not_a_key(tmp_path: Path, rid: str) -> None:
     msg = error_of(tmp_path, doc(robots=robots))
     assert_names_key(msg, "robot[0].id")
     assert "Zenoh key" in msg
+
+
+@pytest.mark.parametrize("rid", ["a,b", 'a\\"b', "a\\nb"])
+def test_id_not_a_csv_cell(tmp_path: Path, rid: str) -> None:
+    # trajectory.csv is written without quoting, so an id must be a plain cell.
+    robots = [f'id = "{rid}"\npose = [0, 0, 0]']
+    msg = error_of(tmp_path, doc(robots=robots))
+    assert_names_key(msg, "robot[0].id")
+    assert "trajectory.csv cell" in msg
