@@ -14,6 +14,7 @@ def main(argv: list[str] | None = None) -> int:
     from launch.security import add_client_options, client_options_extra
     from launch.zenoh_config import DEFAULT_ENDPOINT
     from swarm.faults import FaultError, parse_fault
+    from swarm.messages import LOCKSTEP_WINDOW
     from swarm.options import add_scenario_options, scenario_from_args
 
     p = argparse.ArgumentParser(
@@ -35,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fault", action="append", default=[], metavar="LINK:ITEMS",
                    help='inject a fault on this robot\'s parent link, e.g. "m->s1:delay=0.5,drop=0.2" (repeatable)')
     p.add_argument("--start-pose", metavar="X,Y,THETA", help="start here instead of the scenario's pose (a restart)")
-    p.add_argument("--window", type=int, default=20, metavar="K",
+    p.add_argument("--window", type=int, default=LOCKSTEP_WINDOW, metavar="K",
                    help="lockstep: the clock's --window (at most K ticks past its last one per clock message)")
     p.add_argument("--connect-timeout", type=float, default=2.0, metavar="S",
                    help="keep trying to reach the router for S seconds before giving up (default 2; the launcher, "

@@ -50,7 +50,8 @@ class TickOutput:
         obs = self.obs if self.obs is not None else np.full(3, np.nan)
         return [*self.q.tolist(), *self.u.tolist(), *self.xi.tolist(), *obs.tolist()]  # Python floats: cheap to print
 
-    def message(self, robot: str, wall: float, history: tuple[tuple[float, ...], ...] = ()) -> PoseMessage:
+    def message(self, robot: str, wall: float, history: tuple[tuple[float, ...], ...] = (), n: int = 1) -> PoseMessage:
+        """This tick's pose message; ``history``: the previous samples, newest first; ``n``: the ticks it publishes."""
         o = None if self.obs is None or np.isnan(self.obs).any() else (float(self.obs[0]), float(self.obs[1]),
                                                                        float(self.obs[2]))
         return PoseMessage(
@@ -62,6 +63,7 @@ class TickOutput:
             o=o,
             h=history,
             braking=self.mode != "ok",
+            n=n,
         )
 
 

@@ -33,7 +33,7 @@ from collections import Counter
 from collections.abc import Callable
 from typing import TextIO
 
-from swarm.messages import ClockMessage, PoseMessage, Rejected
+from swarm.messages import LOCKSTEP_WINDOW, ClockMessage, PoseMessage, Rejected
 
 LOG_PERIOD = 5.0  # s: at most one log line per rejection reason in this period
 AHEAD_LIMIT = 10.0  # s: a realtime epoch further ahead of this host's clock is refused
@@ -90,7 +90,7 @@ class RejectLog:
 class ClockGuard:
     """Checks each clock message against the one accepted before (see the module's rules)."""
 
-    def __init__(self, mode: str, ticks: int, dt: float, window: int = 20) -> None:
+    def __init__(self, mode: str, ticks: int, dt: float, window: int = LOCKSTEP_WINDOW) -> None:
         self.mode, self.ticks, self.dt, self.window = mode, ticks, dt, max(1, window)
         self.current: ClockMessage | None = None
         self.max_k = -1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import math
 import signal
@@ -23,13 +24,17 @@ from launch.zenoh_config import client_config, open_session
 from swarm.body import SimulatedUnicycle
 from swarm.faults import FaultError, FaultSpec, LinkShaper, link_name, link_spec, parse_fault
 from swarm.messages import (
+    BATCH_MAX,
     HISTORY_LEN,
+    HISTORY_MAX,
+    LOCKSTEP_WINDOW,
     ClockMessage,
     PoseMessage,
     ProgressMessage,
     Rejected,
     StatusMessage,
     alive_key,
+    batch_ticks,
     check_freshness,
     clock_key,
     control_key,
@@ -64,7 +69,7 @@ class RobotNode:
     def __init__(self, sc: Scenario, robot_id: str, *, connect: list[str], zenoh_config: Path | None,
                  out: Path | None, clock_mode: str, zenoh_extra: dict[str, Any] | None = None,
                  faults: list[FaultSpec] | None = None, start_pose: list[float] | None = None,
-                 window: int = 20) -> None:
+                 window: int = LOCKSTEP_WINDOW) -> None:
         self.sc = sc
         self.id = robot_id
         self.spec = sc.robot(robot_id)
@@ -101,9 +106,12 @@ class RobotNode:
         name = sc.name
         self.pub_pose = self.session.declare_publisher(pose_key(name, robot_id))
         self.pub_status = self.session.declare_publisher(status_key(name, robot_id))
-        # Lockstep: the clock learns this robot's progress from a small report every half window of ticks,
-        # instead of receiving every pose message.
-        self.report_every = lockstep_report_every(window)
+        # Lockstep: poses go out in batches of up to half a window of ticks (at most BATCH_MAX), and each batch is
+        # followed by a small progress report for the clock, which so receives no pose message at all.
+        self.batch = 1 if clock_mode != "lockstep" else min(BATCH_MAX, lockstep_report_every(window))
+        self.unpublished = 0  # ticks run but not yet published (lockstep batches)
+        # A lockstep parent may run up to the clock's window ahead of this robot.
+        self.future = FUTURE_TOLERANCE + (window * sc.dt if clock_mode == "lockstep" else 0.0)
         self.pub_progress = self.session.declare_publisher(progress_key(name, robot_id))
         self.clock_key = clock_key(name)
         self.subs = [
@@ -119,8 +127,11 @@ class RobotNode:
         self.token = self.session.liveliness().declare_token(alive_key(name, robot_id))
         self.last_status = 0.0
         self.last_out: TickOutput | None = None
+        self.first_tick_wall: float | None = None  # UNIX s at the end of the first and of the last tick run
+        self.last_tick_wall: float | None = None
         self.next_k = 0
-        self.history: deque[tuple[float, ...]] = deque(maxlen=HISTORY_LEN)
+        # This robot's newest samples, newest first, each (k, t, x, y, theta, v, omega, b): the pose message's h.
+        self.history: deque[tuple[float, ...]] = deque(maxlen=1 + HISTORY_MAX)
 
     # --- links --------------------------------------------------------------------------------------
 
@@ -246,32 +257,38 @@ class RobotNode:
         shaper_now = self.swarm_now()
         for payload, _key, arrived in self.parent_inbox.drain():
             self.counters.received += 1
-            msg = decode_pose(payload, key_robot=self.ctrl.parent_id)
-            if isinstance(msg, Rejected):
-                self.reject(msg.reason, msg.detail)
+            batch = decode_pose(payload, key_robot=self.ctrl.parent_id)
+            if isinstance(batch, Rejected):
+                self.reject(batch.reason, batch.detail)
                 continue
-            bad = tick_mismatch(msg, self.sc.dt) or check_freshness(
-                msg, now_t, None, max_age=float(self.ctrl.params.delay[0]) + 1.0, future=FUTURE_TOLERANCE)
-            if bad is not None:
-                self.reject(bad.reason, bad.detail)
-                continue
-            self.counters.accepted += 1
-            self.counters.latencies.append(arrived - msg.w)  # one-way, publish to arrival
-            self.raw_newest_k = max(self.raw_newest_k, msg.k)
-            if self.first_raw_k < 0 or msg.k < self.first_raw_k:
-                self.first_raw_k = msg.k
-            if self.shaper is None or (not self.shaper.spec.active and not self.shaper.pending()):
-                self.deliver(msg)  # a fault-free link (a fault may be set at run time): no draws, no queue
-            else:
-                # Lockstep counts fault delays in simulated time from the sample's own timestamp, so that
-                # a run does not depend on when the process happened to read the sample.
-                lockstep = self.clock is not None and self.clock.mode == "lockstep"
-                self.shaper.offer(msg, msg.t, msg.t if lockstep else shaper_now)
+            for msg in batch_ticks(batch):  # one message per tick, as if the parent had sent each
+                self.take_sample(msg, now_t, shaper_now, arrived, msg.k == batch.k)
         if self.shaper is not None:
             for msg in self.shaper.due(now_t if self.clock is not None and self.clock.mode == "lockstep"
                                        else shaper_now):
                 self.deliver(msg)
         self.counters.callback_errors = self.parent_inbox.errors + self.ctl_inbox.errors
+
+    def take_sample(self, msg: PoseMessage, now_t: float, shaper_now: float, arrived: float, newest: bool) -> None:
+        """One tick's parent message: check it, count it, and pass it on (through the shaper on a faulty link)."""
+        bad = tick_mismatch(msg, self.sc.dt) or check_freshness(
+            msg, now_t, None, max_age=float(self.ctrl.params.delay[0]) + 1.0, future=self.future)
+        if bad is not None:
+            self.reject(bad.reason, bad.detail)
+            return
+        self.counters.accepted += 1
+        if newest:
+            self.counters.latencies.append(arrived - msg.w)  # one-way, publish to arrival
+        self.raw_newest_k = max(self.raw_newest_k, msg.k)
+        if self.first_raw_k < 0 or msg.k < self.first_raw_k:
+            self.first_raw_k = msg.k
+        if self.shaper is None or (not self.shaper.spec.active and not self.shaper.pending()):
+            self.deliver(msg)  # a fault-free link (a fault may be set at run time): no draws, no queue
+        else:
+            # Lockstep counts fault delays in simulated time from the sample's own timestamp, so that
+            # a run does not depend on when the process happened to read the sample.
+            lockstep = self.clock is not None and self.clock.mode == "lockstep"
+            self.shaper.offer(msg, msg.t, msg.t if lockstep else shaper_now)
 
     def deliver(self, msg: PoseMessage) -> None:
         self.counters.delivered += 1
@@ -303,16 +320,34 @@ class RobotNode:
         self.counters.last_e12, self.counters.last_e3 = e12, abs(float(out.xi[2]))
         if self.record is not None:
             self.record.write(row_text(out.t, self.id, out.row()))
-        msg = out.message(self.id, time.time(), tuple(self.history))
-        self.pub_pose.put(msg.encode())
-        self.history.appendleft((k, out.t, *(float(v) for v in out.q), *(float(v) for v in out.u)))
+        self.history.appendleft((k, out.t, *(float(v) for v in out.q), *(float(v) for v in out.u),
+                                 0.0 if out.mode == "ok" else 1.0))
         self.last_out = out
+        self.last_tick_wall = time.time()
+        if self.first_tick_wall is None:
+            self.first_tick_wall = self.last_tick_wall
+        self.unpublished += 1
+        if self.unpublished >= self.batch or k == self.sc.ticks - 1:
+            self.publish_pose()
         self.state = out.mode
         if out.mode != self.mode:
             self.event(out.t, out.mode)
             self.mode = out.mode
         if out.mode == "stale":
             self.counters.stale_ticks += 1
+
+    def publish_pose(self) -> None:
+        """Publish the ticks run since the last message (one in real time, a batch in lockstep); in lockstep then
+        report the progress to the clock.  Lockstep calls it also before it waits for anything, so that no robot
+        waits for ticks another holds back."""
+        out, n = self.last_out, self.unpublished
+        if out is None or n == 0:
+            return
+        hist = tuple(itertools.islice(self.history, 1, HISTORY_LEN + n))
+        self.pub_pose.put(out.message(self.id, time.time(), hist, n).encode())
+        self.unpublished = 0
+        if self.clock_mode == "lockstep":
+            self.pub_progress.put(ProgressMessage(id=self.id, k=out.k).encode())
 
     def publish_status(self, force: bool = False) -> None:
         now = time.monotonic()
@@ -382,6 +417,7 @@ class RobotNode:
             self.handle_control()
             assert self.clock is not None
             if self.clock.k < k:
+                self.publish_pose()
                 self.publish_status()
                 self.ctl_inbox.wait(0.05)
                 if self.stopping:
@@ -390,8 +426,6 @@ class RobotNode:
             if self.spec.parent is not None and k > 0:
                 self.wait_parent_tick(k - 1)
             self.run_tick(k)
-            if (k + 1) % self.report_every == 0 or k == ticks - 1:
-                self.pub_progress.put(ProgressMessage(id=self.id, k=k).encode())
             self.publish_status()
             k += 1
 
@@ -403,6 +437,7 @@ class RobotNode:
             self.take_parent_samples(float(tick_time(needed + 1, self.sc.dt)))
             if self.raw_newest_k >= needed:
                 return
+            self.publish_pose()  # this robot's children may wait for the ticks it holds
             self.watch_liveliness()
             if self.ctrl.halted or self.ctrl.parent_id != parent:
                 return  # the parent is gone (stop) or replaced (reattach): its tick will not come
@@ -450,6 +485,7 @@ class RobotNode:
     def close(self) -> None:
         try:
             self.state = "done" if self.last_out is not None and self.last_out.k >= self.sc.ticks - 1 else "stopped"
+            self.publish_pose()
             self.publish_status(force=True)
         except Exception:
             pass
@@ -457,7 +493,8 @@ class RobotNode:
         if self.record is not None:
             self.record.close()
         if self.out is not None:
-            counters = {**self.counters.as_dict(), "events": self.events}
+            counters = {**self.counters.as_dict(), "events": self.events,
+                        "first_tick_wall": self.first_tick_wall, "last_tick_wall": self.last_tick_wall}
             (self.out / f"{self.id}.json").write_text(json.dumps(counters, indent=1) + "\n")
         for s in [*self.subs, self.parent_sub]:
             if s is not None:

@@ -47,7 +47,9 @@ def _swarm(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=child_env(), cwd=project_root())
 
 
-def _lockstep(robots: int | None, duration: float, port: int) -> float:
+def _lockstep(robots: int | None, duration: float, port: int) -> tuple[float, float]:
+    """Simulated seconds per wall second of a lockstep run: of its ticking (from the end of the first tick to the
+    end of the last, the launch's summary), and end to end (the whole `swarm launch` command, start-up included)."""
     with tempfile.TemporaryDirectory(prefix="swarm-bench-lockstep-") as tmp:
         args = ["launch", "paper", "--clock", "lockstep", "--no-dashboard", "--quiet", "--duration", repr(duration),
                 "--out", tmp, "--listen", f"tcp/127.0.0.1:{port}"]
@@ -58,7 +60,8 @@ def _lockstep(robots: int | None, duration: float, port: int) -> float:
         wall = time.perf_counter() - t0
         if res.returncode != 0:
             raise RuntimeError(f"lockstep run failed: {res.stderr.strip().splitlines()[-1:]}")
-        return duration / wall
+        ticking = json.loads((Path(tmp) / "summary.json").read_text())["ticking_wall_s"]
+        return duration / ticking, duration / wall
 
 
 def _port() -> int:
@@ -118,11 +121,14 @@ def run(args: argparse.Namespace) -> int:
 
     if "lockstep" not in args.skip:
         console.print("lockstep speed ...")
-        paper = _lockstep(None, 20.0 if quick else 80.0, _port())
-        chain = _lockstep(50, 5.0 if quick else 20.0, _port())
-        fig.update({"lockstep_speedup_paper": paper, "lockstep_speedup_chain50": chain})
+        paper, paper_e2e = _lockstep(None, 20.0 if quick else 80.0, _port())
+        chain, chain_e2e = _lockstep(50, 5.0 if quick else 20.0, _port())
+        fig.update({"lockstep_speedup_paper": paper, "lockstep_speedup_paper_end_to_end": paper_e2e,
+                    "lockstep_speedup_chain50": chain, "lockstep_speedup_chain50_end_to_end": chain_e2e})
         rows.append(("lockstep_speedup (paper)", f"{paper:.1f}x", ">= 20x real time", ok(paper >= 20)))
-        rows.append(("lockstep_speedup (chain of 50)", f"{chain:.1f}x", "", ""))
+        rows.append(("lockstep_speedup (paper, end to end)", f"{paper_e2e:.1f}x",
+                     "the whole `swarm launch`, start-up included", ""))
+        rows.append(("lockstep_speedup (chain of 50)", f"{chain:.1f}x", f"end to end {chain_e2e:.1f}x", ""))
 
     if "scale" not in args.skip:
         from benchmarks import swarm_scale, zenoh_floor

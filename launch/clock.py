@@ -26,6 +26,7 @@ import zenoh
 from launch.security import SecurityError, add_client_options, client_options_extra
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session, undeclare_all
 from swarm.messages import (
+    LOCKSTEP_WINDOW,
     ClockMessage,
     Rejected,
     alive_key,
@@ -167,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--dt", type=float, required=True)
     p.add_argument("--ticks", type=int, required=True)
     p.add_argument("--speed", type=float, default=1.0)
-    p.add_argument("--window", type=int, default=20)
+    p.add_argument("--window", type=int, default=LOCKSTEP_WINDOW)
     p.add_argument("--expect", default="", help="comma-separated robot ids to wait for")
     p.add_argument("--start-timeout", type=float, default=60.0)
     p.add_argument("--connect", action="append", metavar="ENDPOINT")

@@ -22,7 +22,7 @@ from launch.sim_cmd import wide_console
 from launch.table import render
 from launch.watch import SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session
-from swarm.messages import Rejected, decode_pose, pose_key
+from swarm.messages import LOCKSTEP_WINDOW, Rejected, decode_pose, pose_key
 from swarm.options import add_scenario_options, scenario_from_args, scenario_options_argv
 from swarm.record import merge_robot_files, summarize, write_rows
 from swarm.scenario import Scenario
@@ -47,8 +47,9 @@ def add_parser(sub: Any) -> None:
                    help="realtime: tick on the wall clock at 1/dt Hz (default); lockstep: as fast as possible, "
                    "deterministic, identical to `swarm sim`")
     p.add_argument("--speed", type=float, default=1.0, help="realtime only: run X times faster than real time")
-    p.add_argument("--window", type=int, default=20, metavar="K",
-                   help="lockstep only: ticks robots may run ahead of the slowest (1 = strict barrier; same result)")
+    p.add_argument("--window", type=int, default=LOCKSTEP_WINDOW, metavar="K",
+                   help=f"lockstep only: ticks robots may run ahead of the slowest (default {LOCKSTEP_WINDOW}; "
+                   "1 = strict barrier; same result, slower)")
     p.add_argument("--out", type=Path, metavar="DIR", help="write trajectory.csv, summary.json, logs and records here")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the web dashboard")
     p.add_argument("--dashboard-port", type=int, default=8080, metavar="PORT",
@@ -312,9 +313,14 @@ class Launch:
             p = robots_dir / f"{rid}.json"
             if p.exists():
                 counters[rid] = json.loads(p.read_text())
-        summary = summarize(self.sc, rec, wall, extra={"clock": self.args.clock, "counters": counters,
-                                                       "failed": self.failed, "killed": self.killed,
-                                                       "restarts": self.restarts})
+        firsts = [c["first_tick_wall"] for c in counters.values() if c.get("first_tick_wall") is not None]
+        lasts = [c["last_tick_wall"] for c in counters.values() if c.get("last_tick_wall") is not None]
+        # From the end of the first robot's first tick to the end of the last robot's last: the run without
+        # the start-up (wall_time_s has it).
+        ticking = max(lasts) - min(firsts) if firsts and lasts else None
+        summary = summarize(self.sc, rec, wall, extra={"clock": self.args.clock, "ticking_wall_s": ticking,
+                                                       "counters": counters, "failed": self.failed,
+                                                       "killed": self.killed, "restarts": self.restarts})
         (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         return summary
 

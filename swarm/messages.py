@@ -2,7 +2,7 @@
 
 Keys (``<swarm>`` is the scenario's name):
 
-* ``swarm/<swarm>/robot/<id>/pose``   one ``PoseMessage`` per tick of robot <id>
+* ``swarm/<swarm>/robot/<id>/pose``   one ``PoseMessage`` per tick of robot <id> (lockstep: per batch of ticks)
 * ``swarm/<swarm>/robot/<id>/status`` a ``StatusMessage`` a few times a second (counters, state)
 * ``swarm/<swarm>/robot/<id>/tick``   lockstep only: a ``ProgressMessage`` every half clock window of ticks
 * ``swarm/<swarm>/alive/<id>``        the robot's liveliness token
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import msgpack
@@ -26,6 +26,10 @@ MAX_PAYLOAD = 4096  # bytes: a pose message is ~200
 MAX_ABS = 1e6  # no coordinate, speed or time in this project is larger than this (time: a run's seconds)
 MAX_ID = 64
 HISTORY_LEN = 8  # previous samples repeated in each pose message: a loss costs nothing unless 9 in a row go
+# Lockstep: one pose message carries up to this many ticks (its own and the newest previous ones), so that a
+# run sends a ninth of the messages; the child takes it apart into the messages of each tick (``batch_ticks``).
+BATCH_MAX = HISTORY_LEN + 1
+HISTORY_MAX = HISTORY_LEN + BATCH_MAX - 1  # previous samples in a batch: each tick's message keeps its own 8
 
 
 def pose_key(swarm: str, robot: str) -> str:
@@ -42,6 +46,9 @@ def alive_key(swarm: str, robot: str) -> str:
 
 def progress_key(swarm: str, robot: str) -> str:
     return f"swarm/{swarm}/robot/{robot}/tick"
+
+
+LOCKSTEP_WINDOW = 200  # default lockstep window, ticks: wide enough that each robot sends full batches (BATCH_MAX)
 
 
 def lockstep_report_every(window: int) -> int:
@@ -81,10 +88,14 @@ class PoseMessage:
     id: robot id; k: tick; t: swarm time t_k (s); w: wall-clock time of publishing (UNIX s);
     q: measured pose [x, y, theta]; u: input [v, omega] applied from t_k; e: tracking error xi [e1, e2, e3];
     g: target pose [x, y, theta] (reference or parent at t - T); o: observer error of the parent or None;
-    h: the robot's previous samples, newest first, each (k, t, x, y, theta, v, omega), up to HISTORY_LEN, so a
+    h: the robot's previous samples, newest first, each (k, t, x, y, theta, v, omega, b) with b = 1.0 if that
+    tick's message said braking, else 0.0 (the b may be left out: 7 numbers), up to HISTORY_LEN, so a
     follower recovers a lost message from the next one that arrives;
     b (``braking``): the robot brakes or stands by its fail-safe (any mode but "ok"), so that its child brakes
-    with it instead of closing in on it.  Additive within v1: a message without it means False.
+    with it instead of closing in on it.  Additive within v1: a message without it means False;
+    n: the ticks this message publishes, its own and the newest n - 1 of ``h`` (lockstep batches; 1 in real
+    time).  Then ``h`` holds up to HISTORY_LEN + n - 1 samples, its first n - 1 being the ticks k-1 ... k-n+1,
+    each with its b.  Additive within v1: a message without it means 1.
     """
 
     id: str
@@ -98,12 +109,14 @@ class PoseMessage:
     o: tuple[float, float, float] | None = None
     h: tuple[tuple[float, ...], ...] = ()
     braking: bool = False
+    n: int = 1
 
     def encode(self) -> bytes:
         out: bytes = msgpack.packb(
             {
                 "h": [list(x) for x in self.h],
                 "b": self.braking,
+                "n": self.n,
                 "v": SCHEMA_VERSION,
                 "id": self.id,
                 "k": self.k,
@@ -299,7 +312,10 @@ def decode_pose(payload: bytes, key_robot: str | None = None) -> PoseMessage | R
     b = obj.get("b", False)
     if b is not True and b is not False:  # msgpack decodes only its bool type to these two singletons
         return Rejected("type", "b")
-    hist = _history(obj.get("h", []), k)
+    n = obj.get("n", 1)
+    if type(n) is not int or not 1 <= n <= BATCH_MAX:
+        return Rejected("type", "n")
+    hist = _history(obj.get("h", []), k, n)
     if isinstance(hist, Rejected):
         return hist
     return PoseMessage(
@@ -314,22 +330,43 @@ def decode_pose(payload: bytes, key_robot: str | None = None) -> PoseMessage | R
         o=None if o is None else (o[0], o[1], o[2]),
         h=hist,
         braking=b,
+        n=n,
     )
 
 
-def _history(raw: Any, k: int) -> tuple[tuple[float, ...], ...] | Rejected:
-    """The repeated previous samples: at most HISTORY_LEN, each (k', t, x, y, theta, v, omega) with k' < k."""
-    if not isinstance(raw, list) or len(raw) > HISTORY_LEN:
+def _history(raw: Any, k: int, n: int) -> tuple[tuple[float, ...], ...] | Rejected:
+    """The repeated previous samples: at most HISTORY_LEN + n - 1, each (k', t, x, y, theta, v, omega[, b]) with
+    k' < k and b 0 or 1; the first n - 1 are the ticks k-1 ... k-n+1 and carry their b."""
+    if not isinstance(raw, list) or len(raw) > HISTORY_LEN + n - 1 or len(raw) < n - 1:
         return Rejected("type", "h")
     out = []
-    for entry in raw:
-        if not isinstance(entry, list) or len(entry) != 7 or not _all_finite(entry):
+    for i, entry in enumerate(raw):
+        if not isinstance(entry, list) or not 7 <= len(entry) <= 8 or not _all_finite(entry):
             return Rejected("not_finite", "h")
         hk = entry[0]
-        if type(hk) is not int or not 0 <= hk < k:
+        if type(hk) is not int or not 0 <= hk < k or (i < n - 1 and hk != k - 1 - i):
             return Rejected("type", "h.k")
+        if (len(entry) == 8 and entry[7] not in (0, 1)) or (len(entry) == 7 and i < n - 1):
+            return Rejected("type", "h.b")
         out.append(tuple(map(float, entry)))
     return tuple(out)
+
+
+def batch_ticks(msg: PoseMessage) -> list[PoseMessage]:
+    """The messages of each tick that ``msg`` publishes, oldest first: itself if n = 1; for a lockstep batch, the
+    message the robot would have sent at each of its n ticks, with that tick's braking flag and previous
+    HISTORY_LEN samples (its e, g and o are not carried: zeros and None), then ``msg`` with its own."""
+    if msg.n == 1:
+        return [msg]
+    zero = (0.0, 0.0, 0.0)
+    out = [
+        PoseMessage(id=msg.id, k=int(h[0]), t=h[1], w=msg.w, q=(h[2], h[3], h[4]), u=(h[5], h[6]), e=zero, g=zero,
+                    h=msg.h[i:i + HISTORY_LEN], braking=h[7] == 1.0)
+        for i in range(msg.n - 1, 0, -1)
+        for h in (msg.h[i - 1],)
+    ]
+    out.append(replace(msg, h=msg.h[:HISTORY_LEN], n=1))
+    return out
 
 
 def history_samples(msg: PoseMessage, wanted: Callable[[int], bool] | None = None) -> list[PoseMessage]:

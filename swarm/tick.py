@@ -27,6 +27,9 @@ At tick k each robot, in this order:
 7. publishes (k, t_k, q_k, u_k) and whether it brakes by step 4's fail-safe (``PoseMessage.braking``);
    a child learns it with the sample, at its next tick (step 2), and holds from then on (step 4), so a
    braking robot stops the chain below it one tick per generation.
+   A lockstep robot may hold its samples back and publish up to ``messages.BATCH_MAX`` ticks in one message
+   (before it waits for anything); its child takes the message apart into each tick's (``batch_ticks``), so
+   step 2 sees the same samples in the same order.
 
 Because a follower reads t_k - T with T >= dt, the one-tick lag of step 2 never reaches the newest
 sample in a fault-free run: the delayed target is always an interpolation.

@@ -94,6 +94,9 @@ def check_message(m: Any) -> None:
         assert _vec(m.q, 3) and _vec(m.u, 2) and _vec(m.e, 3) and _vec(m.g, 3)
         assert m.o is None or _vec(m.o, 3)
         assert type(m.braking) is bool
+        assert _plain_int(m.n) and 1 <= m.n <= msg.BATCH_MAX and len(m.h) <= msg.HISTORY_LEN + m.n - 1
+        assert all(7 <= len(h) <= 8 and all(type(v) is float for v in h) for h in m.h)
+        assert [int(h[0]) for h in m.h[: m.n - 1]] == list(range(m.k - 1, m.k - m.n, -1))
     elif isinstance(m, StatusMessage):
         assert isinstance(m.id, str) and (m.parent is None or isinstance(m.parent, str))
         assert isinstance(m.state, str) and len(m.state) <= 16
@@ -458,3 +461,70 @@ def test_pose_braking_flag_must_be_a_bool(bad: Any) -> None:
 def test_repeated_samples_carry_the_flag_of_their_message(braking: bool) -> None:
     (old,) = msg.history_samples(_pose(braking))
     assert old.k == 2 and old.braking is braking
+
+
+# --- lockstep batches: one message for up to BATCH_MAX ticks, taken apart by batch_ticks -----------------
+
+
+def _sample(k: int) -> tuple[float, ...]:
+    """The sample of tick k a robot keeps for its history: (k, t, x, y, theta, v, omega, b); braking every 3rd."""
+    return (k, k * 0.01, 0.1 * k, -0.2 * k, 0.01 * k, 0.5, 0.1 * (k % 5), 1.0 if k % 3 == 0 else 0.0)
+
+
+def _tick_message(k: int, first: int = 0) -> PoseMessage:
+    """What a robot that ran ticks first..k sends at tick k in real time: its previous 8 samples as history."""
+    s = _sample(k)
+    return PoseMessage("s1", k, s[1], 1.7e9, (s[2], s[3], s[4]), (s[5], s[6]), (0.0,) * 3, (0.0,) * 3,
+                       h=tuple(_sample(j) for j in range(k - 1, max(first, k - msg.HISTORY_LEN) - 1, -1)),
+                       braking=s[7] == 1.0)
+
+
+def _batch(k: int, n: int, first: int = 0) -> PoseMessage:
+    """The lockstep message for ticks k-n+1..k, as ``agents.node`` publishes it."""
+    m = _tick_message(k, first)
+    hist = tuple(_sample(j) for j in range(k - 1, max(first, k - msg.HISTORY_LEN - n + 1) - 1, -1))
+    return PoseMessage(m.id, m.k, m.t, m.w, m.q, m.u, m.e, m.g, m.o, hist, m.braking, n)
+
+
+@pytest.mark.parametrize(("k", "n", "first"), [(40, 9, 0), (40, 1, 0), (40, 5, 0), (4, 5, 0), (30, 5, 26)])
+def test_a_batch_is_the_messages_of_its_ticks(k: int, n: int, first: int) -> None:
+    decoded = check("pose@key", _batch(k, n, first).encode())
+    assert isinstance(decoded, PoseMessage) and decoded.n == n
+    ticks = msg.batch_ticks(decoded)
+    assert [t.k for t in ticks] == list(range(k - n + 1, k + 1))
+    for got in ticks:
+        want = _tick_message(got.k, first)
+        # e, g and o of the older ticks are not carried; everything a follower reads is each tick's own.
+        assert (got.t, got.q, got.u, got.braking, got.h, got.w) == (want.t, want.q, want.u, want.braking, want.h,
+                                                                   want.w), got.k
+        assert [h.k for h in msg.history_samples(got)] == [h.k for h in msg.history_samples(want)]
+    assert ticks[-1].n == 1 and ticks[-1].g == decoded.g
+
+
+def test_a_message_without_n_publishes_one_tick() -> None:
+    obj = fields_of(_tick_message(20))
+    del obj["n"]
+    decoded = check("pose", pack(obj))
+    assert isinstance(decoded, PoseMessage) and decoded.n == 1 and msg.batch_ticks(decoded) == [decoded]
+
+
+@pytest.mark.parametrize("bad", [0, msg.BATCH_MAX + 1, -1, True, 2.0, "3", None])
+def test_batch_size_must_be_a_small_int(bad: Any) -> None:
+    obj = fields_of(_batch(40, 3))
+    obj["n"] = bad
+    assert check("pose", pack(obj)) == Rejected("type", "n"), bad
+
+
+def test_a_batch_must_hold_its_ticks_in_order_with_their_flags() -> None:
+    def with_h(h: list[list[Any]], n: int = 3) -> Any:
+        obj = fields_of(_batch(40, n))
+        obj["h"] = h
+        return check("pose", pack(obj))
+
+    good = [list(x) for x in _batch(40, 3).h]
+    assert with_h(good[:1]) == Rejected("type", "h")  # n = 3 needs at least ticks 39 and 38
+    assert with_h(good[:1] + good[2:]) == Rejected("type", "h.k")  # tick 38 missing
+    assert with_h([good[0][:7], *good[1:]]) == Rejected("type", "h.b")  # tick 39 without its flag
+    assert with_h([[*good[0][:7], 2], *good[1:]]) == Rejected("type", "h.b")
+    assert with_h(good + [good[-1]] * 20) == Rejected("type", "h")  # longer than HISTORY_LEN + n - 1
+    assert isinstance(with_h(good[:2] + [x[:7] for x in good[2:]]), PoseMessage)  # older ones may lack b
