@@ -1,27 +1,39 @@
 """Angle helpers."""
 
+import math
+
 import numpy as np
 
+from swarm.jit import kernel, law
 from swarm.types import Array
 
-TWO_PI = 2.0 * np.pi
-# From this many elements on, one pass of min/max that finds every angle already in range is cheaper than
-# np.mod (a division per element); below it the plain np.mod is the faster call.
-_RANGE_CHECK_FROM = 64
+TWO_PI = 2.0 * math.pi
+
+
+@law
+def wrap(a: float) -> float:
+    """An angle wrapped to (-pi, pi] (erratum 2: the heading error is wrapped before use): pi - mod(pi - a, 2 pi).
+
+    mod(x, 2 pi) is x itself, exactly, for 0 <= x < 2 pi, so the common case skips the division.
+    """
+    x = math.pi - a
+    if not (x >= 0.0 and x < TWO_PI):
+        x = x % TWO_PI
+    return math.pi - x
+
+
+@kernel
+def _wrap_rows(a: Array, out: Array) -> None:
+    for i in range(a.shape[0]):
+        out[i] = wrap(a[i])
 
 
 def wrap_angle(a: Array | float, out: Array | None = None) -> Array:
-    """Wrap an angle to (-pi, pi] (erratum 2: the heading error is wrapped before use).
-
-    ``out`` (float64, of a's shape) receives the result, and may be ``a`` itself.
-    """
+    """``wrap`` elementwise; ``out`` (float64, of a's shape) receives the result, and may be ``a`` itself."""
+    a_arr = np.asarray(a, dtype=np.float64)
+    flat = np.empty(a_arr.size)
+    _wrap_rows(np.ascontiguousarray(a_arr).reshape(-1), flat)
     if out is None:
-        out = np.empty(np.shape(a))
-        a = np.asarray(a, dtype=np.float64)
-    # pi - mod(pi - a, 2 pi).  mod(x, 2 pi) is x itself, exactly, for 0 <= x < 2 pi (and +0 for a zero,
-    # which gives the same pi - x): the common case skips the division.
-    np.subtract(np.pi, a, out=out)
-    if out.size < _RANGE_CHECK_FROM or not (out.min() >= 0.0 and out.max() < TWO_PI):
-        np.mod(out, TWO_PI, out=out)
-    np.subtract(np.pi, out, out=out)
+        return flat.reshape(a_arr.shape)
+    out[...] = flat.reshape(a_arr.shape)
     return out

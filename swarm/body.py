@@ -6,6 +6,8 @@ from typing import Protocol
 
 import numpy as np
 
+from swarm.batch import as_rows, deliver
+from swarm.jit import kernel, law
 from swarm.scenario import NoiseSpec
 from swarm.types import Array
 from swarm.unicycle import unicycle_step
@@ -30,10 +32,25 @@ def noise_scale(noise: NoiseSpec | None) -> Array:
     return np.array([noise.position, noise.position, noise.heading])
 
 
+@law
+def measured(q: float, scale: float, z: float) -> float:
+    """One coordinate of the measured pose: q + scale * z, with z a standard normal draw."""
+    return q + scale * z
+
+
+@kernel
+def _measured_rows(q: Array, scale: Array, z: Array, out: Array) -> None:
+    for i in range(q.shape[0]):
+        for a in range(3):
+            out[i, a] = measured(q[i, a], scale[i, a], z[i, a])
+
+
 def measured_pose(q_true: Array, scale: Array, z: Array) -> Array:
-    """q + scale * z, with z standard normal draws (..., 3)."""
-    out: Array = q_true + scale * z
-    return out
+    """``measured`` per coordinate of (..., 3) poses (broadcast)."""
+    batch, (q, s, zz) = as_rows((3, 3, 3), q_true, scale, z)
+    res = np.empty(q.shape)
+    _measured_rows(q, s, zz, res)
+    return deliver(res, batch, None)
 
 
 class SimulatedUnicycle:

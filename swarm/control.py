@@ -2,83 +2,167 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from swarm.angles import wrap_angle
+from swarm.angles import wrap
+from swarm.batch import as_rows, deliver
+from swarm.jit import kernel, law
 from swarm.types import Array
 
-# Every function below takes an optional ``out`` array for its result (it may not overlap the inputs unless
-# said so), so that the simulator reuses its buffers tick after tick; without it a new array is returned.
-# The arithmetic is the same either way, operation by operation, so the numbers are the same to the bit.
+# The laws are plain functions on one robot's floats (``swarm.jit``: interpreted in an agent, compiled into the
+# simulator's kernel); the array functions apply them row by row (broadcast), with an optional ``out`` array for
+# their result, which may be one of their inputs where said so.
 
 _SINC_EPS = float(np.finfo(np.float64).eps)  # what np.sinc puts in place of a zero argument
 
 
-def _empty(*shapes: tuple[int, ...]) -> Array:
-    return np.empty(np.broadcast_shapes(*shapes))
+@law
+def phi_of(v: float, alpha: float) -> float:
+    """phi(v) = |v|^alpha sign(v), 0 < alpha <= 1, eq. (6) (sign(0) = 0; a NaN stays NaN)."""
+    sign = 1.0 if v > 0.0 else -1.0 if v < 0.0 else 0.0 if v == 0.0 else v
+    return sign * abs(v) ** alpha
 
 
-def phi(v: Array, alpha: Array | float, out: Array | None = None) -> Array:
-    """phi(v) = |v|^alpha sign(v), 0 < alpha <= 1, eq. (6).  ``out`` may be v itself."""
-    if out is None:
-        out = _empty(np.shape(v), np.shape(alpha))
-    sign = np.sign(v)
-    np.abs(v, out=out)
-    out **= alpha  # the ** operator (not np.power): numpy's exact shortcuts for alpha = 1, 0.5 stay the same
-    return np.multiply(sign, out, out=out)
+@law
+def sinc_of(x: float) -> float:
+    """sin(x)/x with its limit 1 at x = 0 (erratum 4: never divide by xi_3), as np.sinc(x / pi) computes it:
+    y = pi (x / pi), eps for y = 0."""
+    y = math.pi * (x / math.pi)
+    if y == 0.0:
+        y = _SINC_EPS
+    return math.sin(y) / y
 
 
-def sinc(x: Array, out: Array | None = None) -> Array:
-    """sin(x)/x with its limit 1 at x = 0 (erratum 4: never divide by xi_3).  ``out`` may be x itself.
-
-    The value is np.sinc(x / pi), computed step by step as numpy does it: y = pi (x / pi), eps for y = 0.
-    """
-    if out is None:
-        xa = np.asarray(x)
-        if xa.dtype != np.float64:
-            return np.asarray(np.sinc(xa / np.pi), dtype=np.float64)
-        out = np.empty(xa.shape)
-    np.divide(x, np.pi, out=out)
-    np.multiply(np.pi, out, out=out)
-    np.copyto(out, _SINC_EPS, where=out == 0.0)
-    return np.divide(np.sin(out), out, out=out)
-
-
-def tracking_error(q_target: Array, q: Array, out: Array | None = None) -> Array:
+@law
+def error_of(
+    t0: float, t1: float, t2: float, q0: float, q1: float, q2: float
+) -> tuple[float, float, float]:
     """e = q_target - q with the heading error wrapped to (-pi, pi], eq. (8) for the root, (21) for a follower.
 
     q_target is q_r(t) for the root and the parent's pose q_parent(t - T) for a follower.
-    ``out`` may be q_target or q itself.
     """
-    if out is None:
-        out = _empty(np.shape(q_target), np.shape(q))
-    np.subtract(q_target, q, out=out)
-    wrap_angle(out[..., 2], out=out[..., 2])
-    return out
+    return t0 - q0, t1 - q1, wrap(t2 - q2)
+
+
+@law
+def body_frame_of(c: float, s: float, e0: float, e1: float, e2: float) -> tuple[float, float, float]:
+    """xi = R(theta) e, the tracking error in the robot's own frame, eq. (9) (and (21) for a follower);
+    c, s = cos(theta), sin(theta).  (-s e0 + c e1 is computed as c e1 - s e0: the same rounding.)"""
+    return c * e0 + s * e1, c * e1 - s * e0, e2
+
+
+@law
+def law_of(
+    x1: float, x2: float, x3: float, nu_ref: float, omega_ref: float,
+    k1: float, k2: float, k3: float, kappa: float, alpha: float,
+) -> tuple[float, float]:
+    """(nu, omega) from the body-frame error xi, eq. (11)-(12) for the root and (22)-(23) for a follower.
+
+    nu    = k1 phi(xi1) + nu_ref cos(xi3)
+    omega = kappa k2 sinc(xi3) xi2 nu_ref / sqrt(1 + kappa^2 |xi_p|^2) + k3 phi(xi3) + omega_ref
+
+    with errata 3 and 8: the root covers 1 + kappa^2 |xi_p|^2 and the follower's lateral error is its own.
+    For the root (nu_ref, omega_ref) come from (5); for a follower they are nu_rm = |(x^_m', y^_m')(t - T)|
+    and omega_rm = theta^_m'(t - T), read from its observer's velocity estimate of the parent.
+    """
+    nu = k1 * phi_of(x1, alpha) + nu_ref * math.cos(x3)
+    # ((((kappa k2) sinc(x3)) x2) nu_ref) / sqrt(1 + kappa^2 p2) + k3 phi(x3) + omega_ref, in that order
+    omega = kappa * k2 * sinc_of(x3) * x2 * nu_ref
+    p2 = x1 * x1 + x2 * x2
+    omega = omega / math.sqrt(1.0 + kappa * kappa * p2)
+    omega = omega + k3 * phi_of(x3, alpha) + omega_ref
+    return nu, omega
+
+
+@law
+def clip_of(x: float, m: float) -> float:
+    """min(max(x, -m), m), as np.clip computes it (a NaN stays NaN; m = inf: x itself)."""
+    lo = -m if x < -m else x
+    return m if lo > m else lo
+
+
+@kernel
+def _phi_rows(v: Array, alpha: Array, out: Array) -> None:
+    for i in range(v.shape[0]):
+        out[i] = phi_of(v[i], alpha[i])
+
+
+@kernel
+def _sinc_rows(x: Array, out: Array) -> None:
+    for i in range(x.shape[0]):
+        out[i] = sinc_of(x[i])
+
+
+@kernel
+def _error_rows(qt: Array, q: Array, out: Array) -> None:
+    for i in range(q.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = error_of(qt[i, 0], qt[i, 1], qt[i, 2], q[i, 0], q[i, 1], q[i, 2])
+
+
+@kernel
+def _body_frame_rows(theta: Array, cs: Array, have_cs: bool, e: Array, out: Array) -> None:
+    for i in range(e.shape[0]):
+        c, s = (cs[i, 0], cs[i, 1]) if have_cs else (math.cos(theta[i]), math.sin(theta[i]))
+        out[i, 0], out[i, 1], out[i, 2] = body_frame_of(c, s, e[i, 0], e[i, 1], e[i, 2])
+
+
+@kernel
+def _law_rows(xi: Array, nu_ref: Array, omega_ref: Array, k: Array, kappa: Array, alpha: Array, out: Array) -> None:
+    for i in range(xi.shape[0]):
+        out[i, 0], out[i, 1] = law_of(xi[i, 0], xi[i, 1], xi[i, 2], nu_ref[i], omega_ref[i],
+                                      k[i, 0], k[i, 1], k[i, 2], kappa[i], alpha[i])
+
+
+@kernel
+def _clip_rows(u: Array, v_max: Array, omega_max: Array, out: Array) -> None:
+    for i in range(u.shape[0]):
+        out[i, 0], out[i, 1] = clip_of(u[i, 0], v_max[i]), clip_of(u[i, 1], omega_max[i])
+
+
+def phi(v: Array, alpha: Array | float, out: Array | None = None) -> Array:
+    """``phi_of`` elementwise (v and alpha broadcast).  ``out`` may be v itself."""
+    batch, (vs, al) = as_rows((0, 0), v, alpha)
+    res = np.empty(vs.shape[0])
+    _phi_rows(vs, al, res)
+    return deliver(res, batch, out)
+
+
+def sinc(x: Array, out: Array | None = None) -> Array:
+    """``sinc_of`` elementwise.  ``out`` may be x itself."""
+    batch, (xs,) = as_rows((0,), x)
+    res = np.empty(xs.shape[0])
+    _sinc_rows(xs, res)
+    return deliver(res, batch, out)
+
+
+def tracking_error(q_target: Array, q: Array, out: Array | None = None) -> Array:
+    """``error_of`` per row of q_target (..., 3) and q (..., 3).  ``out`` may be q_target or q itself."""
+    batch, (qt, qs) = as_rows((3, 3), q_target, q)
+    res = np.empty((qs.shape[0], 3))
+    _error_rows(qt, qs, res)
+    return deliver(res, batch, out)
 
 
 def body_frame_error(
     theta: Array, e: Array, out: Array | None = None, cos_sin: tuple[Array, Array] | None = None
 ) -> Array:
-    """xi = R(theta) e, the tracking error in the robot's own frame, eq. (9) (and (21) for a follower).
+    """``body_frame_of`` per row: theta (...), e (..., 3).
 
     ``cos_sin``: cos(theta) and sin(theta) when the caller already has them (the same numbers).
     ``out`` may be e itself.
     """
-    c, s = cos_sin if cos_sin is not None else (np.cos(theta), np.sin(theta))
-    if out is None:
-        out = np.empty((*np.broadcast_shapes(np.shape(c), e.shape[:-1]), 3))
-    e0, e1 = e[..., 0], e[..., 1]
-    batch = out.shape[:-1]
-    a, b = np.multiply(c, e0, out=np.empty(batch)), np.multiply(s, e1, out=np.empty(batch))
-    a2, b2 = np.multiply(s, e0, out=np.empty(batch)), np.multiply(c, e1, out=np.empty(batch))
-    np.add(a, b, out=out[..., 0])
-    np.subtract(b2, a2, out=out[..., 1])  # -s e0 + c e1, the same rounding as c e1 - s e0
-    if out is not e:
-        out[..., 2] = e[..., 2]
-    return out
+    if cos_sin is None:
+        batch, (th, es) = as_rows((0, 3), theta, e)
+        cs = np.empty((th.shape[0], 2))
+    else:
+        batch, (th, es, c, s) = as_rows((0, 3, 0, 0), theta, e, cos_sin[0], cos_sin[1])
+        cs = np.column_stack((c, s))
+    res = np.empty((es.shape[0], 3))
+    _body_frame_rows(th, cs, cos_sin is not None, es, res)
+    return deliver(res, batch, out)
 
 
 @dataclass(frozen=True)
@@ -91,47 +175,12 @@ class LawGains:
 
 
 def tracking_input(xi: Array, nu_ref: Array, omega_ref: Array, g: LawGains, out: Array | None = None) -> Array:
-    """(nu, omega) from the body-frame error, eq. (11)-(12) for the root and (22)-(23) for a follower.
-
-    nu    = k1 phi(xi1) + nu_ref cos(xi3)
-    omega = kappa k2 sinc(xi3) xi2 nu_ref / sqrt(1 + kappa^2 |xi_p|^2) + k3 phi(xi3) + omega_ref
-
-    with errata 3 and 8: the root covers 1 + kappa^2 |xi_p|^2 and the follower's lateral error is its own.
-    For the root (nu_ref, omega_ref) come from (5); for a follower they are nu_rm = |(x^_m', y^_m')(t - T)|
-    and omega_rm = theta^_m'(t - T), read from its observer's velocity estimate of the parent.
-    Returns (N, 2) (into ``out`` if given).
-    """
-    k1, k2, k3 = g.k[..., 0], g.k[..., 1], g.k[..., 2]
-    x1, x2, x3 = xi[..., 0], xi[..., 1], xi[..., 2]
-    if out is None:
-        shape = np.broadcast_shapes(
-            x1.shape, np.shape(nu_ref), np.shape(omega_ref), k1.shape, np.shape(g.kappa), np.shape(g.alpha)
-        )
-        out = np.empty((*shape, 2))
-    nu, omega = out[..., 0], out[..., 1]
-    t1 = np.empty(nu.shape)
-    # nu = k1 phi(x1) + nu_ref cos(x3)
-    phi(x1, g.alpha, out=nu)
-    np.multiply(k1, nu, out=nu)
-    np.cos(x3, out=t1)
-    np.multiply(nu_ref, t1, out=t1)
-    np.add(nu, t1, out=nu)
-    # omega = ((((kappa k2) sinc(x3)) x2) nu_ref) / sqrt(1 + kappa**2 p2) + k3 phi(x3) + omega_ref, in that order
-    sinc(x3, out=omega)
-    np.multiply(np.multiply(g.kappa, k2), omega, out=omega)
-    np.multiply(omega, x2, out=omega)
-    np.multiply(omega, nu_ref, out=omega)
-    t2 = np.multiply(x2, x2)
-    np.multiply(x1, x1, out=t1)
-    np.add(t1, t2, out=t1)  # p2
-    np.multiply(g.kappa**2, t1, out=t1)
-    np.add(1.0, t1, out=t1)
-    np.divide(omega, np.sqrt(t1, out=t1), out=omega)
-    phi(x3, g.alpha, out=t1)
-    np.multiply(k3, t1, out=t1)
-    np.add(omega, t1, out=omega)
-    np.add(omega, omega_ref, out=omega)
-    return out
+    """``law_of`` per row, eq. (11)-(12) for the root and (22)-(23) for a follower: (..., 2) (into ``out`` if
+    given) from xi (..., 3), nu_ref and omega_ref (...) and the gains (broadcast)."""
+    batch, (xs, nr, om, k, kap, al) = as_rows((3, 0, 0, 3, 0, 0), xi, nu_ref, omega_ref, g.k, g.kappa, g.alpha)
+    res = np.empty((xs.shape[0], 2))
+    _law_rows(xs, nr, om, k, kap, al, res)
+    return deliver(res, batch, out)
 
 
 def error_rate(xi: Array, u: Array, nu_ref: Array, omega_ref: Array) -> Array:
@@ -165,15 +214,14 @@ def lyapunov_rate(xi: Array, g: LawGains) -> Array:
 
 
 def saturate(u: Array, v_max: Array, omega_max: Array, out: Array | None = None) -> Array:
-    """Clip |nu| <= v_max and |omega| <= omega_max per robot (inf where a robot has no limit).
+    """Clip |nu| <= v_max and |omega| <= omega_max per robot (inf where a robot has no limit): ``clip_of``.
 
-    ``out`` may be u itself.  (min(max(x, -m), m) is what np.clip computes, NaN included.)
+    ``out`` may be u itself.
     """
-    if out is None:
-        out = np.empty((*np.broadcast_shapes(u.shape[:-1], np.shape(v_max), np.shape(omega_max)), 2))
-    for col, m in ((0, v_max), (1, omega_max)):
-        np.minimum(np.maximum(u[..., col], np.negative(m), out=out[..., col]), m, out=out[..., col])
-    return out
+    batch, (us, vm, om) = as_rows((2, 0, 0), u, v_max, omega_max)
+    res = np.empty((us.shape[0], 2))
+    _clip_rows(us, vm, om, res)
+    return deliver(res, batch, out)
 
 
 def forward_only(u: Array, out: Array | None = None) -> Array:

@@ -22,8 +22,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from swarm.angles import wrap_angle
-from swarm.types import Array, IntArray
+from swarm.angles import wrap, wrap_angle
+from swarm.batch import as_rows, deliver
+from swarm.jit import kernel, law
+from swarm.types import Array
 
 Time = Array | np.float64  # one time per row, or one for all
 
@@ -38,25 +40,47 @@ class ReadKind(enum.IntEnum):
     PREDICTED = 2
 
 
+@law
+def interpolate_sample(t_q: float, t_a: float, a: Array, t_b: float, b: Array, out: Array) -> None:
+    """Linear interpolation between the samples a and b (6 each) at t_q, with b's heading unwrapped next to a's,
+    into out: a + w (b' - a), w = (t_q - t_a) / (t_b - t_a), b' = b but for its heading a + wrap(b - a)."""
+    w = (t_q - t_a) / (t_b - t_a)
+    for j in range(SAMPLE_WIDTH):
+        d = b[j] - a[j]
+        if j == 2:
+            d = (a[2] + wrap(d)) - a[2]
+        out[j] = a[j] + w * d
+
+
+@law
+def predict_into(t_q: float, t_a: float, a: Array, out: Array) -> None:
+    """The pose of sample a moved on to t_q by its own velocity estimate (the gap-bridging prediction), into out."""
+    h = t_q - t_a
+    for j in range(3):
+        out[j] = a[j] + h * a[j + 3]
+        out[j + 3] = a[j + 3]
+
+
+@kernel
+def _interpolate_rows(t_q: Array, t_a: Array, a: Array, t_b: Array, b: Array, out: Array) -> None:
+    for i in range(a.shape[0]):
+        interpolate_sample(t_q[i], t_a[i], a[i], t_b[i], b[i], out[i])
+
+
+@kernel
+def _predict_rows(t_q: Array, t_a: Array, a: Array, out: Array) -> None:
+    for i in range(a.shape[0]):
+        predict_into(t_q[i], t_a[i], a[i], out[i])
+
+
 def interpolate_samples(
     t_q: Time, t_a: Time, s_a: Array, t_b: Time, s_b: Array, out: Array | None = None
 ) -> Array:
-    """Linear interpolation between samples a and b at t_q, with b's heading unwrapped next to a's.
-
-    s_a + w (b - s_a) with w = (t_q - t_a) / (t_b - t_a) and b = s_b but for its heading
-    s_a + wrap(s_b - s_a); into ``out`` if given (it must not overlap s_a or s_b).
-    """
-    w = np.asarray((t_q - t_a) / (t_b - t_a))[..., None]
-    if out is None:
-        same = s_a.shape == s_b.shape and w.size == 1
-        out = np.empty(s_a.shape if same else np.broadcast_shapes(s_a.shape, s_b.shape, w.shape))
-    d = np.subtract(s_b, s_a, out=out)  # b - s_a, but for the heading:
-    d2, a2 = d[..., 2:3], s_a[..., 2:3]  # (..., 1) rather than 0-d views: numpy is slow on 0-d outputs
-    wrap_angle(d2, out=d2)
-    np.add(a2, d2, out=d2)  # b's heading
-    np.subtract(d2, a2, out=d2)
-    np.multiply(w, d, out=d)
-    return np.add(s_a, d, out=out)
+    """``interpolate_sample`` per row of s_a, s_b (..., 6) (times broadcast); into ``out`` if given."""
+    batch, (tq, ta, sa, tb, sb) = as_rows((0, 0, 6, 0, 6), t_q, t_a, s_a, t_b, s_b)
+    res = np.empty(sa.shape)
+    _interpolate_rows(tq, ta, sa, tb, sb, res)
+    return deliver(res, batch, out)
 
 
 def hermite_samples(t_q: Time, t_a: Time, s_a: Array, t_b: Time, s_b: Array) -> Array:
@@ -99,17 +123,11 @@ def arc_velocity(t_0: float, s_0: Array, t_1: float, s_1: Array, heading: float)
 
 
 def predict_sample(t_q: Time, t_a: Time, s_a: Array, out: Array | None = None) -> Array:
-    """The pose of sample a moved on to t_q by its own velocity estimate (the gap-bridging prediction).
-
-    Into ``out`` if given (it must not overlap s_a).
-    """
-    h = np.asarray(t_q - t_a)[..., None]
-    if out is None:
-        out = np.empty(s_a.shape if h.size == 1 else np.broadcast_shapes(s_a.shape, h.shape))
-    out[..., 3:] = s_a[..., 3:]
-    pose = np.multiply(h, s_a[..., 3:], out=out[..., :3])
-    np.add(s_a[..., :3], pose, out=pose)
-    return out
+    """``predict_into`` per row of s_a (..., 6) (times broadcast); into ``out`` if given."""
+    batch, (tq, ta, sa) = as_rows((0, 0, 6), t_q, t_a, s_a)
+    res = np.empty(sa.shape)
+    _predict_rows(tq, ta, sa, res)
+    return deliver(res, batch, out)
 
 
 def resting_sample(initial_pose: Array) -> Array:
@@ -180,14 +198,16 @@ class DelayBuffer:
                 return self.samples[0].copy(), ReadKind.INTERPOLATED
             return resting_sample(self.initial_pose), ReadKind.BEFORE
         tq = np.float64(t_q)
+        out = np.empty(SAMPLE_WIDTH)
         if i == n - 1:
-            return predict_sample(tq, np.float64(self.times[i]), self.samples[i]), ReadKind.PREDICTED
+            predict_into(t_q, self.times[i], self.samples[i], out)
+            return out, ReadKind.PREDICTED
         t_a, t_b = self.times[i], self.times[i + 1]
         if t_b - t_a > HOLE_TICKS * self.tick:
             s_a, s_b = self.hole_slopes(i)
             return hermite_samples(tq, np.float64(t_a), s_a, np.float64(t_b), s_b), ReadKind.INTERPOLATED
-        s = interpolate_samples(tq, np.float64(t_a), self.samples[i], np.float64(t_b), self.samples[i + 1])
-        return s, ReadKind.INTERPOLATED
+        interpolate_sample(t_q, t_a, self.samples[i], t_b, self.samples[i + 1], out)
+        return out, ReadKind.INTERPOLATED
 
     def hole_slopes(self, i: int) -> tuple[Array, Array]:
         """The samples i and i + 1 around a hole, each with the velocity a Hermite across it should leave and
@@ -222,6 +242,52 @@ class DelayBuffer:
         return self.times[i + 1] - self.times[i]
 
 
+@law
+def grid_index(times: Array, count: int, t_q: float, hint: int) -> int:
+    """searchsorted(times[:count], t_q, "right") - 1 (-1: before the history), trying ``hint`` and the index after
+    it first (the last answer: the next one is usually one further)."""
+    if count == 0 or t_q < times[0]:  # before the history (NaN goes on to the search, as searchsorted does)
+        return -1
+    for i in (hint + 1, hint):
+        if 0 <= i < count and times[i] <= t_q and (i == count - 1 or t_q < times[i + 1]):
+            return i
+    lo, hi = 0, count  # the first index with times[index] > t_q
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if t_q < times[mid]:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo - 1
+
+
+@law
+def grid_read(ring: Array, times: Array, count: int, initial: Array, t_q: float, i: int, out: Array) -> None:
+    """One follower's parent at t_q from its column of a grid history (ring[j % capacity] holds tick j's sample,
+    j < count), i = grid_index(...): the rule of the module docstring (never a hole on the grid: linear)."""
+    cap = ring.shape[0]
+    if i < 0:
+        for j in range(SAMPLE_WIDTH):
+            out[j] = initial[j]
+    elif i < count - 1:
+        interpolate_sample(t_q, times[i], ring[i % cap], times[i + 1], ring[(i + 1) % cap], out)
+    else:
+        predict_into(t_q, times[count - 1], ring[(count - 1) % cap], out)
+
+
+@kernel
+def _grid_read_rows(ring: Array, times: Array, count: int, initial: Array, t_q: Array, hint: int,
+                    out: Array) -> int:
+    """Every follower at its own t_q; returns the smallest index read (-1 if none), for the capacity check."""
+    lowest = count
+    for f in range(t_q.shape[0]):
+        i = grid_index(times, count, t_q[f], hint)
+        hint = i
+        lowest = min(lowest, i) if i >= 0 else lowest
+        grid_read(ring[:, f], times, count, initial[f], t_q[f], i, out[f])
+    return lowest
+
+
 class GridHistory:
     """Histories of F parents at once on the common tick grid t_j = j dt, in a ring of ``capacity`` ticks.
 
@@ -230,14 +296,11 @@ class GridHistory:
     """
 
     def __init__(self, initial_poses: Array, capacity: int, times: Array) -> None:
-        self.initial = np.asfortranarray(resting_sample(np.asarray(initial_poses, dtype=np.float64)))
+        self.initial = np.ascontiguousarray(resting_sample(np.asarray(initial_poses, dtype=np.float64)))
         self.capacity = capacity
-        # ring[j] is the (F, 6) slot of tick j mod capacity, stored column by column (each of the six values
-        # of all followers contiguous), as the simulator's arrays are.
-        self.ring: Array = np.zeros((capacity, SAMPLE_WIDTH, len(self.initial))).transpose(0, 2, 1)
-        self.times = times  # every tick time of the run, times[j] = j * dt
+        self.ring: Array = np.zeros((capacity, len(self.initial), SAMPLE_WIDTH))  # ring[j]: the (F, 6) of tick j
+        self.times = np.ascontiguousarray(times, dtype=np.float64)  # every tick time of the run, j * dt
         self.count = 0
-        self._hint = -1  # the index of the last uniform read: the next one is usually one further
 
     def next_slot(self) -> Array:
         """The (F, 6) slot that the next ``push`` appends; write the samples into it, then ``push()``."""
@@ -250,64 +313,18 @@ class GridHistory:
             self.ring[self.count % self.capacity] = samples
         self.count += 1
 
-    def _index(self, t_q: float) -> int:
-        """searchsorted(times[:count], t_q, "right") - 1, trying the last answer and the next one first."""
-        n, times = self.count, self.times
-        if t_q < times[0]:  # before the history (NaN goes on to searchsorted)
-            self._hint = -1
-            return -1
-        for i in (self._hint + 1, self._hint):
-            if 0 <= i < n and times[i] <= t_q and (i == n - 1 or t_q < times[i + 1]):
-                break
-        else:
-            i = int(np.searchsorted(times[:n], t_q, side="right")) - 1
-        self._hint = i
-        return i
-
     def read(self, t_q: Array | float, out: Array | None = None) -> Array:
         """(F, 6): each follower's parent at its own query time t_q (F,), or all at one time t_q (a scalar).
 
         Into ``out`` if given.
         """
-        n = self.count
-        if out is None:
-            out = np.empty(self.initial.shape, order="F")
-        if n == 0:
-            out[...] = self.initial
-            return out
-        if np.ndim(t_q) == 0 or len(t_q) == 1 or t_q.min() == t_q.max():  # type: ignore[arg-type, union-attr]
-            # One query time for every follower: one index, whole slots, no gathers.
-            tq = np.float64(t_q) if np.ndim(t_q) == 0 else np.asarray(t_q, dtype=np.float64).flat[0]
-            i0 = self._index(float(tq))
-            if 0 <= i0 < n - self.capacity + 1:
-                raise ValueError("GridHistory read beyond its capacity")
-            cap, times = self.capacity, self.times
-            if i0 < 0:
-                out[...] = self.initial
-            elif i0 < n - 1:
-                a, b = self.ring[i0 % cap], self.ring[(i0 + 1) % cap]
-                interpolate_samples(tq, times[i0], a, times[i0 + 1], b, out=out)
-            else:
-                predict_sample(tq, times[n - 1], self.ring[(n - 1) % cap], out=out)
-            return out
-        t_q = np.asarray(t_q, dtype=np.float64)
-        out[...] = self.initial
-        i: IntArray = np.searchsorted(self.times[:n], t_q, side="right") - 1
-        if np.any((i >= 0) & (i < n - self.capacity + 1)):
+        f = len(self.initial)
+        tq = np.ascontiguousarray(np.broadcast_to(np.asarray(t_q, dtype=np.float64), (f,)))
+        res = np.empty((f, SAMPLE_WIDTH))
+        lowest = _grid_read_rows(self.ring, self.times, self.count, self.initial, tq, -1, res)
+        if 0 <= lowest < self.count - self.capacity + 1:
             raise ValueError("GridHistory read beyond its capacity")
-        cols = np.arange(len(t_q))
-        inter = (i >= 0) & (i < n - 1)
-        last = i == n - 1
-        if np.any(inter):
-            c, j = cols[inter], i[inter]
-            out[c] = interpolate_samples(
-                t_q[c],
-                self.times[j],
-                self.ring[j % self.capacity, c],
-                self.times[j + 1],
-                self.ring[(j + 1) % self.capacity, c],
-            )
-        if np.any(last):
-            c = cols[last]
-            out[c] = predict_sample(t_q[c], self.times[n - 1], self.ring[(n - 1) % self.capacity, c])
+        if out is None:
+            return res
+        out[...] = res
         return out

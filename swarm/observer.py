@@ -15,13 +15,16 @@ samples) is bridged by prediction instead of blowing up the correction.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass
 
 import numpy as np
 
-from swarm.angles import wrap_angle
-from swarm.types import Array, BoolArray, IntArray
-from swarm.unicycle import unicycle_displacement, unicycle_velocity
+from swarm.angles import wrap, wrap_angle
+from swarm.batch import as_rows, deliver
+from swarm.jit import kernel, law
+from swarm.types import Array, IntArray
+from swarm.unicycle import arc, unicycle_velocity, velocity
 
 PAPER = 0
 POSITION = 1
@@ -30,12 +33,11 @@ DEFAULT_GAINS = {"paper": (2.0, 1.0), "position": (10.0, 50.0)}
 
 
 def observation_error(q_hat: Array, q: Array, out: Array | None = None) -> Array:
-    """q~ = q^ - q with the heading part wrapped, eq. (18).  ``out`` may be q_hat or q itself."""
-    if out is None:
-        out = np.empty(np.broadcast_shapes(np.shape(q_hat), np.shape(q)))
-    np.subtract(q_hat, q, out=out)
-    wrap_angle(out[..., 2], out=out[..., 2])
-    return out
+    """q~ = q^ - q with the heading part wrapped, eq. (18) (``observe_row`` computes it in place).
+    ``out`` may be q_hat or q itself."""
+    res = np.subtract(q_hat, q, out=out)
+    wrap_angle(res[..., 2], out=res[..., 2])
+    return res
 
 
 def paper_observer_rate(
@@ -47,28 +49,27 @@ def paper_observer_rate(
     lam2: Array,
     out: Array | None = None,
     cos_sin: tuple[Array, Array] | None = None,
-    work: Array | None = None,
 ) -> Array:
-    """q^' = G_m(q_m) nu_m - L1 q~ - L2 sigma, eq. (16): the observer's estimate of the parent's velocity.
+    """q^' = G_m(q_m) nu_m - L1 q~ - L2 sigma, eq. (16): the observer's estimate of the parent's velocity, per row
+    (``paper_rate``).  ``cos_sin``: cos and sin of q_m's heading when the caller already has them."""
+    g = unicycle_velocity(q_m, u_m, cos_sin=cos_sin)
+    batch, (gs, qt, sg, l1, l2) = as_rows((3, 3, 3, 3, 3), g, q_tilde, sigma, lam1, lam2)
+    res = np.empty(gs.shape)
+    _paper_rate_rows(gs, qt, sg, l1, l2, res)
+    return deliver(res, batch, out)
 
-    ``cos_sin``: cos and sin of q_m's heading when the caller already has them (the same numbers);
-    ``work``: a scratch array of out's shape.
-    """
-    if out is None:
-        out = np.empty(
-            np.broadcast_shapes(
-                (*np.broadcast_shapes(q_m.shape[:-1], u_m.shape[:-1]), 3),
-                np.shape(q_tilde),
-                np.shape(sigma),
-                np.shape(lam1),
-                np.shape(lam2),
-            )
-        )
-    unicycle_velocity(q_m, u_m, out=out, cos_sin=cos_sin)
-    term = np.multiply(lam1, q_tilde, out=np.empty(out.shape) if work is None else work)
-    np.subtract(out, term, out=out)
-    np.multiply(lam2, sigma, out=term)
-    return np.subtract(out, term, out=out)
+
+@law
+def paper_rate(g: float, q_tilde: float, sigma: float, lam1: float, lam2: float) -> float:
+    """One coordinate of q^' = G_m(q_m) nu_m - L1 q~ - L2 sigma, eq. (16), with g that coordinate of G_m nu_m."""
+    return g - lam1 * q_tilde - lam2 * sigma
+
+
+@kernel
+def _paper_rate_rows(g: Array, qt: Array, sg: Array, l1: Array, l2: Array, out: Array) -> None:
+    for i in range(g.shape[0]):
+        for a in range(3):
+            out[i, a] = paper_rate(g[i, a], qt[i, a], sg[i, a], l1[i, a], l2[i, a])
 
 
 @dataclass
@@ -89,8 +90,6 @@ class ObserverBank:
     t_last: Array  # (N,), NaN before the first sample
     q_last: Array  # (N, 3)
     u_last: Array  # (N, 2)
-    # Work buffers of ``observe`` by shape, so that a bank stepped every tick allocates nothing large.
-    _work: dict[tuple[int, ...], list[Array]] = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @classmethod
     def create(cls, kind: IntArray, lam1: Array, lam2: Array, initial_error: Array, h_max: Array) -> ObserverBank:
@@ -114,99 +113,82 @@ class ObserverBank:
             u_last=np.zeros((n, 2), order="F"),
         )
 
-    def work(self, shape: tuple[int, ...], count: int) -> list[Array]:
-        """``count`` scratch arrays of ``shape`` owned by the bank (contents undefined)."""
-        bufs = self._work.setdefault(shape, [])
-        while len(bufs) < count:
-            bufs.append(np.empty(shape, order="F"))
-        return bufs[:count]
 
-
-@dataclass
-class _Rows:
-    """The state of some rows of a bank: views of the bank's arrays (all rows) or copies (some rows)."""
-
-    lam1: Array
-    lam2: Array
-    initial_error: Array
-    h_max: Array
-    q_hat: Array
-    aux: Array
-    q_tilde: Array
-    t_last: Array
-    q_last: Array
-    u_last: Array
-
-    @classmethod
-    def of(cls, bank: ObserverBank, sel: slice | IntArray) -> _Rows:
-        return cls(
-            lam1=bank.lam1[sel],
-            lam2=bank.lam2[sel],
-            initial_error=bank.initial_error[sel],
-            h_max=bank.h_max[sel],
-            q_hat=bank.q_hat[sel],
-            aux=bank.aux[sel],
-            q_tilde=bank.q_tilde[sel],
-            t_last=bank.t_last[sel],
-            q_last=bank.q_last[sel],
-            u_last=bank.u_last[sel],
-        )
-
-    def store(self, bank: ObserverBank, sel: IntArray) -> None:
-        bank.q_hat[sel], bank.aux[sel], bank.q_tilde[sel] = self.q_hat, self.aux, self.q_tilde
-        bank.t_last[sel], bank.q_last[sel], bank.u_last[sel] = self.t_last, self.q_last, self.u_last
-
-
-def _advance(
-    bank: ObserverBank,
-    r: _Rows | ObserverBank,
-    paper: bool,
-    first: bool,
-    t: Array,
-    q_m: Array,
-    u_m: Array,
-    velocity: Array,
-    cos_sin: tuple[Array, Array] | None,
+@law
+def observe_row(
+    bank_kind: IntArray, lam1: Array, lam2: Array, initial_error: Array, h_max: Array, q_hat: Array, aux: Array,
+    q_tilde: Array, t_last: Array, q_last: Array, u_last: Array, i: int,
+    t: float, m0: float, m1: float, m2: float, v: float, w: float, c: float, s: float, vel: Array, j: int,
 ) -> None:
-    """One sample through rows of one kind that all have (``first``) or all have not had a sample yet.
+    """One parent sample (t, q_m = (m0, m1, m2), u_m = (v, w)) through row i of a bank (its arrays, updated in
+    place); the velocity estimate into vel[j].  c, s: cos and sin of m2.
 
-    Updates r's arrays in place (r: some rows, or the bank itself) and writes the velocity estimates.
-    The operations are those of the discretisation in the module docstring: (q^ + model) + h corr is
-    computed as (q^ + model) - h (-corr), which rounds the same (negation is exact), with
-    -corr = L1 q~ + L2 sigma (paper) or L1 q~ (position).
+    The discretisation of the module docstring: the first sample sets q^ = q_m + initial error, aux = 0; a later
+    one, ``gap`` after the row's last, moves q^ by the model term (paper: the exact arc of the last sample's pose
+    under its input over the gap; position: v^ gap) and then by h = min(gap, h_max) times the correction
+    (paper: -(L1 q~ + L2 sigma), sigma += h q~; position: -L1 q~, v^ -= h L2 q~).  Then q~ = q^ - q_m (18), and
+    the velocity estimate: (16) for paper, v^ for position.
     """
-    shape = r.q_hat.shape
-    if first:
-        np.add(q_m, r.initial_error, out=r.q_hat)
-        r.aux[...] = 0.0
+    paper = bank_kind[i] == PAPER
+    qm = (m0, m1, m2)
+    if math.isnan(t_last[i]):
+        for a in range(3):
+            q_hat[i, a] = qm[a] + initial_error[i, a]
+            aux[i, a] = 0.0
     else:
-        gap = np.subtract(t, r.t_last)
-        h = np.minimum(gap, r.h_max)[:, None]
-        model, corr = bank.work(shape, 2)
+        gap = t - t_last[i]
+        hm = h_max[i]
+        h = hm if hm < gap else gap
         if paper:
-            q_prev = r.q_last if np.isfinite(r.q_last[:, 2]).all() else np.nan_to_num(r.q_last)
-            unicycle_displacement(q_prev, r.u_last, gap, out=model)
-            np.multiply(r.lam1, r.q_tilde, out=corr)
-            np.add(corr, np.multiply(r.lam2, r.aux, out=velocity), out=corr)
+            p0, p1, p2 = q_last[i, 0], q_last[i, 1], q_last[i, 2]
+            if not math.isfinite(p2):  # a parent pose that is not a number yet: move it from 0
+                p0, p1, p2 = _finite(p0), _finite(p1), _finite(p2)
+            model = arc(p2, u_last[i, 0], u_last[i, 1], gap)
+            for a in range(3):
+                corr = lam1[i, a] * q_tilde[i, a] + lam2[i, a] * aux[i, a]
+                q_hat[i, a] = (q_hat[i, a] + model[a]) - h * corr
+                aux[i, a] = aux[i, a] + h * q_tilde[i, a]  # sigma' = q~
         else:
-            np.multiply(gap[:, None], r.aux, out=model)
-            np.multiply(r.lam1, r.q_tilde, out=corr)
-        np.add(r.q_hat, model, out=r.q_hat)
-        np.subtract(r.q_hat, np.multiply(h, corr, out=corr), out=r.q_hat)
-        if paper:  # sigma' = q~
-            np.add(r.aux, np.multiply(h, r.q_tilde, out=model), out=r.aux)
-        else:  # v^' = -L2 q~
-            np.multiply(r.lam2, r.q_tilde, out=model)
-            np.subtract(r.aux, np.multiply(h, model, out=model), out=r.aux)
-    observation_error(r.q_hat, q_m, out=r.q_tilde)
+            for a in range(3):
+                corr = lam1[i, a] * q_tilde[i, a]
+                q_hat[i, a] = (q_hat[i, a] + gap * aux[i, a]) - h * corr
+                aux[i, a] = aux[i, a] - h * (lam2[i, a] * q_tilde[i, a])  # v^' = -L2 q~
+    q_tilde[i, 0] = q_hat[i, 0] - m0
+    q_tilde[i, 1] = q_hat[i, 1] - m1
+    q_tilde[i, 2] = wrap(q_hat[i, 2] - m2)
     if paper:
-        work = bank.work(shape, 1)[0]
-        paper_observer_rate(q_m, u_m, r.q_tilde, r.aux, r.lam1, r.lam2, out=velocity, cos_sin=cos_sin, work=work)
+        g = velocity(v, w, c, s)
+        for a in range(3):
+            vel[j, a] = paper_rate(g[a], q_tilde[i, a], aux[i, a], lam1[i, a], lam2[i, a])
     else:
-        velocity[...] = r.aux
-    r.t_last[...] = t
-    r.q_last[...] = q_m
-    r.u_last[...] = u_m
+        for a in range(3):
+            vel[j, a] = aux[i, a]
+    t_last[i] = t
+    q_last[i, 0], q_last[i, 1], q_last[i, 2] = m0, m1, m2
+    u_last[i, 0], u_last[i, 1] = v, w
+
+
+@law
+def _finite(x: float) -> float:
+    """np.nan_to_num of one number: NaN to 0, +-inf to the largest float of its sign."""
+    if math.isnan(x):
+        return 0.0
+    if math.isinf(x):
+        return 1.7976931348623157e308 if x > 0 else -1.7976931348623157e308
+    return x
+
+
+@kernel
+def _observe_rows(
+    kind: IntArray, lam1: Array, lam2: Array, initial_error: Array, h_max: Array, q_hat: Array, aux: Array,
+    q_tilde: Array, t_last: Array, q_last: Array, u_last: Array,
+    rows: IntArray, t: Array, q_m: Array, u_m: Array, cs: Array, have_cs: bool, vel: Array,
+) -> None:
+    for j in range(rows.shape[0]):
+        th = q_m[j, 2]
+        c, s = (cs[j, 0], cs[j, 1]) if have_cs else (math.cos(th), math.sin(th))
+        observe_row(kind, lam1, lam2, initial_error, h_max, q_hat, aux, q_tilde, t_last, q_last, u_last, rows[j],
+                    t[j], q_m[j, 0], q_m[j, 1], th, u_m[j, 0], u_m[j, 1], c, s, vel, j)
 
 
 def observe(
@@ -218,45 +200,26 @@ def observe(
     out: Array | None = None,
     cos_sin: tuple[Array, Array] | None = None,
 ) -> Array:
-    """Feed one new parent sample (t, q_m, u_m) to the observers ``rows`` and return their velocity estimates.
+    """Feed one new parent sample (t, q_m, u_m) to the observers ``rows`` and return their velocity estimates
+    (``observe_row`` on each row in turn).
 
     A sample must be newer than the row's last one (the caller orders samples by the parent's time).
     Returns (len(rows), 3): the estimated parent velocity (x', y', theta') at time t, into ``out`` if given.
-    ``rows`` may be ``slice(None)``: every row, in order.  ``cos_sin``: cos and sin of q_m's heading when
-    the caller already has them (the same numbers).
+    ``rows`` may be a slice (``slice(None)``: every row, in order).  ``cos_sin``: cos and sin of q_m's heading
+    when the caller already has them (the same numbers).
     """
     n = len(bank.kind)
-    if isinstance(rows, slice):
-        whole = rows == slice(None)
-        rows = np.arange(n)[rows]
-    else:  # every row in order: no gathers
-        whole = len(rows) == n and ((n == 1 and rows[0] == 0) or bool(np.array_equal(rows, np.arange(n))))
-    m = len(rows)
-    t = np.asarray(t, dtype=np.float64)  # (m,), or one time for every row
-    if not (isinstance(q_m, np.ndarray) and q_m.shape == (m, 3) and q_m.dtype == np.float64):
-        q_m = np.asarray(q_m, dtype=np.float64).reshape(m, 3)
-    if not (isinstance(u_m, np.ndarray) and u_m.shape == (m, 2) and u_m.dtype == np.float64):
-        u_m = np.asarray(u_m, dtype=np.float64).reshape(m, 2)
-    velocity = np.empty((m, 3)) if out is None else out
-    kind = bank.kind if whole else bank.kind[rows]
-    first: BoolArray = np.isnan(bank.t_last if whole else bank.t_last[rows])
-    paper: BoolArray = kind == PAPER
-    n_first, n_paper = int(np.count_nonzero(first)), int(np.count_nonzero(paper))
-    if whole and n_first in (0, m) and n_paper in (0, m):
-        # Every row alike (the simulator and an agent, after their first sample): in place, no copies.
-        _advance(bank, bank, n_paper == m, n_first == m, t, q_m, u_m, velocity, cos_sin)
-        return velocity
-    idx = np.arange(n) if whole else np.asarray(rows)
-    t = np.broadcast_to(t, (m,))
-    for is_first in (False, True):
-        for is_paper in (True, False):
-            sel = np.flatnonzero((first == is_first) & (paper == is_paper))
-            if len(sel) == 0:
-                continue
-            r = _Rows.of(bank, idx[sel])
-            v = np.empty((len(sel), 3))
-            cs = None if cos_sin is None else (cos_sin[0][sel], cos_sin[1][sel])
-            _advance(bank, r, is_paper, is_first, t[sel], q_m[sel], u_m[sel], v, cs)
-            r.store(bank, idx[sel])
-            velocity[sel] = v
-    return velocity
+    idx = np.arange(n)[rows] if isinstance(rows, slice) else np.asarray(rows, dtype=np.int64)
+    m = len(idx)
+    tt = np.ascontiguousarray(np.broadcast_to(np.asarray(t, dtype=np.float64), (m,)))
+    qs = np.ascontiguousarray(np.asarray(q_m, dtype=np.float64).reshape(m, 3))
+    us = np.ascontiguousarray(np.asarray(u_m, dtype=np.float64).reshape(m, 2))
+    cs = np.empty((m, 2)) if cos_sin is None else np.column_stack((cos_sin[0], cos_sin[1])).reshape(m, 2)
+    vel = np.empty((m, 3))
+    b = bank
+    _observe_rows(b.kind, b.lam1, b.lam2, b.initial_error, b.h_max, b.q_hat, b.aux, b.q_tilde, b.t_last, b.q_last,
+                  b.u_last, idx, tt, qs, us, cs, cos_sin is not None, vel)
+    if out is None:
+        return vel
+    out[...] = vel
+    return out

@@ -1,12 +1,13 @@
-"""The single-process reference simulator: every robot of a scenario stepped together, vectorised over
-robots, following the semantics of :mod:`swarm.tick` exactly as the distributed agents do.
+"""The single-process reference simulator: every robot of a scenario stepped together, following the semantics
+of :mod:`swarm.tick` exactly as the distributed agents do.
 
-Only the bookkeeping here is the simulator's own: every law is the shared function of the core, called
-once per tick on all robots with preallocated buffers (``out=``), so that a tick allocates nothing
-large.  The buffers are in column order (each coordinate of all robots contiguous), as the laws work
-coordinate by coordinate.  Numbers that two steps of a tick share are computed once: cos and sin of the
-measured headings serve the body-frame error (9) and, one tick later, the children's observers (16);
-the reference (5) is evaluated for many ticks at once.
+Only the bookkeeping here is the simulator's own: ``_run_ticks`` is one loop over ticks and, within a tick, over
+robots, and every number in it is computed by the shared laws of the core (``robot_input``, ``observe_row``,
+``grid_read``, ``arc``, ...; ``swarm.jit``), the very functions an agent runs for itself.  With numba the loop is
+compiled together with those laws (and its robots split over every core for large N); without, it runs
+interpreted with the same numbers.  Numbers that two steps of a tick share are computed once: cos and sin of the
+measured headings serve the body-frame error (9) and, one tick later, the children's observers (16); the
+reference (5) is evaluated for many ticks at once.
 """
 
 from __future__ import annotations
@@ -16,44 +17,109 @@ from collections.abc import Callable
 
 import numpy as np
 
-from swarm.body import measured_pose, noise_scale
-from swarm.delay_buffer import GridHistory
+from swarm.body import measured, noise_scale
+from swarm.delay_buffer import grid_index, grid_read, resting_sample
+from swarm.jit import kernel, prange
+from swarm.observer import observe_row
 from swarm.record import FIELDS, Records
-from swarm.reference import Circle, Lissajous, Reference, ReferenceState, Waypoints, reference_state
+from swarm.reference import Circle, Lissajous, Waypoints, reference_state
 from swarm.scenario import Scenario
-from swarm.tick import BatchParams, control_inputs, ingest_parent_sample, observer_bank, targets, tick_time
+from swarm.tick import BatchParams, follower_target, observer_bank, robot_input, tick_time
 from swarm.types import Array, IntArray
-from swarm.unicycle import unicycle_step
+from swarm.unicycle import arc
 
 Progress = Callable[[int, int], None]
 
-# References whose flat outputs are elementwise in t: evaluated for this many ticks at a time, with the
-# same numbers as tick by tick.
+# References whose flat outputs are elementwise in t: evaluated for a chunk of ticks at a time, with the same
+# numbers as tick by tick.
 _VECTOR_REFERENCES = (Lissajous, Circle, Waypoints)
-_REFERENCE_CHUNK = 4096
+_CHUNK = 4096  # ticks per call of the kernel (the reference and the noise are prepared per chunk)
+PARALLEL_FROM = 512  # robots from which a tick's robots are split over the cores
 
 
-def _selector(idx: IntArray) -> slice | IntArray:
-    """idx as a slice when it is a run of consecutive indices (rows become views), else idx itself."""
-    if len(idx) and idx[-1] - idx[0] + 1 == len(idx) and bool(np.all(np.diff(idx) == 1)):
-        return slice(int(idx[0]), int(idx[-1]) + 1)
-    return idx
+@kernel
+def _run_ticks(
+    k0: int, k1: int, dt: float, times: Array, parent: IntArray, fidx: IntArray,
+    gains: Array, kappa: Array, alpha: Array, v_max: Array, omega_max: Array, delay_f: Array, uniform: bool,
+    q_true: Array, q_meas: Array, u: Array, cs: Array, noise_row: IntArray, scales: Array, z: Array, ref: Array,
+    kind: IntArray, lam1: Array, lam2: Array, initial_error: Array, h_max: Array, q_hat: Array, aux: Array,
+    q_tilde: Array, t_last: Array, q_last: Array, u_last: Array,
+    ring: Array, initial: Array, hints: IntArray, delayed: Array, too_old: IntArray,
+    rec_t: Array, rec: Array, record_every: int,
+) -> None:
+    """Ticks k0..k1-1 of the run, steps 1-7 of swarm.tick for every robot.
 
-
-class _ReferenceTable:
-    """reference_state at the tick times, computed a chunk of ticks at a time."""
-
-    def __init__(self, ref: Reference, times: Array) -> None:
-        self.ref, self.times, self.start = ref, times, -1
-        self.state: ReferenceState | None = None
-
-    def at(self, k: int) -> ReferenceState:
-        i = k - self.start
-        if self.state is None or not 0 <= i < len(self.state.nu):
-            self.start, i = k, 0
-            self.state = reference_state(self.ref, self.times[k : k + _REFERENCE_CHUNK])
-        s = self.state
-        return ReferenceState(q=s.q[i], nu=s.nu[i], omega=s.omega[i])
+    q_meas, u, cs (cos, sin of the measured heading) are double buffers [k % 2]: what tick k publishes is read by
+    the children's observers at tick k + 1, while that tick writes the other one.  A follower f's history is
+    column f of ``ring`` (ring[j % capacity, f] is its parent's sample of tick j).
+    """
+    n = q_true.shape[0]
+    cap = ring.shape[0]
+    hint = -1
+    for k in range(k0, k1):
+        t = times[k]
+        cur = k % 2
+        prv = 1 - cur
+        r = k - k0
+        count = k  # after step 2 the histories hold the parents' samples of ticks 0..k-1
+        i_all = -1
+        if uniform and delay_f.shape[0] > 0:
+            i_all = grid_index(times, count, t - delay_f[0], hint)
+            hint = i_all
+        recording = record_every > 0 and k % record_every == 0
+        for i in prange(n):
+            # 1. measured pose
+            nr = noise_row[i]
+            for a in range(3):
+                q_meas[cur, i, a] = q_true[i, a] if nr < 0 else measured(q_true[i, a], scales[nr, a], z[r, nr, a])
+            th = q_meas[cur, i, 2]
+            c, s = math.cos(th), math.sin(th)
+            cs[cur, i, 0], cs[cur, i, 1] = c, s
+            f = fidx[i]
+            if f >= 0:
+                # 2. the parent's sample of tick k-1 through the observer, into the history
+                if k > 0:
+                    p = parent[i]
+                    slot = ring[(k - 1) % cap]
+                    for a in range(3):
+                        slot[f, a] = q_meas[prv, p, a]
+                    observe_row(kind, lam1, lam2, initial_error, h_max, q_hat, aux, q_tilde, t_last, q_last, u_last,
+                                f, times[k - 1], q_meas[prv, p, 0], q_meas[prv, p, 1], q_meas[prv, p, 2],
+                                u[prv, p, 0], u[prv, p, 1], cs[prv, p, 0], cs[prv, p, 1], slot[:, 3:], f)
+                # 3. the delayed target
+                t_q = t - delay_f[f]
+                if uniform:
+                    ii = i_all
+                else:
+                    ii = grid_index(times, count, t_q, hints[f])
+                    hints[f] = ii
+                if 0 <= ii < count - cap + 1:
+                    too_old[f] = 1
+                grid_read(ring[:, f], times, count, initial[f], t_q, ii, delayed[f])
+                g0, g1, g2, nu_ref, om_ref = follower_target(delayed[f])
+            else:
+                g0, g1, g2, nu_ref, om_ref = ref[r, 0], ref[r, 1], ref[r, 2], ref[r, 3], ref[r, 4]
+            # 4. the input
+            nu, om, x0, x1, x2 = robot_input(
+                q_meas[cur, i, 0], q_meas[cur, i, 1], th, c, s, g0, g1, g2, nu_ref, om_ref,
+                gains[i, 0], gains[i, 1], gains[i, 2], kappa[i], alpha[i], v_max[i], omega_max[i],
+            )
+            u[cur, i, 0], u[cur, i, 1] = nu, om
+            # 5. record
+            if recording:
+                row = k // record_every
+                for a in range(3):
+                    rec[row, i, a] = q_meas[cur, i, a]
+                rec[row, i, 3], rec[row, i, 4] = nu, om
+                rec[row, i, 5], rec[row, i, 6], rec[row, i, 7] = x0, x1, x2
+                if f >= 0:
+                    for a in range(3):
+                        rec[row, i, 8 + a] = q_tilde[f, a]
+            # 6. the body moves (7. its pose and input are published in the buffers [cur])
+            d0, d1, d2 = arc(q_true[i, 2], nu, om, dt)
+            q_true[i, 0], q_true[i, 1], q_true[i, 2] = q_true[i, 0] + d0, q_true[i, 1] + d1, q_true[i, 2] + d2
+        if recording:
+            rec_t[k // record_every] = t
 
 
 def simulate(sc: Scenario, record_every: int = 1, progress: Progress | None = None) -> Records:
@@ -64,95 +130,60 @@ def simulate(sc: Scenario, record_every: int = 1, progress: Progress | None = No
     robots = sc.robots
     n, ticks, dt = len(robots), sc.ticks, sc.dt
     params = BatchParams.of(robots)
-    parent = sc.tree.parent
+    parent = np.ascontiguousarray(sc.tree.parent, dtype=np.int64)
     follow = np.flatnonzero(parent >= 0)
     nf = len(follow)
-    of_parent = parent[follow]
-    fsel, psel = _selector(follow), _selector(of_parent)
+    fidx = np.full(n, -1, dtype=np.int64)
+    fidx[follow] = np.arange(nf)
     bank = observer_bank([robots[i] for i in follow], dt)
-    times = tick_time(np.arange(ticks + 1), dt)
-    max_delay = float(params.delay.max()) if nf else 0.0
+    times = np.ascontiguousarray(tick_time(np.arange(ticks + 1), dt))
+    delay_f = np.ascontiguousarray(params.delay[follow])
+    max_delay = float(delay_f.max()) if nf else 0.0
+    # One query time t - T for every follower (generated formations): one index search per tick.
+    uniform = nf > 0 and bool(np.all(delay_f == delay_f[0]))
     poses = np.array([r.pose for r in robots], dtype=np.float64).reshape(n, 3)
-    history = GridHistory(poses[of_parent], capacity=math.ceil(max_delay / dt) + 3, times=times)
-    follower_delay = params.delay[follow]
-    # One query time t - T for every follower (generated formations): whole-slot reads of the history.
-    uniform_delay = nf > 0 and bool(np.all(follower_delay == follower_delay[0]))
-    ref_table = _ReferenceTable(sc.reference, times) if type(sc.reference) in _VECTOR_REFERENCES else None
+    capacity = math.ceil(max_delay / dt) + 3
+    ring = np.zeros((capacity, nf, 6))
+    initial = np.ascontiguousarray(resting_sample(poses[parent[follow]]).reshape(nf, 6))
+    vector_ref = type(sc.reference) in _VECTOR_REFERENCES
 
     noisy = [i for i, r in enumerate(robots) if r.noise is not None]
     rngs = [np.random.default_rng(robots[i].noise.seed) for i in noisy]  # type: ignore[union-attr]
     scales = np.array([noise_scale(robots[i].noise) for i in noisy]).reshape(-1, 3)
+    noise_row = np.full(n, -1, dtype=np.int64)
+    noise_row[noisy] = np.arange(len(noisy))
 
-    def buf(*shape: int) -> Array:
-        return np.zeros(shape, order="F")
-
-    # Double buffers: what a tick publishes (measured pose, input) is read by the children's observers in
-    # the next tick, while that tick writes the other buffer.
-    q_true, q_next = np.asfortranarray(poses), buf(n, 3)
-    q_meas_bufs = (buf(n, 3), buf(n, 3)) if noisy else None
-    u_bufs = (buf(n, 2), buf(n, 2))
-    xi = buf(n, 3)
-    target = buf(n, 6)  # per robot: q_target in 0:3, omega_ref in 5 (a follower's delayed sample in 0:6)
-    nu_ref = buf(n)
-    cos_th, sin_th = buf(n), buf(n)  # of the measured headings
-    delayed_gather = None if isinstance(fsel, slice) else buf(nf, 6)
-    parent_q = None if isinstance(psel, slice) else buf(nf, 3)
-    parent_u = None if isinstance(psel, slice) else buf(nf, 2)
-    parent_cs = None if isinstance(psel, slice) else (buf(nf), buf(nf))
-
+    q_true = poses.copy()
+    q_meas, u, cs = np.zeros((2, n, 3)), np.zeros((2, n, 2)), np.zeros((2, n, 2))
+    hints = np.full(nf, -1, dtype=np.int64)
+    delayed = np.zeros((nf, 6))
+    too_old = np.zeros(nf, dtype=np.int64)
     n_rec = 0 if record_every <= 0 else (ticks + record_every - 1) // record_every
     rec_t = np.empty(n_rec)
     rec = np.full((n_rec, n, len(FIELDS)), np.nan)
-    pub_q: Array | None = None
-    pub_u: Array | None = None
-    report_every = max(1, ticks // 100)
-
-    for k in range(ticks):
-        t = times[k]
-        # 1. measured pose
-        if q_meas_bufs is None:
-            q_meas = q_true
+    g = params.gains
+    const = (np.ascontiguousarray(g.k), g.kappa, g.alpha, params.v_max, params.omega_max)
+    b = bank
+    run = _run_ticks.parallel if n >= PARALLEL_FROM else _run_ticks
+    chunk = max(1, min(_CHUNK, ticks // 100))
+    for k0 in range(0, ticks, chunk):
+        k1 = min(ticks, k0 + chunk)
+        if vector_ref:
+            rs = reference_state(sc.reference, times[k0:k1])
+            ref = np.column_stack((rs.q, rs.nu, rs.omega))
         else:
-            q_meas = q_meas_bufs[k % 2]
-            q_meas[...] = q_true
-            z = np.stack([g.standard_normal(3) for g in rngs])
-            q_meas[noisy] = measured_pose(q_true[noisy], scales, z)
-        # 2. the parents' samples of tick k-1 through the observers, into the history
-        if pub_q is not None and pub_u is not None and nf:
-            if isinstance(psel, slice):
-                pq, pu, pcs = pub_q[psel], pub_u[psel], (cos_th[psel], sin_th[psel])
-            else:
-                assert parent_q is not None and parent_u is not None and parent_cs is not None
-                pq, pu, pcs = parent_q, parent_u, parent_cs
-                np.take(pub_q, psel, axis=0, out=pq)
-                np.take(pub_u, psel, axis=0, out=pu)
-                np.take(cos_th, psel, out=pcs[0])
-                np.take(sin_th, psel, out=pcs[1])
-            ingest_parent_sample(bank, slice(None), times[k - 1], pq, pu, out=history.next_slot(), cos_sin=pcs)
-            history.push()
-        # 3. targets: the root's reference, the followers' delayed samples
-        delayed = None
-        if nf:
-            t_q = t - follower_delay[0] if uniform_delay else t - follower_delay
-            delayed = history.read(t_q, out=target[fsel] if delayed_gather is None else delayed_gather)
-        root_state = None if ref_table is None else ref_table.at(k)
-        targets(params, sc.reference, float(t), delayed, out=(target[:, 0:3], nu_ref, target[:, 5]),
-                root_state=root_state)
-        # 4. inputs
-        np.cos(q_meas[:, 2], out=cos_th)
-        np.sin(q_meas[:, 2], out=sin_th)
-        u, _ = control_inputs(params, q_meas, target[:, 0:3], nu_ref, target[:, 5], out=(u_bufs[k % 2], xi),
-                              cos_sin=(cos_th, sin_th))
-        # 5. record
-        if n_rec and k % record_every == 0:
-            r = k // record_every
-            rec_t[r] = t
-            rec[r, :, 0:3], rec[r, :, 3:5], rec[r, :, 5:8] = q_meas, u, xi
-            rec[r, fsel, 8:11] = bank.q_tilde
-        # 6. the bodies move; 7. publish
-        unicycle_step(q_true, u, dt, out=q_next)
-        q_true, q_next = q_next, q_true
-        pub_q, pub_u = q_meas, u
-        if progress is not None and (k + 1) % report_every == 0:
-            progress(k + 1, ticks)
+            ref = np.array([[*r.q, r.nu, r.omega] for r in (reference_state(sc.reference, times[k])
+                                                            for k in range(k0, k1))]).reshape(k1 - k0, 5)
+        z = np.zeros((k1 - k0, len(noisy), 3))
+        for j in range(k1 - k0):  # one standard-normal triple per robot and tick, as a body draws them
+            for m, rng in enumerate(rngs):
+                z[j, m] = rng.standard_normal(3)
+        run(k0, k1, dt, times, parent, fidx, *const, delay_f, uniform, q_true, q_meas, u, cs, noise_row, scales, z,
+            np.ascontiguousarray(ref, dtype=np.float64), b.kind, b.lam1, b.lam2, b.initial_error, b.h_max, b.q_hat,
+            b.aux, b.q_tilde, b.t_last, b.q_last, b.u_last, ring, initial, hints, delayed, too_old, rec_t, rec,
+            record_every)
+        if too_old.any():
+            raise ValueError("GridHistory read beyond its capacity")
+        if progress is not None:
+            progress(k1, ticks)
     return Records(t=rec_t, values=rec, ids=sc.tree.ids)

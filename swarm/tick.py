@@ -37,13 +37,15 @@ sample in a fault-free run: the delayed target is always an interpolation.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
-from swarm.control import LawGains, body_frame_error, saturate, tracking_error, tracking_input
+from swarm.control import LawGains, body_frame_of, clip_of, error_of, law_of
+from swarm.jit import kernel, law
 from swarm.observer import OBSERVER_KINDS, ObserverBank, observe
 from swarm.reference import Reference, ReferenceState, reference_state
 from swarm.scenario import RobotSpec
@@ -132,21 +134,63 @@ def ingest_parent_sample(
     return out
 
 
+@law
+def follower_target(sample: Array) -> tuple[float, float, float, float, float]:
+    """From the delayed sample (6) to the follower's target: q_parent(t - T), nu_rm and omega_rm of (22)-(23).
+
+    nu_rm = sqrt(x^_m'(t - T)^2 + y^_m'(t - T)^2), omega_rm = theta^_m'(t - T) (errata 9).
+    """
+    return sample[0], sample[1], sample[2], math.sqrt(sample[3] * sample[3] + sample[4] * sample[4]), sample[5]
+
+
+@law
+def robot_input(
+    q0: float, q1: float, q2: float, c: float, s: float, t0: float, t1: float, t2: float, nu_ref: float,
+    omega_ref: float, k1: float, k2: float, k3: float, kappa: float, alpha: float, v_max: float, omega_max: float,
+) -> tuple[float, float, float, float, float]:
+    """Step 4 for one robot at pose q (c, s: cos and sin of its heading) with target (t0, t1, t2) moving with
+    (nu_ref, omega_ref): error (8)/(21), body frame (9), law (11)-(12)/(22)-(23), then the saturation (the
+    identity for infinite limits).  Returns (nu, omega, xi1, xi2, xi3)."""
+    e0, e1, e2 = error_of(t0, t1, t2, q0, q1, q2)
+    x0, x1, x2 = body_frame_of(c, s, e0, e1, e2)
+    nu, om = law_of(x0, x1, x2, nu_ref, omega_ref, k1, k2, k3, kappa, alpha)
+    return clip_of(nu, v_max), clip_of(om, omega_max), x0, x1, x2
+
+
+@kernel
+def _target_rows(sample: Array, q: Array, nu: Array, om: Array) -> None:
+    for i in range(sample.shape[0]):
+        q[i, 0], q[i, 1], q[i, 2], nu[i], om[i] = follower_target(sample[i])
+
+
+@kernel
+def _input_rows(
+    q: Array, cs: Array, have_cs: bool, q_target: Array, nu_ref: Array, omega_ref: Array, k: Array, kappa: Array,
+    alpha: Array, v_max: Array, omega_max: Array, u: Array, xi: Array,
+) -> None:
+    for i in range(q.shape[0]):
+        c, s = (cs[i, 0], cs[i, 1]) if have_cs else (math.cos(q[i, 2]), math.sin(q[i, 2]))
+        u[i, 0], u[i, 1], xi[i, 0], xi[i, 1], xi[i, 2] = robot_input(
+            q[i, 0], q[i, 1], q[i, 2], c, s, q_target[i, 0], q_target[i, 1], q_target[i, 2], nu_ref[i],
+            omega_ref[i], k[i, 0], k[i, 1], k[i, 2], kappa[i], alpha[i], v_max[i], omega_max[i],
+        )
+
+
+def _c(a: Array, *shape: int) -> Array:
+    return np.ascontiguousarray(a, dtype=np.float64).reshape(shape)
+
+
 def follower_reference(
     sample: Array, out: tuple[Array, Array, Array] | None = None
 ) -> tuple[Array, Array, Array]:
-    """From the delayed sample to the follower's target: q_parent(t - T), nu_rm and omega_rm of (22)-(23).
-
-    nu_rm = sqrt(x^_m'(t - T)^2 + y^_m'(t - T)^2), omega_rm = theta^_m'(t - T) (errata 9).
-    Without ``out`` the pose and omega_rm are views of ``sample``; ``out`` may be views of sample itself
-    (numpy skips a copy of elements onto themselves).
-    """
+    """``follower_target`` per row of the delayed samples (F, 6): (q (F, 3), nu_rm (F,), omega_rm (F,)), into
+    ``out`` if given."""
+    m = len(sample)
+    q, nu, om = np.empty((m, 3)), np.empty(m), np.empty(m)
+    _target_rows(_c(sample, m, 6), q, nu, om)
     if out is None:
-        return sample[..., :3], np.hypot(sample[..., 3], sample[..., 4]), sample[..., 5]
-    q, nu, om = out
-    q[...] = sample[..., :3]
-    om[...] = sample[..., 5]
-    np.hypot(sample[..., 3], sample[..., 4], out=nu)
+        return q, nu, om
+    out[0][...], out[1][...], out[2][...] = q, nu, om
     return out
 
 
@@ -172,10 +216,7 @@ def targets(
     if follow is not None:
         if delayed is None:
             raise ValueError("followers need their delayed parent samples")
-        if isinstance(follow, slice):
-            follower_reference(delayed, out=(q_t[follow], nu[follow], om[follow]))
-        else:
-            q_t[follow], nu[follow], om[follow] = follower_reference(delayed)
+        q_t[follow], nu[follow], om[follow] = follower_reference(delayed)
     return q_t, nu, om
 
 
@@ -188,15 +229,18 @@ def control_inputs(
     out: tuple[Array, Array] | None = None,
     cos_sin: tuple[Array, Array] | None = None,
 ) -> tuple[Array, Array]:
-    """Step 4: the inputs (N, 2) to apply from t_k on, and the body-frame errors xi (N, 3) that produced them.
+    """Step 4 (``robot_input``) per robot: the inputs (N, 2) to apply from t_k on, and the body-frame errors
+    xi (N, 3) that produced them.
 
     Into ``out`` = (u, xi) if given; ``cos_sin``: cos and sin of q's headings, if the caller has them.
     """
     n = len(q)
-    u, xi = (np.empty((n, 2)), np.empty((n, 3))) if out is None else out
-    tracking_error(q_target, q, out=xi)
-    body_frame_error(q[:, 2], xi, out=xi, cos_sin=cos_sin)
-    tracking_input(xi, nu_ref, omega_ref, params.gains, out=u)
-    if params.limited:  # else min(max(u, -inf), inf) is u itself, NaN included
-        saturate(u, params.v_max, params.omega_max, out=u)
-    return u, xi
+    u, xi = np.empty((n, 2)), np.empty((n, 3))
+    cs = np.empty((n, 2)) if cos_sin is None else np.column_stack(cos_sin)
+    g = params.gains
+    _input_rows(_c(q, n, 3), cs, cos_sin is not None, _c(q_target, n, 3), _c(nu_ref, n), _c(omega_ref, n),
+                _c(g.k, n, 3), _c(g.kappa, n), _c(g.alpha, n), _c(params.v_max, n), _c(params.omega_max, n), u, xi)
+    if out is None:
+        return u, xi
+    out[0][...], out[1][...] = u, xi
+    return out

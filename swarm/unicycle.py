@@ -1,11 +1,15 @@
 """The unicycle kinematic model, eq. (1).
 
-Each function takes an optional ``out`` array for its (..., 3) result, so that a caller stepping many
-robots every tick (the simulator) reuses its buffers; without it a new array is returned.
+The laws are ``velocity`` and ``arc`` on one robot's floats (``swarm.jit``: the interpreter runs them, numba
+compiles them into the simulator's kernel); the array functions below apply them row by row to (..., 3) poses and
+(..., 2) inputs (broadcast), each with an optional ``out`` array for its (..., 3) result.
 """
+
+import math
 
 import numpy as np
 
+from swarm.jit import kernel, law
 from swarm.types import Array
 
 # Below this |omega * dt| the arc is replaced by its Taylor expansion: the exact formula divides by
@@ -13,62 +17,100 @@ from swarm.types import Array
 _SMALL_TURN = 1e-6
 
 
-def _result(out: Array | None, *batch: tuple[int, ...]) -> Array:
-    return np.empty((*np.broadcast_shapes(*batch), 3)) if out is None else out
+@law
+def velocity(v: float, omega: float, c: float, s: float) -> tuple[float, float, float]:
+    """q_dot = G(theta) [nu, omega] of eq. (1) (also the model term G_m(q_m) nu_m of eq. (16)),
+    with c, s = cos(theta), sin(theta)."""
+    return v * c, v * s, omega
+
+
+@law
+def arc(theta: float, v: float, omega: float, h: float) -> tuple[float, float, float]:
+    """Exact change (dx, dy, dtheta) of pose over h under the constant input (v, omega), eq. (1) integrated in
+    closed form.
+
+    A constant (nu, omega) moves the robot on a circular arc; for omega -> 0 the arc becomes the straight segment
+    nu * h along the heading.  sin(th + dth) - sin(th) = 2 cos(th + dth/2) sin(dth/2): better conditioned than the
+    difference.
+    """
+    dth = omega * h
+    half = 0.5 * dth
+    s = math.sin(half)
+    mid = theta + half
+    chord = v * h * (1.0 - dth * dth / 24.0) if abs(dth) < _SMALL_TURN else 2.0 * v * s / omega
+    return chord * math.cos(mid), chord * math.sin(mid), dth
+
+
+@kernel
+def _velocity_rows(q: Array, u: Array, cs: Array, have_cs: bool, out: Array) -> None:
+    for i in range(q.shape[0]):
+        if have_cs:
+            c, s = cs[i, 0], cs[i, 1]
+        else:
+            c, s = math.cos(q[i, 2]), math.sin(q[i, 2])
+        out[i, 0], out[i, 1], out[i, 2] = velocity(u[i, 0], u[i, 1], c, s)
+
+
+@kernel
+def _arc_rows(q: Array, u: Array, h: Array, add: bool, out: Array) -> None:
+    for i in range(q.shape[0]):
+        dx, dy, dth = arc(q[i, 2], u[i, 0], u[i, 1], h[i])
+        if add:
+            out[i, 0], out[i, 1], out[i, 2] = q[i, 0] + dx, q[i, 1] + dy, q[i, 2] + dth
+        else:
+            out[i, 0], out[i, 1], out[i, 2] = dx, dy, dth
+
+
+def _rows(q: Array, u: Array, *more: Array) -> tuple[tuple[int, ...], list[Array]]:
+    """The common batch shape of q (..., 3), u (..., 2) and per-row arrays, and each as contiguous rows."""
+    q, u = np.asarray(q, dtype=np.float64), np.asarray(u, dtype=np.float64)
+    more_a = [np.asarray(m, dtype=np.float64) for m in more]
+    batch = np.broadcast_shapes(q.shape[:-1], u.shape[:-1], *(m.shape for m in more_a))
+    qs = np.ascontiguousarray(np.broadcast_to(q, (*batch, 3))).reshape(-1, 3)
+    us = np.ascontiguousarray(np.broadcast_to(u, (*batch, 2))).reshape(-1, 2)
+    ms = [np.ascontiguousarray(np.broadcast_to(m, batch)).reshape(-1) for m in more_a]
+    return batch, [qs, us, *ms]
+
+
+def _deliver(res: Array, batch: tuple[int, ...], out: Array | None) -> Array:
+    if out is None:
+        return res.reshape((*batch, 3))
+    out[...] = res.reshape((*batch, 3))
+    return out
 
 
 def unicycle_velocity(
     q: Array, u: Array, out: Array | None = None, cos_sin: tuple[Array, Array] | None = None
 ) -> Array:
-    """q_dot = G(theta) [nu, omega] of eq. (1) (also the model term G_m(q_m) nu_m of eq. (16)).
+    """``velocity`` per row: q (..., 3) poses (x, y, theta), u (..., 2) inputs (nu, omega); returns (..., 3).
 
-    q: (..., 3) poses (x, y, theta); u: (..., 2) inputs (nu, omega).  Returns (..., 3).
     ``cos_sin``: cos(theta) and sin(theta) when the caller already has them (the same numbers).
     """
-    th = q[..., 2]
-    v = u[..., 0]
-    out = _result(out, th.shape, v.shape)
-    c, s = cos_sin if cos_sin is not None else (np.cos(th), np.sin(th))
-    np.multiply(v, c, out=out[..., 0])
-    np.multiply(v, s, out=out[..., 1])
-    out[..., 2] = u[..., 1]
-    return out
+    if cos_sin is None:
+        batch, (qs, us) = _rows(q, u)
+        cs = np.empty((qs.shape[0], 2))
+    else:
+        batch, (qs, us, c, s) = _rows(q, u, cos_sin[0], cos_sin[1])
+        cs = np.column_stack((c, s))
+    res = np.empty((qs.shape[0], 3))
+    _velocity_rows(qs, us, cs, cos_sin is not None, res)
+    return _deliver(res, batch, out)
 
 
 def unicycle_displacement(q: Array, u: Array, dt: Array | float, out: Array | None = None) -> Array:
-    """Exact change of pose over dt under the constant input u, eq. (1) integrated in closed form.
+    """``arc`` per row: the exact change of pose over dt under the constant input u.
 
-    A constant (nu, omega) moves the robot on a circular arc; for omega -> 0 the arc becomes the
-    straight segment nu * dt along the heading.  q: (..., 3), u: (..., 2), dt: scalar or (...).
-    ``out`` must not overlap q or u.
+    q: (..., 3), u: (..., 2), dt: scalar or (...).
     """
-    th = q[..., 2]
-    v = u[..., 0]
-    w = u[..., 1]
-    h = np.asarray(dt, dtype=np.float64)
-    out = _result(out, th.shape, w.shape, h.shape)
-    batch = out.shape[:-1]
-    dth = np.multiply(w, h, out=out[..., 2])
-    half = np.multiply(0.5, dth, out=np.empty(batch))
-    # sin(th + dth) - sin(th) = 2 cos(th + dth/2) sin(dth/2): better conditioned than the difference.
-    s = np.sin(half, out=np.empty(batch))
-    mid = np.add(th, half, out=half)
-    small = np.abs(dth) < _SMALL_TURN
-    if small.any():
-        safe_w = np.where(small, 1.0, w)
-        chord = np.where(small, v * h * (1.0 - dth * dth / 24.0), 2.0 * v * s / safe_w)
-    else:  # the same chord without the Taylor branch
-        chord = np.multiply(2.0 * v, s, out=s)
-        np.divide(chord, w, out=chord)
-    np.multiply(chord, np.cos(mid), out=out[..., 0])
-    np.multiply(chord, np.sin(mid, out=mid), out=out[..., 1])
-    return out
+    batch, (qs, us, hs) = _rows(q, u, np.asarray(dt, dtype=np.float64))
+    res = np.empty((qs.shape[0], 3))
+    _arc_rows(qs, us, hs, False, res)
+    return _deliver(res, batch, out)
 
 
 def unicycle_step(q: Array, u: Array, dt: Array | float, out: Array | None = None) -> Array:
-    """Pose after one tick of length dt with the input u held constant (zero-order hold), eq. (1).
-
-    ``out`` must not overlap q or u.
-    """
-    d = unicycle_displacement(q, u, dt, out=out)
-    return np.add(q, d, out=d)
+    """Pose after one tick of length dt with the input u held constant (zero-order hold), eq. (1): q + ``arc``."""
+    batch, (qs, us, hs) = _rows(q, u, np.asarray(dt, dtype=np.float64))
+    res = np.empty((qs.shape[0], 3))
+    _arc_rows(qs, us, hs, True, res)
+    return _deliver(res, batch, out)

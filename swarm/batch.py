@@ -1,0 +1,33 @@
+"""Shape handling of the array functions over the laws: broadcast to a common batch, flatten to rows, and back.
+
+No arithmetic: every number is computed by a law (``swarm.jit``) on one row.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from swarm.types import Array
+
+
+def as_rows(widths: tuple[int, ...], *arrays: Array | float) -> tuple[tuple[int, ...], list[Array]]:
+    """Each array (..., width) (width 0: a per-row number (...)) broadcast to the common batch shape, as
+    contiguous float64 rows: (M, width) or (M,).  Returns the batch shape and the rows."""
+    arrs = [np.asarray(a, dtype=np.float64) for a in arrays]
+    batch = np.broadcast_shapes(*(a.shape[:-1] if w else a.shape for a, w in zip(arrs, widths, strict=True)))
+    m = int(np.prod(batch, dtype=np.int64))
+    out = []
+    for a, w in zip(arrs, widths, strict=True):
+        shape = (*batch, w) if w else batch
+        b = np.ascontiguousarray(np.broadcast_to(a, shape))
+        out.append(b.reshape((m, w) if w else (m,)))
+    return batch, out
+
+
+def deliver(res: Array, batch: tuple[int, ...], out: Array | None) -> Array:
+    """The rows res (M, width) or (M,) in the batch shape, into ``out`` if given."""
+    shaped = res.reshape((*batch, *res.shape[1:]))
+    if out is None:
+        return shaped
+    out[...] = shaped
+    return out
