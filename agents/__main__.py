@@ -3,8 +3,14 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
+
+# A robot runs the core's laws interpreted (swarm.jit): the same source and the same numbers as the compiled
+# simulator, without numba's import (~0.35 s of CPU and ~60 MB per process, for one robot's few laws a tick).
+# SWARM_JIT=1 in the environment compiles them here too.
+os.environ.setdefault("SWARM_JIT", "0")
 
 from swarm.scenario import ScenarioError
 

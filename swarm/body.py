@@ -10,7 +10,7 @@ from swarm.batch import as_rows, deliver
 from swarm.jit import kernel, law
 from swarm.scenario import NoiseSpec
 from swarm.types import Array
-from swarm.unicycle import unicycle_step
+from swarm.unicycle import arc
 
 
 class Body(Protocol):
@@ -71,7 +71,9 @@ class SimulatedUnicycle:
         return measured_pose(self.q, self.scale, self.rng.standard_normal(3))
 
     def apply(self, v: float, omega: float, dt: float) -> None:
-        self.q = unicycle_step(self.q, np.array([v, omega]), dt)
+        x, y, th = self.q.tolist()
+        dx, dy, dth = arc(th, float(v), float(omega), float(dt))  # unicycle_step of one robot, without the arrays
+        self.q = np.array([x + dx, y + dy, th + dth])
 
     def reset(self, pose: Array) -> None:
         self.q = np.asarray(pose, dtype=np.float64).reshape(3).copy()

@@ -23,7 +23,8 @@ _SINC_EPS = float(np.finfo(np.float64).eps)  # what np.sinc puts in place of a z
 def phi_of(v: float, alpha: float) -> float:
     """phi(v) = |v|^alpha sign(v), 0 < alpha <= 1, eq. (6) (sign(0) = 0; a NaN stays NaN)."""
     sign = 1.0 if v > 0.0 else -1.0 if v < 0.0 else 0.0 if v == 0.0 else v
-    return sign * abs(v) ** alpha
+    p: float = abs(v) ** alpha
+    return sign * p
 
 
 @law

@@ -62,15 +62,18 @@ def numba_module() -> Any:
             base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
             os.environ.setdefault("NUMBA_CACHE_DIR", str(base / "swarm-numba" / _source_hash()))
             os.environ.setdefault("NUMBA_DISABLE_INTEL_SVML", "1")
+            nb: Any = None
             try:
                 import numba
                 import numba.extending
+
+                nb = numba
             except ImportError:
-                numba = None
-            if numba is not None:
+                pass
+            if nb is not None:
                 for fn in _LAWS:
-                    numba.extending.register_jitable(fn)
-            _state["numba"] = numba
+                    nb.extending.register_jitable(fn)
+            _state["numba"] = nb
     return _state["numba"]
 
 

@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from swarm.batch import as_rows, deliver
 from swarm.jit import kernel, law
 from swarm.types import Array
 
@@ -61,24 +62,6 @@ def _arc_rows(q: Array, u: Array, h: Array, add: bool, out: Array) -> None:
             out[i, 0], out[i, 1], out[i, 2] = dx, dy, dth
 
 
-def _rows(q: Array, u: Array, *more: Array) -> tuple[tuple[int, ...], list[Array]]:
-    """The common batch shape of q (..., 3), u (..., 2) and per-row arrays, and each as contiguous rows."""
-    q, u = np.asarray(q, dtype=np.float64), np.asarray(u, dtype=np.float64)
-    more_a = [np.asarray(m, dtype=np.float64) for m in more]
-    batch = np.broadcast_shapes(q.shape[:-1], u.shape[:-1], *(m.shape for m in more_a))
-    qs = np.ascontiguousarray(np.broadcast_to(q, (*batch, 3))).reshape(-1, 3)
-    us = np.ascontiguousarray(np.broadcast_to(u, (*batch, 2))).reshape(-1, 2)
-    ms = [np.ascontiguousarray(np.broadcast_to(m, batch)).reshape(-1) for m in more_a]
-    return batch, [qs, us, *ms]
-
-
-def _deliver(res: Array, batch: tuple[int, ...], out: Array | None) -> Array:
-    if out is None:
-        return res.reshape((*batch, 3))
-    out[...] = res.reshape((*batch, 3))
-    return out
-
-
 def unicycle_velocity(
     q: Array, u: Array, out: Array | None = None, cos_sin: tuple[Array, Array] | None = None
 ) -> Array:
@@ -87,14 +70,14 @@ def unicycle_velocity(
     ``cos_sin``: cos(theta) and sin(theta) when the caller already has them (the same numbers).
     """
     if cos_sin is None:
-        batch, (qs, us) = _rows(q, u)
+        batch, (qs, us) = as_rows((3, 2), q, u)
         cs = np.empty((qs.shape[0], 2))
     else:
-        batch, (qs, us, c, s) = _rows(q, u, cos_sin[0], cos_sin[1])
+        batch, (qs, us, c, s) = as_rows((3, 2, 0, 0), q, u, cos_sin[0], cos_sin[1])
         cs = np.column_stack((c, s))
     res = np.empty((qs.shape[0], 3))
     _velocity_rows(qs, us, cs, cos_sin is not None, res)
-    return _deliver(res, batch, out)
+    return deliver(res, batch, out)
 
 
 def unicycle_displacement(q: Array, u: Array, dt: Array | float, out: Array | None = None) -> Array:
@@ -102,15 +85,15 @@ def unicycle_displacement(q: Array, u: Array, dt: Array | float, out: Array | No
 
     q: (..., 3), u: (..., 2), dt: scalar or (...).
     """
-    batch, (qs, us, hs) = _rows(q, u, np.asarray(dt, dtype=np.float64))
+    batch, (qs, us, hs) = as_rows((3, 2, 0), q, u, dt)
     res = np.empty((qs.shape[0], 3))
     _arc_rows(qs, us, hs, False, res)
-    return _deliver(res, batch, out)
+    return deliver(res, batch, out)
 
 
 def unicycle_step(q: Array, u: Array, dt: Array | float, out: Array | None = None) -> Array:
     """Pose after one tick of length dt with the input u held constant (zero-order hold), eq. (1): q + ``arc``."""
-    batch, (qs, us, hs) = _rows(q, u, np.asarray(dt, dtype=np.float64))
+    batch, (qs, us, hs) = as_rows((3, 2, 0), q, u, dt)
     res = np.empty((qs.shape[0], 3))
     _arc_rows(qs, us, hs, True, res)
-    return _deliver(res, batch, out)
+    return deliver(res, batch, out)
