@@ -24,7 +24,7 @@ import numpy as np
 
 from swarm.angles import wrap, wrap_angle
 from swarm.batch import as_rows, deliver
-from swarm.jit import kernel, law
+from swarm.jit import array_law, kernel, law
 from swarm.types import Array
 
 Time = Array | np.float64  # one time per row, or one for all
@@ -40,37 +40,44 @@ class ReadKind(enum.IntEnum):
     PREDICTED = 2
 
 
-@law
-def interpolate_sample(t_q: float, t_a: float, a: Array, t_b: float, b: Array, out: Array) -> None:
-    """Linear interpolation between the samples a and b (6 each) at t_q, with b's heading unwrapped next to a's,
-    into out: a + w (b' - a), w = (t_q - t_a) / (t_b - t_a), b' = b but for its heading a + wrap(b - a)."""
+@array_law
+def interpolate_sample(
+    t_q: float, t_a: float, a: Array, ia: int, t_b: float, b: Array, ib: int, out: Array, io: int
+) -> None:
+    """Linear interpolation between the samples a[ia] and b[ib] (rows of 6) at t_q, with b's heading unwrapped next
+    to a's, into out[io]: a + w (b' - a), w = (t_q - t_a) / (t_b - t_a), b' = b but for its heading a + wrap(b - a).
+
+    (Rows of 2-D arrays rather than 1-D views: a compiled loop then makes no array views, whose reference counts
+    cost more than the arithmetic.)
+    """
     w = (t_q - t_a) / (t_b - t_a)
     for j in range(SAMPLE_WIDTH):
-        d = b[j] - a[j]
+        d = b[ib, j] - a[ia, j]
         if j == 2:
-            d = (a[2] + wrap(d)) - a[2]
-        out[j] = a[j] + w * d
+            d = (a[ia, 2] + wrap(d)) - a[ia, 2]
+        out[io, j] = a[ia, j] + w * d
 
 
-@law
-def predict_into(t_q: float, t_a: float, a: Array, out: Array) -> None:
-    """The pose of sample a moved on to t_q by its own velocity estimate (the gap-bridging prediction), into out."""
+@array_law
+def predict_into(t_q: float, t_a: float, a: Array, ia: int, out: Array, io: int) -> None:
+    """The pose of sample a[ia] moved on to t_q by its own velocity estimate (the gap-bridging prediction), into
+    out[io]."""
     h = t_q - t_a
     for j in range(3):
-        out[j] = a[j] + h * a[j + 3]
-        out[j + 3] = a[j + 3]
+        out[io, j] = a[ia, j] + h * a[ia, j + 3]
+        out[io, j + 3] = a[ia, j + 3]
 
 
 @kernel
 def _interpolate_rows(t_q: Array, t_a: Array, a: Array, t_b: Array, b: Array, out: Array) -> None:
     for i in range(a.shape[0]):
-        interpolate_sample(t_q[i], t_a[i], a[i], t_b[i], b[i], out[i])
+        interpolate_sample(t_q[i], t_a[i], a, i, t_b[i], b, i, out, i)
 
 
 @kernel
 def _predict_rows(t_q: Array, t_a: Array, a: Array, out: Array) -> None:
     for i in range(a.shape[0]):
-        predict_into(t_q[i], t_a[i], a[i], out[i])
+        predict_into(t_q[i], t_a[i], a, i, out, i)
 
 
 def interpolate_samples(
@@ -198,16 +205,17 @@ class DelayBuffer:
                 return self.samples[0].copy(), ReadKind.INTERPOLATED
             return resting_sample(self.initial_pose), ReadKind.BEFORE
         tq = np.float64(t_q)
-        out = np.empty(SAMPLE_WIDTH)
+        out = np.empty((1, SAMPLE_WIDTH))
         if i == n - 1:
-            predict_into(t_q, self.times[i], self.samples[i], out)
-            return out, ReadKind.PREDICTED
+            predict_into(t_q, self.times[i], self.samples[i].reshape(1, SAMPLE_WIDTH), 0, out, 0)
+            return out[0], ReadKind.PREDICTED
         t_a, t_b = self.times[i], self.times[i + 1]
         if t_b - t_a > HOLE_TICKS * self.tick:
             s_a, s_b = self.hole_slopes(i)
             return hermite_samples(tq, np.float64(t_a), s_a, np.float64(t_b), s_b), ReadKind.INTERPOLATED
-        interpolate_sample(t_q, t_a, self.samples[i], t_b, self.samples[i + 1], out)
-        return out, ReadKind.INTERPOLATED
+        a, b = self.samples[i].reshape(1, SAMPLE_WIDTH), self.samples[i + 1].reshape(1, SAMPLE_WIDTH)
+        interpolate_sample(t_q, t_a, a, 0, t_b, b, 0, out, 0)
+        return out[0], ReadKind.INTERPOLATED
 
     def hole_slopes(self, i: int) -> tuple[Array, Array]:
         """The samples i and i + 1 around a hole, each with the velocity a Hermite across it should leave and
@@ -261,30 +269,35 @@ def grid_index(times: Array, count: int, t_q: float, hint: int) -> int:
     return lo - 1
 
 
-@law
-def grid_read(ring: Array, times: Array, count: int, initial: Array, t_q: float, i: int, out: Array) -> None:
-    """One follower's parent at t_q from its column of a grid history (ring[j % capacity] holds tick j's sample,
-    j < count), i = grid_index(...): the rule of the module docstring (never a hole on the grid: linear)."""
-    cap = ring.shape[0]
+@array_law
+def grid_read(
+    ring: Array, width: int, f: int, times: Array, count: int, initial: Array, t_q: float, i: int, slot_i: int,
+    slot_next: int, out: Array, io: int,
+) -> None:
+    """Follower f's parent at t_q from a grid history into out[io]: ring[slot * width + f] holds its sample of
+    tick j < count in slot j mod capacity, initial[f] its resting sample; i = grid_index(...), slot_i and
+    slot_next the slots of ticks i and i + 1 (the caller has them, often for many followers at once).
+    The rule of the module docstring (never a hole on the grid: linear)."""
     if i < 0:
         for j in range(SAMPLE_WIDTH):
-            out[j] = initial[j]
+            out[io, j] = initial[f, j]
     elif i < count - 1:
-        interpolate_sample(t_q, times[i], ring[i % cap], times[i + 1], ring[(i + 1) % cap], out)
+        interpolate_sample(t_q, times[i], ring, slot_i * width + f, times[i + 1], ring, slot_next * width + f, out, io)
     else:
-        predict_into(t_q, times[count - 1], ring[(count - 1) % cap], out)
+        predict_into(t_q, times[i], ring, slot_i * width + f, out, io)
 
 
 @kernel
-def _grid_read_rows(ring: Array, times: Array, count: int, initial: Array, t_q: Array, hint: int,
+def _grid_read_rows(ring: Array, width: int, times: Array, count: int, initial: Array, t_q: Array, hint: int,
                     out: Array) -> int:
     """Every follower at its own t_q; returns the smallest index read (-1 if none), for the capacity check."""
     lowest = count
+    cap = ring.shape[0] // width
     for f in range(t_q.shape[0]):
         i = grid_index(times, count, t_q[f], hint)
         hint = i
         lowest = min(lowest, i) if i >= 0 else lowest
-        grid_read(ring[:, f], times, count, initial[f], t_q[f], i, out[f])
+        grid_read(ring, width, f, times, count, initial, t_q[f], i, i % cap, (i + 1) % cap, out, f)
     return lowest
 
 
@@ -321,7 +334,8 @@ class GridHistory:
         f = len(self.initial)
         tq = np.ascontiguousarray(np.broadcast_to(np.asarray(t_q, dtype=np.float64), (f,)))
         res = np.empty((f, SAMPLE_WIDTH))
-        lowest = _grid_read_rows(self.ring, self.times, self.count, self.initial, tq, -1, res)
+        ring = self.ring.reshape(-1, SAMPLE_WIDTH)
+        lowest = _grid_read_rows(ring, f, self.times, self.count, self.initial, tq, -1, res)
         if 0 <= lowest < self.count - self.capacity + 1:
             raise ValueError("GridHistory read beyond its capacity")
         if out is None:

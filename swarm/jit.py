@@ -29,15 +29,26 @@ P = ParamSpec("P")
 R = TypeVar("R")
 F = TypeVar("F", bound=Callable[..., Any])
 
-_LAWS: list[Callable[..., Any]] = []
+_LAWS: list[tuple[Callable[..., Any], str]] = []
 _state: dict[str, Any] = {"numba": None, "tried": False}
 
 
 def law(fn: F) -> F:
     """Mark ``fn`` as a law: returned unchanged, and compiled into any kernel that calls it."""
-    _LAWS.append(fn)
+    return _register(fn, "never")
+
+
+def array_law(fn: F) -> F:
+    """A law that takes arrays: as ``law``, and inlined into its callers at numba's level, so that numba drops the
+    reference counting of the arrays it is passed (two atomic operations per array and call, which cost more
+    than the law's arithmetic)."""
+    return _register(fn, os.environ.get("SWARM_JIT_INLINE", "always"))
+
+
+def _register(fn: F, inline: str) -> F:
+    _LAWS.append((fn, inline))
     if _state["numba"] is not None:
-        _state["numba"].extending.register_jitable(fn)
+        _state["numba"].extending.register_jitable(inline=inline)(fn)
     return fn
 
 
@@ -71,8 +82,8 @@ def numba_module() -> Any:
             except ImportError:
                 pass
             if nb is not None:
-                for fn in _LAWS:
-                    nb.extending.register_jitable(fn)
+                for fn, inline in _LAWS:
+                    nb.extending.register_jitable(inline=inline)(fn)
             _state["numba"] = nb
     return _state["numba"]
 

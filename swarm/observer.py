@@ -22,7 +22,7 @@ import numpy as np
 
 from swarm.angles import wrap, wrap_angle
 from swarm.batch import as_rows, deliver
-from swarm.jit import kernel, law
+from swarm.jit import array_law, kernel, law
 from swarm.types import Array, IntArray
 from swarm.unicycle import arc, unicycle_velocity, velocity
 
@@ -114,14 +114,15 @@ class ObserverBank:
         )
 
 
-@law
+@array_law
 def observe_row(
     bank_kind: IntArray, lam1: Array, lam2: Array, initial_error: Array, h_max: Array, q_hat: Array, aux: Array,
     q_tilde: Array, t_last: Array, q_last: Array, u_last: Array, i: int,
     t: float, m0: float, m1: float, m2: float, v: float, w: float, c: float, s: float, vel: Array, j: int,
+    col: int,
 ) -> None:
     """One parent sample (t, q_m = (m0, m1, m2), u_m = (v, w)) through row i of a bank (its arrays, updated in
-    place); the velocity estimate into vel[j].  c, s: cos and sin of m2.
+    place); the velocity estimate into vel[j, col:col + 3].  c, s: cos and sin of m2.
 
     The discretisation of the module docstring: the first sample sets q^ = q_m + initial error, aux = 0; a later
     one, ``gap`` after the row's last, moves q^ by the model term (paper: the exact arc of the last sample's pose
@@ -130,11 +131,10 @@ def observe_row(
     the velocity estimate: (16) for paper, v^ for position.
     """
     paper = bank_kind[i] == PAPER
-    qm = (m0, m1, m2)
     if math.isnan(t_last[i]):
-        for a in range(3):
-            q_hat[i, a] = qm[a] + initial_error[i, a]
-            aux[i, a] = 0.0
+        e = initial_error
+        q_hat[i, 0], q_hat[i, 1], q_hat[i, 2] = m0 + e[i, 0], m1 + e[i, 1], m2 + e[i, 2]
+        aux[i, 0], aux[i, 1], aux[i, 2] = 0.0, 0.0, 0.0
     else:
         gap = t - t_last[i]
         hm = h_max[i]
@@ -143,29 +143,43 @@ def observe_row(
             p0, p1, p2 = q_last[i, 0], q_last[i, 1], q_last[i, 2]
             if not math.isfinite(p2):  # a parent pose that is not a number yet: move it from 0
                 p0, p1, p2 = _finite(p0), _finite(p1), _finite(p2)
-            model = arc(p2, u_last[i, 0], u_last[i, 1], gap)
-            for a in range(3):
-                corr = lam1[i, a] * q_tilde[i, a] + lam2[i, a] * aux[i, a]
-                q_hat[i, a] = (q_hat[i, a] + model[a]) - h * corr
-                aux[i, a] = aux[i, a] + h * q_tilde[i, a]  # sigma' = q~
+            d0, d1, d2 = arc(p2, u_last[i, 0], u_last[i, 1], gap)
+            q_hat[i, 0], aux[i, 0] = _paper_axis(q_hat[i, 0], aux[i, 0], q_tilde[i, 0], lam1[i, 0], lam2[i, 0], d0, h)
+            q_hat[i, 1], aux[i, 1] = _paper_axis(q_hat[i, 1], aux[i, 1], q_tilde[i, 1], lam1[i, 1], lam2[i, 1], d1, h)
+            q_hat[i, 2], aux[i, 2] = _paper_axis(q_hat[i, 2], aux[i, 2], q_tilde[i, 2], lam1[i, 2], lam2[i, 2], d2, h)
         else:
             for a in range(3):
-                corr = lam1[i, a] * q_tilde[i, a]
-                q_hat[i, a] = (q_hat[i, a] + gap * aux[i, a]) - h * corr
-                aux[i, a] = aux[i, a] - h * (lam2[i, a] * q_tilde[i, a])  # v^' = -L2 q~
+                q_hat[i, a], aux[i, a] = _position_axis(q_hat[i, a], aux[i, a], q_tilde[i, a], lam1[i, a], lam2[i, a],
+                                                        gap, h)
     q_tilde[i, 0] = q_hat[i, 0] - m0
     q_tilde[i, 1] = q_hat[i, 1] - m1
     q_tilde[i, 2] = wrap(q_hat[i, 2] - m2)
     if paper:
-        g = velocity(v, w, c, s)
-        for a in range(3):
-            vel[j, a] = paper_rate(g[a], q_tilde[i, a], aux[i, a], lam1[i, a], lam2[i, a])
+        g0, g1, g2 = velocity(v, w, c, s)
+        vel[j, col] = paper_rate(g0, q_tilde[i, 0], aux[i, 0], lam1[i, 0], lam2[i, 0])
+        vel[j, col + 1] = paper_rate(g1, q_tilde[i, 1], aux[i, 1], lam1[i, 1], lam2[i, 1])
+        vel[j, col + 2] = paper_rate(g2, q_tilde[i, 2], aux[i, 2], lam1[i, 2], lam2[i, 2])
     else:
-        for a in range(3):
-            vel[j, a] = aux[i, a]
+        vel[j, col], vel[j, col + 1], vel[j, col + 2] = aux[i, 0], aux[i, 1], aux[i, 2]
     t_last[i] = t
     q_last[i, 0], q_last[i, 1], q_last[i, 2] = m0, m1, m2
     u_last[i, 0], u_last[i, 1] = v, w
+
+
+@law
+def _paper_axis(
+    q_hat: float, sigma: float, q_tilde: float, lam1: float, lam2: float, model: float, h: float
+) -> tuple[float, float]:
+    """One axis of a paper (16)-(17) step: (q^ + model) - h (L1 q~ + L2 sigma), and sigma + h q~."""
+    return (q_hat + model) - h * (lam1 * q_tilde + lam2 * sigma), sigma + h * q_tilde
+
+
+@law
+def _position_axis(
+    q_hat: float, v_hat: float, q_tilde: float, lam1: float, lam2: float, gap: float, h: float
+) -> tuple[float, float]:
+    """One axis of a position-observer step: (q^ + v^ gap) - h L1 q~, and v^ - h L2 q~."""
+    return (q_hat + gap * v_hat) - h * (lam1 * q_tilde), v_hat - h * (lam2 * q_tilde)
 
 
 @law
@@ -188,7 +202,7 @@ def _observe_rows(
         th = q_m[j, 2]
         c, s = (cs[j, 0], cs[j, 1]) if have_cs else (math.cos(th), math.sin(th))
         observe_row(kind, lam1, lam2, initial_error, h_max, q_hat, aux, q_tilde, t_last, q_last, u_last, rows[j],
-                    t[j], q_m[j, 0], q_m[j, 1], th, u_m[j, 0], u_m[j, 1], c, s, vel, j)
+                    t[j], q_m[j, 0], q_m[j, 1], th, u_m[j, 0], u_m[j, 1], c, s, vel, j, 0)
 
 
 def observe(

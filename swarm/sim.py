@@ -51,10 +51,11 @@ def _run_ticks(
 
     q_meas, u, cs (cos, sin of the measured heading) are double buffers [k % 2]: what tick k publishes is read by
     the children's observers at tick k + 1, while that tick writes the other one.  A follower f's history is
-    column f of ``ring`` (ring[j % capacity, f] is its parent's sample of tick j).
+    rows (j % capacity) * F + f of ``ring`` (its parent's sample of tick j).
     """
     n = q_true.shape[0]
-    cap = ring.shape[0]
+    nf = delay_f.shape[0]
+    cap = ring.shape[0] // max(nf, 1)
     hint = -1
     for k in range(k0, k1):
         t = times[k]
@@ -63,9 +64,11 @@ def _run_ticks(
         r = k - k0
         count = k  # after step 2 the histories hold the parents' samples of ticks 0..k-1
         i_all = -1
-        if uniform and delay_f.shape[0] > 0:
+        if uniform and nf > 0:
             i_all = grid_index(times, count, t - delay_f[0], hint)
             hint = i_all
+        slot_prev = (k - 1) % cap if nf > 0 else 0
+        slots_all = (i_all % cap, (i_all + 1) % cap) if nf > 0 else (0, 0)
         recording = record_every > 0 and k % record_every == 0
         for i in prange(n):
             # 1. measured pose
@@ -80,23 +83,24 @@ def _run_ticks(
                 # 2. the parent's sample of tick k-1 through the observer, into the history
                 if k > 0:
                     p = parent[i]
-                    slot = ring[(k - 1) % cap]
+                    slot = slot_prev * nf + f
                     for a in range(3):
-                        slot[f, a] = q_meas[prv, p, a]
+                        ring[slot, a] = q_meas[prv, p, a]
                     observe_row(kind, lam1, lam2, initial_error, h_max, q_hat, aux, q_tilde, t_last, q_last, u_last,
                                 f, times[k - 1], q_meas[prv, p, 0], q_meas[prv, p, 1], q_meas[prv, p, 2],
-                                u[prv, p, 0], u[prv, p, 1], cs[prv, p, 0], cs[prv, p, 1], slot[:, 3:], f)
+                                u[prv, p, 0], u[prv, p, 1], cs[prv, p, 0], cs[prv, p, 1], ring, slot, 3)
                 # 3. the delayed target
                 t_q = t - delay_f[f]
                 if uniform:
-                    ii = i_all
+                    ii, (s_i, s_next) = i_all, slots_all
                 else:
                     ii = grid_index(times, count, t_q, hints[f])
                     hints[f] = ii
+                    s_i, s_next = ii % cap, (ii + 1) % cap
                 if 0 <= ii < count - cap + 1:
                     too_old[f] = 1
-                grid_read(ring[:, f], times, count, initial[f], t_q, ii, delayed[f])
-                g0, g1, g2, nu_ref, om_ref = follower_target(delayed[f])
+                grid_read(ring, nf, f, times, count, initial, t_q, ii, s_i, s_next, delayed, f)
+                g0, g1, g2, nu_ref, om_ref = follower_target(delayed, f)
             else:
                 g0, g1, g2, nu_ref, om_ref = ref[r, 0], ref[r, 1], ref[r, 2], ref[r, 3], ref[r, 4]
             # 4. the input
@@ -143,7 +147,7 @@ def simulate(sc: Scenario, record_every: int = 1, progress: Progress | None = No
     uniform = nf > 0 and bool(np.all(delay_f == delay_f[0]))
     poses = np.array([r.pose for r in robots], dtype=np.float64).reshape(n, 3)
     capacity = math.ceil(max_delay / dt) + 3
-    ring = np.zeros((capacity, nf, 6))
+    ring = np.zeros((capacity * nf, 6))
     initial = np.ascontiguousarray(resting_sample(poses[parent[follow]]).reshape(nf, 6))
     vector_ref = type(sc.reference) in _VECTOR_REFERENCES
 
