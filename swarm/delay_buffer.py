@@ -24,7 +24,7 @@ import numpy as np
 
 from swarm.angles import wrap, wrap_angle
 from swarm.batch import as_rows, deliver
-from swarm.jit import array_law, kernel, law
+from swarm.jit import kernel, law
 from swarm.types import Array
 
 Time = Array | np.float64  # one time per row, or one for all
@@ -40,44 +40,57 @@ class ReadKind(enum.IntEnum):
     PREDICTED = 2
 
 
-@array_law
-def interpolate_sample(
-    t_q: float, t_a: float, a: Array, ia: int, t_b: float, b: Array, ib: int, out: Array, io: int
-) -> None:
-    """Linear interpolation between the samples a[ia] and b[ib] (rows of 6) at t_q, with b's heading unwrapped next
-    to a's, into out[io]: a + w (b' - a), w = (t_q - t_a) / (t_b - t_a), b' = b but for its heading a + wrap(b - a).
+Sample = tuple[float, float, float, float, float, float]  # one sample as the laws take it
 
-    (Rows of 2-D arrays rather than 1-D views: a compiled loop then makes no array views, whose reference counts
-    cost more than the arithmetic.)
-    """
+
+@law
+def interpolate(t_q: float, t_a: float, a: Sample, t_b: float, b: Sample) -> Sample:
+    """Linear interpolation between the samples a and b at t_q, with b's heading unwrapped next to a's:
+    a + w (b' - a), w = (t_q - t_a) / (t_b - t_a), b' = b but for its heading a + wrap(b - a)."""
     w = (t_q - t_a) / (t_b - t_a)
-    for j in range(SAMPLE_WIDTH):
-        d = b[ib, j] - a[ia, j]
-        if j == 2:
-            d = (a[ia, 2] + wrap(d)) - a[ia, 2]
-        out[io, j] = a[ia, j] + w * d
+    d2 = (a[2] + wrap(b[2] - a[2])) - a[2]
+    return (a[0] + w * (b[0] - a[0]), a[1] + w * (b[1] - a[1]), a[2] + w * d2,
+            a[3] + w * (b[3] - a[3]), a[4] + w * (b[4] - a[4]), a[5] + w * (b[5] - a[5]))
 
 
-@array_law
-def predict_into(t_q: float, t_a: float, a: Array, ia: int, out: Array, io: int) -> None:
-    """The pose of sample a[ia] moved on to t_q by its own velocity estimate (the gap-bridging prediction), into
-    out[io]."""
+@law
+def predict(t_q: float, t_a: float, a: Sample) -> Sample:
+    """The pose of sample a moved on to t_q by its own velocity estimate (the gap-bridging prediction)."""
     h = t_q - t_a
-    for j in range(3):
-        out[io, j] = a[ia, j] + h * a[ia, j + 3]
-        out[io, j + 3] = a[ia, j + 3]
+    return a[0] + h * a[3], a[1] + h * a[4], a[2] + h * a[5], a[3], a[4], a[5]
+
+
+@law
+def grid_sample(t_q: float, i: int, count: int, t_i: float, a: Sample, t_next: float, b: Sample,
+                initial: Sample) -> Sample:
+    """The reading rule on a grid history of ``count`` samples, i = grid_index(...): the resting ``initial``
+    sample before it, the interpolation between sample i (a, at t_i) and i + 1 (b), or the prediction from the
+    newest (i = count - 1; b is then not read).  Never a hole on the grid: always linear."""
+    if i < 0:
+        return initial
+    if i < count - 1:
+        return interpolate(t_q, t_i, a, t_next, b)
+    return predict(t_q, t_i, a)
+
+
+def _sample(a: Array) -> Sample:
+    v = a.tolist()
+    return v[0], v[1], v[2], v[3], v[4], v[5]
 
 
 @kernel
 def _interpolate_rows(t_q: Array, t_a: Array, a: Array, t_b: Array, b: Array, out: Array) -> None:
     for i in range(a.shape[0]):
-        interpolate_sample(t_q[i], t_a[i], a, i, t_b[i], b, i, out, i)
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3], out[i, 4], out[i, 5] = interpolate(
+            t_q[i], t_a[i], (a[i, 0], a[i, 1], a[i, 2], a[i, 3], a[i, 4], a[i, 5]),
+            t_b[i], (b[i, 0], b[i, 1], b[i, 2], b[i, 3], b[i, 4], b[i, 5]))
 
 
 @kernel
 def _predict_rows(t_q: Array, t_a: Array, a: Array, out: Array) -> None:
     for i in range(a.shape[0]):
-        predict_into(t_q[i], t_a[i], a, i, out, i)
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3], out[i, 4], out[i, 5] = predict(
+            t_q[i], t_a[i], (a[i, 0], a[i, 1], a[i, 2], a[i, 3], a[i, 4], a[i, 5]))
 
 
 def interpolate_samples(
@@ -205,17 +218,14 @@ class DelayBuffer:
                 return self.samples[0].copy(), ReadKind.INTERPOLATED
             return resting_sample(self.initial_pose), ReadKind.BEFORE
         tq = np.float64(t_q)
-        out = np.empty((1, SAMPLE_WIDTH))
         if i == n - 1:
-            predict_into(t_q, self.times[i], self.samples[i].reshape(1, SAMPLE_WIDTH), 0, out, 0)
-            return out[0], ReadKind.PREDICTED
+            return np.array(predict(t_q, self.times[i], _sample(self.samples[i]))), ReadKind.PREDICTED
         t_a, t_b = self.times[i], self.times[i + 1]
         if t_b - t_a > HOLE_TICKS * self.tick:
             s_a, s_b = self.hole_slopes(i)
             return hermite_samples(tq, np.float64(t_a), s_a, np.float64(t_b), s_b), ReadKind.INTERPOLATED
-        a, b = self.samples[i].reshape(1, SAMPLE_WIDTH), self.samples[i + 1].reshape(1, SAMPLE_WIDTH)
-        interpolate_sample(t_q, t_a, a, 0, t_b, b, 0, out, 0)
-        return out[0], ReadKind.INTERPOLATED
+        s = interpolate(t_q, t_a, _sample(self.samples[i]), t_b, _sample(self.samples[i + 1]))
+        return np.array(s), ReadKind.INTERPOLATED
 
     def hole_slopes(self, i: int) -> tuple[Array, Array]:
         """The samples i and i + 1 around a hole, each with the velocity a Hermite across it should leave and
@@ -269,35 +279,25 @@ def grid_index(times: Array, count: int, t_q: float, hint: int) -> int:
     return lo - 1
 
 
-@array_law
-def grid_read(
-    ring: Array, width: int, f: int, times: Array, count: int, initial: Array, t_q: float, i: int, slot_i: int,
-    slot_next: int, out: Array, io: int,
-) -> None:
-    """Follower f's parent at t_q from a grid history into out[io]: ring[slot * width + f] holds its sample of
-    tick j < count in slot j mod capacity, initial[f] its resting sample; i = grid_index(...), slot_i and
-    slot_next the slots of ticks i and i + 1 (the caller has them, often for many followers at once).
-    The rule of the module docstring (never a hole on the grid: linear)."""
-    if i < 0:
-        for j in range(SAMPLE_WIDTH):
-            out[io, j] = initial[f, j]
-    elif i < count - 1:
-        interpolate_sample(t_q, times[i], ring, slot_i * width + f, times[i + 1], ring, slot_next * width + f, out, io)
-    else:
-        predict_into(t_q, times[i], ring, slot_i * width + f, out, io)
-
-
 @kernel
 def _grid_read_rows(ring: Array, width: int, times: Array, count: int, initial: Array, t_q: Array, hint: int,
                     out: Array) -> int:
-    """Every follower at its own t_q; returns the smallest index read (-1 if none), for the capacity check."""
+    """Every follower f at its own t_q (ring[(j mod capacity) * width + f] is its sample of tick j < count);
+    returns the smallest index read (-1 if none), for the capacity check."""
     lowest = count
     cap = ring.shape[0] // width
     for f in range(t_q.shape[0]):
         i = grid_index(times, count, t_q[f], hint)
         hint = i
         lowest = min(lowest, i) if i >= 0 else lowest
-        grid_read(ring, width, f, times, count, initial, t_q[f], i, i % cap, (i + 1) % cap, out, f)
+        inside = 0 <= i < count - 1
+        ra, rb = (i % cap) * width + f, ((i + 1) % cap) * width + f
+        out[f, 0], out[f, 1], out[f, 2], out[f, 3], out[f, 4], out[f, 5] = grid_sample(
+            t_q[f], i, count, times[i] if i >= 0 else 0.0,
+            (ring[ra, 0], ring[ra, 1], ring[ra, 2], ring[ra, 3], ring[ra, 4], ring[ra, 5]),
+            times[i + 1] if inside else 0.0,
+            (ring[rb, 0], ring[rb, 1], ring[rb, 2], ring[rb, 3], ring[rb, 4], ring[rb, 5]),
+            (initial[f, 0], initial[f, 1], initial[f, 2], initial[f, 3], initial[f, 4], initial[f, 5]))
     return lowest
 
 

@@ -38,13 +38,6 @@ def law(fn: F) -> F:
     return _register(fn, "never")
 
 
-def array_law(fn: F) -> F:
-    """A law that takes arrays: as ``law``, and inlined into its callers at numba's level, so that numba drops the
-    reference counting of the arrays it is passed (two atomic operations per array and call, which cost more
-    than the law's arithmetic)."""
-    return _register(fn, os.environ.get("SWARM_JIT_INLINE", "always"))
-
-
 def _register(fn: F, inline: str) -> F:
     _LAWS.append((fn, inline))
     if _state["numba"] is not None:

@@ -22,7 +22,7 @@ import numpy as np
 
 from swarm.angles import wrap, wrap_angle
 from swarm.batch import as_rows, deliver
-from swarm.jit import array_law, kernel, law
+from swarm.jit import kernel, law
 from swarm.types import Array, IntArray
 from swarm.unicycle import arc, unicycle_velocity, velocity
 
@@ -33,7 +33,7 @@ DEFAULT_GAINS = {"paper": (2.0, 1.0), "position": (10.0, 50.0)}
 
 
 def observation_error(q_hat: Array, q: Array, out: Array | None = None) -> Array:
-    """q~ = q^ - q with the heading part wrapped, eq. (18) (``observe_row`` computes it in place).
+    """q~ = q^ - q with the heading part wrapped, eq. (18) (``observer_update`` computes it).
     ``out`` may be q_hat or q itself."""
     res = np.subtract(q_hat, q, out=out)
     wrap_angle(res[..., 2], out=res[..., 2])
@@ -114,56 +114,51 @@ class ObserverBank:
         )
 
 
-@array_law
-def observe_row(
-    bank_kind: IntArray, lam1: Array, lam2: Array, initial_error: Array, h_max: Array, q_hat: Array, aux: Array,
-    q_tilde: Array, t_last: Array, q_last: Array, u_last: Array, i: int,
-    t: float, m0: float, m1: float, m2: float, v: float, w: float, c: float, s: float, vel: Array, j: int,
-    col: int,
-) -> None:
-    """One parent sample (t, q_m = (m0, m1, m2), u_m = (v, w)) through row i of a bank (its arrays, updated in
-    place); the velocity estimate into vel[j, col:col + 3].  c, s: cos and sin of m2.
+Vec3 = tuple[float, float, float]
+
+
+@law
+def observer_update(
+    paper: bool, t: float, t_last: float, q_hat: Vec3, aux: Vec3, q_tilde: Vec3, heading_last: float,
+    u_last: tuple[float, float], lam1: Vec3, lam2: Vec3, initial_error: Vec3, h_max: float,
+    q_m: Vec3, u_m: tuple[float, float], c: float, s: float,
+) -> tuple[Vec3, Vec3, Vec3, Vec3]:
+    """One parent sample (t, q_m, u_m) through one observer; c, s: cos and sin of q_m's heading.  Returns the new
+    (q^, aux, q~) and the velocity estimate.  ``t_last``, ``heading_last``, ``u_last``: the observer's previous
+    sample (t_last NaN: none yet).
 
     The discretisation of the module docstring: the first sample sets q^ = q_m + initial error, aux = 0; a later
-    one, ``gap`` after the row's last, moves q^ by the model term (paper: the exact arc of the last sample's pose
-    under its input over the gap; position: v^ gap) and then by h = min(gap, h_max) times the correction
-    (paper: -(L1 q~ + L2 sigma), sigma += h q~; position: -L1 q~, v^ -= h L2 q~).  Then q~ = q^ - q_m (18), and
-    the velocity estimate: (16) for paper, v^ for position.
+    one, ``gap`` after the last, moves q^ by the model term (paper: the exact arc of the last sample's pose under
+    its input over the gap; position: v^ gap) and then by h = min(gap, h_max) times the correction (paper:
+    -(L1 q~ + L2 sigma), sigma += h q~; position: -L1 q~, v^ -= h L2 q~).  Then q~ = q^ - q_m (18), and the
+    velocity estimate: q^' of (16) for paper, v^ for position.
     """
-    paper = bank_kind[i] == PAPER
-    if math.isnan(t_last[i]):
-        e = initial_error
-        q_hat[i, 0], q_hat[i, 1], q_hat[i, 2] = m0 + e[i, 0], m1 + e[i, 1], m2 + e[i, 2]
-        aux[i, 0], aux[i, 1], aux[i, 2] = 0.0, 0.0, 0.0
+    m0, m1, m2 = q_m
+    if math.isnan(t_last):
+        qh = (m0 + initial_error[0], m1 + initial_error[1], m2 + initial_error[2])
+        ax = (0.0, 0.0, 0.0)
     else:
-        gap = t - t_last[i]
-        hm = h_max[i]
-        h = hm if hm < gap else gap
+        gap = t - t_last
+        h = h_max if h_max < gap else gap
         if paper:
-            p0, p1, p2 = q_last[i, 0], q_last[i, 1], q_last[i, 2]
-            if not math.isfinite(p2):  # a parent pose that is not a number yet: move it from 0
-                p0, p1, p2 = _finite(p0), _finite(p1), _finite(p2)
-            d0, d1, d2 = arc(p2, u_last[i, 0], u_last[i, 1], gap)
-            q_hat[i, 0], aux[i, 0] = _paper_axis(q_hat[i, 0], aux[i, 0], q_tilde[i, 0], lam1[i, 0], lam2[i, 0], d0, h)
-            q_hat[i, 1], aux[i, 1] = _paper_axis(q_hat[i, 1], aux[i, 1], q_tilde[i, 1], lam1[i, 1], lam2[i, 1], d1, h)
-            q_hat[i, 2], aux[i, 2] = _paper_axis(q_hat[i, 2], aux[i, 2], q_tilde[i, 2], lam1[i, 2], lam2[i, 2], d2, h)
+            d0, d1, d2 = arc(_finite(heading_last), u_last[0], u_last[1], gap)
+            a0 = _paper_axis(q_hat[0], aux[0], q_tilde[0], lam1[0], lam2[0], d0, h)
+            a1 = _paper_axis(q_hat[1], aux[1], q_tilde[1], lam1[1], lam2[1], d1, h)
+            a2 = _paper_axis(q_hat[2], aux[2], q_tilde[2], lam1[2], lam2[2], d2, h)
         else:
-            for a in range(3):
-                q_hat[i, a], aux[i, a] = _position_axis(q_hat[i, a], aux[i, a], q_tilde[i, a], lam1[i, a], lam2[i, a],
-                                                        gap, h)
-    q_tilde[i, 0] = q_hat[i, 0] - m0
-    q_tilde[i, 1] = q_hat[i, 1] - m1
-    q_tilde[i, 2] = wrap(q_hat[i, 2] - m2)
+            a0 = _position_axis(q_hat[0], aux[0], q_tilde[0], lam1[0], lam2[0], gap, h)
+            a1 = _position_axis(q_hat[1], aux[1], q_tilde[1], lam1[1], lam2[1], gap, h)
+            a2 = _position_axis(q_hat[2], aux[2], q_tilde[2], lam1[2], lam2[2], gap, h)
+        qh = (a0[0], a1[0], a2[0])
+        ax = (a0[1], a1[1], a2[1])
+    qt = (qh[0] - m0, qh[1] - m1, wrap(qh[2] - m2))
     if paper:
-        g0, g1, g2 = velocity(v, w, c, s)
-        vel[j, col] = paper_rate(g0, q_tilde[i, 0], aux[i, 0], lam1[i, 0], lam2[i, 0])
-        vel[j, col + 1] = paper_rate(g1, q_tilde[i, 1], aux[i, 1], lam1[i, 1], lam2[i, 1])
-        vel[j, col + 2] = paper_rate(g2, q_tilde[i, 2], aux[i, 2], lam1[i, 2], lam2[i, 2])
+        g0, g1, g2 = velocity(u_m[0], u_m[1], c, s)
+        vel = (paper_rate(g0, qt[0], ax[0], lam1[0], lam2[0]), paper_rate(g1, qt[1], ax[1], lam1[1], lam2[1]),
+               paper_rate(g2, qt[2], ax[2], lam1[2], lam2[2]))
     else:
-        vel[j, col], vel[j, col + 1], vel[j, col + 2] = aux[i, 0], aux[i, 1], aux[i, 2]
-    t_last[i] = t
-    q_last[i, 0], q_last[i, 1], q_last[i, 2] = m0, m1, m2
-    u_last[i, 0], u_last[i, 1] = v, w
+        vel = ax
+    return qh, ax, qt, vel
 
 
 @law
@@ -198,11 +193,24 @@ def _observe_rows(
     q_tilde: Array, t_last: Array, q_last: Array, u_last: Array,
     rows: IntArray, t: Array, q_m: Array, u_m: Array, cs: Array, have_cs: bool, vel: Array,
 ) -> None:
+    """``observer_update`` for bank row rows[j] with sample j, in order: the bank's rows read and written back."""
     for j in range(rows.shape[0]):
+        i = rows[j]
         th = q_m[j, 2]
         c, s = (cs[j, 0], cs[j, 1]) if have_cs else (math.cos(th), math.sin(th))
-        observe_row(kind, lam1, lam2, initial_error, h_max, q_hat, aux, q_tilde, t_last, q_last, u_last, rows[j],
-                    t[j], q_m[j, 0], q_m[j, 1], th, u_m[j, 0], u_m[j, 1], c, s, vel, j, 0)
+        qh, ax, qt, v = observer_update(
+            kind[i] == PAPER, t[j], t_last[i], (q_hat[i, 0], q_hat[i, 1], q_hat[i, 2]),
+            (aux[i, 0], aux[i, 1], aux[i, 2]), (q_tilde[i, 0], q_tilde[i, 1], q_tilde[i, 2]), q_last[i, 2],
+            (u_last[i, 0], u_last[i, 1]), (lam1[i, 0], lam1[i, 1], lam1[i, 2]), (lam2[i, 0], lam2[i, 1], lam2[i, 2]),
+            (initial_error[i, 0], initial_error[i, 1], initial_error[i, 2]), h_max[i],
+            (q_m[j, 0], q_m[j, 1], th), (u_m[j, 0], u_m[j, 1]), c, s)
+        q_hat[i, 0], q_hat[i, 1], q_hat[i, 2] = qh
+        aux[i, 0], aux[i, 1], aux[i, 2] = ax
+        q_tilde[i, 0], q_tilde[i, 1], q_tilde[i, 2] = qt
+        vel[j, 0], vel[j, 1], vel[j, 2] = v
+        t_last[i] = t[j]
+        q_last[i, 0], q_last[i, 1], q_last[i, 2] = q_m[j, 0], q_m[j, 1], th
+        u_last[i, 0], u_last[i, 1] = u_m[j, 0], u_m[j, 1]
 
 
 def observe(
@@ -215,7 +223,7 @@ def observe(
     cos_sin: tuple[Array, Array] | None = None,
 ) -> Array:
     """Feed one new parent sample (t, q_m, u_m) to the observers ``rows`` and return their velocity estimates
-    (``observe_row`` on each row in turn).
+    (``observer_update`` on each row in turn).
 
     A sample must be newer than the row's last one (the caller orders samples by the parent's time).
     Returns (len(rows), 3): the estimated parent velocity (x', y', theta') at time t, into ``out`` if given.

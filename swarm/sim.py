@@ -2,8 +2,8 @@
 of :mod:`swarm.tick` exactly as the distributed agents do.
 
 Only the bookkeeping here is the simulator's own: ``_run_ticks`` is one loop over ticks and, within a tick, over
-robots, and every number in it is computed by the shared laws of the core (``robot_input``, ``observe_row``,
-``grid_read``, ``arc``, ...; ``swarm.jit``), the very functions an agent runs for itself.  With numba the loop is
+robots, and every number in it is computed by the shared laws of the core (``robot_input``, ``observer_update``,
+``grid_sample``, ``arc``, ...; ``swarm.jit``), the very functions an agent runs for itself.  With numba the loop is
 compiled together with those laws (and its robots split over every core for large N); without, it runs
 interpreted with the same numbers.  Numbers that two steps of a tick share are computed once: cos and sin of the
 measured headings serve the body-frame error (9) and, one tick later, the children's observers (16); the
@@ -18,9 +18,9 @@ from collections.abc import Callable
 import numpy as np
 
 from swarm.body import measured, noise_scale
-from swarm.delay_buffer import grid_index, grid_read, resting_sample
+from swarm.delay_buffer import grid_index, grid_sample, resting_sample
 from swarm.jit import kernel, prange
-from swarm.observer import observe_row
+from swarm.observer import PAPER, observer_update
 from swarm.record import FIELDS, Records
 from swarm.reference import Circle, Lissajous, Waypoints, reference_state
 from swarm.scenario import Scenario
@@ -44,7 +44,7 @@ def _run_ticks(
     q_true: Array, q_meas: Array, u: Array, cs: Array, noise_row: IntArray, scales: Array, z: Array, ref: Array,
     kind: IntArray, lam1: Array, lam2: Array, initial_error: Array, h_max: Array, q_hat: Array, aux: Array,
     q_tilde: Array, t_last: Array, q_last: Array, u_last: Array,
-    ring: Array, initial: Array, hints: IntArray, delayed: Array, too_old: IntArray,
+    ring: Array, initial: Array, hints: IntArray, too_old: IntArray,
     rec_t: Array, rec: Array, record_every: int,
 ) -> None:
     """Ticks k0..k1-1 of the run, steps 1-7 of swarm.tick for every robot.
@@ -83,24 +83,41 @@ def _run_ticks(
                 # 2. the parent's sample of tick k-1 through the observer, into the history
                 if k > 0:
                     p = parent[i]
+                    qh, ax, qt, v = observer_update(
+                        kind[f] == PAPER, times[k - 1], t_last[f], (q_hat[f, 0], q_hat[f, 1], q_hat[f, 2]),
+                        (aux[f, 0], aux[f, 1], aux[f, 2]), (q_tilde[f, 0], q_tilde[f, 1], q_tilde[f, 2]),
+                        q_last[f, 2], (u_last[f, 0], u_last[f, 1]), (lam1[f, 0], lam1[f, 1], lam1[f, 2]),
+                        (lam2[f, 0], lam2[f, 1], lam2[f, 2]),
+                        (initial_error[f, 0], initial_error[f, 1], initial_error[f, 2]), h_max[f],
+                        (q_meas[prv, p, 0], q_meas[prv, p, 1], q_meas[prv, p, 2]), (u[prv, p, 0], u[prv, p, 1]),
+                        cs[prv, p, 0], cs[prv, p, 1])
+                    q_hat[f, 0], q_hat[f, 1], q_hat[f, 2] = qh
+                    aux[f, 0], aux[f, 1], aux[f, 2] = ax
+                    q_tilde[f, 0], q_tilde[f, 1], q_tilde[f, 2] = qt
+                    t_last[f] = times[k - 1]
+                    m0, m1, m2 = q_meas[prv, p, 0], q_meas[prv, p, 1], q_meas[prv, p, 2]
+                    q_last[f, 0], q_last[f, 1], q_last[f, 2] = m0, m1, m2
+                    u_last[f, 0], u_last[f, 1] = u[prv, p, 0], u[prv, p, 1]
                     slot = slot_prev * nf + f
-                    for a in range(3):
-                        ring[slot, a] = q_meas[prv, p, a]
-                    observe_row(kind, lam1, lam2, initial_error, h_max, q_hat, aux, q_tilde, t_last, q_last, u_last,
-                                f, times[k - 1], q_meas[prv, p, 0], q_meas[prv, p, 1], q_meas[prv, p, 2],
-                                u[prv, p, 0], u[prv, p, 1], cs[prv, p, 0], cs[prv, p, 1], ring, slot, 3)
+                    ring[slot, 0], ring[slot, 1], ring[slot, 2] = m0, m1, m2
+                    ring[slot, 3], ring[slot, 4], ring[slot, 5] = v
                 # 3. the delayed target
                 t_q = t - delay_f[f]
                 if uniform:
-                    ii, (s_i, s_next) = i_all, slots_all
+                    ii, s_i, s_next = i_all, slots_all[0], slots_all[1]
                 else:
                     ii = grid_index(times, count, t_q, hints[f])
                     hints[f] = ii
                     s_i, s_next = ii % cap, (ii + 1) % cap
                 if 0 <= ii < count - cap + 1:
                     too_old[f] = 1
-                grid_read(ring, nf, f, times, count, initial, t_q, ii, s_i, s_next, delayed, f)
-                g0, g1, g2, nu_ref, om_ref = follower_target(delayed, f)
+                ra, rb = s_i * nf + f, s_next * nf + f
+                g0, g1, g2, nu_ref, om_ref = follower_target(grid_sample(
+                    t_q, ii, count, times[ii] if ii >= 0 else 0.0,
+                    (ring[ra, 0], ring[ra, 1], ring[ra, 2], ring[ra, 3], ring[ra, 4], ring[ra, 5]),
+                    times[ii + 1] if 0 <= ii < count - 1 else 0.0,
+                    (ring[rb, 0], ring[rb, 1], ring[rb, 2], ring[rb, 3], ring[rb, 4], ring[rb, 5]),
+                    (initial[f, 0], initial[f, 1], initial[f, 2], initial[f, 3], initial[f, 4], initial[f, 5])))
             else:
                 g0, g1, g2, nu_ref, om_ref = ref[r, 0], ref[r, 1], ref[r, 2], ref[r, 3], ref[r, 4]
             # 4. the input
@@ -160,7 +177,6 @@ def simulate(sc: Scenario, record_every: int = 1, progress: Progress | None = No
     q_true = poses.copy()
     q_meas, u, cs = np.zeros((2, n, 3)), np.zeros((2, n, 2)), np.zeros((2, n, 2))
     hints = np.full(nf, -1, dtype=np.int64)
-    delayed = np.zeros((nf, 6))
     too_old = np.zeros(nf, dtype=np.int64)
     n_rec = 0 if record_every <= 0 else (ticks + record_every - 1) // record_every
     rec_t = np.empty(n_rec)
@@ -184,7 +200,7 @@ def simulate(sc: Scenario, record_every: int = 1, progress: Progress | None = No
                 z[j, m] = rng.standard_normal(3)
         run(k0, k1, dt, times, parent, fidx, *const, delay_f, uniform, q_true, q_meas, u, cs, noise_row, scales, z,
             np.ascontiguousarray(ref, dtype=np.float64), b.kind, b.lam1, b.lam2, b.initial_error, b.h_max, b.q_hat,
-            b.aux, b.q_tilde, b.t_last, b.q_last, b.u_last, ring, initial, hints, delayed, too_old, rec_t, rec,
+            b.aux, b.q_tilde, b.t_last, b.q_last, b.u_last, ring, initial, hints, too_old, rec_t, rec,
             record_every)
         if too_old.any():
             raise ValueError("GridHistory read beyond its capacity")

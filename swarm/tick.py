@@ -45,7 +45,8 @@ from functools import cached_property
 import numpy as np
 
 from swarm.control import LawGains, body_frame_of, clip_of, error_of, law_of
-from swarm.jit import array_law, kernel, law
+from swarm.delay_buffer import Sample
+from swarm.jit import kernel, law
 from swarm.observer import OBSERVER_KINDS, ObserverBank, observe
 from swarm.reference import Reference, ReferenceState, reference_state
 from swarm.scenario import RobotSpec
@@ -134,15 +135,14 @@ def ingest_parent_sample(
     return out
 
 
-@array_law
-def follower_target(sample: Array, i: int) -> tuple[float, float, float, float, float]:
-    """From the delayed sample (row i of ``sample``) to the follower's target: q_parent(t - T), nu_rm and omega_rm
-    of (22)-(23).
+@law
+def follower_target(sample: Sample) -> tuple[float, float, float, float, float]:
+    """From the delayed sample to the follower's target: q_parent(t - T), nu_rm and omega_rm of (22)-(23).
 
     nu_rm = sqrt(x^_m'(t - T)^2 + y^_m'(t - T)^2), omega_rm = theta^_m'(t - T) (errata 9).
     """
-    vx, vy = sample[i, 3], sample[i, 4]
-    return sample[i, 0], sample[i, 1], sample[i, 2], math.sqrt(vx * vx + vy * vy), sample[i, 5]
+    vx, vy = sample[3], sample[4]
+    return sample[0], sample[1], sample[2], math.sqrt(vx * vx + vy * vy), sample[5]
 
 
 @law
@@ -162,7 +162,8 @@ def robot_input(
 @kernel
 def _target_rows(sample: Array, q: Array, nu: Array, om: Array) -> None:
     for i in range(sample.shape[0]):
-        q[i, 0], q[i, 1], q[i, 2], nu[i], om[i] = follower_target(sample, i)
+        q[i, 0], q[i, 1], q[i, 2], nu[i], om[i] = follower_target(
+            (sample[i, 0], sample[i, 1], sample[i, 2], sample[i, 3], sample[i, 4], sample[i, 5]))
 
 
 @kernel
