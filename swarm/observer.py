@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from swarm.angles import wrap, wrap_angle
+from swarm.angles import wrap
 from swarm.batch import as_rows, deliver
 from swarm.jit import kernel, law
 from swarm.types import Array, IntArray
@@ -30,14 +30,28 @@ PAPER = 0
 POSITION = 1
 OBSERVER_KINDS = {"paper": PAPER, "position": POSITION}
 DEFAULT_GAINS = {"paper": (2.0, 1.0), "position": (10.0, 50.0)}
+Vec3 = tuple[float, float, float]
+
+
+@law
+def observation_error_of(q_hat: Vec3, q_m: Vec3) -> Vec3:
+    """q~ = q^ - q with the heading part wrapped, eq. (18)."""
+    return q_hat[0] - q_m[0], q_hat[1] - q_m[1], wrap(q_hat[2] - q_m[2])
+
+
+@kernel
+def _observation_error_rows(q_hat: Array, q: Array, out: Array) -> None:
+    for i in range(q.shape[0]):
+        out[i, 0], out[i, 1], out[i, 2] = observation_error_of((q_hat[i, 0], q_hat[i, 1], q_hat[i, 2]),
+                                                               (q[i, 0], q[i, 1], q[i, 2]))
 
 
 def observation_error(q_hat: Array, q: Array, out: Array | None = None) -> Array:
-    """q~ = q^ - q with the heading part wrapped, eq. (18) (``observer_update`` computes it).
-    ``out`` may be q_hat or q itself."""
-    res = np.subtract(q_hat, q, out=out)
-    wrap_angle(res[..., 2], out=res[..., 2])
-    return res
+    """``observation_error_of`` per row of (..., 3) arrays (broadcast).  ``out`` may be q_hat or q itself."""
+    batch, (qh, qs) = as_rows((3, 3), q_hat, q)
+    res = np.empty(qs.shape)
+    _observation_error_rows(qh, qs, res)
+    return deliver(res, batch, out)
 
 
 def paper_observer_rate(
@@ -114,9 +128,6 @@ class ObserverBank:
         )
 
 
-Vec3 = tuple[float, float, float]
-
-
 @law
 def observer_update(
     paper: bool, t: float, t_last: float, q_hat: Vec3, aux: Vec3, q_tilde: Vec3, heading_last: float,
@@ -151,7 +162,7 @@ def observer_update(
             a2 = _position_axis(q_hat[2], aux[2], q_tilde[2], lam1[2], lam2[2], gap, h)
         qh = (a0[0], a1[0], a2[0])
         ax = (a0[1], a1[1], a2[1])
-    qt = (qh[0] - m0, qh[1] - m1, wrap(qh[2] - m2))
+    qt = observation_error_of(qh, q_m)
     if paper:
         g0, g1, g2 = velocity(u_m[0], u_m[1], c, s)
         vel = (paper_rate(g0, qt[0], ax[0], lam1[0], lam2[0]), paper_rate(g1, qt[1], ax[1], lam1[1], lam2[1]),
