@@ -21,6 +21,7 @@ from __future__ import annotations
 import hashlib
 import os
 import types
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Generic, ParamSpec, TypeVar
@@ -72,8 +73,8 @@ def numba_module() -> Any:
                 import numba.extending
 
                 nb = numba
-            except ImportError:
-                pass
+            except ImportError as exc:  # numba is a dependency: say why the laws run interpreted
+                warnings.warn(f"swarm.jit: numba is not importable ({exc}); kernels run interpreted", stacklevel=2)
             if nb is not None:
                 for fn, inline in _LAWS:
                     nb.extending.register_jitable(inline=inline)(fn)
