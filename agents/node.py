@@ -18,8 +18,9 @@ import numpy as np
 
 from agents.controller import RobotController, TickOutput
 from agents.counters import RobotCounters
-from agents.guard import ClockGuard, RejectLog, tick_mismatch
+from agents.guard import ClockGuard, RejectLog
 from agents.link import Inbox
+from agents.parent_link import ParentLink
 from launch.zenoh_config import client_config, open_session
 from swarm.body import SimulatedUnicycle
 from swarm.faults import FaultError, FaultSpec, LinkShaper, link_name, link_spec, parse_fault
@@ -29,19 +30,14 @@ from swarm.messages import (
     HISTORY_MAX,
     LOCKSTEP_WINDOW,
     ClockMessage,
-    PoseMessage,
     ProgressMessage,
     Rejected,
     StatusMessage,
     alive_key,
-    batch_ticks,
-    check_freshness,
     clock_key,
     control_key,
     decode_clock,
     decode_control,
-    decode_pose,
-    history_samples,
     lockstep_report_every,
     pose_key,
     progress_key,
@@ -84,11 +80,11 @@ class RobotNode:
         self.clock: ClockMessage | None = None
         self.parent_inbox, self.ctl_inbox = Inbox(), Inbox()
         self.faults: list[FaultSpec] = [*sc.faults, *(faults or [])]
-        self.shaper: LinkShaper[Any] | None = None
+        # A lockstep parent may run up to the clock's window ahead of this robot.
+        future = FUTURE_TOLERANCE + (window * sc.dt if clock_mode == "lockstep" else 0.0)
+        self.link = ParentLink(self.ctrl, self.counters, self.reject, sc.dt, future)
         self.configure_shaper()
-        self.raw_newest_k = -1  # newest parent tick received, before the fault shaper
-        self.lost_at_k = -1  # raw_newest_k when the parent was lost
-        self.first_raw_k = -1
+        self.lost_at_k = -1  # the link's raw_newest_k when the parent was lost
         self.alive: set[str] = set()
         self.ever_alive: set[str] = set()
         self.out = out
@@ -110,8 +106,6 @@ class RobotNode:
         # followed by a small progress report for the clock, which so receives no pose message at all.
         self.batch = 1 if clock_mode != "lockstep" else min(BATCH_MAX, lockstep_report_every(window))
         self.unpublished = 0  # ticks run but not yet published (lockstep batches)
-        # A lockstep parent may run up to the clock's window ahead of this robot.
-        self.future = FUTURE_TOLERANCE + (window * sc.dt if clock_mode == "lockstep" else 0.0)
         self.pub_progress = self.session.declare_publisher(progress_key(name, robot_id))
         self.clock_key = clock_key(name)
         self.subs = [
@@ -149,13 +143,13 @@ class RobotNode:
         """(Re)build this robot's link shaper from the scenario's, the command line's and live faults."""
         parent = self.ctrl.parent_id
         if parent is None:
-            self.shaper = None
+            self.link.shaper = None
             return
         spec = link_spec(self.faults, parent, self.id) or FaultSpec(link=link_name(parent, self.id))
-        if self.shaper is None:
-            self.shaper = LinkShaper(spec, link_name(parent, self.id))
+        if self.link.shaper is None:
+            self.link.shaper = LinkShaper(spec, link_name(parent, self.id))
         else:
-            self.shaper.configure(spec)
+            self.link.shaper.configure(spec)
 
     def watch_liveliness(self) -> None:
         """Parent loss: within one lease of the parent's token going, stop or re-attach (on_parent_loss)."""
@@ -176,17 +170,17 @@ class RobotNode:
             # judge (a parent that finished its run is gone, but not lost).
             grace = time.monotonic() + PARENT_GONE_GRACE
             self.take_parent_samples(float(tick_time(self.next_k, self.sc.dt)))
-            while self.raw_newest_k < self.sc.ticks - 1 and time.monotonic() < grace:
+            while self.link.raw_newest_k < self.sc.ticks - 1 and time.monotonic() < grace:
                 self.parent_inbox.wait(0.005)
                 self.take_parent_samples(float(tick_time(self.next_k, self.sc.dt)))
-            if self.raw_newest_k >= self.sc.ticks - 1:
+            if self.link.raw_newest_k >= self.sc.ticks - 1:
                 return
-            self.lost_at_k = self.raw_newest_k
+            self.lost_at_k = self.link.raw_newest_k
             if self.sc.policy.on_parent_loss == "reattach":
                 self.reattach()
             else:
                 self.ctrl.halted = True
-        elif self.ctrl.halted and parent in self.alive and self.raw_newest_k > self.lost_at_k:
+        elif self.ctrl.halted and parent in self.alive and self.link.raw_newest_k > self.lost_at_k:
             # The parent is back (restarted): go on once it has published again, so that its state (it may
             # stand still) is known before this robot moves.
             self.ctrl.halted = False
@@ -254,52 +248,9 @@ class RobotNode:
 
     def take_parent_samples(self, now_t: float) -> None:
         """Validate what arrived, pass it through the link's fault shaper, hand what is due to the controller."""
-        shaper_now = self.swarm_now()
-        for payload, _key, arrived in self.parent_inbox.drain():
-            self.counters.received += 1
-            batch = decode_pose(payload, key_robot=self.ctrl.parent_id)
-            if isinstance(batch, Rejected):
-                self.reject(batch.reason, batch.detail)
-                continue
-            for msg in batch_ticks(batch):  # one message per tick, as if the parent had sent each
-                self.take_sample(msg, now_t, shaper_now, arrived, msg.k == batch.k)
-        if self.shaper is not None:
-            for msg in self.shaper.due(now_t if self.clock is not None and self.clock.mode == "lockstep"
-                                       else shaper_now):
-                self.deliver(msg)
+        self.link.lockstep = self.clock is not None and self.clock.mode == "lockstep"
+        self.link.take(self.parent_inbox.drain(), now_t, self.swarm_now())
         self.counters.callback_errors = self.parent_inbox.errors + self.ctl_inbox.errors
-
-    def take_sample(self, msg: PoseMessage, now_t: float, shaper_now: float, arrived: float, newest: bool) -> None:
-        """One tick's parent message: check it, count it, and pass it on (through the shaper on a faulty link)."""
-        bad = tick_mismatch(msg, self.sc.dt) or check_freshness(
-            msg, now_t, None, max_age=float(self.ctrl.params.delay[0]) + 1.0, future=self.future)
-        if bad is not None:
-            self.reject(bad.reason, bad.detail)
-            return
-        self.counters.accepted += 1
-        if newest:
-            self.counters.latencies.append(arrived - msg.w)  # one-way, publish to arrival
-        self.raw_newest_k = max(self.raw_newest_k, msg.k)
-        if self.first_raw_k < 0 or msg.k < self.first_raw_k:
-            self.first_raw_k = msg.k
-        if self.shaper is None or (not self.shaper.spec.active and not self.shaper.pending()):
-            self.deliver(msg)  # a fault-free link (a fault may be set at run time): no draws, no queue
-        else:
-            # Lockstep counts fault delays in simulated time from the sample's own timestamp, so that
-            # a run does not depend on when the process happened to read the sample.
-            lockstep = self.clock is not None and self.clock.mode == "lockstep"
-            self.shaper.offer(msg, msg.t, msg.t if lockstep else shaper_now)
-
-    def deliver(self, msg: PoseMessage) -> None:
-        self.counters.delivered += 1
-        if not self.ctrl.offer(msg):
-            self.counters.duplicates += 1
-        # The repeated previous samples fill the holes that lost messages left; usually none is missing, and
-        # only the missing ones are built.
-        floor = self.ctrl.last_parent_k - HISTORY_LEN
-        for old in history_samples(msg, lambda k: k > floor and not self.ctrl.knows(k)):
-            self.ctrl.offer(old)
-            self.counters.recovered += 1
 
     # --- one tick -------------------------------------------------------------------------------------
 
@@ -357,12 +308,12 @@ class RobotNode:
         k = self.last_out.k if self.last_out else -1
         t = self.last_out.t if self.last_out else 0.0
         numbers = self.counters.status_numbers()
-        if self.first_raw_k >= 0:
+        if self.link.first_raw_k >= 0:
             # Messages of the parent's ticks since the first one seen that never reached the controller.
-            expected = self.raw_newest_k - self.first_raw_k + 1
+            expected = self.link.raw_newest_k - self.link.first_raw_k + 1
             numbers["drop_rate"] = max(0.0, 1.0 - self.counters.delivered / expected)
-        if self.shaper is not None:
-            numbers.update({f"shaper_{n}": float(v) for n, v in self.shaper.counters().items()})
+        if self.link.shaper is not None:
+            numbers.update({f"shaper_{n}": float(v) for n, v in self.link.shaper.counters().items()})
         numbers.update({f"rejected_{r}": float(n) for r, n in self.counters.rejected.items()})
         msg = StatusMessage(id=self.id, parent=self.ctrl.parent_id, state=self.state, k=k, t=t, counters=numbers)
         self.pub_status.put(msg.encode())
@@ -435,7 +386,7 @@ class RobotNode:
         parent = self.ctrl.parent_id
         while True:
             self.take_parent_samples(float(tick_time(needed + 1, self.sc.dt)))
-            if self.raw_newest_k >= needed:
+            if self.link.raw_newest_k >= needed:
                 return
             self.publish_pose()  # this robot's children may wait for the ticks it holds
             self.watch_liveliness()

@@ -2,8 +2,9 @@
 
 A publisher process sends, at 50 Hz, the same encoded pose message on two keys: one received by a bare Zenoh
 subscriber that only decodes it to read its publish time, one received the way a follower receives its parent
-(``agents.link.Inbox``, then ``decode_pose``, ``check_freshness``, the link shaper, the controller's ``offer``
-and the observer/buffer ingestion of ``swarm.tick``), timestamped once the sample is in the delay buffer.  Both
+(``agents.link.Inbox``, then the robot's own ``agents.parent_link.ParentLink``: ``decode_pose``, the tick and
+freshness checks, the link shaper, skipped on a fault-free link as in a robot, the controller's ``offer``; then
+the observer/buffer ingestion of ``swarm.tick``), timestamped once the sample is in the delay buffer.  Both
 go through one router process.  The publisher stamps ``w`` just before ``put``; the receivers compare with
 their own clock (same host).
 
@@ -92,12 +93,15 @@ def _run(samples: int, woken: bool) -> dict[str, Any]:
     import zenoh
 
     from agents.controller import RobotController
+    from agents.counters import RobotCounters
+    from agents.guard import RejectLog
     from agents.link import Inbox
+    from agents.parent_link import ParentLink
     from launch.processes import child_env
     from launch.zenoh_config import client_config, open_session
     from swarm.body import SimulatedUnicycle
     from swarm.faults import FaultSpec, LinkShaper
-    from swarm.messages import Rejected, check_freshness, decode_pose
+    from swarm.messages import Rejected, decode_pose
     from swarm.scenario import load_scenario, with_overrides
 
     port = _free_port()
@@ -109,7 +113,10 @@ def _run(samples: int, woken: bool) -> dict[str, Any]:
     router.stdout.readline()
     sc = with_overrides(load_scenario("paper"), dt=0.02)
     ctrl = RobotController(sc, "s1", SimulatedUnicycle(np.array(sc.robot("s1").pose)))
-    shaper: LinkShaper[Any] = LinkShaper(FaultSpec(link="m->s1"), "m->s1")
+    counters = RobotCounters()
+    # The agent's own receive path, with the shaper of a fault-free link as a robot has it.
+    link = ParentLink(ctrl, counters, RejectLog("bench follower", counters.rejected), sc.dt, future=1.0)
+    link.shaper = LinkShaper(FaultSpec(link="m->s1"), "m->s1")
     raw_lat: list[float] = []
     stack_lat: list[float] = []
     inbox = Inbox()
@@ -121,17 +128,21 @@ def _run(samples: int, woken: bool) -> dict[str, Any]:
         if not isinstance(m, Rejected):
             raw_lat.append(now - m.w)
 
+    clock = {"now": 0.0}  # the follower's tick time: just after the newest sample, as at a robot's next tick
+
     def follow() -> None:
-        # The follower's path, run as soon as a sample lands instead of at the next tick.
-        for payload, _key, _arrived in inbox.drain():
-            m = decode_pose(payload, "m")
-            if isinstance(m, Rejected) or check_freshness(m, m.t, None, 4.0, 1.0) is not None:
-                continue
-            shaper.offer(m, m.t, m.t)
-            for d in shaper.due(m.t):
-                ctrl.offer(d)
-            ctrl._ingest(d.t + 1e-9)
-            stack_lat.append(time.time() - m.w)
+        # The follower's path, run as soon as a sample lands instead of at the next tick: the agent's
+        # ParentLink (decode, batch, checks, shaper, offer), then the observer and buffer (step 2 of the tick).
+        items = inbox.drain()
+        if not items:
+            return
+        link.take(items, clock["now"], clock["now"])
+        if not ctrl.pending:
+            return
+        newest = ctrl.pending[-1][1]
+        clock["now"] = newest.t + sc.dt
+        ctrl._ingest(newest.t + 1e-9)
+        stack_lat.append(time.time() - newest.w)
 
     def consume() -> None:
         while not stop.is_set():

@@ -34,6 +34,7 @@ import numpy as np
 
 from launch.processes import child_env
 from swarm.cli import project_root
+from swarm.messages import LOCKSTEP_WINDOW
 from swarm.record import RMS_WINDOW
 from swarm.scenario import Scenario, load_scenario, with_overrides
 
@@ -42,7 +43,8 @@ QUICK_DURATION = 40.0
 FULL_DURATION = 60.0
 FOLLOWERS = ("s1", "s2")
 BRAKING = ("stale", "lost", "hold")  # modes in which a follower brakes instead of tracking
-LOCKSTEP_LEAD = 0.5  # s: how far behind its dying parent a lockstep child may be (the clock's window, and more)
+# How far behind its dying parent a lockstep child may be: the clock's window, and more.
+LOCKSTEP_LEAD_TICKS = LOCKSTEP_WINDOW + 50
 
 
 @dataclass(frozen=True)
@@ -327,7 +329,7 @@ def analyse_run(sc: Scenario, run_dir: Path, clock: str, free_e12: dict[str, np.
         if start is not None:
             # A kill is seen on the wall clock: in lockstep a child may learn of it while it still runs ticks
             # before the death (up to the clock's window behind its parent); that counts as 0.
-            lead = LOCKSTEP_LEAD if victim is not None else 1e-9
+            lead = LOCKSTEP_LEAD_TICKS * sc.dt if victim is not None else 1e-9
             events = [(when, what) for when, what in (r.counters or {}).get("events", [])
                       if when >= start - lead and (what in BRAKING or what.startswith("reattached"))]
             detect = max(0.0, events[0][0] - start) if events else None

@@ -1,0 +1,81 @@
+"""The receive path from a robot's parent to its controller, shared by the agents and the latency benchmark.
+
+Each payload is decoded and validated, a lockstep batch is taken apart into its ticks' messages, each is
+checked (its tick's time, its freshness), counted, passed through the link's fault shaper (skipped on a
+fault-free link) and offered to the controller with any lost predecessors it repeats.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Any
+
+from agents.controller import RobotController
+from agents.counters import RobotCounters
+from agents.guard import RejectLog, tick_mismatch
+from swarm.faults import LinkShaper
+from swarm.messages import (
+    HISTORY_LEN,
+    PoseMessage,
+    Rejected,
+    batch_ticks,
+    check_freshness,
+    decode_pose,
+    history_samples,
+)
+
+
+class ParentLink:
+    def __init__(self, ctrl: RobotController, counters: RobotCounters, reject: RejectLog, dt: float,
+                 future: float) -> None:
+        self.ctrl, self.counters, self.reject, self.dt, self.future = ctrl, counters, reject, dt, future
+        self.shaper: LinkShaper[Any] | None = None
+        self.lockstep = False
+        self.raw_newest_k = -1  # newest parent tick received, before the fault shaper
+        self.first_raw_k = -1
+
+    def take(self, items: Iterable[tuple[bytes, str, float]], now_t: float, shaper_now: float) -> None:
+        """The (payload, key, arrival wall time) items that arrived; ``now_t`` is this robot's tick time,
+        ``shaper_now`` the swarm's time for the shaper (the tick's in lockstep, the wall clock's in real time)."""
+        for payload, _key, arrived in items:
+            self.counters.received += 1
+            batch = decode_pose(payload, key_robot=self.ctrl.parent_id)
+            if isinstance(batch, Rejected):
+                self.reject(batch.reason, batch.detail)
+                continue
+            for msg in batch_ticks(batch):  # one message per tick, as if the parent had sent each
+                self.take_sample(msg, now_t, shaper_now, arrived, msg.k == batch.k)
+        if self.shaper is not None:
+            for msg in self.shaper.due(now_t if self.lockstep else shaper_now):
+                self.deliver(msg)
+
+    def take_sample(self, msg: PoseMessage, now_t: float, shaper_now: float, arrived: float, newest: bool) -> None:
+        """One tick's parent message: check it, count it, and pass it on (through the shaper on a faulty link)."""
+        bad = tick_mismatch(msg, self.dt) or check_freshness(
+            msg, now_t, None, max_age=float(self.ctrl.params.delay[0]) + 1.0, future=self.future)
+        if bad is not None:
+            self.reject(bad.reason, bad.detail)
+            return
+        self.counters.accepted += 1
+        if newest:
+            self.counters.latencies.append(arrived - msg.w)  # one-way, publish to arrival
+        self.raw_newest_k = max(self.raw_newest_k, msg.k)
+        if self.first_raw_k < 0 or msg.k < self.first_raw_k:
+            self.first_raw_k = msg.k
+        if self.shaper is None or (not self.shaper.spec.active and not self.shaper.pending()):
+            self.deliver(msg)  # a fault-free link (a fault may be set at run time): no draws, no queue
+        else:
+            # Lockstep counts fault delays in simulated time from the sample's own timestamp, so that
+            # a run does not depend on when the process happened to read the sample.
+            self.shaper.offer(msg, msg.t, msg.t if self.lockstep else shaper_now)
+
+    def deliver(self, msg: PoseMessage) -> None:
+        self.counters.delivered += 1
+        if not self.ctrl.offer(msg):
+            self.counters.duplicates += 1
+        # The repeated previous samples fill the holes that lost messages left; usually none is missing, and
+        # only the missing ones are built.
+        floor = self.ctrl.last_parent_k - HISTORY_LEN
+        for old in history_samples(msg, lambda k: k > floor and not self.ctrl.knows(k)):
+            self.ctrl.offer(old)
+            self.counters.recovered += 1
