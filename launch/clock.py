@@ -3,11 +3,11 @@
 realtime  publishes the shared epoch (again every half second for robots that join late); ``pause``
           fixes the swarm time at which every robot stops, ``resume`` moves the epoch on.
 lockstep  publishes the highest tick robots may run, from the progress each robot reports (``robot/<id>/tick``,
-          every half window of ticks); each robot runs a tick only once it holds its
+          after each batch of its pose messages); each robot runs a tick only once it holds its
           parent's previous one, so every run is the simulator's, bit for bit.  With ``--window 1`` the
           clock announces tick k + 1 only after every robot has published tick k; a wider window lets
-          robots pipeline (a follower one tick behind its parent) with the same result, faster; the bound moves in
-          steps of half the window.
+          robots pipeline (a follower a batch of ticks behind its parent) with the same result, faster; the
+          bound moves in steps of half the window.
 Both start once every expected robot's liveliness token is up, and skip robots whose token goes away.
 """
 
