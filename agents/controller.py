@@ -101,6 +101,7 @@ class RobotController:
         self.holding = False
         self.hold_at = (0.0, 0.0)  # where the parent stood (or, braking, was last seen) while this robot held
         self.seen: set[int] = set()
+        self._sample_in = (np.empty(1), np.empty((1, 3)), np.empty((1, 2)))  # (t, q, u) of the sample being ingested
         if self.parent_id is None:
             self.bank = None
             self.buffer = None
@@ -151,10 +152,11 @@ class RobotController:
                 if self.buffer.insert(msg.t, np.concatenate((np.asarray(msg.q), s[3:]))) is InsertResult.DUPLICATE:
                     dup += 1
                 continue
-            sample = ingest_parent_sample(
-                self.bank, ROW0, np.array([msg.t]), np.array([msg.q], dtype=np.float64),
-                np.array([msg.u], dtype=np.float64),
-            )
+            # Into rows kept for it (the observer copies what it keeps): building three arrays from tuples for
+            # every sample costs more than filling them.
+            t1, q1, u1 = self._sample_in
+            t1[0], q1[0], u1[0] = msg.t, msg.q, msg.u
+            sample = ingest_parent_sample(self.bank, ROW0, t1, q1, u1)
             self.buffer.insert(msg.t, sample[0])
             self.last_parent_k = k
             self.parent_now = msg

@@ -209,6 +209,13 @@ def _advance(
     r.u_last[...] = u_m
 
 
+def _as_rows(a: Array, m: int, k: int) -> Array:
+    """a as float64 rows (m, k), itself when it already is."""
+    if isinstance(a, np.ndarray) and a.shape == (m, k) and a.dtype == np.float64:
+        return a
+    return np.asarray(a, dtype=np.float64).reshape(m, k)
+
+
 def observe(
     bank: ObserverBank,
     rows: IntArray | slice,
@@ -226,6 +233,14 @@ def observe(
     the caller already has them (the same numbers).
     """
     n = len(bank.kind)
+    if n == 1 and (rows == slice(None) if isinstance(rows, slice) else len(rows) == 1 and rows[0] == 0):
+        # One observer (an agent's): its kind and whether it has had a sample, without masks and counts; this
+        # runs for every sample a robot receives.
+        velocity = np.empty((1, 3)) if out is None else out
+        t_last = float(bank.t_last[0])
+        _advance(bank, bank, bool(bank.kind[0] == PAPER), t_last != t_last, np.asarray(t, dtype=np.float64),
+                 _as_rows(q_m, 1, 3), _as_rows(u_m, 1, 2), velocity, cos_sin)
+        return velocity
     if isinstance(rows, slice):
         whole = rows == slice(None)
         rows = np.arange(n)[rows]
@@ -233,10 +248,7 @@ def observe(
         whole = len(rows) == n and ((n == 1 and rows[0] == 0) or bool(np.array_equal(rows, np.arange(n))))
     m = len(rows)
     t = np.asarray(t, dtype=np.float64)  # (m,), or one time for every row
-    if not (isinstance(q_m, np.ndarray) and q_m.shape == (m, 3) and q_m.dtype == np.float64):
-        q_m = np.asarray(q_m, dtype=np.float64).reshape(m, 3)
-    if not (isinstance(u_m, np.ndarray) and u_m.shape == (m, 2) and u_m.dtype == np.float64):
-        u_m = np.asarray(u_m, dtype=np.float64).reshape(m, 2)
+    q_m, u_m = _as_rows(q_m, m, 3), _as_rows(u_m, m, 2)
     velocity = np.empty((m, 3)) if out is None else out
     kind = bank.kind if whole else bank.kind[rows]
     first: BoolArray = np.isnan(bank.t_last if whole else bank.t_last[rows])
