@@ -79,7 +79,23 @@ def codec_us(repeats: int = 20000) -> float:
 
 
 def measure(samples: int = 1500) -> dict[str, Any]:
-    """The stack in the callback (the figures and the ratio), then woken through a waiting thread."""
+    """The stack in the callback (the figures and the ratio), then woken through a waiting thread.
+
+    Measured as a robot process runs the stack, with the laws interpreted (``SWARM_JIT=0``, see
+    ``agents/__main__.py``): in a child process of its own when this one compiles them.
+    """
+    from swarm import jit
+
+    if jit.enabled():
+        import tempfile
+
+        with tempfile.TemporaryDirectory(prefix="swarm-bench-latency-") as tmp:
+            path = Path(tmp) / "latency.json"
+            env = {**os.environ, "SWARM_JIT": "0", "PYTHONPATH": str(ROOT)}
+            subprocess.run([sys.executable, "-m", "benchmarks.latency", "--samples", str(samples), "--json",
+                            str(path)], env=env, cwd=ROOT, check=True, capture_output=True, text=True)
+            result: dict[str, Any] = json.loads(path.read_text())
+            return result
     out = _run(samples, woken=False)
     woken = _run(samples, woken=True)
     out["pose_latency_woken_us_p50"] = woken["pose_latency_us_p50"]

@@ -19,6 +19,7 @@ import json
 import math
 import os
 import statistics
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -31,6 +32,7 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script: make the project importable
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from swarm import jit
 from swarm.body import measured_pose, noise_scale
 from swarm.delay_buffer import DelayBuffer
 from swarm.record import FIELDS
@@ -195,7 +197,16 @@ def measure_size(n: int, vec_s: float, loop_s: float, repeats: int) -> dict[str,
 
 def core_step_us(quick: bool) -> float:
     """Median wall time of one follower step (observer + buffer + target + law + body) via the scalar path,
-    taken after the delay T so that its buffer reads interpolate."""
+    taken after the delay T so that its buffer reads interpolate.
+
+    Measured as a robot process runs it, with the laws interpreted (``SWARM_JIT=0``, see ``agents/__main__.py``):
+    in a child process of its own when this one compiles them.
+    """
+    if jit.enabled():
+        code = f"from benchmarks.sim_speed import core_step_us; print(core_step_us({quick!r}))"
+        env = {**os.environ, "SWARM_JIT": "0", "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
+        res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+        return float(res.stdout.split()[-1])
     times: list[float] = []
     scalar_run(chain(3, 3.5 if quick else 5.0), step_times=times, time_from=3.1)
     return 1e6 * statistics.median(times)
