@@ -16,10 +16,9 @@ from swarm.control import braking_input, forward_only, on_track
 from swarm.delay_buffer import DelayBuffer, InsertResult, ReadKind
 from swarm.messages import PoseMessage
 from swarm.scenario import Scenario
-from swarm.tick import BatchParams, control_inputs, ingest_parent_sample, observer_bank, targets, tick_time
+from swarm.tick import BatchParams, control_inputs, ingest_one_parent_sample, observer_bank, targets, tick_time
 from swarm.types import Array
 
-ROW0 = np.zeros(1, dtype=np.int64)
 BUFFER_MARGIN = 1.0  # s kept beyond T, so a read at t - T always finds the sample before it
 STILL_SPEED = 1e-9  # m/s: a parent whose last input is slower stands still (braked: exactly 0); a tracking law
 # passing through v = 0 is below this for a nanosecond, not at a tick
@@ -101,7 +100,6 @@ class RobotController:
         self.holding = False
         self.hold_at = (0.0, 0.0)  # where the parent stood (or, braking, was last seen) while this robot held
         self.seen: set[int] = set()
-        self._sample_in = (np.empty(1), np.empty((1, 3)), np.empty((1, 2)))  # (t, q, u) of the sample being ingested
         if self.parent_id is None:
             self.bank = None
             self.buffer = None
@@ -152,12 +150,7 @@ class RobotController:
                 if self.buffer.insert(msg.t, np.concatenate((np.asarray(msg.q), s[3:]))) is InsertResult.DUPLICATE:
                     dup += 1
                 continue
-            # Into rows kept for it (the observer copies what it keeps): building three arrays from tuples for
-            # every sample costs more than filling them.
-            t1, q1, u1 = self._sample_in
-            t1[0], q1[0], u1[0] = msg.t, msg.q, msg.u
-            sample = ingest_parent_sample(self.bank, ROW0, t1, q1, u1)
-            self.buffer.insert(msg.t, sample[0])
+            self.buffer.insert(msg.t, np.array(ingest_one_parent_sample(self.bank, msg.t, msg.q, msg.u)))
             self.last_parent_k = k
             self.parent_now = msg
         if len(self.seen) > 4096:

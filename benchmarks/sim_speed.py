@@ -38,7 +38,7 @@ from swarm.delay_buffer import DelayBuffer
 from swarm.record import FIELDS
 from swarm.scenario import RobotSpec, Scenario, load_scenario, with_generated_formation, with_overrides
 from swarm.sim import simulate
-from swarm.tick import BatchParams, control_inputs, ingest_parent_sample, observer_bank, targets, tick_time
+from swarm.tick import BatchParams, control_inputs, ingest_one_parent_sample, observer_bank, targets, tick_time
 from swarm.types import Array
 from swarm.unicycle import unicycle_step
 
@@ -82,8 +82,6 @@ class Publication:
 class ScalarRobot:
     """One robot as a distributed agent runs it: its own observer bank, delay buffer and body, all of one row."""
 
-    ROWS = np.zeros(1, dtype=np.int64)
-
     def __init__(self, spec: RobotSpec, parent_pose: tuple[float, float, float] | None, dt: float) -> None:
         self.params = BatchParams.of([spec])
         self.delay = spec.delay
@@ -109,8 +107,9 @@ class ScalarRobot:
         if self.follower:
             assert self.bank is not None and self.buffer is not None
             if parent_pub is not None:
-                sample = ingest_parent_sample(self.bank, self.ROWS, parent_pub.t, parent_pub.q, parent_pub.u)
-                self.buffer.insert(float(parent_pub.t[0]), sample[0])
+                (t_p,), (q_p,), (u_p,) = parent_pub.t.tolist(), parent_pub.q.tolist(), parent_pub.u.tolist()
+                sample = ingest_one_parent_sample(self.bank, t_p, tuple(q_p), tuple(u_p))
+                self.buffer.insert(t_p, np.array(sample))
             delayed = self.buffer.read(float(t) - self.delay)[0][None, :]
         q_t, nu, om = targets(self.params, sc.reference, float(t), delayed)
         u, xi = control_inputs(self.params, q_meas, q_t, nu, om)

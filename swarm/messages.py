@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from itertools import chain
 from typing import Any
 
 import msgpack
@@ -254,25 +255,24 @@ def _finite(x: Any) -> bool:
 _NUMBER_TYPES = frozenset((float, int))
 
 
-def _all_finite(values: list[Any]) -> bool:
-    """Every item an int or a float (not a bool), finite and within MAX_ABS; checked in C-level passes
-    because a pose message holds ~70 numbers and this runs for every sample."""
-    if not values:
-        return True
+def _finite_floats(values: list[Any]) -> list[float] | None:
+    """The items as floats if every one is an int or a float (not a bool), finite and within MAX_ABS, else None;
+    checked in C-level passes because a pose message holds ~70 numbers and this runs for every sample."""
     if not _NUMBER_TYPES.issuperset(map(type, values)):
-        return False
-    try:
-        # max(abs) bounds each item; fsum is NaN if any item is (max alone can skip a NaN).
-        return max(map(abs, values)) <= MAX_ABS and math.isfinite(math.fsum(values))
-    except OverflowError:
-        return False
+        return None
+    floats = list(map(float, values))
+    # max and min bound each item; fsum is NaN if any item is (max and min can skip a NaN).
+    if floats and not (max(floats) <= MAX_ABS and min(floats) >= -MAX_ABS and math.isfinite(math.fsum(floats))):
+        return None
+    return floats
 
 
 def _vec(obj: dict[str, Any], key: str, n: int) -> tuple[float, ...] | None:
     v = obj.get(key)
-    if not isinstance(v, list) or len(v) != n or not _all_finite(v):
+    if not isinstance(v, list) or len(v) != n:
         return None
-    return tuple(map(float, v))
+    floats = _finite_floats(v)
+    return None if floats is None else tuple(floats)
 
 
 def _sender_and_tick(obj: dict[str, Any], key_robot: str | None) -> tuple[str, int] | Rejected:
@@ -336,20 +336,40 @@ def decode_pose(payload: bytes, key_robot: str | None = None) -> PoseMessage | R
 
 def _history(raw: Any, k: int, n: int) -> tuple[tuple[float, ...], ...] | Rejected:
     """The repeated previous samples: at most HISTORY_LEN + n - 1, each (k', t, x, y, theta, v, omega[, b]) with
-    k' < k and b 0 or 1; the first n - 1 are the ticks k-1 ... k-n+1 and carry their b."""
+    k' < k and b 0 or 1; the first n - 1 are the ticks k-1 ... k-n+1 and carry their b.
+
+    Checked over all entries at once (their numbers in one ``_finite_floats`` pass), as this runs for every
+    sample; an entry at fault is reported as one checked on its own would be."""
     if not isinstance(raw, list) or len(raw) > HISTORY_LEN + n - 1 or len(raw) < n - 1:
         return Rejected("type", "h")
-    out = []
-    for i, entry in enumerate(raw):
-        if not isinstance(entry, list) or not 7 <= len(entry) <= 8 or not _all_finite(entry):
-            return Rejected("not_finite", "h")
-        hk = entry[0]
-        if type(hk) is not int or not 0 <= hk < k or (i < n - 1 and hk != k - 1 - i):
-            return Rejected("type", "h.k")
-        if (len(entry) == 8 and entry[7] not in (0, 1)) or (len(entry) == 7 and i < n - 1):
-            return Rejected("type", "h.b")
-        out.append(tuple(map(float, entry)))
+    if not raw:
+        return ()
+    if not _LIST_TYPE.issuperset(map(type, raw)):
+        return Rejected("not_finite", "h")
+    lengths = set(map(len, raw))
+    floats = _finite_floats(list(chain.from_iterable(raw))) if _ENTRY_LENGTHS.issuperset(lengths) else None
+    if floats is None:
+        return Rejected("not_finite", "h")
+    ks = [entry[0] for entry in raw]
+    if (not _INT_TYPE.issuperset(map(type, ks)) or min(ks) < 0 or max(ks) >= k
+            or (n > 1 and ks[: n - 1] != list(range(k - 1, k - n, -1)))):
+        return Rejected("type", "h.k")
+    if (8 in lengths and any(len(e) == 8 and e[7] not in (0, 1) for e in raw)) or (
+            7 in lengths and any(len(e) == 7 for e in raw[: n - 1])):
+        return Rejected("type", "h.b")
+    if len(lengths) == 1:  # entries of one length (a robot sends them so): cut the floats into tuples in C
+        width = len(raw[0])
+        return tuple(zip(*[iter(floats)] * width, strict=True))
+    out, i = [], 0
+    for entry in raw:
+        out.append(tuple(floats[i:i + len(entry)]))
+        i += len(entry)
     return tuple(out)
+
+
+_LIST_TYPE = frozenset((list,))
+_INT_TYPE = frozenset((int,))
+_ENTRY_LENGTHS = frozenset((7, 8))
 
 
 def batch_ticks(msg: PoseMessage) -> list[PoseMessage]:

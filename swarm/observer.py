@@ -224,6 +224,28 @@ def _observe_rows(
         u_last[i, 0], u_last[i, 1] = u_m[j, 0], u_m[j, 1]
 
 
+def _vec3(a: Array) -> Vec3:
+    x, y, z = a.tolist()
+    return x, y, z
+
+
+def observe_one(bank: ObserverBank, t: float, q_m: Vec3, u_m: tuple[float, float]) -> Vec3:
+    """``observer_update`` of a bank's one observer (an agent's) for one parent sample given as numbers; returns
+    the velocity estimate.  The same numbers as ``observe`` on that row: the bank's state is read as Python floats
+    (the same doubles) and written back, without the array plumbing a batch needs, as this runs for every sample
+    a robot receives."""
+    b = bank
+    c, s = math.cos(q_m[2]), math.sin(q_m[2])
+    (u0, u1), (h_max,) = b.u_last[0].tolist(), b.h_max.tolist()
+    qh, ax, qt, v = observer_update(
+        int(b.kind[0]) == PAPER, t, float(b.t_last[0]), _vec3(b.q_hat[0]), _vec3(b.aux[0]), _vec3(b.q_tilde[0]),
+        float(b.q_last[0, 2]), (u0, u1), _vec3(b.lam1[0]), _vec3(b.lam2[0]), _vec3(b.initial_error[0]), h_max,
+        q_m, u_m, c, s)
+    b.q_hat[0], b.aux[0], b.q_tilde[0] = qh, ax, qt
+    b.t_last[0], b.q_last[0], b.u_last[0] = t, q_m, u_m
+    return v
+
+
 def observe(
     bank: ObserverBank,
     rows: IntArray | slice,

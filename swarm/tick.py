@@ -47,7 +47,7 @@ import numpy as np
 from swarm.control import LawGains, body_frame_of, clip_of, error_of, law_of
 from swarm.delay_buffer import Sample
 from swarm.jit import kernel, law
-from swarm.observer import OBSERVER_KINDS, ObserverBank, observe
+from swarm.observer import OBSERVER_KINDS, ObserverBank, observe, observe_one
 from swarm.reference import Reference, ReferenceState, reference_state
 from swarm.scenario import RobotSpec
 from swarm.types import Array, BoolArray, IntArray
@@ -133,6 +133,15 @@ def ingest_parent_sample(
     out[..., :3] = q
     observe(bank, rows, t, q, u, out=out[..., 3:], cos_sin=cos_sin)
     return out
+
+
+def ingest_one_parent_sample(
+    bank: ObserverBank, t: float, q: tuple[float, float, float], u: tuple[float, float]
+) -> tuple[float, float, float, float, float, float]:
+    """Step 2 for one robot (an agent): its parent's sample through its observer (``observe_one``); returns
+    the buffer sample (pose, estimated velocity), the same numbers as ``ingest_parent_sample``."""
+    v = observe_one(bank, t, q, u)
+    return q[0], q[1], q[2], v[0], v[1], v[2]
 
 
 @law

@@ -12,6 +12,7 @@ from swarm.observer import (
     ObserverBank,
     observation_error,
     observe,
+    observe_one,
     paper_observer_rate,
 )
 from swarm.reference import Lissajous, reference_state
@@ -190,3 +191,18 @@ def test_rows_are_independent() -> None:
             both = observe(b, np.array([0]), t[sl], q[sl], u[sl])
             assert np.isnan(b.t_last[1])
         np.testing.assert_array_equal(both[0], observe(solo0, np.array([0]), t[sl], q[sl], u[sl])[0])
+
+
+def test_observe_one_is_observe_on_a_bank_of_one() -> None:
+    """The agent's path (one observer, samples as numbers) gives observe's numbers to the bit, for both kinds,
+    through the first sample, regular samples and a skipped stretch."""
+    t, q, u = parent_run(400)
+    keep = np.r_[0:150, 190:400]  # a hole of 40 samples
+    for kind in OBSERVER_KINDS:
+        a, b = bank(kind, 2.0, 1.0, (0.05, -0.03, 0.1)), bank(kind, 2.0, 1.0, (0.05, -0.03, 0.1))
+        for i in keep:
+            va = observe(a, slice(None), t[i:i + 1], q[i:i + 1], u[i:i + 1])[0]
+            vb = observe_one(b, float(t[i]), tuple(q[i].tolist()), tuple(u[i].tolist()))
+            assert va.tolist() == list(vb), (kind, i)
+        for name in ("q_hat", "aux", "q_tilde", "t_last", "q_last", "u_last"):
+            assert np.array_equal(getattr(a, name), getattr(b, name)), (kind, name)
