@@ -13,10 +13,17 @@ import numpy as np
 
 from swarm.body import Body
 from swarm.control import braking_input, forward_only, on_track
-from swarm.delay_buffer import DelayBuffer, InsertResult, ReadKind
+from swarm.delay_buffer import DelayBuffer, InsertResult, ReadKind, Sample
 from swarm.messages import PoseMessage
 from swarm.scenario import Scenario
-from swarm.tick import BatchParams, control_inputs, ingest_one_parent_sample, observer_bank, targets, tick_time
+from swarm.tick import (
+    BatchParams,
+    ingest_one_parent_sample,
+    observer_bank,
+    one_robot_input,
+    one_robot_target,
+    tick_time,
+)
 from swarm.types import Array
 
 BUFFER_MARGIN = 1.0  # s kept beyond T, so a read at t - T always finds the sample before it
@@ -190,9 +197,10 @@ class RobotController:
     def step(self, k: int) -> tuple[TickOutput, int, int]:
         """Steps 1-6 of tick k; the caller publishes and records.  Returns (output, duplicates, late)."""
         t = float(tick_time(k, self.sc.dt))
-        q = np.asarray(self.body.read_pose(), dtype=np.float64).reshape(1, 3)
+        qx, qy, qth = np.asarray(self.body.read_pose(), dtype=np.float64).reshape(3).tolist()
         dup, late = self._ingest(t)
-        delayed, how, gap = None, None, 0.0
+        delayed: Sample | None = None
+        how, gap = None, 0.0
         if self.buffer is not None:
             t_q = t - float(self.params.delay[0])
             s, how = self.buffer.read(t_q)
@@ -201,9 +209,13 @@ class RobotController:
                 # The parent's run began at t = 0; this robot holds nothing from there to its first sample (it
                 # joined, restarted or re-attached late): a hole like any other, not the parent at rest.
                 gap = self.buffer.times[0] if len(self.buffer) else t_q
-            delayed = s.reshape(1, 6)
-        q_t, nu, om = targets(self.params, self.sc.reference, t, delayed)
-        u, xi = control_inputs(self.params, q, q_t, nu, om)
+            s0, s1, s2, s3, s4, s5 = s.tolist()
+            delayed = (s0, s1, s2, s3, s4, s5)
+        # The one robot's laws on its numbers (swarm.tick's one_robot_*: the same numbers as the batch functions)
+        target = one_robot_target(self.sc.reference, t, delayed)
+        u_law, xi_law = one_robot_input(self.params, (qx, qy, qth), target)
+        q, u, xi = np.array([[qx, qy, qth]]), np.array([u_law]), np.array([xi_law])
+        q_t = np.array([target[:3]])
         limit = self.sc.policy.stale_timeout
         if how is ReadKind.INTERPOLATED:
             limit = max(limit, BRIDGE_LIMIT)

@@ -33,14 +33,20 @@ if __package__ in (None, ""):  # run as a script: make the project importable
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from swarm import jit
-from swarm.body import measured_pose, noise_scale
-from swarm.delay_buffer import DelayBuffer
+from swarm.body import SimulatedUnicycle
+from swarm.delay_buffer import DelayBuffer, Sample
 from swarm.record import FIELDS
 from swarm.scenario import RobotSpec, Scenario, load_scenario, with_generated_formation, with_overrides
 from swarm.sim import simulate
-from swarm.tick import BatchParams, control_inputs, ingest_one_parent_sample, observer_bank, targets, tick_time
+from swarm.tick import (
+    BatchParams,
+    ingest_one_parent_sample,
+    observer_bank,
+    one_robot_input,
+    one_robot_target,
+    tick_time,
+)
 from swarm.types import Array
-from swarm.unicycle import unicycle_step
 
 SIZES = (3, 100, 1000, 10000)
 
@@ -80,7 +86,8 @@ class Publication:
 
 
 class ScalarRobot:
-    """One robot as a distributed agent runs it: its own observer bank, delay buffer and body, all of one row."""
+    """One robot as a distributed agent runs it (``agents.controller``): its own observer bank, delay buffer and
+    body, and the one-robot functions of ``swarm.tick`` on its numbers."""
 
     def __init__(self, spec: RobotSpec, parent_pose: tuple[float, float, float] | None, dt: float) -> None:
         self.params = BatchParams.of([spec])
@@ -92,29 +99,33 @@ class ScalarRobot:
             if self.follower and parent_pose is not None
             else None
         )
-        self.q = np.array([spec.pose], dtype=np.float64)  # the body's true pose, (1, 3)
-        self.rng = np.random.default_rng(spec.noise.seed) if spec.noise is not None else None
-        self.scale = noise_scale(spec.noise)
+        self.body = SimulatedUnicycle(np.array(spec.pose, dtype=np.float64), spec.noise)
         self.dt = dt
+
+    @property
+    def q(self) -> Array:
+        """The body's true pose, (1, 3)."""
+        return self.body.q.reshape(1, 3)
 
     def step(self, sc: Scenario, t: Array, parent_pub: Publication | None) -> tuple[Publication, Array]:
         """Tick at t = t_k (steps 1-7 of swarm.tick); ``parent_pub`` is the parent's sample of tick k-1.
 
         Returns the publication and xi (1, 3).
         """
-        q_meas = self.q.copy() if self.rng is None else measured_pose(self.q, self.scale, self.rng.standard_normal(3))
-        delayed = None
+        qx, qy, qth = self.body.read_pose().tolist()
+        delayed: Sample | None = None
         if self.follower:
             assert self.bank is not None and self.buffer is not None
             if parent_pub is not None:
                 (t_p,), (q_p,), (u_p,) = parent_pub.t.tolist(), parent_pub.q.tolist(), parent_pub.u.tolist()
                 sample = ingest_one_parent_sample(self.bank, t_p, tuple(q_p), tuple(u_p))
                 self.buffer.insert(t_p, np.array(sample))
-            delayed = self.buffer.read(float(t) - self.delay)[0][None, :]
-        q_t, nu, om = targets(self.params, sc.reference, float(t), delayed)
-        u, xi = control_inputs(self.params, q_meas, q_t, nu, om)
-        self.q = unicycle_step(self.q, u, self.dt)
-        return Publication(t=np.array([t]), q=q_meas, u=u), xi
+            s0, s1, s2, s3, s4, s5 = self.buffer.read(float(t) - self.delay)[0].tolist()
+            delayed = (s0, s1, s2, s3, s4, s5)
+        target = one_robot_target(sc.reference, float(t), delayed)
+        (nu, om), xi = one_robot_input(self.params, (qx, qy, qth), target)
+        self.body.apply(nu, om, self.dt)
+        return Publication(t=np.array([t]), q=np.array([[qx, qy, qth]]), u=np.array([[nu, om]])), np.array([xi])
 
 
 def scalar_run(

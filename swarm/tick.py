@@ -96,6 +96,16 @@ class BatchParams:
         return select(self.is_root), select(~self.is_root)
 
     @cached_property
+    def one(self) -> tuple[float, float, float, float, float, float, float]:
+        """The only robot's (k1, k2, k3, kappa, alpha, v_max, omega_max) as numbers (an agent's batch of one)."""
+        if len(self.is_root) != 1:
+            raise ValueError(f"a batch of {len(self.is_root)} robots has no one robot's numbers")
+        g = self.gains
+        ((k1, k2, k3),), (kappa,), (alpha,) = g.k.tolist(), g.kappa.tolist(), g.alpha.tolist()
+        (v_max,), (omega_max,) = self.v_max.tolist(), self.omega_max.tolist()
+        return k1, k2, k3, kappa, alpha, v_max, omega_max
+
+    @cached_property
     def limited(self) -> bool:
         """Whether any robot has a finite v_max or omega_max (else saturation is the identity, skipped)."""
         return bool(np.isfinite(self.v_max).any() or np.isfinite(self.omega_max).any())
@@ -230,6 +240,31 @@ def targets(
             raise ValueError("followers need their delayed parent samples")
         q_t[follow], nu[follow], om[follow] = follower_reference(delayed)
     return q_t, nu, om
+
+
+def one_robot_target(
+    reference: Reference, t: float, delayed: Sample | None
+) -> tuple[float, float, float, float, float]:
+    """Step 3 for one robot (an agent): (x, y, theta, nu, omega) of its target; the reference at t for the root
+    (``delayed`` None), ``follower_target`` of its buffer's read at t - T for a follower.  The same numbers as
+    ``targets`` on a batch of one."""
+    if delayed is None:
+        r = reference_state(reference, t)
+        x, y, th = r.q.tolist()
+        return x, y, th, float(r.nu), float(r.omega)
+    return follower_target(delayed)
+
+
+def one_robot_input(
+    params: BatchParams, q: tuple[float, float, float], target: tuple[float, float, float, float, float]
+) -> tuple[tuple[float, float], tuple[float, float, float]]:
+    """Step 4 for the one robot of ``params`` (an agent): ``robot_input`` on its numbers at measured pose q, for
+    the target of ``one_robot_target``.  Returns the input (nu, omega) and xi; the same numbers as
+    ``control_inputs`` on a batch of one, without its array plumbing (this runs every tick of every agent)."""
+    k1, k2, k3, kappa, alpha, v_max, omega_max = params.one
+    nu, om, x0, x1, x2 = robot_input(q[0], q[1], q[2], math.cos(q[2]), math.sin(q[2]), target[0], target[1],
+                                     target[2], target[3], target[4], k1, k2, k3, kappa, alpha, v_max, omega_max)
+    return (nu, om), (x0, x1, x2)
 
 
 def control_inputs(
