@@ -89,6 +89,7 @@ class RobotNode:
         self.ever_alive: set[str] = set()
         self.out = out
         self.record = None
+        self.write_error: str | None = None  # why close() could not write this robot's files, if it could not
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
             # Appended to: a restarted robot continues its own record.  Line-buffered: one write per tick, so
@@ -440,20 +441,25 @@ class RobotNode:
             self.publish_status(force=True)
         except Exception:
             pass
-        self.reject.flush()
-        if self.record is not None:
-            self.record.close()
-        if self.out is not None:
-            counters = {**self.counters.as_dict(), "events": self.events,
-                        "first_tick_wall": self.first_tick_wall, "last_tick_wall": self.last_tick_wall}
-            (self.out / f"{self.id}.json").write_text(json.dumps(counters, indent=1) + "\n")
-        for s in [*self.subs, self.parent_sub]:
-            if s is not None:
-                with contextlib.suppress(Exception):
-                    s.undeclare()
-        with contextlib.suppress(Exception):
-            self.token.undeclare()
-        self.session.close()
+        try:
+            self.reject.flush()
+            if self.record is not None:
+                self.record.close()
+            if self.out is not None:
+                counters = {**self.counters.as_dict(), "events": self.events,
+                            "first_tick_wall": self.first_tick_wall, "last_tick_wall": self.last_tick_wall}
+                (self.out / f"{self.id}.json").write_text(json.dumps(counters, indent=1) + "\n")
+        except OSError as exc:
+            # The session is closed whatever happened here: its callback threads would keep the process alive.
+            self.write_error = f"robot {self.id}: could not write its files in {self.out}: {exc.strerror or exc}"
+        finally:
+            for s in [*self.subs, self.parent_sub]:
+                if s is not None:
+                    with contextlib.suppress(Exception):
+                        s.undeclare()
+            with contextlib.suppress(Exception):
+                self.token.undeclare()
+            self.session.close()
 
 
 def install_stop_handlers(node_ref: list[RobotNode]) -> None:
@@ -485,4 +491,6 @@ def main_node(sc: Scenario, robot_id: str, **kw: Any) -> int:
         return 4
     finally:
         node.close()
-    return 0
+        if node.write_error is not None:
+            print(f"swarm: {node.write_error}", file=sys.stderr)
+    return 5 if node.write_error is not None else 0

@@ -116,3 +116,26 @@ def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
     rows = [ln.split(",") for ln in (hand / "s2.csv").read_text().splitlines()]
     e12 = [np.hypot(float(r[7]), float(r[8])) for r in rows]
     assert e12[-1] < 0.1 * e12[0]
+
+
+def test_robot_whose_folder_vanishes_says_so_and_exits(tmp_path: Path) -> None:
+    """A robot that cannot write its files at the end (its folder was removed under it) says which robot and
+    where in one line, and still closes its Zenoh session and exits instead of hanging on its callback threads."""
+    import shutil
+
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "8",
+                           "--listen", ep, "--out", str(tmp_path / "launch")), tmp_path / "launch.log"):
+        hand = tmp_path / "hand"
+        with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", "8",
+                      "--out", str(hand)], tmp_path / "s2.log") as robot:
+            assert wait_for(lambda: (hand / "s2.csv").exists() and (hand / "s2.csv").stat().st_size > 0, 30), (
+                tmp_path / "s2.log").read_text()
+            shutil.rmtree(hand)
+            robot.wait(timeout=40)
+            log = (tmp_path / "s2.log").read_text()
+            assert robot.returncode == 5, log
+    last = log.strip().splitlines()[-1]
+    assert last.startswith("swarm: robot s2: could not write its files in ") and str(hand) in last, log
+    assert "Traceback" not in log
