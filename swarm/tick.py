@@ -33,6 +33,12 @@ At tick k each robot, in this order:
 
 Because a follower reads t_k - T with T >= dt, the one-tick lag of step 2 never reaches the newest
 sample in a fault-free run: the delayed target is always an interpolation.
+
+Steps 2-4 come in two shapes over the same laws (``swarm.jit``): for a batch of robots (the functions named
+above, which the simulator's kernel follows) and for one robot on its numbers, as an agent runs them
+(``ingest_one_parent_sample``, ``one_robot_target``, ``one_robot_input``); both give the same numbers to the
+bit, and ``benchmarks/sim_speed.py``'s scalar loop, built on the one-robot functions, checks it against
+the simulator.
 """
 
 from __future__ import annotations
