@@ -24,6 +24,18 @@ def as_rows(widths: tuple[int, ...], *arrays: Array | float) -> tuple[tuple[int,
     return batch, out
 
 
+def as_rows_with_cos_sin(
+    widths: tuple[int, ...], arrays: tuple[Array | float, ...], cos_sin: tuple[Array, Array] | None
+) -> tuple[tuple[int, ...], list[Array], Array]:
+    """``as_rows`` of the arrays, broadcast together with the caller's cos and sin of a heading if given, and
+    those as rows (M, 2) (uninitialised when not given: the kernel computes them)."""
+    if cos_sin is None:
+        batch, rows = as_rows(widths, *arrays)
+        return batch, rows, np.empty((rows[0].shape[0], 2))
+    batch, rows = as_rows((*widths, 0, 0), *arrays, cos_sin[0], cos_sin[1])
+    return batch, rows[:-2], np.column_stack((rows[-2], rows[-1]))
+
+
 def deliver(res: Array, batch: tuple[int, ...], out: Array | None) -> Array:
     """The rows res (M, width) or (M,) in the batch shape, into ``out`` if given."""
     shaped = res.reshape((*batch, *res.shape[1:]))

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from swarm.angles import wrap
-from swarm.batch import as_rows, deliver
+from swarm.batch import as_rows, as_rows_with_cos_sin, deliver
 from swarm.jit import kernel, law
 from swarm.types import Array
 
@@ -155,12 +155,7 @@ def body_frame_error(
     ``cos_sin``: cos(theta) and sin(theta) when the caller already has them (the same numbers).
     ``out`` may be e itself.
     """
-    if cos_sin is None:
-        batch, (th, es) = as_rows((0, 3), theta, e)
-        cs = np.empty((th.shape[0], 2))
-    else:
-        batch, (th, es, c, s) = as_rows((0, 3, 0, 0), theta, e, cos_sin[0], cos_sin[1])
-        cs = np.column_stack((c, s))
+    batch, (th, es), cs = as_rows_with_cos_sin((0, 3), (theta, e), cos_sin)
     res = np.empty((es.shape[0], 3))
     _body_frame_rows(th, cs, cos_sin is not None, es, res)
     return deliver(res, batch, out)

@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 
-from swarm.batch import as_rows, deliver
+from swarm.batch import as_rows, as_rows_with_cos_sin, deliver
 from swarm.jit import kernel, law
 from swarm.types import Array
 
@@ -69,12 +69,7 @@ def unicycle_velocity(
 
     ``cos_sin``: cos(theta) and sin(theta) when the caller already has them (the same numbers).
     """
-    if cos_sin is None:
-        batch, (qs, us) = as_rows((3, 2), q, u)
-        cs = np.empty((qs.shape[0], 2))
-    else:
-        batch, (qs, us, c, s) = as_rows((3, 2, 0, 0), q, u, cos_sin[0], cos_sin[1])
-        cs = np.column_stack((c, s))
+    batch, (qs, us), cs = as_rows_with_cos_sin((3, 2), (q, u), cos_sin)
     res = np.empty((qs.shape[0], 3))
     _velocity_rows(qs, us, cs, cos_sin is not None, res)
     return deliver(res, batch, out)
