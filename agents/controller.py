@@ -1,7 +1,7 @@
 """One robot's control loop over the core, free of Zenoh, clocks and files (those are in ``agents.node``).
 
-It follows the tick of :mod:`swarm.tick` step by step, on a batch of one robot, with the same core
-functions the simulator calls for all robots at once.
+It follows the tick of :mod:`swarm.tick` step by step with the one-robot functions there, which call the
+same laws the simulator's kernel calls for all robots at once, on this robot's numbers.
 """
 
 from __future__ import annotations

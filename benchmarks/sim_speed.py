@@ -2,10 +2,10 @@
 
     .venv/bin/python benchmarks/sim_speed.py [--quick] [--json FILE]
 
-Prints robot-steps per second of ``swarm.sim.simulate`` (vectorised over robots, nothing recorded) for
-generated chains of N robots, and of the *scalar path*: a loop that, for every tick and every robot,
-calls the same core functions on a batch of ONE robot, the way a single distributed agent does
-(observer, delay buffer, target, law, body step).  The loop implements no law of its own.  Then the
+Prints robot-steps per second of ``swarm.sim.simulate`` (one kernel over robots and ticks, nothing recorded)
+for generated chains of N robots, and of the *scalar path*: a loop that, for every tick and every robot,
+calls the one-robot functions of ``swarm.tick`` the way a single distributed agent does (observer, delay
+buffer, target, law, body step).  The loop implements no law of its own.  Then the
 target checks and ``core_step_us``, one follower's control + observer + buffer + body step through the
 scalar path.  Figures are medians of several repeats (the machine is shared).  ``--quick`` runs short
 versions in a few seconds; its target figures are extrapolated from shortened runs and marked so.
@@ -73,7 +73,7 @@ def chain(n: int, duration: float, dt: float = BENCH_DT) -> Scenario:
     return with_overrides(_generated_chain(n), duration=duration, dt=dt)
 
 
-# --- the scalar path: one agent's tick, calling the core on a batch of one robot --------------------
+# --- the scalar path: one agent's tick, through the one-robot functions of swarm.tick ---------------
 
 
 @dataclass
