@@ -7,8 +7,6 @@ from collections import Counter, deque
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 
 @dataclass
 class RobotCounters:
@@ -35,8 +33,16 @@ class RobotCounters:
         """Percentiles of the recent one-way latencies in ms, from one pass over them (NaN before any)."""
         if not self.latencies:
             return tuple(float("nan") for _ in qs)
-        lat = np.fromiter(self.latencies, dtype=np.float64, count=len(self.latencies))
-        return tuple(float(v) * 1e3 for v in np.percentile(lat, qs))
+        # numpy's default (linear) percentile from one sort in C: this runs for every status message, on a
+        # processor just woken from sleep, where numpy's percentile costs twice as much.
+        s = sorted(self.latencies)
+        out = []
+        for q in qs:
+            x = q / 100.0 * (len(s) - 1)
+            lo = int(x)
+            hi = min(lo + 1, len(s) - 1)
+            out.append((s[lo] + (s[hi] - s[lo]) * (x - lo)) * 1e3)
+        return tuple(out)
 
     def as_dict(self) -> dict[str, Any]:
         p50, p99 = self.latency_percentiles_ms((50.0, 99.0))
