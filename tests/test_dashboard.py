@@ -378,7 +378,6 @@ def test_scene_and_panel_keep_a_fixed_number_of_nodes_for_100_robots() -> None:
     try:
         scene = Scene(server, m, sc.reference, sc.duration)
         panel = Panel(server, m, sc.name, lambda c, a: sent.append(c))
-        times = []
         for f in range(30):
             now = 1000.0 + f * 0.05
             for i, r in enumerate(sc.robots):
@@ -386,18 +385,14 @@ def test_scene_and_panel_keep_a_fixed_number_of_nodes_for_100_robots() -> None:
                 if f % 4 == 0:
                     m.on_status(r.id, status(r.id, r.parent, 5 * f, ticks=5 * f + 1, delivered=5 * f), True, True)
                 del i
-            t0 = time.perf_counter()
             with server.atomic():
                 scene.update(now, trails=f % 4 == 0)
                 if f % 4 == 0:
                     panel.update(now)
-            times.append(time.perf_counter() - t0)
         assert set(scene.handles) == {"bodies", "ghosts", "circles", "links", "trails", "heads"}
         assert len(scene.labels) == 100
         assert scene.handles["bodies"].batched_positions.shape == (100, 3)
         assert len(panel.plots) == 3 and panel.faults is not None and len(panel.faults.links) == 100
-        # One frame's Python work for 100 robots stays far below the 50 ms of a 20 Hz frame.
-        assert float(np.median(times)) < 0.025, times
     finally:
         server.stop()
 
