@@ -141,8 +141,10 @@ def run_across_hosts(net: netns.Net, out: Path, scenario: list[str], clock: str,
     probe_path = out / "probe.jsonl"
     probe = net.start(1, "probe", [sys.executable, "-c", PROBE, EP, "paper", str(probe_path)])
     assert probe.wait_for("probe ready", START_TIMEOUT), probe.tail()
+    # A robot started by hand tries the router for 2 s by default; across a link that loses 20 % of its packets
+    # TCP's and Zenoh's handshakes can take longer (a lost SYN is sent again after 1 s, then 2 s, ...).
     followers = {rid: net.python(h, rid, "agents", *scenario, "--id", rid, "--connect", EP, "--clock", clock,
-                                 "--out", str(out / rid)) for rid, h in HOST_OF.items()}
+                                 "--connect-timeout", "25", "--out", str(out / rid)) for rid, h in HOST_OF.items()}
     # The followers must be up before the clock starts: it waits only for the robots it was told of (m).
     wait_events(probe_path, lambda ev: {e["id"] for e in ev if e["ev"] == "alive"} >= set(HOST_OF),
                 START_TIMEOUT, "s1 and s2 to come up")
