@@ -13,7 +13,7 @@ import numpy as np
 
 from swarm.body import Body
 from swarm.control import braking_input, forward_only, on_track
-from swarm.delay_buffer import DelayBuffer, InsertResult, ReadKind, Sample
+from swarm.delay_buffer import DelayBuffer, InsertResult, ReadKind, Sample, as_sample
 from swarm.messages import PoseMessage
 from swarm.scenario import Scenario
 from swarm.tick import (
@@ -209,8 +209,7 @@ class RobotController:
                 # The parent's run began at t = 0; this robot holds nothing from there to its first sample (it
                 # joined, restarted or re-attached late): a hole like any other, not the parent at rest.
                 gap = self.buffer.times[0] if len(self.buffer) else t_q
-            s0, s1, s2, s3, s4, s5 = s.tolist()
-            delayed = (s0, s1, s2, s3, s4, s5)
+            delayed = as_sample(s)
         # The one robot's laws on its numbers (swarm.tick's one_robot_*: the same numbers as the batch functions)
         target = one_robot_target(self.sc.reference, t, delayed)
         u_law, xi_law = one_robot_input(self.params, (qx, qy, qth), target)

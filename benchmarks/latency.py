@@ -91,7 +91,9 @@ def measure(samples: int = 1500) -> dict[str, Any]:
 
         with tempfile.TemporaryDirectory(prefix="swarm-bench-latency-") as tmp:
             path = Path(tmp) / "latency.json"
-            env = {**os.environ, "SWARM_JIT": "0", "PYTHONPATH": str(ROOT)}
+            from launch.processes import child_env
+
+            env = {**child_env(), "SWARM_JIT": "0"}
             subprocess.run([sys.executable, "-m", "benchmarks.latency", "--samples", str(samples), "--json",
                             str(path)], env=env, cwd=ROOT, check=True, capture_output=True, text=True)
             result: dict[str, Any] = json.loads(path.read_text())

@@ -32,9 +32,10 @@ import numpy as np
 if __package__ in (None, ""):  # run as a script: make the project importable
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from launch.processes import child_env
 from swarm import jit
 from swarm.body import SimulatedUnicycle
-from swarm.delay_buffer import DelayBuffer, Sample
+from swarm.delay_buffer import DelayBuffer, Sample, as_sample
 from swarm.record import FIELDS
 from swarm.scenario import RobotSpec, Scenario, load_scenario, with_generated_formation, with_overrides
 from swarm.sim import simulate
@@ -120,8 +121,7 @@ class ScalarRobot:
                 (t_p,), (q_p,), (u_p,) = parent_pub.t.tolist(), parent_pub.q.tolist(), parent_pub.u.tolist()
                 sample = ingest_one_parent_sample(self.bank, t_p, tuple(q_p), tuple(u_p))
                 self.buffer.insert(t_p, np.array(sample))
-            s0, s1, s2, s3, s4, s5 = self.buffer.read(float(t) - self.delay)[0].tolist()
-            delayed = (s0, s1, s2, s3, s4, s5)
+            delayed = as_sample(self.buffer.read(float(t) - self.delay)[0])
         target = one_robot_target(sc.reference, float(t), delayed)
         (nu, om), xi = one_robot_input(self.params, (qx, qy, qth), target)
         self.body.apply(nu, om, self.dt)
@@ -214,7 +214,7 @@ def core_step_us(quick: bool) -> float:
     """
     if jit.enabled():
         code = f"from benchmarks.sim_speed import core_step_us; print(core_step_us({quick!r}))"
-        env = {**os.environ, "SWARM_JIT": "0", "PYTHONPATH": str(Path(__file__).resolve().parent.parent)}
+        env = {**child_env(), "SWARM_JIT": "0"}
         res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
         return float(res.stdout.split()[-1])
     times: list[float] = []

@@ -73,7 +73,8 @@ def grid_sample(t_q: float, i: int, count: int, t_i: float, a: Sample, t_next: f
     return predict(t_q, t_i, a)
 
 
-def _sample(a: Array) -> Sample:
+def as_sample(a: Array) -> Sample:
+    """A stored sample (6,) as the laws take it: six Python floats."""
     v = a.tolist()
     return v[0], v[1], v[2], v[3], v[4], v[5]
 
@@ -219,12 +220,12 @@ class DelayBuffer:
             return resting_sample(self.initial_pose), ReadKind.BEFORE
         tq = np.float64(t_q)
         if i == n - 1:
-            return np.array(predict(t_q, self.times[i], _sample(self.samples[i]))), ReadKind.PREDICTED
+            return np.array(predict(t_q, self.times[i], as_sample(self.samples[i]))), ReadKind.PREDICTED
         t_a, t_b = self.times[i], self.times[i + 1]
         if t_b - t_a > HOLE_TICKS * self.tick:
             s_a, s_b = self.hole_slopes(i)
             return hermite_samples(tq, np.float64(t_a), s_a, np.float64(t_b), s_b), ReadKind.INTERPOLATED
-        s = interpolate(t_q, t_a, _sample(self.samples[i]), t_b, _sample(self.samples[i + 1]))
+        s = interpolate(t_q, t_a, as_sample(self.samples[i]), t_b, as_sample(self.samples[i + 1]))
         return np.array(s), ReadKind.INTERPOLATED
 
     def hole_slopes(self, i: int) -> tuple[Array, Array]:

@@ -6,13 +6,13 @@ At tick k each robot, in this order:
 1. reads its body's measured pose q_k (``Body.read_pose``; measurement noise is added there);
 2. feeds the parent samples it has received since its last tick, ordered by the parent's timestamp,
    to its observer of the parent and stores (pose, estimated velocity) in its delay buffer
-   (``ingest_parent_sample``).  A sample is what the parent published at the end of its own tick:
+   (``ingest_one_parent_sample``).  A sample is what the parent published at the end of its own tick:
    (t_j, q_j, u_j).  In the simulator and in a lockstep run exactly the parent's samples up to tick k-1
    are there; in real time whatever has arrived;
-3. computes its target (``targets``): the root reads the reference (5) at t_k; a follower reads its
+3. computes its target (``one_robot_target``): the root reads the reference (5) at t_k; a follower reads its
    buffer at t_k - T (interpolated: linearly between samples one tick apart, by a Hermite cubic across a
    hole in them; or predicted past the newest sample);
-4. computes its input (``control_inputs``): error (8)/(21), body frame (9), law (11)-(12)/(22)-(23),
+4. computes its input (``one_robot_input``): error (8)/(21), body frame (9), law (11)-(12)/(22)-(23),
    then the optional saturation.  A follower replaces it by its fail-safe, braking from its last input to
    a stop along its arc (``braking_input``, ``agents.controller``), while its target is not trustworthy
    (a hole in the parent's history longer than the robot may bridge: "stale"; the parent gone: "lost") or
@@ -34,11 +34,10 @@ At tick k each robot, in this order:
 Because a follower reads t_k - T with T >= dt, the one-tick lag of step 2 never reaches the newest
 sample in a fault-free run: the delayed target is always an interpolation.
 
-Steps 2-4 come in two shapes over the same laws (``swarm.jit``): for a batch of robots (the functions named
-above, which the simulator's kernel follows) and for one robot on its numbers, as an agent runs them
-(``ingest_one_parent_sample``, ``one_robot_target``, ``one_robot_input``); both give the same numbers to the
-bit, and ``benchmarks/sim_speed.py``'s scalar loop, built on the one-robot functions, checks it against
-the simulator.
+The functions named here are an agent's, on one robot's numbers; the simulator (``swarm.sim._run_ticks``)
+runs the same steps for every robot in one kernel over the same laws (``swarm.jit``), and both give the same
+numbers to the bit: ``benchmarks/sim_speed.py``'s scalar loop, built on the one-robot functions, checks it
+against the simulator.
 """
 
 from __future__ import annotations
@@ -53,8 +52,8 @@ import numpy as np
 from swarm.control import LawGains, body_frame_of, clip_of, error_of, law_of
 from swarm.delay_buffer import Sample
 from swarm.jit import kernel, law
-from swarm.observer import OBSERVER_KINDS, ObserverBank, observe, observe_one
-from swarm.reference import Reference, ReferenceState, reference_state
+from swarm.observer import OBSERVER_KINDS, ObserverBank, observe_one
+from swarm.reference import Reference, reference_state
 from swarm.scenario import RobotSpec
 from swarm.types import Array, BoolArray, IntArray
 
@@ -89,19 +88,6 @@ class BatchParams:
         )
 
     @cached_property
-    def rows(self) -> tuple[slice | IntArray | None, slice | IntArray | None]:
-        """Where the roots and where the followers are in the batch: a slice when they are contiguous (so that
-        their rows are views), else an index array; None for none."""
-
-        def select(mask: BoolArray) -> slice | IntArray | None:
-            idx = np.flatnonzero(mask)
-            if len(idx) == 0:
-                return None
-            return slice(int(idx[0]), int(idx[-1]) + 1) if idx[-1] - idx[0] + 1 == len(idx) else idx
-
-        return select(self.is_root), select(~self.is_root)
-
-    @cached_property
     def one(self) -> tuple[float, float, float, float, float, float, float]:
         """The only robot's (k1, k2, k3, kappa, alpha, v_max, omega_max) as numbers (an agent's batch of one)."""
         if len(self.is_root) != 1:
@@ -110,12 +96,6 @@ class BatchParams:
         ((k1, k2, k3),), (kappa,), (alpha,) = g.k.tolist(), g.kappa.tolist(), g.alpha.tolist()
         (v_max,), (omega_max,) = self.v_max.tolist(), self.omega_max.tolist()
         return k1, k2, k3, kappa, alpha, v_max, omega_max
-
-    @cached_property
-    def limited(self) -> bool:
-        """Whether any robot has a finite v_max or omega_max (else saturation is the identity, skipped)."""
-        return bool(np.isfinite(self.v_max).any() or np.isfinite(self.omega_max).any())
-
 
 def observer_bank(followers: Sequence[RobotSpec], dt: float) -> ObserverBank:
     """The observers that the given followers run of their parents."""
@@ -131,31 +111,11 @@ def observer_bank(followers: Sequence[RobotSpec], dt: float) -> ObserverBank:
     )
 
 
-def ingest_parent_sample(
-    bank: ObserverBank,
-    rows: IntArray | slice,
-    t: Array,
-    q: Array,
-    u: Array,
-    out: Array | None = None,
-    cos_sin: tuple[Array, Array] | None = None,
-) -> Array:
-    """Step 2: one parent sample per row through its observer; returns the (F, 6) buffer samples.
-
-    Into ``out`` if given; ``cos_sin``: cos and sin of the parents' headings, if the caller has them.
-    """
-    if out is None:
-        out = np.empty((len(q), 6))
-    out[..., :3] = q
-    observe(bank, rows, t, q, u, out=out[..., 3:], cos_sin=cos_sin)
-    return out
-
-
 def ingest_one_parent_sample(
     bank: ObserverBank, t: float, q: tuple[float, float, float], u: tuple[float, float]
 ) -> tuple[float, float, float, float, float, float]:
     """Step 2 for one robot (an agent): its parent's sample through its observer (``observe_one``); returns
-    the buffer sample (pose, estimated velocity), the same numbers as ``ingest_parent_sample``."""
+    the buffer sample (pose, estimated velocity)."""
     v = observe_one(bank, t, q, u)
     return q[0], q[1], q[2], v[0], v[1], v[2]
 
@@ -185,17 +145,12 @@ def robot_input(
 
 
 @kernel
-def _target_rows(sample: Array, q: Array, nu: Array, om: Array) -> None:
-    for i in range(sample.shape[0]):
-        q[i, 0], q[i, 1], q[i, 2], nu[i], om[i] = follower_target(
-            (sample[i, 0], sample[i, 1], sample[i, 2], sample[i, 3], sample[i, 4], sample[i, 5]))
-
-
-@kernel
 def _input_rows(
     q: Array, cs: Array, have_cs: bool, q_target: Array, nu_ref: Array, omega_ref: Array, k: Array, kappa: Array,
     alpha: Array, v_max: Array, omega_max: Array, u: Array, xi: Array,
 ) -> None:
+    """``robot_input`` per row: step 4 as a kernel over arrays (the simulator's kernel calls the law itself; this
+    one is where tests/test_jit.py checks the compiled law against the interpreted one)."""
     for i in range(q.shape[0]):
         c, s = (cs[i, 0], cs[i, 1]) if have_cs else (math.cos(q[i, 2]), math.sin(q[i, 2]))
         u[i, 0], u[i, 1], xi[i, 0], xi[i, 1], xi[i, 2] = robot_input(
@@ -204,56 +159,11 @@ def _input_rows(
         )
 
 
-def _c(a: Array, *shape: int) -> Array:
-    return np.ascontiguousarray(a, dtype=np.float64).reshape(shape)
-
-
-def follower_reference(
-    sample: Array, out: tuple[Array, Array, Array] | None = None
-) -> tuple[Array, Array, Array]:
-    """``follower_target`` per row of the delayed samples (F, 6): (q (F, 3), nu_rm (F,), omega_rm (F,)), into
-    ``out`` if given."""
-    m = len(sample)
-    q, nu, om = np.empty((m, 3)), np.empty(m), np.empty(m)
-    _target_rows(_c(sample, m, 6), q, nu, om)
-    if out is None:
-        return q, nu, om
-    out[0][...], out[1][...], out[2][...] = q, nu, om
-    return out
-
-
-def targets(
-    params: BatchParams,
-    reference: Reference,
-    t: float,
-    delayed: Array | None,
-    out: tuple[Array, Array, Array] | None = None,
-    root_state: ReferenceState | None = None,
-) -> tuple[Array, Array, Array]:
-    """Step 3 for a batch: (q_target, nu_ref, omega_ref) per robot.
-
-    ``delayed`` holds the followers' buffer reads at t - T, one row per follower in batch order.
-    Into ``out`` if given; ``root_state``: reference_state(reference, t) if the caller has it already.
-    """
-    n = len(params.is_root)
-    q_t, nu, om = (np.empty((n, 3)), np.empty(n), np.empty(n)) if out is None else out
-    roots, follow = params.rows
-    if roots is not None:
-        r = reference_state(reference, t) if root_state is None else root_state
-        q_t[roots], nu[roots], om[roots] = r.q, r.nu, r.omega
-    if follow is not None:
-        if delayed is None:
-            raise ValueError("followers need their delayed parent samples")
-        q_t[follow], nu[follow], om[follow] = follower_reference(delayed)
-    return q_t, nu, om
-
-
 def one_robot_target(
     reference: Reference, t: float, delayed: Sample | None
 ) -> tuple[float, float, float, float, float]:
     """Step 3 for one robot (an agent): (x, y, theta, nu, omega) of its target; the reference at t for the root
-    (``delayed`` None), ``follower_target`` of its buffer's read at t - T for a follower.  The same numbers as
-    ``targets`` on a batch of one."""
+    (``delayed`` None), ``follower_target`` of its buffer's read at t - T for a follower."""
     if delayed is None:
         r = reference_state(reference, t)
         x, y, th = r.q.tolist()
@@ -265,35 +175,8 @@ def one_robot_input(
     params: BatchParams, q: tuple[float, float, float], target: tuple[float, float, float, float, float]
 ) -> tuple[tuple[float, float], tuple[float, float, float]]:
     """Step 4 for the one robot of ``params`` (an agent): ``robot_input`` on its numbers at measured pose q, for
-    the target of ``one_robot_target``.  Returns the input (nu, omega) and xi; the same numbers as
-    ``control_inputs`` on a batch of one, without its array plumbing (this runs every tick of every agent)."""
+    the target of ``one_robot_target``.  Returns the input (nu, omega) and xi."""
     k1, k2, k3, kappa, alpha, v_max, omega_max = params.one
     nu, om, x0, x1, x2 = robot_input(q[0], q[1], q[2], math.cos(q[2]), math.sin(q[2]), target[0], target[1],
                                      target[2], target[3], target[4], k1, k2, k3, kappa, alpha, v_max, omega_max)
     return (nu, om), (x0, x1, x2)
-
-
-def control_inputs(
-    params: BatchParams,
-    q: Array,
-    q_target: Array,
-    nu_ref: Array,
-    omega_ref: Array,
-    out: tuple[Array, Array] | None = None,
-    cos_sin: tuple[Array, Array] | None = None,
-) -> tuple[Array, Array]:
-    """Step 4 (``robot_input``) per robot: the inputs (N, 2) to apply from t_k on, and the body-frame errors
-    xi (N, 3) that produced them.
-
-    Into ``out`` = (u, xi) if given; ``cos_sin``: cos and sin of q's headings, if the caller has them.
-    """
-    n = len(q)
-    u, xi = np.empty((n, 2)), np.empty((n, 3))
-    cs = np.empty((n, 2)) if cos_sin is None else np.column_stack(cos_sin)
-    g = params.gains
-    _input_rows(_c(q, n, 3), cs, cos_sin is not None, _c(q_target, n, 3), _c(nu_ref, n), _c(omega_ref, n),
-                _c(g.k, n, 3), _c(g.kappa, n), _c(g.alpha, n), _c(params.v_max, n), _c(params.omega_max, n), u, xi)
-    if out is None:
-        return u, xi
-    out[0][...], out[1][...] = u, xi
-    return out
