@@ -7,7 +7,7 @@ from typing import Protocol
 import numpy as np
 
 from swarm.batch import as_rows, deliver
-from swarm.jit import kernel, law
+from swarm.jit import kernel, law, sin_cos
 from swarm.scenario import NoiseSpec
 from swarm.types import Array
 from swarm.unicycle import arc
@@ -72,7 +72,9 @@ class SimulatedUnicycle:
 
     def apply(self, v: float, omega: float, dt: float) -> None:
         x, y, th = self.q.tolist()
-        dx, dy, dth = arc(th, float(v), float(omega), float(dt))  # unicycle_step of one robot, without the arrays
+        # unicycle_step of one robot, without the arrays
+        s, c = sin_cos(th)
+        dx, dy, dth = arc(c, s, float(v), float(omega), float(dt))
         self.q = np.array([x + dx, y + dy, th + dth])
 
     def reset(self, pose: Array) -> None:

@@ -9,15 +9,12 @@ import numpy as np
 
 from swarm.angles import wrap
 from swarm.batch import as_rows, as_rows_with_cos_sin, deliver
-from swarm.jit import kernel, law
+from swarm.jit import kernel, law, sin_cos
 from swarm.types import Array
 
 # The laws are plain functions on one robot's floats (``swarm.jit``: interpreted in an agent, compiled into the
 # simulator's kernel); the array functions apply them row by row (broadcast), with an optional ``out`` array for
 # their result, which may be one of their inputs where said so.
-
-_SINC_EPS = float(np.finfo(np.float64).eps)  # what np.sinc puts in place of a zero argument
-
 
 @law
 def phi_of(v: float, alpha: float) -> float:
@@ -28,13 +25,15 @@ def phi_of(v: float, alpha: float) -> float:
 
 
 @law
+def sinc_from(sin_x: float, x: float) -> float:
+    """sin(x)/x given sin(x), with its limit 1 at x = 0 (erratum 4: never divide by xi_3)."""
+    return sin_x / x if x != 0.0 else 1.0
+
+
+@law
 def sinc_of(x: float) -> float:
-    """sin(x)/x with its limit 1 at x = 0 (erratum 4: never divide by xi_3), as np.sinc(x / pi) computes it:
-    y = pi (x / pi), eps for y = 0."""
-    y = math.pi * (x / math.pi)
-    if y == 0.0:
-        y = _SINC_EPS
-    return math.sin(y) / y
+    """sin(x)/x with its limit 1 at x = 0 (``sinc_from``)."""
+    return sinc_from(math.sin(x), x)
 
 
 @law
@@ -69,9 +68,10 @@ def law_of(
     For the root (nu_ref, omega_ref) come from (5); for a follower they are nu_rm = |(x^_m', y^_m')(t - T)|
     and omega_rm = theta^_m'(t - T), read from its observer's velocity estimate of the parent.
     """
-    nu = k1 * phi_of(x1, alpha) + nu_ref * math.cos(x3)
+    s3, c3 = sin_cos(x3)
+    nu = k1 * phi_of(x1, alpha) + nu_ref * c3
     # ((((kappa k2) sinc(x3)) x2) nu_ref) / sqrt(1 + kappa^2 p2) + k3 phi(x3) + omega_ref, in that order
-    omega = kappa * k2 * sinc_of(x3) * x2 * nu_ref
+    omega = kappa * k2 * sinc_from(s3, x3) * x2 * nu_ref
     p2 = x1 * x1 + x2 * x2
     omega = omega / math.sqrt(1.0 + kappa * kappa * p2)
     omega = omega + k3 * phi_of(x3, alpha) + omega_ref
@@ -106,7 +106,7 @@ def _error_rows(qt: Array, q: Array, out: Array) -> None:
 @kernel
 def _body_frame_rows(theta: Array, cs: Array, have_cs: bool, e: Array, out: Array) -> None:
     for i in range(e.shape[0]):
-        c, s = (cs[i, 0], cs[i, 1]) if have_cs else (math.cos(theta[i]), math.sin(theta[i]))
+        s, c = (cs[i, 1], cs[i, 0]) if have_cs else sin_cos(theta[i])
         out[i, 0], out[i, 1], out[i, 2] = body_frame_of(c, s, e[i, 0], e[i, 1], e[i, 2])
 
 

@@ -1,16 +1,17 @@
 """Laws written once, run by the interpreter or compiled by numba.
 
-Every law of the core is ONE plain Python function on floats (one robot) or on the rows of arrays, marked
-``@law``.  The interpreter runs it as it is (a distributed agent does, without importing numba); a
-``@kernel`` (a loop over robots and ticks, e.g. the simulator's) is compiled by numba on its first call when
-numba is installed and ``SWARM_JIT`` is not ``0``, and the laws it calls are then compiled into it from the
-very same source (``numba.extending.register_jitable``).  Without numba, or with ``SWARM_JIT=0``, a kernel runs
-interpreted: the same numbers, slowly.
+Every law of the core is ONE plain Python function on floats (one robot) or on the rows of arrays, marked ``@law``
+(``@inlined_law`` for the few that numba should copy into the calling kernel). The interpreter runs it as it is (a
+distributed agent does, without importing numba); a ``@kernel`` (a loop over robots and ticks, e.g. the simulator's)
+is compiled by numba on its first call when numba is installed and ``SWARM_JIT`` is not ``0``, and the laws it calls
+are then compiled into it from the very same source (``numba.extending.register_jitable``). Without numba, or with
+``SWARM_JIT=0``, a kernel runs interpreted: the same numbers, slowly.
 
 Compiled and interpreted float arithmetic agree to the bit because the laws use only +, -, *, /, sqrt (IEEE
-exact-rounded in both), and sin, cos, atan2, pow and fmod, which both take from the C library of the process:
-numba is used with fastmath off (no FMA contraction, no reassociation), without Intel SVML (no vector math
-library), and no law calls ``math.hypot`` (CPython has its own).  ``tests/test_jit.py`` checks it.
+exact-rounded in both), and sin, cos, atan2, pow and fmod, which both take from the C library of the process
+(``sin_cos``: its sincos, compiled): numba is used with fastmath off (no FMA contraction, no reassociation), without
+Intel SVML (no vector math library), and no law calls ``math.hypot`` (CPython has its own). ``tests/test_jit.py``
+checks it.
 
 Compiled kernels are cached on disk (``cache=True``) in a folder named after a hash of the core's sources, so a
 change to any law (not just to the kernel's own file, which is all numba's cache looks at) compiles afresh.
@@ -19,6 +20,8 @@ change to any law (not just to the kernel's own file, which is all numba's cache
 from __future__ import annotations
 
 import hashlib
+import importlib
+import math
 import os
 import types
 import warnings
@@ -37,6 +40,12 @@ _state: dict[str, Any] = {"numba": None, "tried": False}
 def law(fn: F) -> F:
     """Mark ``fn`` as a law: returned unchanged, and compiled into any kernel that calls it."""
     return _register(fn, "never")
+
+
+def inlined_law(fn: F) -> F:
+    """A law that numba copies into each kernel that calls it: a kernel's hot call whose arguments are many
+    tuples (``observer_update``), which the call would pass through memory."""
+    return _register(fn, "always")
 
 
 def _register(fn: F, inline: str) -> F:
@@ -76,10 +85,48 @@ def numba_module() -> Any:
             except ImportError as exc:  # numba is a dependency: say why the laws run interpreted
                 warnings.warn(f"swarm.jit: numba is not importable ({exc}); kernels run interpreted", stacklevel=2)
             if nb is not None:
+                _compile_sin_cos(nb)
                 for fn, inline in _LAWS:
                     nb.extending.register_jitable(inline=inline)(fn)
             _state["numba"] = nb
     return _state["numba"]
+
+
+def sin_cos(x: float) -> tuple[float, float]:
+    """(sin x, cos x): the C library's sin and cos interpreted, its sincos (one call for both) compiled.
+
+    glibc's sincos runs the very code of its sin and cos, so the numbers are the same (``tests/test_jit.py``).
+    The compiler fuses a sin and a cos of one argument by itself only when both land in one basic block.
+    """
+    return math.sin(x), math.cos(x)
+
+
+def _compile_sin_cos(nb: Any) -> None:
+    # untyped modules, taken as Any
+    ir: Any = importlib.import_module("llvmlite.ir")
+    cgutils: Any = importlib.import_module("numba.core.cgutils")
+    nbtypes: Any = importlib.import_module("numba.core.types")
+
+    @nb.extending.intrinsic  # type: ignore[untyped-decorator]
+    def _sincos(typingctx: Any, x: Any) -> Any:
+        sig = nbtypes.UniTuple(nbtypes.float64, 2)(nbtypes.float64)
+
+        def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+            dbl = ir.DoubleType()
+            fnty = ir.FunctionType(ir.VoidType(), [dbl, dbl.as_pointer(), dbl.as_pointer()])
+            fn = cgutils.get_or_insert_function(builder.module, fnty, "sincos")
+            s_out, c_out = cgutils.alloca_once(builder, dbl), cgutils.alloca_once(builder, dbl)
+            builder.call(fn, [args[0], s_out, c_out])
+            return context.make_tuple(builder, signature.return_type, [builder.load(s_out), builder.load(c_out)])
+
+        return sig, codegen
+
+    @nb.extending.overload(sin_cos)  # type: ignore[untyped-decorator]
+    def _sin_cos(x: Any) -> Any:
+        def impl(x: Any) -> Any:  # numba wants the overload's very signature, annotations included
+            return _sincos(x)
+
+        return impl
 
 
 def enabled() -> bool:

@@ -22,7 +22,7 @@ import numpy as np
 
 from swarm.angles import wrap
 from swarm.batch import as_rows, deliver
-from swarm.jit import kernel, law
+from swarm.jit import inlined_law, kernel, law, sin_cos
 from swarm.types import Array, IntArray
 from swarm.unicycle import arc, unicycle_velocity, velocity
 
@@ -102,7 +102,7 @@ class ObserverBank:
     aux: Array  # (N, 3)
     q_tilde: Array  # (N, 3), NaN before the first sample
     t_last: Array  # (N,), NaN before the first sample
-    q_last: Array  # (N, 3)
+    cs_last: Array  # (N, 2): cos and sin of the last sample's heading (its arc starts there)
     u_last: Array  # (N, 2)
 
     @classmethod
@@ -123,20 +123,20 @@ class ObserverBank:
             aux=np.zeros((n, 3), order="F"),
             q_tilde=nan3.copy(order="F"),
             t_last=np.full(n, np.nan),
-            q_last=nan3.copy(order="F"),
+            cs_last=np.zeros((n, 2), order="F"),
             u_last=np.zeros((n, 2), order="F"),
         )
 
 
-@law
+@inlined_law
 def observer_update(
-    paper: bool, t: float, t_last: float, q_hat: Vec3, aux: Vec3, q_tilde: Vec3, heading_last: float,
+    paper: bool, t: float, t_last: float, q_hat: Vec3, aux: Vec3, q_tilde: Vec3, cs_last: tuple[float, float],
     u_last: tuple[float, float], lam1: Vec3, lam2: Vec3, initial_error: Vec3, h_max: float,
     q_m: Vec3, u_m: tuple[float, float], c: float, s: float,
 ) -> tuple[Vec3, Vec3, Vec3, Vec3]:
     """One parent sample (t, q_m, u_m) through one observer; c, s: cos and sin of q_m's heading.  Returns the new
-    (q^, aux, q~) and the velocity estimate.  ``t_last``, ``heading_last``, ``u_last``: the observer's previous
-    sample (t_last NaN: none yet).
+    (q^, aux, q~) and the velocity estimate.  ``t_last``, ``cs_last`` (cos and sin of its heading), ``u_last``:
+    the observer's previous sample (t_last NaN: none yet).
 
     The discretisation of the module docstring: the first sample sets q^ = q_m + initial error, aux = 0; a later
     one, ``gap`` after the last, moves q^ by the model term (paper: the exact arc of the last sample's pose under
@@ -152,7 +152,7 @@ def observer_update(
         gap = t - t_last
         h = h_max if h_max < gap else gap
         if paper:
-            d0, d1, d2 = arc(_finite(heading_last), u_last[0], u_last[1], gap)
+            d0, d1, d2 = arc(cs_last[0], cs_last[1], u_last[0], u_last[1], gap)
             a0 = _paper_axis(q_hat[0], aux[0], q_tilde[0], lam1[0], lam2[0], d0, h)
             a1 = _paper_axis(q_hat[1], aux[1], q_tilde[1], lam1[1], lam2[1], d1, h)
             a2 = _paper_axis(q_hat[2], aux[2], q_tilde[2], lam1[2], lam2[2], d2, h)
@@ -188,30 +188,21 @@ def _position_axis(
     return (q_hat + gap * v_hat) - h * (lam1 * q_tilde), v_hat - h * (lam2 * q_tilde)
 
 
-@law
-def _finite(x: float) -> float:
-    """np.nan_to_num of one number: NaN to 0, +-inf to the largest float of its sign."""
-    if math.isnan(x):
-        return 0.0
-    if math.isinf(x):
-        return 1.7976931348623157e308 if x > 0 else -1.7976931348623157e308
-    return x
-
-
 @kernel
 def _observe_rows(
     kind: IntArray, lam1: Array, lam2: Array, initial_error: Array, h_max: Array, q_hat: Array, aux: Array,
-    q_tilde: Array, t_last: Array, q_last: Array, u_last: Array,
+    q_tilde: Array, t_last: Array, cs_last: Array, u_last: Array,
     rows: IntArray, t: Array, q_m: Array, u_m: Array, cs: Array, have_cs: bool, vel: Array,
 ) -> None:
     """``observer_update`` for bank row rows[j] with sample j, in order: the bank's rows read and written back."""
     for j in range(rows.shape[0]):
         i = rows[j]
         th = q_m[j, 2]
-        c, s = (cs[j, 0], cs[j, 1]) if have_cs else (math.cos(th), math.sin(th))
+        s, c = (cs[j, 1], cs[j, 0]) if have_cs else sin_cos(th)
         qh, ax, qt, v = observer_update(
             kind[i] == PAPER, t[j], t_last[i], (q_hat[i, 0], q_hat[i, 1], q_hat[i, 2]),
-            (aux[i, 0], aux[i, 1], aux[i, 2]), (q_tilde[i, 0], q_tilde[i, 1], q_tilde[i, 2]), q_last[i, 2],
+            (aux[i, 0], aux[i, 1], aux[i, 2]), (q_tilde[i, 0], q_tilde[i, 1], q_tilde[i, 2]),
+            (cs_last[i, 0], cs_last[i, 1]),
             (u_last[i, 0], u_last[i, 1]), (lam1[i, 0], lam1[i, 1], lam1[i, 2]), (lam2[i, 0], lam2[i, 1], lam2[i, 2]),
             (initial_error[i, 0], initial_error[i, 1], initial_error[i, 2]), h_max[i],
             (q_m[j, 0], q_m[j, 1], th), (u_m[j, 0], u_m[j, 1]), c, s)
@@ -220,7 +211,7 @@ def _observe_rows(
         q_tilde[i, 0], q_tilde[i, 1], q_tilde[i, 2] = qt
         vel[j, 0], vel[j, 1], vel[j, 2] = v
         t_last[i] = t[j]
-        q_last[i, 0], q_last[i, 1], q_last[i, 2] = q_m[j, 0], q_m[j, 1], th
+        cs_last[i, 0], cs_last[i, 1] = c, s
         u_last[i, 0], u_last[i, 1] = u_m[j, 0], u_m[j, 1]
 
 
@@ -235,14 +226,14 @@ def observe_one(bank: ObserverBank, t: float, q_m: Vec3, u_m: tuple[float, float
     (the same doubles) and written back, without the array plumbing a batch needs, as this runs for every sample
     a robot receives."""
     b = bank
-    c, s = math.cos(q_m[2]), math.sin(q_m[2])
-    (u0, u1), (h_max,) = b.u_last[0].tolist(), b.h_max.tolist()
+    s, c = sin_cos(q_m[2])
+    (u0, u1), (cl, sl), (h_max,) = b.u_last[0].tolist(), b.cs_last[0].tolist(), b.h_max.tolist()
     qh, ax, qt, v = observer_update(
         int(b.kind[0]) == PAPER, t, float(b.t_last[0]), _vec3(b.q_hat[0]), _vec3(b.aux[0]), _vec3(b.q_tilde[0]),
-        float(b.q_last[0, 2]), (u0, u1), _vec3(b.lam1[0]), _vec3(b.lam2[0]), _vec3(b.initial_error[0]), h_max,
+        (cl, sl), (u0, u1), _vec3(b.lam1[0]), _vec3(b.lam2[0]), _vec3(b.initial_error[0]), h_max,
         q_m, u_m, c, s)
     b.q_hat[0], b.aux[0], b.q_tilde[0] = qh, ax, qt
-    b.t_last[0], b.q_last[0], b.u_last[0] = t, q_m, u_m
+    b.t_last[0], b.cs_last[0], b.u_last[0] = t, (c, s), u_m
     return v
 
 
@@ -272,7 +263,7 @@ def observe(
     cs = np.empty((m, 2)) if cos_sin is None else np.column_stack((cos_sin[0], cos_sin[1])).reshape(m, 2)
     vel = np.empty((m, 3))
     b = bank
-    _observe_rows(b.kind, b.lam1, b.lam2, b.initial_error, b.h_max, b.q_hat, b.aux, b.q_tilde, b.t_last, b.q_last,
+    _observe_rows(b.kind, b.lam1, b.lam2, b.initial_error, b.h_max, b.q_hat, b.aux, b.q_tilde, b.t_last, b.cs_last,
                   b.u_last, idx, tt, qs, us, cs, cos_sin is not None, vel)
     if out is None:
         return vel

@@ -19,7 +19,7 @@ import numpy as np
 
 from swarm.body import measured, noise_scale
 from swarm.delay_buffer import grid_index, grid_sample, resting_sample
-from swarm.jit import kernel, prange
+from swarm.jit import kernel, prange, sin_cos
 from swarm.observer import PAPER, observer_update
 from swarm.record import FIELDS, Records
 from swarm.reference import Circle, Lissajous, Waypoints, reference_state
@@ -43,7 +43,7 @@ def _run_ticks(
     gains: Array, kappa: Array, alpha: Array, v_max: Array, omega_max: Array, delay_f: Array, uniform: bool,
     q_true: Array, q_meas: Array, u: Array, cs: Array, noise_row: IntArray, scales: Array, z: Array, ref: Array,
     kind: IntArray, lam1: Array, lam2: Array, initial_error: Array, h_max: Array, q_hat: Array, aux: Array,
-    q_tilde: Array, t_last: Array, q_last: Array, u_last: Array,
+    q_tilde: Array, t_last: Array, cs_last: Array, u_last: Array,
     ring: Array, initial: Array, hints: IntArray, too_old: IntArray,
     rec_t: Array, rec: Array, record_every: int,
 ) -> None:
@@ -76,7 +76,7 @@ def _run_ticks(
             for a in range(3):
                 q_meas[cur, i, a] = q_true[i, a] if nr < 0 else measured(q_true[i, a], scales[nr, a], z[r, nr, a])
             th = q_meas[cur, i, 2]
-            c, s = math.cos(th), math.sin(th)
+            s, c = sin_cos(th)
             cs[cur, i, 0], cs[cur, i, 1] = c, s
             f = fidx[i]
             if f >= 0:
@@ -86,8 +86,8 @@ def _run_ticks(
                     qh, ax, qt, v = observer_update(
                         kind[f] == PAPER, times[k - 1], t_last[f], (q_hat[f, 0], q_hat[f, 1], q_hat[f, 2]),
                         (aux[f, 0], aux[f, 1], aux[f, 2]), (q_tilde[f, 0], q_tilde[f, 1], q_tilde[f, 2]),
-                        q_last[f, 2], (u_last[f, 0], u_last[f, 1]), (lam1[f, 0], lam1[f, 1], lam1[f, 2]),
-                        (lam2[f, 0], lam2[f, 1], lam2[f, 2]),
+                        (cs_last[f, 0], cs_last[f, 1]), (u_last[f, 0], u_last[f, 1]),
+                        (lam1[f, 0], lam1[f, 1], lam1[f, 2]), (lam2[f, 0], lam2[f, 1], lam2[f, 2]),
                         (initial_error[f, 0], initial_error[f, 1], initial_error[f, 2]), h_max[f],
                         (q_meas[prv, p, 0], q_meas[prv, p, 1], q_meas[prv, p, 2]), (u[prv, p, 0], u[prv, p, 1]),
                         cs[prv, p, 0], cs[prv, p, 1])
@@ -96,7 +96,7 @@ def _run_ticks(
                     q_tilde[f, 0], q_tilde[f, 1], q_tilde[f, 2] = qt
                     t_last[f] = times[k - 1]
                     m0, m1, m2 = q_meas[prv, p, 0], q_meas[prv, p, 1], q_meas[prv, p, 2]
-                    q_last[f, 0], q_last[f, 1], q_last[f, 2] = m0, m1, m2
+                    cs_last[f, 0], cs_last[f, 1] = cs[prv, p, 0], cs[prv, p, 1]
                     u_last[f, 0], u_last[f, 1] = u[prv, p, 0], u[prv, p, 1]
                     slot = slot_prev * nf + f
                     ring[slot, 0], ring[slot, 1], ring[slot, 2] = m0, m1, m2
@@ -137,7 +137,11 @@ def _run_ticks(
                     for a in range(3):
                         rec[row, i, 8 + a] = q_tilde[f, a]
             # 6. the body moves (7. its pose and input are published in the buffers [cur])
-            d0, d1, d2 = arc(q_true[i, 2], nu, om, dt)
+            if nr < 0:  # the true heading is the measured one
+                d0, d1, d2 = arc(c, s, nu, om, dt)
+            else:
+                s_true, c_true = sin_cos(q_true[i, 2])
+                d0, d1, d2 = arc(c_true, s_true, nu, om, dt)
             q_true[i, 0], q_true[i, 1], q_true[i, 2] = q_true[i, 0] + d0, q_true[i, 1] + d1, q_true[i, 2] + d2
         if recording:
             rec_t[k // record_every] = t
@@ -200,7 +204,7 @@ def simulate(sc: Scenario, record_every: int = 1, progress: Progress | None = No
                 z[j, m] = rng.standard_normal(3)
         run(k0, k1, dt, times, parent, fidx, *const, delay_f, uniform, q_true, q_meas, u, cs, noise_row, scales, z,
             np.ascontiguousarray(ref, dtype=np.float64), b.kind, b.lam1, b.lam2, b.initial_error, b.h_max, b.q_hat,
-            b.aux, b.q_tilde, b.t_last, b.q_last, b.u_last, ring, initial, hints, too_old, rec_t, rec,
+            b.aux, b.q_tilde, b.t_last, b.cs_last, b.u_last, ring, initial, hints, too_old, rec_t, rec,
             record_every)
         if too_old.any():
             raise ValueError("GridHistory read beyond its capacity")

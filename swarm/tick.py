@@ -51,7 +51,7 @@ import numpy as np
 
 from swarm.control import LawGains, body_frame_of, clip_of, error_of, law_of
 from swarm.delay_buffer import Sample
-from swarm.jit import kernel, law
+from swarm.jit import inlined_law, kernel, law, sin_cos
 from swarm.observer import OBSERVER_KINDS, ObserverBank, observe_one
 from swarm.reference import Reference, reference_state
 from swarm.scenario import RobotSpec
@@ -130,7 +130,7 @@ def follower_target(sample: Sample) -> tuple[float, float, float, float, float]:
     return sample[0], sample[1], sample[2], math.sqrt(vx * vx + vy * vy), sample[5]
 
 
-@law
+@inlined_law
 def robot_input(
     q0: float, q1: float, q2: float, c: float, s: float, t0: float, t1: float, t2: float, nu_ref: float,
     omega_ref: float, k1: float, k2: float, k3: float, kappa: float, alpha: float, v_max: float, omega_max: float,
@@ -152,7 +152,7 @@ def _input_rows(
     """``robot_input`` per row: step 4 as a kernel over arrays (the simulator's kernel calls the law itself; this
     one is where tests/test_jit.py checks the compiled law against the interpreted one)."""
     for i in range(q.shape[0]):
-        c, s = (cs[i, 0], cs[i, 1]) if have_cs else (math.cos(q[i, 2]), math.sin(q[i, 2]))
+        s, c = (cs[i, 1], cs[i, 0]) if have_cs else sin_cos(q[i, 2])
         u[i, 0], u[i, 1], xi[i, 0], xi[i, 1], xi[i, 2] = robot_input(
             q[i, 0], q[i, 1], q[i, 2], c, s, q_target[i, 0], q_target[i, 1], q_target[i, 2], nu_ref[i],
             omega_ref[i], k[i, 0], k[i, 1], k[i, 2], kappa[i], alpha[i], v_max[i], omega_max[i],
@@ -177,6 +177,7 @@ def one_robot_input(
     """Step 4 for the one robot of ``params`` (an agent): ``robot_input`` on its numbers at measured pose q, for
     the target of ``one_robot_target``.  Returns the input (nu, omega) and xi."""
     k1, k2, k3, kappa, alpha, v_max, omega_max = params.one
-    nu, om, x0, x1, x2 = robot_input(q[0], q[1], q[2], math.cos(q[2]), math.sin(q[2]), target[0], target[1],
+    s, c = sin_cos(q[2])
+    nu, om, x0, x1, x2 = robot_input(q[0], q[1], q[2], c, s, target[0], target[1],
                                      target[2], target[3], target[4], k1, k2, k3, kappa, alpha, v_max, omega_max)
     return (nu, om), (x0, x1, x2)

@@ -5,12 +5,11 @@ compiles them into the simulator's kernel); the array functions below apply them
 (..., 2) inputs (broadcast), each with an optional ``out`` array for its (..., 3) result.
 """
 
-import math
 
 import numpy as np
 
 from swarm.batch import as_rows, as_rows_with_cos_sin, deliver
-from swarm.jit import kernel, law
+from swarm.jit import kernel, law, sin_cos
 from swarm.types import Array
 
 # Below this |omega * dt| the arc is replaced by its Taylor expansion: the exact formula divides by
@@ -26,20 +25,21 @@ def velocity(v: float, omega: float, c: float, s: float) -> tuple[float, float, 
 
 
 @law
-def arc(theta: float, v: float, omega: float, h: float) -> tuple[float, float, float]:
+def arc(c: float, s: float, v: float, omega: float, h: float) -> tuple[float, float, float]:
     """Exact change (dx, dy, dtheta) of pose over h under the constant input (v, omega), eq. (1) integrated in
-    closed form.
+    closed form; c, s = cos(theta), sin(theta) of the heading at the start.
 
     A constant (nu, omega) moves the robot on a circular arc; for omega -> 0 the arc becomes the straight segment
-    nu * h along the heading.  sin(th + dth) - sin(th) = 2 cos(th + dth/2) sin(dth/2): better conditioned than the
-    difference.
+    nu * h along the heading.  The chord is 2 (v / omega) sin(dth/2) long and points along theta + dth/2:
+    sin(th + dth) - sin(th) = 2 cos(th + dth/2) sin(dth/2) is better conditioned than the difference.  The
+    chord's direction comes from the angle-addition formulas, as every caller already has cos and sin of
+    theta: one sincos of dth/2 per arc.
     """
     dth = omega * h
     half = 0.5 * dth
-    s = math.sin(half)
-    mid = theta + half
-    chord = v * h * (1.0 - dth * dth / 24.0) if abs(dth) < _SMALL_TURN else 2.0 * v * s / omega
-    return chord * math.cos(mid), chord * math.sin(mid), dth
+    sh, ch = sin_cos(half)
+    chord = v * h * (1.0 - dth * dth / 24.0) if abs(dth) < _SMALL_TURN else 2.0 * v * sh / omega
+    return chord * (c * ch - s * sh), chord * (s * ch + c * sh), dth
 
 
 @kernel
@@ -48,14 +48,15 @@ def _velocity_rows(q: Array, u: Array, cs: Array, have_cs: bool, out: Array) -> 
         if have_cs:
             c, s = cs[i, 0], cs[i, 1]
         else:
-            c, s = math.cos(q[i, 2]), math.sin(q[i, 2])
+            s, c = sin_cos(q[i, 2])
         out[i, 0], out[i, 1], out[i, 2] = velocity(u[i, 0], u[i, 1], c, s)
 
 
 @kernel
 def _arc_rows(q: Array, u: Array, h: Array, add: bool, out: Array) -> None:
     for i in range(q.shape[0]):
-        dx, dy, dth = arc(q[i, 2], u[i, 0], u[i, 1], h[i])
+        s, c = sin_cos(q[i, 2])
+        dx, dy, dth = arc(c, s, u[i, 0], u[i, 1], h[i])
         if add:
             out[i, 0], out[i, 1], out[i, 2] = q[i, 0] + dx, q[i, 1] + dy, q[i, 2] + dth
         else:

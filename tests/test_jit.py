@@ -45,6 +45,20 @@ def angles(m: int) -> np.ndarray:
     return a
 
 
+@jit.kernel
+def _sin_cos_rows(x: np.ndarray, out: np.ndarray) -> None:
+    for i in range(x.shape[0]):
+        out[i, 0], out[i, 1] = jit.sin_cos(x[i])
+
+
+def test_sin_cos_is_one_sincos_call_with_the_numbers_of_sin_and_cos() -> None:
+    x = np.concatenate((angles(M), rng.uniform(-1e-3, 1e-3, 500), [1e22, -1e300]))
+    compiled, interpreted = both(_sin_cos_rows, x, np.empty((len(x), 2)))
+    same(compiled, interpreted)
+    np.testing.assert_array_equal(interpreted[1], np.column_stack((np.sin(x), np.cos(x))))
+    assert "sincos" in "".join(_sin_cos_rows._serial.inspect_llvm().values())  # type: ignore[union-attr]
+
+
 def test_wrap() -> None:
     same(*both(_wrap_rows, angles(M), np.empty(M)))
 
@@ -91,7 +105,7 @@ def test_observer(kind: int) -> None:
     n = 50
     bank = ObserverBank.create(kind=np.full(n, kind), lam1=rng.uniform(1, 4, (n, 3)), lam2=rng.uniform(1, 4, (n, 3)),
                                initial_error=rng.normal(size=(n, 3)) * 0.2, h_max=np.full(n, 0.01))
-    fields = ("kind", "lam1", "lam2", "initial_error", "h_max", "q_hat", "aux", "q_tilde", "t_last", "q_last",
+    fields = ("kind", "lam1", "lam2", "initial_error", "h_max", "q_hat", "aux", "q_tilde", "t_last", "cs_last",
               "u_last")
     state_c = [getattr(bank, f).copy(order="K") for f in fields]
     state_i = [getattr(bank, f).copy(order="K") for f in fields]

@@ -204,5 +204,5 @@ def test_observe_one_is_observe_on_a_bank_of_one() -> None:
             va = observe(a, slice(None), t[i:i + 1], q[i:i + 1], u[i:i + 1])[0]
             vb = observe_one(b, float(t[i]), tuple(q[i].tolist()), tuple(u[i].tolist()))
             assert va.tolist() == list(vb), (kind, i)
-        for name in ("q_hat", "aux", "q_tilde", "t_last", "q_last", "u_last"):
+        for name in ("q_hat", "aux", "q_tilde", "t_last", "cs_last", "u_last"):
             assert np.array_equal(getattr(a, name), getattr(b, name)), (kind, name)
