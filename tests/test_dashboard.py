@@ -419,6 +419,30 @@ def test_the_panel_copes_with_robots_appearing_one_by_one() -> None:
         server.stop()
 
 
+def test_plots_are_sent_at_plot_hz_and_keep_every_gui_sample() -> None:
+    viser = pytest.importorskip("viser")
+    from web.panel import PLOT_HZ, Panel
+
+    m = SwarmModel({"m": None, "s1": "m"}, 0.1)
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        panel = Panel(server, m, "plots", lambda c, a: None)
+        sent_t: list[int] = []
+        for f in range(12):  # GUI updates at 5 Hz for 2.2 s of wall time, the swarm 1 s on per update
+            now = 50.0 + 0.2 * f
+            for rid in ("m", "s1"):
+                m.on_pose(pose(rid, 10 * f, 0.1 * f, 0.0, e=(0.1, 0.0, 0.0)), now)
+            panel.update(now)
+            sent_t.append(len(panel.plots["e12"].data[0]))
+        refreshes = [f for f in range(1, 12) if sent_t[f] != sent_t[f - 1]]
+        assert 2 <= len(refreshes) <= 2.2 * PLOT_HZ  # not at every one of the 11 updates
+        assert all(sent_t[f] == f + 1 for f in refreshes)  # a refresh carries every point sampled until then
+        assert len(m.plot_arrays("e12")[0]) == 12  # the model kept a point per update
+        assert len(panel.plots["e12"].data) == 3  # time and one series per robot
+    finally:
+        server.stop()
+
+
 @pytest.mark.slow
 def test_the_cpu_benchmark_runs_and_prints_a_figure(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     import json

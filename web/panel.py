@@ -19,6 +19,10 @@ SLIDERS = (  # name, label, max, step
 )
 MAX_LEGEND = 10  # robots: more than this and the plots' legends are hidden
 PLOT_ASPECT = 1.7  # width / height of each plot
+# The plots span 60 s, so a refresh every 0.5 s moves their newest point by under 1 % of their width; each refresh
+# sends every robot's series (100 arrays a plot with 100 robots), which at the GUI's 5 Hz was a seventh of the
+# dashboard's main thread.  They still gain a point at every GUI update.
+PLOT_HZ = 2.0
 PANEL_WIDTH = 430  # px: the controls and the table, docked right
 PLOTS_WIDTH = 430  # px: the plots, docked left
 
@@ -143,6 +147,7 @@ class Panel:
         resume.on_click(lambda _: self.send("resume", {}))
         reset.on_click(lambda _: self._reset())
         self.version: tuple[int, int] = (-1, -1)
+        self.next_plot = 0.0  # monotonic time of the next plot refresh
         self.links: list[str] = []
         self.faults: FaultControls | None = None
         self.fault_gui: dict[str, Any] = {}
@@ -262,6 +267,7 @@ class Panel:
                     padding=(14, 12, 0, 2))
                 self.plots[key].which = which  # type: ignore[attr-defined]
         self.plot_rev = (m.version, m.tree_version)
+        self.next_plot = 0.0  # new plots get their data at once
 
     def _update_plots(self) -> None:
         m = self.model
@@ -287,5 +293,6 @@ class Panel:
         self.summary.content = summary_html(self.swarm, m.swarm_time(now), states, m.close_now, m.close_max)
         order = m.display_order()
         self.table.content = robots_table([rows[i] for i in order], m.colors()[order])
-        if m.sample_plots(now):
+        if m.sample_plots(now) and now >= self.next_plot:
             self._update_plots()
+            self.next_plot = now + 1.0 / PLOT_HZ
