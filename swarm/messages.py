@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from itertools import chain
+from itertools import accumulate, chain
 from typing import Any
 
 import msgpack
@@ -288,10 +288,52 @@ def _sender_and_tick(obj: dict[str, Any], key_robot: str | None) -> tuple[str, i
 
 
 def decode_pose(payload: bytes, key_robot: str | None = None) -> PoseMessage | Rejected:
-    """Decode and check a pose message: types, finite bounded numbers, and (if given) the key's robot id."""
+    """Decode and check a pose message: types, finite bounded numbers, and (if given) the key's robot id.
+
+    A robot and the dashboard decode every sample they take, so a message is first checked in one pass over all
+    its numbers (``_pose_in_one_pass``); only one that fails it goes through the field by field checks
+    (``_checked_pose``), which name the field at fault.  Both accept exactly the same messages
+    (``tests/test_fuzz_messages.py``)."""
     obj = _unpack(payload)
     if isinstance(obj, Rejected):
         return obj
+    return _pose_in_one_pass(obj, key_robot) or _checked_pose(obj, key_robot)
+
+
+def _pose_in_one_pass(obj: dict[str, Any], key_robot: str | None) -> PoseMessage | None:
+    """The message if it passes every check of ``_checked_pose``, its numbers checked together; else None."""
+    rid, k, n, b = obj.get("id"), obj.get("k"), obj.get("n", 1), obj.get("b", False)
+    w: Any = obj.get("w")
+    if (type(rid) is not str or not 0 < len(rid) <= MAX_ID or (key_robot is not None and rid != key_robot)
+            or type(k) is not int or not 0 <= k <= 1 << 40 or type(n) is not int or not 1 <= n <= BATCH_MAX
+            or (b is not True and b is not False) or type(w) not in _NUMBER_TYPES or not math.isfinite(w)):
+        return None
+    q, u, e, g, o, raw = obj.get("q"), obj.get("u"), obj.get("e"), obj.get("g"), obj.get("o"), obj.get("h", [])
+    if (type(q) is not list or len(q) != 3 or type(u) is not list or len(u) != 2 or type(e) is not list
+            or len(e) != 3 or type(g) is not list or len(g) != 3
+            or (o is not None and (type(o) is not list or len(o) != 3))
+            or type(raw) is not list or not n - 1 <= len(raw) <= HISTORY_LEN + n - 1
+            or not _LIST_TYPE.issuperset(map(type, raw))):
+        return None
+    lengths = set(map(len, raw))
+    if not _ENTRY_LENGTHS.issuperset(lengths):
+        return None
+    head = [obj.get("t"), *q, *u, *e, *g, *(o or ())]
+    floats = _history_floats(raw, lengths, head) if raw else _finite_floats(head)
+    if floats is None:
+        return None
+    j = 15 if o is not None else 12  # where the history's numbers start
+    hist = _history_entries(raw, k, n, lengths, floats[j:])
+    if isinstance(hist, Rejected):
+        return None
+    f = floats
+    return PoseMessage(id=rid, k=k, t=f[0], w=float(w), q=(f[1], f[2], f[3]), u=(f[4], f[5]), e=(f[6], f[7], f[8]),
+                       g=(f[9], f[10], f[11]), o=None if o is None else (f[12], f[13], f[14]), h=hist, braking=b,
+                       n=n)
+
+
+def _checked_pose(obj: dict[str, Any], key_robot: str | None) -> PoseMessage | Rejected:
+    """``decode_pose`` field by field: the message, or the first check it fails, named."""
     sender = _sender_and_tick(obj, key_robot)
     if isinstance(sender, Rejected):
         return sender
@@ -347,9 +389,45 @@ def _history(raw: Any, k: int, n: int) -> tuple[tuple[float, ...], ...] | Reject
     if not _LIST_TYPE.issuperset(map(type, raw)):
         return Rejected("not_finite", "h")
     lengths = set(map(len, raw))
-    floats = _finite_floats(list(chain.from_iterable(raw))) if _ENTRY_LENGTHS.issuperset(lengths) else None
+    floats = _history_floats(raw, lengths, []) if _ENTRY_LENGTHS.issuperset(lengths) else None
     if floats is None:
         return Rejected("not_finite", "h")
+    return _history_entries(raw, k, n, lengths, floats)
+
+
+def _history_floats(raw: list[list[Any]], lengths: set[int], head: list[Any]) -> list[float] | None:
+    """``_finite_floats`` of ``head`` followed by the numbers of the history entries, except that an entry's tick,
+    an int, is bounded by the message's own tick (``_history_entries``) instead of MAX_ABS: a robot passes tick
+    10^6 after 2.8 h at 100 Hz."""
+    flat = list(chain.from_iterable(raw))
+    width = len(raw[0]) if len(lengths) == 1 else 0
+    if width:
+        ks = flat[::width]
+        flat[::width] = [0 if type(x) is int else x for x in ks]
+    else:
+        at = list(accumulate(map(len, raw[:-1]), initial=0))
+        ks = [flat[i] for i in at]
+        for i in at:
+            flat[i] = 0 if type(flat[i]) is int else flat[i]
+    floats = _finite_floats(head + flat)
+    if floats is None:
+        return None
+    j = len(head)
+    if width:
+        floats[j::width] = list(map(float, ks))
+    else:
+        for i, x in zip(at, ks, strict=True):
+            floats[j + i] = float(x)
+    return floats
+
+
+def _history_entries(
+    raw: list[list[Any]], k: int, n: int, lengths: set[int], floats: list[float]
+) -> tuple[tuple[float, ...], ...] | Rejected:
+    """The entries of a history whose numbers ``floats`` passed ``_finite_floats``: their ticks and flags
+    checked, cut into tuples."""
+    if not raw:
+        return ()
     ks = [entry[0] for entry in raw]
     if (not _INT_TYPE.issuperset(map(type, ks)) or min(ks) < 0 or max(ks) >= k
             or (n > 1 and ks[: n - 1] != list(range(k - 1, k - n, -1)))):

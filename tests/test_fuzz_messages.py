@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Iterator
+from dataclasses import replace
 from typing import Any
 
 import msgpack
@@ -528,3 +529,64 @@ def test_a_batch_must_hold_its_ticks_in_order_with_their_flags() -> None:
     assert with_h([[*good[0][:7], 2], *good[1:]]) == Rejected("type", "h.b")
     assert with_h(good + [good[-1]] * 20) == Rejected("type", "h")  # longer than HISTORY_LEN + n - 1
     assert isinstance(with_h(good[:2] + [x[:7] for x in good[2:]]), PoseMessage)  # older ones may lack b
+
+
+# --- the one-pass pose check accepts exactly what the field-by-field checks accept ----------------------
+
+
+@st.composite
+def pose_fields_with_history(draw: st.DrawFn) -> dict[str, Any]:
+    m = draw(poses)
+    k = max(m.k, msg.HISTORY_LEN + msg.BATCH_MAX)
+    n = draw(st.integers(1, msg.BATCH_MAX))
+    entries = [(k - i, draw(ok_float), *draw(vec3), draw(ok_float), draw(ok_float), *((1.0,) if i < n else ()))
+               for i in range(1, draw(st.integers(n - 1, msg.HISTORY_LEN + n - 1)) + 1)]
+    obj = fields_of(PoseMessage(id=m.id, k=k, t=m.t, w=m.w, q=m.q, u=m.u, e=m.e, g=m.g, o=m.o, braking=m.braking,
+                                h=tuple(entries), n=n))
+    return obj
+
+
+@FUZZ
+@given(pose_fields_with_history(), st.data())
+def test_the_one_pass_pose_check_agrees_with_the_field_by_field_checks(
+    obj: dict[str, Any], data: st.DataObject
+) -> None:
+    kind = data.draw(st.sampled_from(["none", "field", "number", "entry", "drop"]))
+    if kind == "field":
+        obj[data.draw(st.sampled_from(sorted(obj)))] = data.draw(msgpack_values)
+    elif kind == "number":
+        paths = numeric_paths(obj) + [("h", i, j) for i, e in enumerate(obj.get("h", [])) for j in range(len(e))]
+        path = data.draw(st.sampled_from(paths))
+        value = data.draw(bad_number | msgpack_values)
+        if len(path) == 3:
+            obj["h"][path[1]][path[2]] = value
+        else:
+            set_path(obj, path, value)
+    elif kind == "entry" and obj.get("h"):
+        obj["h"][data.draw(st.integers(0, len(obj["h"]) - 1))] = data.draw(msgpack_values)
+    elif kind == "drop":
+        del obj[data.draw(st.sampled_from(sorted(obj)))]
+    unpacked = msgpack.unpackb(pack(obj), raw=False, strict_map_key=False)
+    key = data.draw(st.none() | st.just(obj.get("id")) | robot_id)
+    key = key if isinstance(key, str) else None
+    checked = msg._checked_pose(unpacked, key)
+    one_pass = msg._pose_in_one_pass(unpacked, key)
+    if isinstance(checked, PoseMessage):
+        assert one_pass == checked
+    else:
+        assert one_pass is None, (checked, one_pass)
+    if kind == "none" and key in (None, obj["id"]):
+        assert isinstance(checked, PoseMessage)  # the unmutated message is valid: the one pass takes it
+
+
+def test_a_robot_past_tick_a_million_keeps_its_history() -> None:
+    """Ticks in the history are bounded by the message's own tick, not by MAX_ABS: 10^6 ticks is 2.8 h at 100 Hz,
+    and a robot's every message was rejected from then on."""
+    k = 2_000_000
+    m = PoseMessage(id="m", k=k, t=k * 0.01, w=1.0, q=(0.0, 0.0, 0.0), u=(0.0, 0.0), e=(0.0, 0.0, 0.0),
+                    g=(0.0, 0.0, 0.0), h=tuple((k - i, (k - i) * 0.01, 0.0, 0.0, 0.0, 0.0, 0.0) for i in range(1, 9)))
+    assert msg.decode_pose(m.encode()) == m
+    mixed = replace(m, h=((k - 1, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0), *m.h[1:]), n=2)  # entries of 8 and 7
+    assert msg.decode_pose(mixed.encode()) == mixed
+    ahead = replace(m, h=((k, *m.h[0][1:]),))
+    assert msg.decode_pose(ahead.encode()) == Rejected("type", "h.k")  # a tick not before the message's own
