@@ -401,6 +401,11 @@ def test_fuzz_at_live_robots_crashes_nothing(tmp_path: Path, session_box: list[z
         huge_k = dict(msgpack.unpackb(ClockMessage("realtime", epoch=e, k=0).encode()))
         huge_k["k"] = 10**15
         send("clock", msgpack.packb(huge_k))
+        # Oversized payloads by hand too: the random examples below draw them only sometimes.
+        pad = {"pad": b"\0" * 5000}
+        one = PoseMessage("m", 1, DT, time.time(), (0.0, 0.0, 0.0), (0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+        send("pose", msgpack.packb({**msgpack.unpackb(one.encode()), **pad}))
+        send("clock", msgpack.packb({**huge_k, **pad}))
 
         @settings(max_examples=EXAMPLES, deadline=None, database=None,
                   suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
@@ -465,4 +470,4 @@ def test_fuzz_at_live_robots_crashes_nothing(tmp_path: Path, session_box: list[z
         assert len(lines["control_unknown_command"]) >= 2 and lines["control_unknown_command"][0] == 1
     assert expect.shared["control_unknown_command"] >= 31 and expect.shared["clock_backwards"] >= 1
     assert expect.shared["clock_mode"] >= 1 and expect.shared["clock_out_of_range"] >= 2
-    assert expect.pose["oversized"] + expect.shared["control_oversized"] + expect.shared["clock_oversized"] >= 1
+    assert expect.pose["oversized"] >= 1 and expect.shared["clock_oversized"] >= 1
