@@ -25,6 +25,9 @@ import msgpack
 SCHEMA_VERSION = 1
 MAX_PAYLOAD = 4096  # bytes: a pose message is ~200
 MAX_ABS = 1e6  # no coordinate, speed or time in this project is larger than this (time: a run's seconds)
+# A status counter (ticks, samples delivered, ...) grows with the run: 10^6 ticks is 2.8 h at 100 Hz.  Bounded where
+# a float still counts exactly.
+MAX_COUNT = float(1 << 53)
 MAX_ID = 64
 HISTORY_LEN = 8  # previous samples repeated in each pose message: a loss costs nothing unless 9 in a row go
 # Lockstep: one pose message carries up to this many ticks (its own and the newest previous ones), so that a
@@ -244,11 +247,11 @@ def _unpack(payload: bytes) -> dict[str, Any] | Rejected:
     return obj
 
 
-def _finite(x: Any) -> bool:
+def _finite(x: Any, bound: float = MAX_ABS) -> bool:
     return (
         (isinstance(x, float) or (isinstance(x, int) and not isinstance(x, bool)))
         and math.isfinite(x)
-        and abs(x) <= MAX_ABS
+        and abs(x) <= bound
     )
 
 
@@ -505,7 +508,7 @@ def decode_status(payload: bytes, key_robot: str | None = None) -> StatusMessage
         return Rejected("type", "parent")
     if not isinstance(state, str) or not isinstance(k, int) or isinstance(k, bool) or not _finite(obj.get("t")):
         return Rejected("type", "state/k/t")
-    if not isinstance(c, dict) or not all(isinstance(n, str) and _finite(v) for n, v in c.items()):
+    if not isinstance(c, dict) or not all(isinstance(n, str) and _finite(v, MAX_COUNT) for n, v in c.items()):
         return Rejected("type", "c")
     return StatusMessage(
         id=rid, parent=parent, state=state[:16], k=k, t=float(obj["t"]), counters={n: float(v) for n, v in c.items()}

@@ -102,7 +102,8 @@ def check_message(m: Any) -> None:
         assert isinstance(m.id, str) and (m.parent is None or isinstance(m.parent, str))
         assert isinstance(m.state, str) and len(m.state) <= 16
         assert _plain_int(m.k) and _bounded_float(m.t)
-        assert all(isinstance(n, str) and _bounded_float(v) for n, v in m.counters.items())
+        assert all(isinstance(n, str) and type(v) is float and math.isfinite(v) and abs(v) <= msg.MAX_COUNT
+                   for n, v in m.counters.items())
     elif isinstance(m, ClockMessage):
         assert m.mode in ("realtime", "lockstep")
         assert type(m.epoch) is float and _bounded_float(m.speed) and m.speed > 0
@@ -590,3 +591,12 @@ def test_a_robot_past_tick_a_million_keeps_its_history() -> None:
     assert msg.decode_pose(mixed.encode()) == mixed
     ahead = replace(m, h=((k, *m.h[0][1:]),))
     assert msg.decode_pose(ahead.encode()) == Rejected("type", "h.k")  # a tick not before the message's own
+
+
+def test_status_counters_past_a_million_decode() -> None:
+    """A status counter grows with the run (ticks: 10^6 after 2.8 h at 100 Hz); bounded by MAX_COUNT, not MAX_ABS."""
+    m = StatusMessage(id="m", parent=None, state="ok", k=1_200_000, t=12000.0,
+                      counters={"ticks": 1_200_001.0, "delivered": 1_199_000.0})
+    assert msg.decode_status(m.encode()) == m
+    too_big = replace(m, counters={"ticks": msg.MAX_COUNT * 2})
+    assert msg.decode_status(too_big.encode()) == Rejected("type", "c")
