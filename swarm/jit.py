@@ -19,6 +19,7 @@ change to any law (not just to the kernel's own file, which is all numba's cache
 
 from __future__ import annotations
 
+import ctypes
 import hashlib
 import importlib
 import math
@@ -44,7 +45,7 @@ def law(fn: F) -> F:
 
 def inlined_law(fn: F) -> F:
     """A law that numba copies into each kernel that calls it: a kernel's hot call whose arguments are many
-    tuples (``observer_update``), which the call would pass through memory."""
+    tuples (``observer_update``, ``robot_input``), which the call would pass through memory."""
     return _register(fn, "always")
 
 
@@ -95,8 +96,9 @@ def numba_module() -> Any:
 def sin_cos(x: float) -> tuple[float, float]:
     """(sin x, cos x): the C library's sin and cos interpreted, its sincos (one call for both) compiled.
 
-    glibc's sincos runs the very code of its sin and cos, so the numbers are the same (``tests/test_jit.py``).
-    The compiler fuses a sin and a cos of one argument by itself only when both land in one basic block.
+    glibc's sincos gives the numbers of its sin and cos (``tests/test_jit.py`` checks 4,500 arguments, tiny to
+    huge).  The compiler fuses a sin and a cos of one argument by itself only when both land in one basic block.
+    A C library without ``sincos`` gets the two calls compiled as well.
     """
     return math.sin(x), math.cos(x)
 
@@ -121,12 +123,17 @@ def _compile_sin_cos(nb: Any) -> None:
 
         return sig, codegen
 
+    have_sincos = hasattr(ctypes.CDLL(None), "sincos")  # glibc's libm, which the interpreter has loaded
+
     @nb.extending.overload(sin_cos)  # type: ignore[untyped-decorator]
     def _sin_cos(x: Any) -> Any:
         def impl(x: Any) -> Any:  # numba wants the overload's very signature, annotations included
             return _sincos(x)
 
-        return impl
+        def two_calls(x: Any) -> Any:
+            return math.sin(x), math.cos(x)
+
+        return impl if have_sincos else two_calls
 
 
 def enabled() -> bool:
