@@ -19,7 +19,7 @@ from swarm.scenario import Scenario
 from swarm.tick import (
     BatchParams,
     ingest_one_parent_sample,
-    observer_bank,
+    one_observer,
     one_robot_input,
     one_robot_target,
     tick_time,
@@ -108,10 +108,10 @@ class RobotController:
         self.hold_at = (0.0, 0.0)  # where the parent stood (or, braking, was last seen) while this robot held
         self.seen: set[int] = set()
         if self.parent_id is None:
-            self.bank = None
+            self.observer = None
             self.buffer = None
             return
-        self.bank = observer_bank([self.spec], self.sc.dt)
+        self.observer = one_observer(self.spec, self.sc.dt)
         self.buffer = DelayBuffer(
             initial_pose=np.asarray(self.sc.robot(self.parent_id).pose, dtype=np.float64),
             horizon=float(self.params.delay[0]) + BUFFER_MARGIN + self.sc.policy.stale_timeout,
@@ -137,7 +137,7 @@ class RobotController:
     def _ingest(self, t: float) -> tuple[int, int]:
         """Step 2: feed parent samples stamped before t, in the parent's time order. Returns (duplicates, late)."""
         dup = late = 0
-        if self.bank is None or self.buffer is None:
+        if self.observer is None or self.buffer is None:
             return dup, late
         n = 0
         while n < len(self.pending) and self.pending[n][1].t < t:
@@ -157,7 +157,7 @@ class RobotController:
                 if self.buffer.insert(msg.t, np.concatenate((np.asarray(msg.q), s[3:]))) is InsertResult.DUPLICATE:
                     dup += 1
                 continue
-            self.buffer.insert(msg.t, np.array(ingest_one_parent_sample(self.bank, msg.t, msg.q, msg.u)))
+            self.buffer.insert(msg.t, np.array(ingest_one_parent_sample(self.observer, msg.t, msg.q, msg.u)))
             self.last_parent_k = k
             self.parent_now = msg
         if len(self.seen) > 4096:
@@ -241,7 +241,7 @@ class RobotController:
                 # forward instead until it is back on track, then the plain law again.
                 u = forward_only(u)
         self.last_u = u[0].copy()
-        obs = None if self.bank is None else self.bank.q_tilde[0].copy()
+        obs = None if self.observer is None else np.array(self.observer.q_tilde)
         self.body.apply(float(u[0, 0]), float(u[0, 1]), self.sc.dt)
         out = TickOutput(k=k, t=t, q=q[0], u=u[0], xi=xi[0], target=q_t[0], obs=obs, read=how, mode=mode)
         return out, dup, late

@@ -8,6 +8,7 @@ fault-free link) and offered to the controller with any lost predecessors it rep
 from __future__ import annotations
 
 from collections.abc import Iterable
+from operator import itemgetter
 from typing import Any
 
 from agents.controller import RobotController
@@ -73,9 +74,12 @@ class ParentLink:
         self.counters.delivered += 1
         if not self.ctrl.offer(msg):
             self.counters.duplicates += 1
-        # The repeated previous samples fill the holes that lost messages left; usually none is missing, and
-        # only the missing ones are built.
-        floor = self.ctrl.last_parent_k - HISTORY_LEN
-        for old in history_samples(msg, lambda k: k > floor and not self.ctrl.knows(k)):
+        # The repeated previous samples fill the holes that lost messages left; usually none is missing (one set
+        # difference tells), and only the missing ones are built.
+        c = self.ctrl
+        if not msg.h or not set(map(itemgetter(0), msg.h)).difference(c.seen, c.pending_ks):
+            return
+        floor = c.last_parent_k - HISTORY_LEN
+        for old in history_samples(msg, lambda k: k > floor and not c.knows(k)):
             self.ctrl.offer(old)
             self.counters.recovered += 1

@@ -42,7 +42,7 @@ from swarm.sim import simulate
 from swarm.tick import (
     BatchParams,
     ingest_one_parent_sample,
-    observer_bank,
+    one_observer,
     one_robot_input,
     one_robot_target,
     tick_time,
@@ -87,14 +87,14 @@ class Publication:
 
 
 class ScalarRobot:
-    """One robot as a distributed agent runs it (``agents.controller``): its own observer bank, delay buffer and
+    """One robot as a distributed agent runs it (``agents.controller``): its own observer, delay buffer and
     body, and the one-robot functions of ``swarm.tick`` on its numbers."""
 
     def __init__(self, spec: RobotSpec, parent_pose: tuple[float, float, float] | None, dt: float) -> None:
         self.params = BatchParams.of([spec])
         self.delay = spec.delay
         self.follower = spec.parent is not None
-        self.bank = observer_bank([spec], dt) if self.follower else None
+        self.observer = one_observer(spec, dt) if self.follower else None
         self.buffer = (
             DelayBuffer(initial_pose=np.array(parent_pose, dtype=np.float64), horizon=spec.delay + 2 * dt)
             if self.follower and parent_pose is not None
@@ -116,10 +116,10 @@ class ScalarRobot:
         qx, qy, qth = self.body.read_pose().tolist()
         delayed: Sample | None = None
         if self.follower:
-            assert self.bank is not None and self.buffer is not None
+            assert self.observer is not None and self.buffer is not None
             if parent_pub is not None:
                 (t_p,), (q_p,), (u_p,) = parent_pub.t.tolist(), parent_pub.q.tolist(), parent_pub.u.tolist()
-                sample = ingest_one_parent_sample(self.bank, t_p, tuple(q_p), tuple(u_p))
+                sample = ingest_one_parent_sample(self.observer, t_p, tuple(q_p), tuple(u_p))
                 self.buffer.insert(t_p, np.array(sample))
             delayed = as_sample(self.buffer.read(float(t) - self.delay)[0])
         target = one_robot_target(sc.reference, float(t), delayed)
@@ -156,8 +156,8 @@ def scalar_run(
             new[i] = pub
             if rec is not None:
                 rec[k, i, 0:3], rec[k, i, 3:5], rec[k, i, 5:8] = pub.q[0], pub.u[0], xi[0]
-                if agent.bank is not None:
-                    rec[k, i, 8:11] = agent.bank.q_tilde[0]
+                if agent.observer is not None:
+                    rec[k, i, 8:11] = agent.observer.q_tilde
         pubs = new
     return np.concatenate([a.q for a in agents]), rec
 

@@ -60,6 +60,7 @@ import re
 import struct
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields, replace
+from functools import cached_property
 from typing import Any, Generic, TypeVar
 
 import numpy as np
@@ -170,9 +171,10 @@ class FaultSpec:
         given |= {n for n in FAULT_FIELDS if getattr(self, n) != _DEFAULTS[n]}
         object.__setattr__(self, "given", frozenset(given))
 
-    @property
+    @cached_property
     def active(self) -> bool:
-        """Whether this spec changes anything on its link."""
+        """Whether this spec changes anything on its link (asked for every sample a robot takes; the spec is
+        frozen, so computed once)."""
         return any(getattr(self, n) != _DEFAULTS[n] for n in FAULT_FIELDS if n != "seed")
 
     @property

@@ -220,20 +220,45 @@ def _vec3(a: Array) -> Vec3:
     return x, y, z
 
 
-def observe_one(bank: ObserverBank, t: float, q_m: Vec3, u_m: tuple[float, float]) -> Vec3:
-    """``observer_update`` of a bank's one observer (an agent's) for one parent sample given as numbers; returns
-    the velocity estimate.  The same numbers as ``observe`` on that row: the bank's state is read as Python floats
-    (the same doubles) and written back, without the array plumbing a batch needs, as this runs for every sample
-    a robot receives."""
-    b = bank
+_NAN3 = (math.nan, math.nan, math.nan)
+
+
+@dataclass(slots=True)
+class OneObserver:
+    """One observer (an agent's) held as Python numbers: a bank row's parameters and state without the arrays, as
+    it is stepped for every sample a robot receives (``observe_one``).  Its fields are the bank's, for one row."""
+
+    paper: bool
+    lam1: Vec3
+    lam2: Vec3
+    initial_error: Vec3
+    h_max: float
+    q_hat: Vec3 = (0.0, 0.0, 0.0)
+    aux: Vec3 = (0.0, 0.0, 0.0)
+    q_tilde: Vec3 = _NAN3  # NaN before the first sample
+    t_last: float = math.nan  # NaN before the first sample
+    cs_last: tuple[float, float] = (0.0, 0.0)
+    u_last: tuple[float, float] = (0.0, 0.0)
+
+    @classmethod
+    def of(cls, bank: ObserverBank, row: int = 0) -> OneObserver:
+        """The observer of a bank's row, its state included (the same doubles)."""
+        (cl, sl), (u0, u1) = bank.cs_last[row].tolist(), bank.u_last[row].tolist()
+        return cls(paper=int(bank.kind[row]) == PAPER, lam1=_vec3(bank.lam1[row]), lam2=_vec3(bank.lam2[row]),
+                   initial_error=_vec3(bank.initial_error[row]), h_max=float(bank.h_max[row]),
+                   q_hat=_vec3(bank.q_hat[row]), aux=_vec3(bank.aux[row]), q_tilde=_vec3(bank.q_tilde[row]),
+                   t_last=float(bank.t_last[row]), cs_last=(cl, sl), u_last=(u0, u1))
+
+
+def observe_one(obs: OneObserver, t: float, q_m: Vec3, u_m: tuple[float, float]) -> Vec3:
+    """``observer_update`` of one observer (an agent's) for one parent sample given as numbers; returns the
+    velocity estimate.  The same numbers as ``observe`` on a bank's row (tests/test_observer.py)."""
+    o = obs
     s, c = sin_cos(q_m[2])
-    (u0, u1), (cl, sl), (h_max,) = b.u_last[0].tolist(), b.cs_last[0].tolist(), b.h_max.tolist()
-    qh, ax, qt, v = observer_update(
-        int(b.kind[0]) == PAPER, t, float(b.t_last[0]), _vec3(b.q_hat[0]), _vec3(b.aux[0]), _vec3(b.q_tilde[0]),
-        (cl, sl), (u0, u1), _vec3(b.lam1[0]), _vec3(b.lam2[0]), _vec3(b.initial_error[0]), h_max,
-        q_m, u_m, c, s)
-    b.q_hat[0], b.aux[0], b.q_tilde[0] = qh, ax, qt
-    b.t_last[0], b.cs_last[0], b.u_last[0] = t, (c, s), u_m
+    qh, ax, qt, v = observer_update(o.paper, t, o.t_last, o.q_hat, o.aux, o.q_tilde, o.cs_last, o.u_last, o.lam1,
+                                    o.lam2, o.initial_error, o.h_max, q_m, u_m, c, s)
+    o.q_hat, o.aux, o.q_tilde = qh, ax, qt
+    o.t_last, o.cs_last, o.u_last = t, (c, s), u_m
     return v
 
 

@@ -52,7 +52,7 @@ import numpy as np
 from swarm.control import LawGains, body_frame_of, clip_of, error_of, law_of
 from swarm.delay_buffer import Sample
 from swarm.jit import inlined_law, kernel, law, sin_cos
-from swarm.observer import OBSERVER_KINDS, ObserverBank, observe_one
+from swarm.observer import OBSERVER_KINDS, ObserverBank, OneObserver, observe_one
 from swarm.reference import Reference, reference_state
 from swarm.scenario import RobotSpec
 from swarm.types import Array, BoolArray, IntArray
@@ -111,12 +111,17 @@ def observer_bank(followers: Sequence[RobotSpec], dt: float) -> ObserverBank:
     )
 
 
+def one_observer(spec: RobotSpec, dt: float) -> OneObserver:
+    """The observer that one follower (an agent) runs of its parent: ``observer_bank``'s, as numbers."""
+    return OneObserver.of(observer_bank([spec], dt))
+
+
 def ingest_one_parent_sample(
-    bank: ObserverBank, t: float, q: tuple[float, float, float], u: tuple[float, float]
+    obs: OneObserver, t: float, q: tuple[float, float, float], u: tuple[float, float]
 ) -> tuple[float, float, float, float, float, float]:
     """Step 2 for one robot (an agent): its parent's sample through its observer (``observe_one``); returns
     the buffer sample (pose, estimated velocity)."""
-    v = observe_one(bank, t, q, u)
+    v = observe_one(obs, t, q, u)
     return q[0], q[1], q[2], v[0], v[1], v[2]
 
 

@@ -10,6 +10,7 @@ from swarm.observer import (
     PAPER,
     POSITION,
     ObserverBank,
+    OneObserver,
     observation_error,
     observe,
     observe_one,
@@ -199,10 +200,11 @@ def test_observe_one_is_observe_on_a_bank_of_one() -> None:
     t, q, u = parent_run(400)
     keep = np.r_[0:150, 190:400]  # a hole of 40 samples
     for kind in OBSERVER_KINDS:
-        a, b = bank(kind, 2.0, 1.0, (0.05, -0.03, 0.1)), bank(kind, 2.0, 1.0, (0.05, -0.03, 0.1))
+        a = bank(kind, 2.0, 1.0, (0.05, -0.03, 0.1))
+        b = OneObserver.of(bank(kind, 2.0, 1.0, (0.05, -0.03, 0.1)))
         for i in keep:
             va = observe(a, slice(None), t[i:i + 1], q[i:i + 1], u[i:i + 1])[0]
             vb = observe_one(b, float(t[i]), tuple(q[i].tolist()), tuple(u[i].tolist()))
             assert va.tolist() == list(vb), (kind, i)
-        for name in ("q_hat", "aux", "q_tilde", "t_last", "cs_last", "u_last"):
-            assert np.array_equal(getattr(a, name), getattr(b, name)), (kind, name)
+            if i in (0, 1, 150, 190, 399):
+                assert OneObserver.of(a) == b, (kind, i)  # the whole state
