@@ -26,6 +26,7 @@ from swarm.formation import (
     generated_ids,
     generated_parents,
 )
+from swarm.messages import MAX_ABS
 from swarm.observer import DEFAULT_GAINS, OBSERVER_KINDS
 from swarm.reference import Circle, Lissajous, Reference, Waypoints, reference_state
 
@@ -130,6 +131,15 @@ def _number(
         raise _fail(key, f"must be {'>' if lo_open else '>='} {lo:g}, got {raw}")
     if hi is not None and (v > hi or (hi_open and v == hi)):
         raise _fail(key, f"must be {'<' if hi_open else '<='} {hi:g}, got {raw}")
+    return v
+
+
+def _duration(raw: Any, key: str, dt: float) -> float:
+    """A run's duration: at least one tick, and at most MAX_ABS s (11.6 days), as every message of the swarm
+    carries its times within MAX_ABS (``swarm.messages``)."""
+    v = _number(raw, key, lo=dt)
+    if v > MAX_ABS:
+        raise _fail(key, f"at most {MAX_ABS:g} s (11.6 days), the longest time the swarm's messages carry; got {raw}")
     return v
 
 
@@ -404,7 +414,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     dt = _number(data.get("dt", 0.01), "dt", lo=0.0, lo_open=True, hi=1.0)
     base: dict[str, Any] = {
         "name": _str(data.get("name", Path(source).stem), "name"),
-        "duration": _number(data.get("duration", 60.0), "duration", lo=dt),
+        "duration": _duration(data.get("duration", 60.0), "duration", dt),
         "dt": dt,
         "delay": _number(data.get("delay", 3.0), "delay", lo=dt),
         "alpha": _number(data.get("alpha", 0.8), "alpha", lo=0.0, hi=1.0, lo_open=True),
@@ -504,5 +514,5 @@ def with_overrides(sc: Scenario, **changes: Any) -> Scenario:
     if "dt" in changes:
         _number(changes["dt"], "--dt", lo=0.0, lo_open=True, hi=1.0)
     if "duration" in changes:
-        _number(changes["duration"], "--duration", lo=changes.get("dt", sc.dt))
+        _duration(changes["duration"], "--duration", changes.get("dt", sc.dt))
     return replace(sc, **changes)

@@ -282,6 +282,9 @@ def test_overrides_and_generated_formation() -> None:
         with_overrides(sc, dt=0.0)
     with pytest.raises(ScenarioError, match=r"^--duration: "):
         with_overrides(sc, duration=0.001)
+    with pytest.raises(ScenarioError, match=r"^--duration: at most 1e\+06 s \(11\.6 days\)"):
+        with_overrides(sc, duration=2e6)  # past the times the messages carry: the swarm would reject its own
+    assert with_overrides(sc, duration=1e6).duration == 1e6
     big = with_generated_formation(sc, "star", 5)
     assert len(big.robots) == 5 and big.reference == sc.reference and big.warnings == ()
     with pytest.raises(ScenarioError, match=r"^--topology: "):
@@ -332,6 +335,7 @@ def test_wrong_type(tmp_path: Path, text: str, key: str) -> None:
         (doc(top="dt = 2.0"), "dt", "must be <= 1"),
         (doc(top="dt = 0.1\nduration = 0.05"), "duration", "must be >= 0.1"),
         (doc(top="duration = inf"), "duration", "must be finite"),
+        (doc(top="duration = 2e6"), "duration", "at most 1e+06 s (11.6 days)"),
         (doc(top="delay = 0.001"), "delay", "must be >= 0.01"),
         (doc(top="kappa = -1"), "kappa", "must be > 0"),
         (doc(top="delta = 0"), "delta", "must be > 0"),
