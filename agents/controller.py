@@ -7,6 +7,7 @@ same laws the simulator's kernel calls for all robots at once, on this robot's n
 from __future__ import annotations
 
 import bisect
+from collections.abc import Iterable
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -121,6 +122,10 @@ class RobotController:
     def knows(self, k: int) -> bool:
         """Whether the parent's sample of tick k was already offered."""
         return k in self.seen or k in self.pending_ks
+
+    def unknown(self, ks: Iterable[float]) -> set[float]:
+        """The ticks among ``ks`` not offered yet: ``knows`` for many at once."""
+        return set(ks).difference(self.seen, self.pending_ks)
 
     def offer(self, msg: PoseMessage) -> bool:
         """A validated parent sample, ingested at the first tick later than its timestamp; False if known."""

@@ -77,7 +77,7 @@ class ParentLink:
         # The repeated previous samples fill the holes that lost messages left; usually none is missing (one set
         # difference tells), and only the missing ones are built.
         c = self.ctrl
-        if not msg.h or not set(map(itemgetter(0), msg.h)).difference(c.seen, c.pending_ks):
+        if not msg.h or not c.unknown(map(itemgetter(0), msg.h)):
             return
         floor = c.last_parent_k - HISTORY_LEN
         for old in history_samples(msg, lambda k: k > floor and not c.knows(k)):

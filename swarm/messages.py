@@ -325,8 +325,7 @@ def _pose_in_one_pass(obj: dict[str, Any], key_robot: str | None) -> PoseMessage
     floats = _history_floats(raw, lengths, head) if raw else _finite_floats(head)
     if floats is None:
         return None
-    j = 15 if o is not None else 12  # where the history's numbers start
-    hist = _history_entries(raw, k, n, lengths, floats[j:])
+    hist = _history_entries(raw, k, n, lengths, floats[len(head):])
     if isinstance(hist, Rejected):
         return None
     f = floats

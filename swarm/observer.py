@@ -220,25 +220,23 @@ def _vec3(a: Array) -> Vec3:
     return x, y, z
 
 
-_NAN3 = (math.nan, math.nan, math.nan)
-
-
 @dataclass(slots=True)
 class OneObserver:
     """One observer (an agent's) held as Python numbers: a bank row's parameters and state without the arrays, as
-    it is stepped for every sample a robot receives (``observe_one``).  Its fields are the bank's, for one row."""
+    it is stepped for every sample a robot receives (``observe_one``).  Its fields are the bank's, for one row;
+    made from a bank (``of``), so that the initial state has one source, ``ObserverBank.create``."""
 
     paper: bool
     lam1: Vec3
     lam2: Vec3
     initial_error: Vec3
     h_max: float
-    q_hat: Vec3 = (0.0, 0.0, 0.0)
-    aux: Vec3 = (0.0, 0.0, 0.0)
-    q_tilde: Vec3 = _NAN3  # NaN before the first sample
-    t_last: float = math.nan  # NaN before the first sample
-    cs_last: tuple[float, float] = (0.0, 0.0)
-    u_last: tuple[float, float] = (0.0, 0.0)
+    q_hat: Vec3
+    aux: Vec3
+    q_tilde: Vec3  # NaN before the first sample
+    t_last: float  # NaN before the first sample
+    cs_last: tuple[float, float]
+    u_last: tuple[float, float]
 
     @classmethod
     def of(cls, bank: ObserverBank, row: int = 0) -> OneObserver:

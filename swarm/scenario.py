@@ -139,7 +139,9 @@ def _duration(raw: Any, key: str, dt: float) -> float:
     carries its times within MAX_ABS (``swarm.messages``)."""
     v = _number(raw, key, lo=dt)
     if v > MAX_ABS:
-        raise _fail(key, f"at most {MAX_ABS:g} s (11.6 days), the longest time the swarm's messages carry; got {raw}")
+        days = MAX_ABS / 86400.0
+        raise _fail(key, f"at most {MAX_ABS:g} s ({days:.1f} days), the longest time the swarm's messages carry; "
+                         f"got {raw}")
     return v
 
 

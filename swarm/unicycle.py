@@ -5,7 +5,6 @@ compiles them into the simulator's kernel); the array functions below apply them
 (..., 2) inputs (broadcast), each with an optional ``out`` array for its (..., 3) result.
 """
 
-
 import numpy as np
 
 from swarm.batch import as_rows, as_rows_with_cos_sin, deliver
