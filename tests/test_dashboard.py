@@ -8,6 +8,7 @@ import math
 import socket
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -457,3 +458,32 @@ def test_the_cpu_benchmark_runs_and_prints_a_figure(tmp_path: Path, capsys: pyte
     res = json.loads(out.read_text())
     assert res["robots"] == 5 and 0 < res["dashboard_cpu_percent_of_one_core"] < 100
     assert res["last_stats"]["robots"] == 5
+
+
+def test_labels_move_through_viser_s_message_queue_with_the_setter_s_message() -> None:
+    viser = pytest.importorskip("viser")
+    from web.scene import _set_position, label_mover
+
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        a = server.scene.add_label("/labels/a", "a", position=(0.0, 0.0, 0.0))
+        b = server.scene.add_label("/labels/b", "b", position=(0.0, 0.0, 0.0))
+        move = label_mover(server, a)
+        assert move is not _set_position, "this viser has no direct path: labels would cost 5x more CPU"
+        ws = server.scene._websock_interface
+        queued: list[Any] = []
+        real = ws.queue_message
+        ws.queue_message = lambda m: (queued.append(m), real(m))
+        try:
+            move(a, (1.5, -2.0, 0.01))
+            b.position = (1.5, -2.0, 0.01)
+        finally:
+            ws.queue_message = real
+        assert [type(m).__name__ for m in queued] == ["SetPositionMessage"] * 2
+        direct, public = queued
+        assert (direct.name, public.name) == ("/labels/a", "/labels/b")
+        assert tuple(direct.position) == tuple(public.position) == (1.5, -2.0, 0.01)
+        assert direct.owner == public.owner
+        assert tuple(a.position) == (1.5, -2.0, 0.01)  # the handle still reads back where its label is
+    finally:
+        server.stop()

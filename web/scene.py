@@ -12,6 +12,7 @@ labels    one label per robot (its id), moved only when its robot moved visibly
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -50,6 +51,41 @@ def ring_mesh(radius: float, width: float, segments: int = 48) -> tuple[np.ndarr
     return np.vstack((outer, inner)).astype(np.float32), np.array(faces, dtype=np.uint32)
 
 
+Mover = Callable[[Any, tuple[float, float, float]], None]
+
+
+def _set_position(handle: Any, xyz: tuple[float, float, float]) -> None:
+    handle.position = xyz
+
+
+def label_mover(server: Any, handle: Any) -> Mover:
+    """How to move a label node: straight onto viser's scene-message queue when this viser has that path,
+    else through the public ``position`` setter.
+
+    The setter costs ~100 µs a call on this machine (its generic property path casts the value and compares
+    it with ``np.allclose``); queueing the same ``SetPositionMessage`` costs ~20 µs, and with 100 robots the
+    labels are most of the dashboard's moves.  The scene only moves a label that moved, so the setter's
+    comparison is not needed.  ``tests/test_dashboard.py`` checks that both paths queue the same message and
+    that the installed viser takes the direct one."""
+    try:
+        from viser import _messages
+
+        queue = server.scene._queue_scene_message
+        make = _messages.SetPositionMessage
+        impl = handle._impl
+        if not (isinstance(impl.name, str) and impl.position.shape == (3,)):
+            return _set_position
+    except (ImportError, AttributeError):
+        return _set_position
+
+    def move(h: Any, xyz: tuple[float, float, float]) -> None:
+        impl = h._impl
+        impl.position[:] = xyz
+        queue(make(impl.name, xyz))
+
+    return move
+
+
 def nice_step(x: float) -> float:
     """The 1-2-5 number nearest above x (grid cells)."""
     e = 10 ** math.floor(math.log10(max(x, 1e-6)))
@@ -78,6 +114,7 @@ class Scene:
         self.labels: dict[str, Any] = {}
         self.label_list: list[Any] = []
         self.label_at: np.ndarray | None = None
+        self.move_label: Mover = _set_position
         self.show_labels = show_labels
         self.last_colors: np.ndarray | None = None
         self.last_ring_colors: np.ndarray | None = None
@@ -153,6 +190,8 @@ class Scene:
                 self.labels[rid] = sc.add_label(f"/labels/{rid}", rid, position=(0.0, 0.0, 0.0),
                                                 anchor="bottom-left", font_screen_scale=1.15, visible=False)
             self.label_list = list(self.labels.values())
+            if self.label_list:
+                self.move_label = label_mover(self.server, self.label_list[0])
         self.last_colors = self.last_ring_colors = self.last_scales = self.last_ghost_scales = None
         self.version = m.version
 
@@ -239,7 +278,7 @@ class Scene:
             due = due[np.argsort(-moved[due])[:LABEL_BUDGET]]
         for i in due:
             lab = self.label_list[i]
-            lab.position = (float(q[i, 0]) + 0.7 * self.delta, float(q[i, 1]) + 0.7 * self.delta, Z_BODY)
+            self.move_label(lab, (float(q[i, 0]) + 0.7 * self.delta, float(q[i, 1]) + 0.7 * self.delta, Z_BODY))
             if not np.isfinite(self.label_at[i, 0]):
                 lab.visible = True
             self.label_at[i] = q[i, :2]
