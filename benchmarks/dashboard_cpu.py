@@ -93,13 +93,15 @@ class Proc:
 
 def emit(n: int, connect: str, dt: float, topology: str) -> int:
     """``--emit``: one process that is N robots on the wire (liveliness, poses every dt, statuses at 4 Hz), so
-    that the dashboard can be measured without the CPU of N robot processes beside it."""
+    that the dashboard can be measured without the CPU of N robot processes beside it.  Each pose message
+    repeats the robot's previous HISTORY_LEN samples, as a robot's does."""
     import math
+    from collections import deque
 
     import zenoh
 
     from launch.zenoh_config import client_config
-    from swarm.messages import PoseMessage, StatusMessage, alive_key, pose_key, status_key
+    from swarm.messages import HISTORY_LEN, PoseMessage, StatusMessage, alive_key, pose_key, status_key
     from swarm.scenario import load_scenario, with_generated_formation
 
     sc = with_generated_formation(load_scenario("paper"), topology, n)
@@ -111,6 +113,7 @@ def emit(n: int, connect: str, dt: float, topology: str) -> int:
                 for r in sc.robots]
         delays = sc.tree.total_delay()
         epoch, k = time.time(), 0
+        history: list[deque[tuple[float, ...]]] = [deque(maxlen=HISTORY_LEN) for _ in sc.robots]
         print("emitting", flush=True)
         while not stop[0]:
             t = k * dt
@@ -120,8 +123,9 @@ def emit(n: int, connect: str, dt: float, topology: str) -> int:
                 th = math.atan2(0.1 * math.cos(0.1 * tt), 0.2 * math.cos(0.2 * tt))
                 e = 0.1 * math.exp(-t / 20) * (1 + i % 3)
                 msg = PoseMessage(id=r.id, k=k, t=t, w=time.time(), q=(x, y, th), u=(0.2, 0.05), e=(e, e, e),
-                                  g=(x + e, y, th), o=None if r.parent is None else (e, e, e))
+                                  g=(x + e, y, th), o=None if r.parent is None else (e, e, e), h=tuple(history[i]))
                 pubs[i][0].put(msg.encode())
+                history[i].appendleft((k, t, x, y, th, 0.2, 0.05, 0.0))
                 if k % max(1, round(0.25 / dt)) == 0:
                     st = StatusMessage(id=r.id, parent=r.parent, state="ok", k=k, t=t,
                                        counters={"ticks": k + 1.0, "delivered": float(k), "latency_p50_ms": 0.8})
