@@ -290,16 +290,23 @@ def _sender_and_tick(obj: dict[str, Any], key_robot: str | None) -> tuple[str, i
     return rid, k
 
 
-def decode_pose(payload: bytes, key_robot: str | None = None) -> PoseMessage | Rejected:
+def decode_pose(payload: bytes, key_robot: str | None = None, *, newest_only: bool = False) -> PoseMessage | Rejected:
     """Decode and check a pose message: types, finite bounded numbers, and (if given) the key's robot id.
 
     A robot and the dashboard decode every sample they take, so a message is first checked in one pass over all
     its numbers (``_pose_in_one_pass``); only one that fails it goes through the field by field checks
     (``_checked_pose``), which name the field at fault.  Both accept exactly the same messages
-    (``tests/test_fuzz_messages.py``)."""
+    (``tests/test_fuzz_messages.py``).
+
+    ``newest_only``: only the newest sample, for a reader that shows it and nothing older (the dashboard): the
+    repeated samples ``h`` and the batch size ``n`` are neither read nor checked, and the result is that sample
+    alone (``h = ()``, ``n = 1``).  Every other field is checked as above.  The history is most of a message's
+    numbers."""
     obj = _unpack(payload)
     if isinstance(obj, Rejected):
         return obj
+    if newest_only:
+        obj["h"], obj["n"] = [], 1
     return _pose_in_one_pass(obj, key_robot) or _checked_pose(obj, key_robot)
 
 

@@ -580,6 +580,31 @@ def test_the_one_pass_pose_check_agrees_with_the_field_by_field_checks(
         assert isinstance(checked, PoseMessage)  # the unmutated message is valid: the one pass takes it
 
 
+@FUZZ
+@given(pose_fields_with_history(), st.data())
+def test_the_newest_sample_alone_is_the_message_checked_without_its_history(
+    obj: dict[str, Any], data: st.DataObject
+) -> None:
+    """``newest_only`` (the dashboard's decode) checks every field but ``h`` and ``n`` as the full decode does."""
+    kind = data.draw(st.sampled_from(["none", "field", "number", "drop"]))
+    if kind == "field":
+        obj[data.draw(st.sampled_from(sorted(obj)))] = data.draw(msgpack_values)
+    elif kind == "number":
+        set_path(obj, data.draw(st.sampled_from(numeric_paths(obj))), data.draw(bad_number | msgpack_values))
+    elif kind == "drop":
+        del obj[data.draw(st.sampled_from(sorted(obj)))]
+    key = obj.get("id") if data.draw(st.booleans()) and isinstance(obj.get("id"), str) else None
+    newest, full = msg.decode_pose(pack(obj), key, newest_only=True), msg.decode_pose(pack(obj), key)
+    if isinstance(msg._unpack(pack(obj)), Rejected):  # not msgpack we take (bytes, say): refused whole, h included
+        assert newest == full
+    else:
+        assert newest == msg.decode_pose(pack({**obj, "h": [], "n": 1}), key)
+    if isinstance(full, PoseMessage):
+        assert newest == replace(full, h=(), n=1)
+    if kind == "none":
+        assert isinstance(full, PoseMessage) and isinstance(newest, PoseMessage)
+
+
 def test_a_robot_past_tick_a_million_keeps_its_history() -> None:
     """Ticks in the history are bounded by the message's own tick, not by MAX_ABS: 10^6 ticks is 2.8 h at 100 Hz,
     and a robot's every message was rejected from then on."""

@@ -118,7 +118,7 @@ class Dashboard:
                 continue
             if sample is None:
                 continue
-            msg = decode_pose(sample.payload.to_bytes(), rid)
+            msg = decode_pose(sample.payload.to_bytes(), rid, newest_only=True)
             if isinstance(msg, Rejected):
                 self.rejected += 1
                 continue
