@@ -226,6 +226,18 @@ def test_without_the_parents_status_its_pose_samples_count_its_ticks() -> None:
     assert m.tick_rate("m", 1000.0 + 3.9 + 5.0) == 0.0  # samples stopped
 
 
+def test_rates_keep_one_pose_sample_per_rate_step_and_restart_with_the_robot() -> None:
+    m = SwarmModel({"m": None}, 0.1)
+    for k in range(500):  # 5 s at 100 Hz
+        m.on_pose(pose("m", k, 0.0, 0.0), 1000.0 + k * 0.01)
+    assert m.tick_rate("m", 1000.0 + 4.99) == pytest.approx(100.0)
+    kept = m.tracks["m"].pose_ticks.samples
+    assert len(kept) <= wm.RATE_WINDOW / wm.RATE_STEP + 2
+    assert all(b[0] - a[0] >= wm.RATE_STEP - 1e-9 for a, b in zip(kept, list(kept)[1:], strict=False))
+    m.on_pose(pose("m", 3, 0.0, 0.0), 1005.0)  # restarted: its time went back
+    assert list(m.tracks["m"].pose_ticks.samples) == [(0.03, 3.0)]
+
+
 @pytest.mark.parametrize(("alive", "ever", "st", "age", "expected"), [
     (True, True, "ok", 0.1, "ok"),
     (True, True, "ok", 3.0, "stale"),
@@ -270,6 +282,26 @@ def test_trail_segments_join_consecutive_points_of_one_robot_only() -> None:
     assert (segs[:, 1, 0] - segs[:, 0, 0] == 1.0).all()
     assert cols[2, 1].tolist() == pytest.approx(wm.faded((200, 0, 0), 0.1).tolist())  # the newest, least faded
     assert cols[0, 0, 1] > cols[2, 1, 1]  # the oldest is the most faded toward white
+
+
+def test_the_trail_heads_join_the_trails_last_sent_to_the_bodies() -> None:
+    bank = TrailBank(2, spacing=1.0, horizon=10.0)
+    colors = np.array([[200, 0, 0], [0, 0, 200]], dtype=np.uint8)
+    for t in range(3):
+        bank.add(np.full(2, float(t)), np.array([[t, 0.0], [t, 5.0]]), np.array([True, True]))
+    sent, _ = bank.segments(colors)
+    since = bank.last_t.copy()
+    for t in range(3, 6):  # robot 0 moves on; robot 1's samples stop
+        bank.add(np.full(2, float(t)), np.array([[t, 0.0], [t, 5.0]]), np.array([True, False]))
+    tips = np.array([[5.4, 0.0], [2.2, 5.0]])
+    heads, robot = bank.tail_segments(since, tips, np.array([True, True]))
+    assert robot.tolist() == [0, 0, 0, 0, 1]
+    assert heads[:3, :, 0].tolist() == [[2.0, 3.0], [3.0, 4.0], [4.0, 5.0]]  # from the newest point sent
+    assert heads[3].tolist() == [[5.0, 0.0], [5.4, 0.0]] and heads[4].tolist() == [[2.0, 5.0], [2.2, 5.0]]
+    now, _ = bank.segments(colors)
+    assert len(now) == len(sent) + 3  # what was sent and the heads' trail part are the whole trail
+    _, robot = bank.tail_segments(since, tips, np.array([False, True]))
+    assert robot.tolist() == [0, 0, 0, 1]  # no body, no segment to it
 
 
 def test_trail_spacing_keeps_every_trail_within_the_budget() -> None:
@@ -462,14 +494,14 @@ def test_the_cpu_benchmark_runs_and_prints_a_figure(tmp_path: Path, capsys: pyte
 
 def test_labels_move_through_viser_s_message_queue_with_the_setter_s_message() -> None:
     viser = pytest.importorskip("viser")
-    from web.scene import _set_position, label_mover
+    from web.viser_fast import label_mover, set_position
 
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
     try:
         a = server.scene.add_label("/labels/a", "a", position=(0.0, 0.0, 0.0))
         b = server.scene.add_label("/labels/b", "b", position=(0.0, 0.0, 0.0))
         move = label_mover(server, a)
-        assert move is not _set_position, "this viser has no direct path: labels would cost 5x more CPU"
+        assert move is not set_position, "this viser has no direct path: labels would cost 5x more CPU"
         ws = server.scene._websock_interface
         queued: list[Any] = []
         real = ws.queue_message

@@ -3,9 +3,9 @@
 Inputs (all under ``swarm/<swarm>/``): each robot's ``robot/<id>/pose`` through a one-slot ring channel
 (the newest sample waits in Zenoh; the 100 Hz stream never reaches Python, only one sample per frame),
 ``robot/*/status`` and ``alive/*`` through ``launch.watch.SwarmWatch``.  Outputs: only
-``control/<command>`` (pause, resume, reset, fault, clear_faults).  The scene is redrawn at 20 Hz, the
-panel's numbers and plots at 5 Hz.  A robot seen for the first time (on the wire, not in the scenario) is
-added on the fly; a router that goes away and comes back is rejoined by Zenoh itself.
+``control/<command>`` (pause, resume, reset, fault, clear_faults).  The scene is redrawn at 20 Hz (the trails in
+full at 2 Hz), the panel's numbers at 5 Hz and its plots at 2 Hz.  A robot seen for the first time (on the wire,
+not in the scenario) is added on the fly; a router that goes away and comes back is rejoined by Zenoh itself.
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from web.model import SwarmModel, initial_link_values
 
 FRAME_HZ = 20.0
 GUI_HZ = 5.0
+TRAIL_HZ = 2.0  # the full trails (20 s of every robot) are most of the scene's bytes; their newest part is every frame
 RETRY = 1.0  # s between attempts to reach the router
 DEFAULT_PORT = 8080
 DEFAULT_HOST = "127.0.0.1"
@@ -152,7 +153,7 @@ class Dashboard:
             self.panel = Panel(server, self.model, self.swarm, self.send, self.initial_faults)
             print(f"dashboard ready on http://{self.host}:{server.get_port()}", flush=True)
             period, gui_period = 1.0 / FRAME_HZ, 1.0 / GUI_HZ
-            next_frame = next_gui = next_open = time.monotonic()
+            next_frame = next_gui = next_trails = next_open = time.monotonic()
             stats = (next_frame, time.process_time(), 0)
             while not stop.is_set():
                 now = time.monotonic()
@@ -164,9 +165,12 @@ class Dashboard:
                 if gui:
                     self.poll_status()
                     next_gui = max(next_gui + gui_period, now)
+                trails = now >= next_trails
+                if trails:
+                    next_trails = max(next_trails + 1.0 / TRAIL_HZ, now)
                 try:
                     with server.atomic():
-                        self.scene.update(now, trails=gui)
+                        self.scene.update(now, trails=trails)
                         if gui:
                             self.panel.update(now)
                 except Exception as exc:  # a bad frame must not end the dashboard: say so (once) and go on

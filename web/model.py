@@ -23,6 +23,7 @@ TRAIL_SECONDS = 20.0  # s of swarm time behind each robot
 PLOT_SECONDS = 60.0  # s of swarm time in the plots
 TRAIL_BUDGET = 6000  # trail points of all robots together (what one line-segments update carries)
 RATE_WINDOW = 4.0  # s of swarm time over which tick, delivery and drop rates are measured
+RATE_STEP = 0.2  # s of swarm time between the pose samples a rate is measured from (the table shows it at 5 Hz)
 RESTART_JUMP = 0.5  # s: a sample this much older than the last one means the robot (or the swarm) restarted
 
 GREY = (165, 165, 170)
@@ -215,6 +216,20 @@ class TrailBank:
         pts = self.buf[np.arange(len(self.count)), (self.head - 1) % self.cap, 1:]
         return pts, self.count > 0
 
+    def tail_segments(self, since: np.ndarray, tip: np.ndarray, has_tip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(S, 2, 2) segments through each robot's points of time ``since`` and later, then from its newest point
+        to its ``tip`` (N, 2) where ``has_tip``; and (S,) the robot of each.  With ``since`` the newest time of the
+        trails last drawn in full, these are what joins that drawing to the robots."""
+        pts, valid = self.ordered()
+        keep = valid & (pts[..., 0] >= since[:, None])
+        seg = keep[:, :-1] & keep[:, 1:]
+        robot = np.nonzero(seg)[0]
+        a, b = pts[:, :-1][seg][:, 1:], pts[:, 1:][seg][:, 1:]
+        last, has_last = self.newest()
+        i = np.flatnonzero(has_tip & has_last)
+        return (np.concatenate((np.stack((a, b), axis=1), np.stack((last[i], tip[i]), axis=1))),
+                np.concatenate((robot, i)))
+
     def points(self, i: int) -> np.ndarray:
         """(M, 3) robot i's trail, oldest first."""
         pts, valid = self.ordered()
@@ -310,6 +325,7 @@ class Track:
     pose_ticks: RateWindow = field(default_factory=RateWindow)  # its pose samples' k per swarm second
     wall_ticks: RateWindow = field(default_factory=RateWindow)  # its pose samples' k per wall second
     restarts: int = 0
+    rate_t: float = -math.inf  # swarm time of the pose sample last offered to pose_ticks and wall_ticks
 
     @property
     def current_parent(self) -> str | None:
@@ -417,8 +433,10 @@ class SwarmModel:
             tr.restarts += 1  # restarted (its trail restarts at the next sample_trails)
         tr.msg, tr.sample_wall = msg, now
         tr.samples += 1
-        tr.pose_ticks.add(msg.t, msg.k)
-        tr.wall_ticks.add(now, msg.k)
+        if not tr.rate_t < msg.t < tr.rate_t + RATE_STEP:  # (a time that went back is a restart: offered too)
+            tr.pose_ticks.add(msg.t, msg.k)
+            tr.wall_ticks.add(now, msg.k)
+            tr.rate_t = msg.t
 
     def on_status(self, rid: str, status: StatusMessage | None, alive: bool, ever_alive: bool) -> None:
         tr = self.tracks.get(rid) or self.add_robot(rid, status.parent if status else None)

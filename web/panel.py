@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from web.model import DEAD_STATES, STATE_STYLE, SwarmModel, depth_colors, fault_spec, hex_color, links_of
+from web.viser_fast import assign
 
 SLIDERS = (  # name, label, max, step
     ("delay", "Delay (s)", 2.0, 0.05),
@@ -275,7 +276,7 @@ class Panel:
             t, v = m.plot_arrays(key)
             if len(t) < 2:
                 continue
-            plot.data = (t, *v[plot.which])
+            assign(plot, "data", (t, *v[plot.which]))  # ~0.1 ms, not viser's ~3 ms (viser_fast)
 
     # --- refresh ---
 
@@ -290,9 +291,10 @@ class Panel:
             self._build_plots()
         rows = m.rows(now)
         states = [str(r["state"]) for r in rows]
-        self.summary.content = summary_html(self.swarm, m.swarm_time(now), states, m.close_now, m.close_max)
+        summary = summary_html(self.swarm, m.swarm_time(now), states, m.close_now, m.close_max)
+        assign(self.summary, "content", summary)
         order = m.display_order()
-        self.table.content = robots_table([rows[i] for i in order], m.colors()[order])
+        assign(self.table, "content", robots_table([rows[i] for i in order], m.colors()[order]))
         if m.sample_plots(now) and now >= self.next_plot:
             self._update_plots()
             self.next_plot = now + 1.0 / PLOT_HZ

@@ -4,20 +4,20 @@ bodies    one batched mesh: a dart per robot, pointing along its heading, colour
 ghosts    one batched mesh: a faint dart at each follower's target g (its parent's pose T s ago)
 circles   one batched mesh: each robot's delta disc outline, red while it is in a pair closer than 2 delta
 links     one line-segments node: follower -> parent
-trails    one line-segments node: the last 20 s of every robot (refreshed at the GUI rate), plus one node of
-          "trail heads" from each trail's newest point to its body (refreshed every frame)
+trails    one line-segments node: the last 20 s of every robot (sent in full at TRAIL_HZ), plus one node of
+          "trail heads": the points added since and on to each body (every frame)
 labels    one label per robot (its id), moved only when its robot moved visibly
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 from web.model import DEAD_STATES, GREY, RED, SwarmModel, faded, heading_wxyz, reference_polyline
+from web.viser_fast import FastProps, Mover, label_mover, set_position
 
 Z_BODY = 0.01  # bodies float just above the ground so that the grid never hides them
 Z_LINES = 0.004
@@ -51,41 +51,6 @@ def ring_mesh(radius: float, width: float, segments: int = 48) -> tuple[np.ndarr
     return np.vstack((outer, inner)).astype(np.float32), np.array(faces, dtype=np.uint32)
 
 
-Mover = Callable[[Any, tuple[float, float, float]], None]
-
-
-def _set_position(handle: Any, xyz: tuple[float, float, float]) -> None:
-    handle.position = xyz
-
-
-def label_mover(server: Any, handle: Any) -> Mover:
-    """How to move a label node: straight onto viser's scene-message queue when this viser has that path,
-    else through the public ``position`` setter.
-
-    The setter costs ~100 µs a call on this machine (its generic property path casts the value and compares
-    it with ``np.allclose``); queueing the same ``SetPositionMessage`` costs ~20 µs, and with 100 robots the
-    labels are most of the dashboard's moves.  The scene only moves a label that moved, so the setter's
-    comparison is not needed.  ``tests/test_dashboard.py`` checks that both paths queue the same message and
-    that the installed viser takes the direct one."""
-    try:
-        from viser import _messages
-
-        queue = server.scene._queue_scene_message
-        make = _messages.SetPositionMessage
-        impl = handle._impl
-        if not (isinstance(impl.name, str) and impl.position.shape == (3,)):
-            return _set_position
-    except (ImportError, AttributeError):
-        return _set_position
-
-    def move(h: Any, xyz: tuple[float, float, float]) -> None:
-        impl = h._impl
-        impl.position[:] = xyz
-        queue(make(impl.name, xyz))
-
-    return move
-
-
 def nice_step(x: float) -> float:
     """The 1-2-5 number nearest above x (grid cells)."""
     e = 10 ** math.floor(math.log10(max(x, 1e-6)))
@@ -114,7 +79,8 @@ class Scene:
         self.labels: dict[str, Any] = {}
         self.label_list: list[Any] = []
         self.label_at: np.ndarray | None = None
-        self.move_label: Mover = _set_position
+        self.move_label: Mover = set_position
+        self.trails_drawn_t: np.ndarray | None = None  # each trail's newest time when the trails were last sent
         self.show_labels = show_labels
         self.last_colors: np.ndarray | None = None
         self.last_ring_colors: np.ndarray | None = None
@@ -185,6 +151,7 @@ class Scene:
                                                       colors=(200, 200, 200), thickness=2.0, thickness_units="screen")
         self.handles["heads"] = sc.add_line_segments("/trail_heads", _segments3(np.zeros((0, 2, 2)), Z_LINES),
                                                      colors=(200, 200, 200), thickness=2.0, thickness_units="screen")
+        self.handles = {k: FastProps(h) for k, h in self.handles.items()}  # assigned every frame: see viser_fast
         if self.show_labels:
             for rid in m.tracks:
                 self.labels[rid] = sc.add_label(f"/labels/{rid}", rid, position=(0.0, 0.0, 0.0),
@@ -193,6 +160,7 @@ class Scene:
             if self.label_list:
                 self.move_label = label_mover(self.server, self.label_list[0])
         self.last_colors = self.last_ring_colors = self.last_scales = self.last_ghost_scales = None
+        self.trails_drawn_t = None
         self.version = m.version
 
     # --- per frame ---
@@ -250,16 +218,19 @@ class Scene:
         self._update_labels(q, has)
 
     def _update_trails(self, colors: np.ndarray, q: np.ndarray, has: np.ndarray, full: bool) -> None:
+        """The full trails when ``full`` (they are most of the scene's bytes); every frame, the "heads": the trail
+        points added since, and on to the bodies."""
         h = self.handles
-        if full:
+        trails = self.model.trails
+        if full or self.trails_drawn_t is None or len(self.trails_drawn_t) != len(q):
             segs, cols = self.model.trail_segments(colors)
             h["trails"].points = _segments3(segs, Z_LINES)
             h["trails"].colors = cols.astype(np.uint8) if len(segs) else np.array((200, 200, 200), dtype=np.uint8)
-        last, has_last = self.model.trails.newest()
-        i = np.flatnonzero(has & has_last)
-        h["heads"].points = _segments3(np.stack((last[i], q[i, :2]), axis=1), Z_LINES)
-        if len(i):
-            c = faded(colors[i], 0.1).astype(np.uint8)
+            self.trails_drawn_t = trails.last_t.copy()
+        segs, robot = trails.tail_segments(self.trails_drawn_t, q[:, :2], has)
+        h["heads"].points = _segments3(segs, Z_LINES)
+        if len(robot):
+            c = faded(colors[robot], 0.1).astype(np.uint8)
             h["heads"].colors = np.stack((c, c), axis=1)
         else:
             h["heads"].colors = np.array((200, 200, 200), dtype=np.uint8)
