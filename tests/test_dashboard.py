@@ -519,3 +519,76 @@ def test_labels_move_through_viser_s_message_queue_with_the_setter_s_message() -
         assert tuple(a.position) == (1.5, -2.0, 0.01)  # the handle still reads back where its label is
     finally:
         server.stop()
+
+
+def _same(a: Any, b: Any) -> bool:
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype == b.dtype and np.array_equal(a, b)
+    if isinstance(a, tuple | list):
+        return type(a) is type(b) and len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, dict):
+        return isinstance(b, dict) and a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    return bool(a == b)
+
+
+
+def test_fast_assignments_queue_what_viser_s_setter_queues() -> None:
+    """web.viser_fast skips viser's type-hint casting: on the installed viser it must take its fast path and queue
+    the very messages (and keep the very values) that viser's own setter does."""
+    viser = pytest.importorskip("viser")
+    from web.scene import dart_mesh
+    from web.viser_fast import FastProps, _fast_value
+
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    rng = np.random.default_rng(3)
+    try:
+        sc, gui = server.scene, server.gui
+        v, f = dart_mesh(0.2, 0.1, 0.02)
+        q0, p0 = np.tile((1.0, 0.0, 0.0, 0.0), (5, 1)), np.zeros((5, 3))
+        pairs = {
+            "mesh": [sc.add_batched_meshes_simple(f"/m{j}", v, f, q0, p0, batched_scales=np.zeros(5),
+                                                  batched_colors=np.zeros((5, 3), dtype=np.uint8)) for j in (0, 1)],
+            "lines": [sc.add_line_segments(f"/l{j}", np.zeros((1, 2, 3), dtype=np.float32), colors=(1, 2, 3))
+                      for j in (0, 1)],
+            "plot": [gui.add_uplot(data=(np.array([0.0, 1.0]), np.array([np.nan, np.nan])),
+                                   series=(viser.uplot.Series(label="t"), viser.uplot.Series(label="a")))
+                     for _ in (0, 1)],
+            "html": [gui.add_html("") for _ in (0, 1)],
+        }
+        values = [
+            ("mesh", "batched_positions", rng.random((5, 3))),  # float64 onto float32, as the scene gives it
+            ("mesh", "batched_wxyzs", rng.random((5, 4)).astype(np.float32)),
+            ("mesh", "batched_scales", np.ones(5, dtype=np.float32)),
+            ("mesh", "batched_colors", rng.integers(0, 255, (5, 3)).astype(np.uint8)),
+            ("lines", "points", rng.random((7, 2, 3)).astype(np.float32)),  # a new shape
+            ("lines", "colors", rng.integers(0, 255, (7, 2, 3)).astype(np.uint8)),
+            ("plot", "data", (np.linspace(0.0, 1.0, 9), rng.random(9))),
+            ("html", "content", "<b>5 robots</b>"),
+        ]
+        for kind, name, value in values:
+            fast, slow = pairs[kind]
+            assert _fast_value(getattr(fast._impl.props, name), value)[0], f"{kind}.{name} would take viser's path"
+            queued: list[Any] = []
+            for ws in {id(x): x for x in (sc._websock_interface, gui._websock_interface)}.values():
+                real = ws.queue_message
+                ws.queue_message = lambda m, real=real, out=queued: (out.append(m), real(m))
+            try:
+                setattr(FastProps(fast), name, value)
+                setattr(slow, name, value)
+                setattr(FastProps(fast), name, value)  # unchanged: nothing queued (an array or a string)
+            finally:
+                for ws in (sc._websock_interface, gui._websock_interface):
+                    ws.__dict__.pop("queue_message", None)
+            expected = 3 if kind == "plot" else 2  # viser sends a plot's data even when unchanged
+            assert len(queued) == expected, (kind, name, queued)
+            a, b = queued[0], queued[1]
+            assert type(a) is type(b) and type(a).__name__ in ("SceneNodeUpdateMessage", "GuiUpdateMessage")
+            assert _same(a.updates, b.updates) and list(a.updates) == [name]
+            assert _same(getattr(fast._impl.props, name), getattr(slow._impl.props, name))
+            for arr in value if isinstance(value, tuple) else (value,):
+                if isinstance(arr, np.ndarray):
+                    arr[...] = 0  # the caller reuses its arrays: neither the stored value nor the message may change
+            assert _same(getattr(fast._impl.props, name), getattr(slow._impl.props, name))
+            assert _same(a.updates, b.updates)
+    finally:
+        server.stop()
