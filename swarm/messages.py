@@ -336,9 +336,8 @@ def _pose_in_one_pass(obj: dict[str, Any], key_robot: str | None) -> PoseMessage
     if isinstance(hist, Rejected):
         return None
     f = floats
-    return PoseMessage(id=rid, k=k, t=f[0], w=float(w), q=(f[1], f[2], f[3]), u=(f[4], f[5]), e=(f[6], f[7], f[8]),
-                       g=(f[9], f[10], f[11]), o=None if o is None else (f[12], f[13], f[14]), h=hist, braking=b,
-                       n=n)
+    return PoseMessage(rid, k, f[0], float(w), (f[1], f[2], f[3]), (f[4], f[5]), (f[6], f[7], f[8]),
+                       (f[9], f[10], f[11]), None if o is None else (f[12], f[13], f[14]), hist, b, n)
 
 
 def _checked_pose(obj: dict[str, Any], key_robot: str | None) -> PoseMessage | Rejected:

@@ -290,7 +290,7 @@ def test_the_trail_heads_join_the_trails_last_sent_to_the_bodies() -> None:
     for t in range(3):
         bank.add(np.full(2, float(t)), np.array([[t, 0.0], [t, 5.0]]), np.array([True, True]))
     sent, _ = bank.segments(colors)
-    since = bank.last_t.copy()
+    since = bank.added.copy()
     for t in range(3, 6):  # robot 0 moves on; robot 1's samples stop
         bank.add(np.full(2, float(t)), np.array([[t, 0.0], [t, 5.0]]), np.array([True, False]))
     tips = np.array([[5.4, 0.0], [2.2, 5.0]])
@@ -302,6 +302,10 @@ def test_the_trail_heads_join_the_trails_last_sent_to_the_bodies() -> None:
     assert len(now) == len(sent) + 3  # what was sent and the heads' trail part are the whole trail
     _, robot = bank.tail_segments(since, tips, np.array([False, True]))
     assert robot.tolist() == [0, 0, 0, 1]  # no body, no segment to it
+    for t in (1.0, 2.0):  # robot 0 restarts (its time went back): its new trail alone
+        bank.add(np.array([t, np.nan]), np.array([[9.0, t], [0.0, 0.0]]), np.array([True, False]))
+    heads, robot = bank.tail_segments(since, tips, np.array([False, False]))
+    assert robot.tolist() == [0] and heads[0].tolist() == [[9.0, 1.0], [9.0, 2.0]]
 
 
 def test_trail_spacing_keeps_every_trail_within_the_budget() -> None:

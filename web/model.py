@@ -138,7 +138,7 @@ def close_pairs(xy: np.ndarray, delta: float) -> np.ndarray:
     if len(idx) < 2:
         return np.zeros((0, 2), dtype=np.int64)
     pts = xy[idx]
-    if len(idx) <= 512:
+    if len(idx) <= 16:  # beyond a few robots a k-d tree is faster (at 100: 100 µs against 260 for all pairs)
         d = np.hypot(pts[:, None, 0] - pts[None, :, 0], pts[:, None, 1] - pts[None, :, 1])
         a, b = np.nonzero(np.triu(d < 2.0 * delta, k=1))
         pairs = np.stack((idx[a], idx[b]), axis=1)
@@ -183,6 +183,7 @@ class TrailBank:
         self.count = np.zeros(n, dtype=np.int64)
         self.head = np.zeros(n, dtype=np.int64)  # where each robot's next point goes
         self.last_t = np.full(n, -np.inf)
+        self.added = np.zeros(n, dtype=np.int64)  # points each trail was ever given (for tail_segments)
 
     def add(self, t: np.ndarray, xy: np.ndarray, ok: np.ndarray) -> None:
         """Offer each robot's newest (t, x, y) (rows where ``ok``); a time that went back restarts its trail."""
@@ -196,6 +197,7 @@ class TrailBank:
             self.head[idx] = (self.head[idx] + 1) % self.cap
             self.count[idx] = np.minimum(self.count[idx] + 1, self.cap)
             self.last_t[idx] = t[idx]
+            self.added[idx] += 1
 
     def clear(self, i: int | None = None) -> None:
         if i is None:
@@ -216,17 +218,24 @@ class TrailBank:
         pts = self.buf[np.arange(len(self.count)), (self.head - 1) % self.cap, 1:]
         return pts, self.count > 0
 
-    def tail_segments(self, since: np.ndarray, tip: np.ndarray, has_tip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(S, 2, 2) segments through each robot's points of time ``since`` and later, then from its newest point
-        to its ``tip`` (N, 2) where ``has_tip``; and (S,) the robot of each.  With ``since`` the newest time of the
-        trails last drawn in full, these are what joins that drawing to the robots."""
-        pts, valid = self.ordered()
-        keep = valid & (pts[..., 0] >= since[:, None])
-        seg = keep[:, :-1] & keep[:, 1:]
-        robot = np.nonzero(seg)[0]
-        a, b = pts[:, :-1][seg][:, 1:], pts[:, 1:][seg][:, 1:]
-        last, has_last = self.newest()
-        i = np.flatnonzero(has_tip & has_last)
+    def tail_segments(self, drawn: np.ndarray, tip: np.ndarray, has_tip: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(S, 2, 2) segments through the points each robot's trail gained since its ``added`` was ``drawn``
+        (from the newest point then), then from its newest point to its ``tip`` (N, 2) where ``has_tip``; and
+        (S,) the robot of each.  With ``drawn`` taken when the trails were last drawn in full, these are what
+        joins that drawing to the robots.  Only the few newest points are read: this runs every frame."""
+        n = len(self.count)
+        new = np.minimum(self.added - drawn, self.count - 1)  # segments to add behind the newest point
+        rows = np.arange(n)
+        w = int(new.max(initial=0))
+        if w > 0:
+            back = np.arange(w, -1, -1)  # oldest first; 0 is the newest point
+            pts = self.buf[rows[:, None], (self.head[:, None] - 1 - back[None, :]) % self.cap, 1:]
+            robot, j = np.nonzero(back[None, 1:] < new[:, None])  # segment j joins points j and j + 1
+            a, b = pts[robot, j], pts[robot, j + 1]
+        else:
+            robot, a, b = np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((0, 2))
+        last = self.buf[rows, (self.head - 1) % self.cap, 1:]
+        i = np.flatnonzero(has_tip & (self.count > 0))
         return (np.concatenate((np.stack((a, b), axis=1), np.stack((last[i], tip[i]), axis=1))),
                 np.concatenate((robot, i)))
 

@@ -80,7 +80,7 @@ class Scene:
         self.label_list: list[Any] = []
         self.label_at: np.ndarray | None = None
         self.move_label: Mover = set_position
-        self.trails_drawn_t: np.ndarray | None = None  # each trail's newest time when the trails were last sent
+        self.trails_drawn: np.ndarray | None = None  # each trail's points added when the trails were last sent
         self.show_labels = show_labels
         self.last_colors: np.ndarray | None = None
         self.last_ring_colors: np.ndarray | None = None
@@ -160,7 +160,7 @@ class Scene:
             if self.label_list:
                 self.move_label = label_mover(self.server, self.label_list[0])
         self.last_colors = self.last_ring_colors = self.last_scales = self.last_ghost_scales = None
-        self.trails_drawn_t = None
+        self.trails_drawn = None
         self.version = m.version
 
     # --- per frame ---
@@ -222,12 +222,12 @@ class Scene:
         points added since, and on to the bodies."""
         h = self.handles
         trails = self.model.trails
-        if full or self.trails_drawn_t is None or len(self.trails_drawn_t) != len(q):
+        if full or self.trails_drawn is None or len(self.trails_drawn) != len(q):
             segs, cols = self.model.trail_segments(colors)
             h["trails"].points = _segments3(segs, Z_LINES)
             h["trails"].colors = cols.astype(np.uint8) if len(segs) else np.array((200, 200, 200), dtype=np.uint8)
-            self.trails_drawn_t = trails.last_t.copy()
-        segs, robot = trails.tail_segments(self.trails_drawn_t, q[:, :2], has)
+            self.trails_drawn = trails.added.copy()
+        segs, robot = trails.tail_segments(self.trails_drawn, q[:, :2], has)
         h["heads"].points = _segments3(segs, Z_LINES)
         if len(robot):
             c = faded(colors[robot], 0.1).astype(np.uint8)
