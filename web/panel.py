@@ -86,31 +86,35 @@ class FaultControls:
         return out
 
 
+# The table's styles, once per table rather than in each of its ~800 cells (100 robots): the HTML went from ~80 to
+# ~25 kB per refresh, built and sent at 5 Hz.
+TABLE_STYLE = ("<style>.swarm-robots{width:100%;border-collapse:collapse;font-size:12px;"
+               "font-variant-numeric:tabular-nums}.swarm-robots td,.swarm-robots th{padding:1px 4px}"
+               ".swarm-robots th{font-weight:600;color:#555;text-align:left}.swarm-robots .n{text-align:right}"
+               ".swarm-robots tbody tr{border-top:1px solid #eee}.swarm-robots tr.dead{opacity:0.6}"
+               ".swarm-robots .p{color:#666}.swarm-robots b{font-weight:700}.swarm-robots i{font-style:normal;"
+               "font-weight:600}</style>")
+TABLE_HEAD = "".join(f"<th{' class=n' if right else ''}>{h}</th>" for h, right in (
+    ("robot", False), ("parent", False), ("Hz", True), ("lat ms", True), ("drop", True), ("|e₁₂|", True),
+    ("|e₃|", True), ("state", False)))
+
+
 def robots_table(rows: list[dict[str, Any]], colors: np.ndarray) -> str:
     """The robots' table as HTML: one row per robot, its id in its depth colour, its state coloured."""
-    head = "".join(f"<th style='text-align:{a};padding:2px 4px;font-weight:600'>{h}</th>" for h, a in (
-        ("robot", "left"), ("parent", "left"), ("Hz", "right"), ("lat ms", "right"), ("drop", "right"),
-        ("|e₁₂|", "right"), ("|e₃|", "right"), ("state", "left")))
     body = []
     for i, r in enumerate(rows):
         st = str(r["state"])
         dead = st in DEAD_STATES
         color = "#9aa0a6" if dead else hex_color(colors[i])
-        cells = [
-            f"<td style='padding:1px 4px'><span style='color:{color};font-weight:700'>&#9650;</span> "
-            f"{html.escape(str(r['id']))}</td>",
-            f"<td style='padding:1px 4px;color:#666'>{html.escape(str(r['parent'] or '–'))}</td>",
-            f"<td style='text-align:right;padding:1px 4px'>{_num(r['rate_hz'], '.0f')}</td>",
-            f"<td style='text-align:right;padding:1px 4px'>{_num(r['latency_ms'], '.1f')}</td>",
-            f"<td style='text-align:right;padding:1px 4px'>{_num(r['drop_rate'], '.0f', 100, '%')}</td>",
-            f"<td style='text-align:right;padding:1px 4px'>{_num(r['e12'], '.3f')}</td>",
-            f"<td style='text-align:right;padding:1px 4px'>{_num(r['e3'], '.3f')}</td>",
-            f"<td style='padding:1px 4px;color:{STATE_STYLE.get(st, '#444')};font-weight:600'>{st}</td>",
-        ]
-        body.append(f"<tr style='border-top:1px solid #eee{';opacity:0.6' if dead else ''}'>{''.join(cells)}</tr>")
-    return ("<div style='max-height:340px;overflow-y:auto'><table style='width:100%;border-collapse:collapse;"
-            "font-size:12px;font-variant-numeric:tabular-nums'>"
-            f"<thead><tr style='color:#555'>{head}</tr></thead><tbody>{''.join(body)}</tbody></table></div>")
+        body.append(
+            f"<tr{' class=dead' if dead else ''}><td><b style=color:{color}>&#9650;</b> {html.escape(str(r['id']))}"
+            f"</td><td class=p>{html.escape(str(r['parent'] or '–'))}</td>"
+            f"<td class=n>{_num(r['rate_hz'], '.0f')}</td><td class=n>{_num(r['latency_ms'], '.1f')}</td>"
+            f"<td class=n>{_num(r['drop_rate'], '.0f', 100, '%')}</td><td class=n>{_num(r['e12'], '.3f')}</td>"
+            f"<td class=n>{_num(r['e3'], '.3f')}</td><td><i style=color:{STATE_STYLE.get(st, '#444')}>{st}</i></td>"
+            "</tr>")
+    return (f"<div style='max-height:340px;overflow-y:auto'>{TABLE_STYLE}<table class=swarm-robots>"
+            f"<thead><tr>{TABLE_HEAD}</tr></thead><tbody>{''.join(body)}</tbody></table></div>")
 
 
 def summary_html(swarm: str, t: float, states: list[str], close_now: int, close_max: int, n_trail: int = 0) -> str:
