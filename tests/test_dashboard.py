@@ -456,7 +456,7 @@ def test_the_panel_copes_with_robots_appearing_one_by_one() -> None:
         server.stop()
 
 
-def test_plots_are_sent_at_plot_hz_and_keep_every_gui_sample() -> None:
+def test_plots_are_sampled_and_sent_at_plot_hz() -> None:
     viser = pytest.importorskip("viser")
     from web.panel import PLOT_HZ, Panel
 
@@ -473,8 +473,8 @@ def test_plots_are_sent_at_plot_hz_and_keep_every_gui_sample() -> None:
             sent_t.append(len(panel.plots["e12"].data[0]))
         refreshes = [f for f in range(1, 12) if sent_t[f] != sent_t[f - 1]]
         assert 2 <= len(refreshes) <= 2.2 * PLOT_HZ  # not at every one of the 11 updates
-        assert all(sent_t[f] == f + 1 for f in refreshes)  # a refresh carries every point sampled until then
-        assert len(m.plot_arrays("e12")[0]) == 12  # the model kept a point per update
+        assert [sent_t[f] for f in refreshes] == list(range(3, 3 + len(refreshes)))  # a point more each time
+        assert len(m.plot_arrays("e12")[0]) == sent_t[-1] < 12  # the model keeps what was sent, not every update
         assert len(panel.plots["e12"].data) == 3  # time and one series per robot
     finally:
         server.stop()

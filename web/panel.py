@@ -22,7 +22,8 @@ MAX_LEGEND = 10  # robots: more than this and the plots' legends are hidden
 PLOT_ASPECT = 1.7  # width / height of each plot
 # The plots span 60 s, so a refresh every 0.5 s moves their newest point by under 1 % of their width; each refresh
 # sends every robot's series (100 arrays a plot with 100 robots), which at the GUI's 5 Hz was a seventh of the
-# dashboard's main thread.  They still gain a point at every GUI update.
+# dashboard's main thread.  They gain a point per refresh: 120 per series, 0.3 MB a refresh of 100 robots'
+# three plots (at a point per GUI update, 0.7 MB: most of what the dashboard sent).
 PLOT_HZ = 2.0
 PANEL_WIDTH = 430  # px: the controls and the table, docked right
 PLOTS_WIDTH = 430  # px: the plots, docked left
@@ -299,6 +300,6 @@ class Panel:
         assign(self.summary, "content", summary)
         order = m.display_order()
         assign(self.table, "content", robots_table([rows[i] for i in order], m.colors()[order]))
-        if m.sample_plots(now) and now >= self.next_plot:
+        if now >= self.next_plot and m.sample_plots(now):
             self._update_plots()
             self.next_plot = now + 1.0 / PLOT_HZ
