@@ -359,6 +359,9 @@ class SwarmModel:
         self.version = 0  # bumped when the set of robots changes (the scene rebuilds its batched nodes)
         self.tree_version = 0  # bumped when some robot's parent changes (colours, links, plots' series)
         self.discovered = not parents  # robots come from the wire only: order them by the tree for display
+        self.inputs = 0  # counts the samples, statuses and robots taken in (caches of derived arrays key on it)
+        self._newest_at = -1
+        self._newest_cache = np.zeros((0, 7))
         self.plot_t: deque[float] = deque()
         self.plot_e12: deque[np.ndarray] = deque()
         self.plot_e3: deque[np.ndarray] = deque()
@@ -384,6 +387,7 @@ class SwarmModel:
             return self.tracks[rid]
         tr = Track(rid, parent, start)
         self.tracks[rid] = tr
+        self.inputs += 1
         self.version += 1
         self._reset_plots()  # the plots' series are one per robot
         self._respace_trails()
@@ -442,6 +446,7 @@ class SwarmModel:
             tr.restarts += 1  # restarted (its trail restarts at the next sample_trails)
         tr.msg, tr.sample_wall = msg, now
         tr.samples += 1
+        self.inputs += 1
         if not tr.rate_t < msg.t < tr.rate_t + RATE_STEP:  # (a time that went back is a restart: offered too)
             tr.pose_ticks.add(msg.t, msg.k)
             tr.wall_ticks.add(now, msg.k)
@@ -453,24 +458,31 @@ class SwarmModel:
         if status is None or status is tr.status:
             return
         tr.status = status
+        self.inputs += 1  # its parent may have changed (a re-attachment)
         tr.ticks.add(status.t, status.counters.get("ticks", float("nan")))
         tr.delivered.add(status.t, status.counters.get("delivered", float("nan")))
 
     # --- what the scene draws ---
 
+    def _newest(self) -> np.ndarray:
+        """(N, 7) per robot: the pose q of ``poses``, the newest sample's t (nan before any) and the g of
+        ``targets``; one pass over the robots for all three, again only after new inputs."""
+        if self._newest_at != self.inputs:
+            nan3 = (np.nan, np.nan, np.nan)
+            rows = [(*m.q, m.t, *(m.g if tr.current_parent is not None else nan3)) if (m := tr.msg) is not None
+                    else (*(tr.start or nan3), np.nan, *nan3) for tr in self.tracks.values()]
+            self._newest_cache = np.array(rows, dtype=np.float64).reshape(-1, 7)
+            self._newest_at = self.inputs
+        return self._newest_cache
+
     def poses(self) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) newest poses (the scenario's start pose before any sample; nan if neither) and (N,) has-pose."""
-        nan3 = (np.nan, np.nan, np.nan)
-        q = np.array([tr.msg.q if tr.msg is not None else tr.start or nan3 for tr in self.tracks.values()],
-                     dtype=np.float64).reshape(-1, 3)
+        q = self._newest()[:, :3].copy()
         return q, np.isfinite(q).all(axis=1)
 
     def targets(self) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) each follower's target pose g (the ghost) and (N,) whether it has one (roots do not)."""
-        g = np.full((len(self.tracks), 3), np.nan)
-        for i, tr in enumerate(self.tracks.values()):
-            if tr.msg is not None and tr.current_parent is not None:
-                g[i] = tr.msg.g
+        g = self._newest()[:, 4:].copy()
         return g, np.isfinite(g).all(axis=1)
 
     def states(self, now: float) -> list[str]:
@@ -487,7 +499,7 @@ class SwarmModel:
 
     def sample_trails(self, q: np.ndarray | None = None) -> None:
         """Offer every robot's newest sample to its trail (call once a frame; ``q`` from ``poses``)."""
-        t = np.array([tr.msg.t if tr.msg is not None else np.nan for tr in self.tracks.values()])
+        t = self._newest()[:, 3]
         if q is None:
             q = self.poses()[0]
         self.trails.add(t, q[:, :2], np.isfinite(t))
