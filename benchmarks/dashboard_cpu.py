@@ -6,22 +6,24 @@ Starts ``swarm launch paper --robots N --dt DT --clock realtime --speed 1 --no-d
 then the dashboard (``python -m web``) as its own process, waits until the dashboard sees most robots ticking,
 optionally opens it in headless Chromium (``--browser``: viser then also encodes and sends every update to a
 client), and measures the dashboard's CPU from /proc/<pid>/stat (user + system time, every thread) over
-``--seconds`` of wall time.  Prints it as a percentage of one core, with the dashboard's own frame rate and
-frame time (its ``--stats`` lines).  ``--synthetic`` replaces the N robot processes by one process that
-publishes N robots' liveliness, poses and statuses (the same keys and messages): on a busy 2-core machine,
-100 robot processes leave the dashboard too little CPU to show what it needs itself.  Every process it
-starts is stopped by PID at the end.
+``--seconds`` of wall time, cut in ``--windows`` parts.  Prints the median part as a percentage of one core,
+with the dashboard's own frame rate and frame time (its ``--stats`` lines).  ``--synthetic`` replaces the N
+robot processes by one process that publishes N robots' liveliness, poses and statuses (the same keys and
+messages): on a busy 2-core machine, 100 robot processes leave the dashboard too little CPU to show what it
+needs itself.  Every process it starts is stopped by PID at the end.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
+import itertools
 import json
 import os
 import re
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -157,7 +159,7 @@ def measure(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
     emit_argv = [sys.executable, str(Path(__file__).resolve()), "--emit", "--robots", str(n), "--topology",
                  args.topology, "--dt", repr(args.dt), "--connect", f"tcp/127.0.0.1:{port}"]
     web_argv = [sys.executable, "-m", "web", *scenario, "--connect", f"tcp/127.0.0.1:{port}",
-                "--port", str(web_port), "--stats", "5"]
+                "--port", str(web_port), "--stats", "5", *(["--no-labels"] if args.no_labels else [])]
     procs: list[Proc] = []
     browser_ctx: Any = None
     try:
@@ -191,9 +193,14 @@ def measure(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
             page.goto(f"http://127.0.0.1:{web_port}")
             page.get_by_role("button", name="Pause").wait_for()
             time.sleep(5.0)  # the first frames and the scene's replay
-        c0, w0 = cpu_seconds(dash.p.pid), time.monotonic()
-        time.sleep(args.seconds)
-        c1, w1 = cpu_seconds(dash.p.pid), time.monotonic()
+        # The window is cut in ``--windows`` parts and the median part is the figure: other processes on the
+        # 2-core machine (the emulator, the router, Chromium) move single windows by several points.
+        marks = [(cpu_seconds(dash.p.pid), time.monotonic())]
+        for _ in range(args.windows):
+            time.sleep(args.seconds / args.windows)
+            marks.append((cpu_seconds(dash.p.pid), time.monotonic()))
+        parts = [100.0 * (c1 - c0) / (w1 - w0) for (c0, w0), (c1, w1) in itertools.pairwise(marks)]
+        (c0, w0), (c1, w1) = marks[0], marks[-1]
         time.sleep(5.5)  # one more stats line, from inside the window
         st = last_stats(dash.text()) or {}
         return {
@@ -203,7 +210,9 @@ def measure(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
             "swarm": "one process emulating the robots" if args.synthetic else "swarm launch (one process a robot)",
             "browser": bool(args.browser),
             "seconds": round(w1 - w0, 2),
-            "dashboard_cpu_percent_of_one_core": round(100.0 * (c1 - c0) / (w1 - w0), 1),
+            "dashboard_cpu_percent_of_one_core": round(statistics.median(parts), 1),
+            "dashboard_cpu_percent_windows": [round(x, 1) for x in parts],
+            "dashboard_cpu_percent_whole": round(100.0 * (c1 - c0) / (w1 - w0), 1),
             "swarm_up_after_s": round(up_after, 1),
             "last_stats": st,
             "cores": os.cpu_count(),
@@ -225,11 +234,14 @@ def main(argv: list[str] | None = None) -> int:
                    help="the robots' tick (default 0.05 s: 100 robot processes at the paper's 100 Hz need more "
                    "than 2 cores; the dashboard's work does not depend on it, it draws one sample per robot a frame)")
     p.add_argument("--seconds", type=float, default=30.0, help="measuring window (wall s)")
+    p.add_argument("--windows", type=int, default=3,
+                   help="parts of the window; the figure is the median part's CPU (default 3)")
     p.add_argument("--browser", action="store_true", help="keep a headless Chromium on the dashboard meanwhile")
     p.add_argument("--timeout", type=float, default=240.0, help="s to wait for the swarm to come up")
     p.add_argument("--synthetic", action="store_true",
                    help="instead of N robot processes, one process publishes N robots' poses, statuses and "
                    "liveliness (the same keys and messages): the dashboard's CPU without N processes beside it")
+    p.add_argument("--no-labels", action="store_true", help="the dashboard without its robot labels (what they cost)")
     p.add_argument("--json", type=Path, help="also write the result here")
     p.add_argument("--emit", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--connect", help=argparse.SUPPRESS)
@@ -241,7 +253,9 @@ def main(argv: list[str] | None = None) -> int:
     st = res["last_stats"]
     print(f"dashboard with {res['robots']} robots ({res['swarm']}; {res['topology']}, real time, dt {res['dt']:g} s, "
           f"{'one headless Chromium' if res['browser'] else 'no browser'} connected): "
-          f"{res['dashboard_cpu_percent_of_one_core']:.1f} % of one core over {res['seconds']:.0f} s")
+          f"{res['dashboard_cpu_percent_of_one_core']:.1f} % of one core, the median of "
+          f"{', '.join(f'{x:.1f}' for x in res['dashboard_cpu_percent_windows'])} "
+          f"({res['dashboard_cpu_percent_whole']:.1f} over the whole {res['seconds']:.0f} s)")
     if st:
         print(f"  its own figures: {st['frames_per_s']:.1f} frames/s, {st['frame_ms']:.1f} ms per frame, "
               f"{st['ok']:.0f}/{st['robots']:.0f} robots ok, {st['clients']:.0f} browser(s)")
