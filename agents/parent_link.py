@@ -40,7 +40,12 @@ class ParentLink:
         ``shaper_now`` the swarm's time for the shaper (the tick's in lockstep, the wall clock's in real time)."""
         for payload, _key, arrived in items:
             self.counters.received += 1
-            batch = decode_pose(payload, key_robot=self.ctrl.parent_id)
+            # In real time a message is one tick, and its repeated samples matter only when one of them is
+            # missing here: the newest sample alone is decoded first, the message in full only then (and always
+            # in lockstep, whose messages are batches).  The history is most of a message's numbers.
+            batch = decode_pose(payload, key_robot=self.ctrl.parent_id, newest_only=not self.lockstep)
+            if not isinstance(batch, Rejected) and not self.lockstep and self.misses_before(batch.k):
+                batch = decode_pose(payload, key_robot=self.ctrl.parent_id)
             if isinstance(batch, Rejected):
                 self.reject(batch.reason, batch.detail)
                 continue
@@ -49,6 +54,13 @@ class ParentLink:
         if self.shaper is not None:
             for msg in self.shaper.due(now_t if self.lockstep else shaper_now):
                 self.deliver(msg)
+
+    def misses_before(self, k: int) -> bool:
+        """Whether a tick that a message of tick ``k`` repeats, and that ``deliver`` would take from it, is unknown
+        here: the HISTORY_LEN ticks before k, above the floor ``deliver`` uses."""
+        c = self.ctrl
+        lo = max(0, k - HISTORY_LEN, c.last_parent_k - HISTORY_LEN + 1)
+        return lo < k and bool(c.unknown(range(lo, k)))
 
     def take_sample(self, msg: PoseMessage, now_t: float, shaper_now: float, arrived: float, newest: bool) -> None:
         """One tick's parent message: check it, count it, and pass it on (through the shaper on a faulty link)."""
