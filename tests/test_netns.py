@@ -25,6 +25,7 @@ fails instead.  B needs PyPI ``netfilterqueue`` (``apt-get install -y libnetfilt
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import math
 import os
@@ -355,10 +356,10 @@ def test_partition_makes_s2_stale_then_it_recovers(net: netns.Net, tmp_path: Pat
     ev = [e for e in run.events if e.get("id") == "s2"]
     status = [e for e in ev if e["ev"] == "status"]
     during = [e for e in status if cut["start"] + 0.5 < e["w"] < cut["end"]]
+    t_cut = max((e["t"] for e in status if e["w"] < cut["start"]), default=math.nan)  # swarm time of the cut
     states_after = [e["state"] for e in status if e["w"] > cut["end"]]
     went = [e["w"] - cut["start"] for e in ev if e["ev"] == "gone" and e["w"] > cut["start"]]
     back = [e["w"] - cut["start"] for e in ev if e["ev"] == "alive" and e["w"] > cut["start"]]
-    t_cut = max((e["t"] for e in status if e["w"] < cut["start"]), default=math.nan)  # swarm time of the cut
     t = run.rec.t
     e12 = np.hypot(run.rec.column("e1")[:, 2], run.rec.column("e2")[:, 2])
     before = float(np.nanmax(e12[(t > t_cut - 2) & (t <= t_cut)]))
@@ -378,7 +379,10 @@ def test_partition_makes_s2_stale_then_it_recovers(net: netns.Net, tmp_path: Pat
     # s2 went stale: its delayed target fell into the hole (T = 3 s after the cut plus stale_timeout 0.5 s)
     # and it braked, until the delayed target came out of the hole again.
     assert s2["stale_ticks"] * 0.02 > PARTITION_S - 3.5, s2
-    assert states_after and states_after[0] == "stale", states_after[:5]
+    # Its first words after the cut may still be "lost" (for at most a second): cut off, it had lost its parent's
+    # liveliness token, and a status of that time can arrive late, or one can leave before the token is heard again.
+    settled = list(itertools.dropwhile(lambda st: st == "lost", states_after))
+    assert settled and settled[0] == "stale" and len(states_after) - len(settled) <= 4, states_after[:8]
     assert s1["stale_ticks"] < s2["stale_ticks"] / 4, s1  # s1 (h2) was not cut off (0 on a quiet machine)
     # ... then recovered: ok to the end, and back to the formation (the cut had thrown it off).
     last_stale = max(i for i, st in enumerate(states_after) if st == "stale")
