@@ -58,9 +58,12 @@ class ParentLink:
     def misses_before(self, k: int) -> bool:
         """Whether a tick that a message of tick ``k`` repeats, and that ``deliver`` would take from it, is unknown
         here: the HISTORY_LEN ticks before k, above the floor ``deliver`` uses."""
-        c = self.ctrl
-        lo = max(0, k - HISTORY_LEN, c.last_parent_k - HISTORY_LEN + 1)
-        return lo < k and bool(c.unknown(range(lo, k)))
+        lo = max(0, k - HISTORY_LEN, self.history_floor() + 1)
+        return lo < k and bool(self.ctrl.unknown(range(lo, k)))
+
+    def history_floor(self) -> int:
+        """Repeated samples of ticks at or below this are not taken: the observer is past them."""
+        return self.ctrl.last_parent_k - HISTORY_LEN
 
     def take_sample(self, msg: PoseMessage, now_t: float, shaper_now: float, arrived: float, newest: bool) -> None:
         """One tick's parent message: check it, count it, and pass it on (through the shaper on a faulty link)."""
@@ -91,7 +94,7 @@ class ParentLink:
         c = self.ctrl
         if not msg.h or not c.unknown(map(itemgetter(0), msg.h)):
             return
-        floor = c.last_parent_k - HISTORY_LEN
+        floor = self.history_floor()
         for old in history_samples(msg, lambda k: k > floor and not c.knows(k)):
             self.ctrl.offer(old)
             self.counters.recovered += 1

@@ -234,8 +234,8 @@ class TrailBank:
             a, b = pts[robot, j], pts[robot, j + 1]
         else:
             robot, a, b = np.zeros(0, dtype=np.int64), np.zeros((0, 2)), np.zeros((0, 2))
-        last = self.buf[rows, (self.head - 1) % self.cap, 1:]
-        i = np.flatnonzero(has_tip & (self.count > 0))
+        last, has_last = self.newest()
+        i = np.flatnonzero(has_tip & has_last)
         return (np.concatenate((np.stack((a, b), axis=1), np.stack((last[i], tip[i]), axis=1))),
                 np.concatenate((robot, i)))
 

@@ -222,7 +222,7 @@ class Scene:
         points added since, and on to the bodies."""
         h = self.handles
         trails = self.model.trails
-        if full or self.trails_drawn is None or len(self.trails_drawn) != len(q):
+        if full or self.trails_drawn is None:  # (a new set of robots rebuilds the scene: None)
             segs, cols = self.model.trail_segments(colors)
             h["trails"].points = _segments3(segs, Z_LINES)
             h["trails"].colors = cols.astype(np.uint8) if len(segs) else np.array((200, 200, 200), dtype=np.uint8)
