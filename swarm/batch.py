@@ -5,9 +5,24 @@ No arithmetic: every number is computed by a law (``swarm.jit``) on one row.
 
 from __future__ import annotations
 
+import itertools
+from collections.abc import Iterable, Sequence
+
 import numpy as np
 
 from swarm.types import Array
+
+
+def float_column(values: Iterable[float], n: int) -> Array:
+    """n numbers as a float64 array (n,)."""
+    return np.fromiter(values, dtype=np.float64, count=n)
+
+
+def float_rows(rows: Iterable[Sequence[float]], n: int, width: int) -> Array:
+    """n rows of ``width`` numbers each as a float64 array (n, width).  (``np.array`` of a list of tuples inspects
+    every tuple for its shape first, and is several times slower for the thousands of robots of a generated
+    formation.)"""
+    return np.fromiter(itertools.chain.from_iterable(rows), dtype=np.float64, count=n * width).reshape(n, width)
 
 
 def as_rows(widths: tuple[int, ...], *arrays: Array | float) -> tuple[tuple[int, ...], list[Array]]:

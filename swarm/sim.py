@@ -17,6 +17,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from swarm.batch import float_rows
 from swarm.body import measured, noise_scale
 from swarm.delay_buffer import grid_index, grid_sample, resting_sample
 from swarm.jit import kernel, prange, sin_cos
@@ -34,6 +35,9 @@ Progress = Callable[[int, int], None]
 # numbers as tick by tick.
 _VECTOR_REFERENCES = (Lissajous, Circle, Waypoints)
 _CHUNK = 4096  # ticks per call of the kernel (the reference and the noise are prepared per chunk)
+# Robot-steps per call at least: each call costs its own preparation and argument checks, and a progress report
+# more often than every few milliseconds helps nobody.
+_CHUNK_MIN_STEPS = 200_000
 PARALLEL_FROM = 512  # robots from which a tick's robots are split over the cores
 
 
@@ -166,7 +170,7 @@ def simulate(sc: Scenario, record_every: int = 1, progress: Progress | None = No
     max_delay = float(delay_f.max()) if nf else 0.0
     # One query time t - T for every follower (generated formations): one index search per tick.
     uniform = nf > 0 and bool(np.all(delay_f == delay_f[0]))
-    poses = np.array([r.pose for r in robots], dtype=np.float64).reshape(n, 3)
+    poses = float_rows((r.pose for r in robots), n, 3)
     capacity = math.ceil(max_delay / dt) + 3
     ring = np.zeros((capacity * nf, 6))
     initial = np.ascontiguousarray(resting_sample(poses[parent[follow]]).reshape(nf, 6))
@@ -189,7 +193,7 @@ def simulate(sc: Scenario, record_every: int = 1, progress: Progress | None = No
     const = (np.ascontiguousarray(g.k), g.kappa, g.alpha, params.v_max, params.omega_max)
     b = bank
     run = _run_ticks.parallel if n >= PARALLEL_FROM else _run_ticks
-    chunk = max(1, min(_CHUNK, ticks // 100))
+    chunk = max(1, min(_CHUNK, max(ticks // 100, -(-_CHUNK_MIN_STEPS // n))))
     for k0 in range(0, ticks, chunk):
         k1 = min(ticks, k0 + chunk)
         if vector_ref:

@@ -49,6 +49,7 @@ from functools import cached_property
 
 import numpy as np
 
+from swarm.batch import float_column, float_rows
 from swarm.control import LawGains, body_frame_of, clip_of, error_of, law_of
 from swarm.delay_buffer import Sample
 from swarm.jit import inlined_law, kernel, law, sin_cos
@@ -75,16 +76,17 @@ class BatchParams:
 
     @classmethod
     def of(cls, robots: Sequence[RobotSpec]) -> BatchParams:
+        n = len(robots)
         return cls(
             gains=LawGains(
-                k=np.asfortranarray(np.array([r.gains for r in robots], dtype=np.float64).reshape(-1, 3)),
-                kappa=np.array([r.kappa for r in robots], dtype=np.float64),
-                alpha=np.array([r.alpha for r in robots], dtype=np.float64),
+                k=np.asfortranarray(float_rows((r.gains for r in robots), n, 3)),
+                kappa=float_column((r.kappa for r in robots), n),
+                alpha=float_column((r.alpha for r in robots), n),
             ),
-            v_max=np.array([r.v_max for r in robots], dtype=np.float64),
-            omega_max=np.array([r.omega_max for r in robots], dtype=np.float64),
-            delay=np.array([r.delay for r in robots], dtype=np.float64),
-            is_root=np.array([r.parent is None for r in robots]),
+            v_max=float_column((r.v_max for r in robots), n),
+            omega_max=float_column((r.omega_max for r in robots), n),
+            delay=float_column((r.delay for r in robots), n),
+            is_root=np.fromiter((r.parent is None for r in robots), dtype=np.bool_, count=n),
         )
 
     @cached_property
@@ -102,12 +104,13 @@ def observer_bank(followers: Sequence[RobotSpec], dt: float) -> ObserverBank:
     specs = [r.observer for r in followers]
     if any(s is None for s in specs):
         raise ValueError("every follower needs an observer")
+    n = len(specs)
     return ObserverBank.create(
-        kind=np.array([OBSERVER_KINDS[s.type] for s in specs if s], dtype=np.int64),
-        lam1=np.array([s.lambda1 for s in specs if s]),
-        lam2=np.array([s.lambda2 for s in specs if s]),
-        initial_error=np.array([s.initial_error for s in specs if s]),
-        h_max=np.full(len(specs), dt),
+        kind=np.fromiter((OBSERVER_KINDS[s.type] for s in specs if s), dtype=np.int64, count=n),
+        lam1=float_rows((s.lambda1 for s in specs if s), n, 3),
+        lam2=float_rows((s.lambda2 for s in specs if s), n, 3),
+        initial_error=float_rows((s.initial_error for s in specs if s), n, 3),
+        h_max=np.full(n, dt),
     )
 
 
