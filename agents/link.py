@@ -13,12 +13,48 @@ from collections.abc import Callable
 from typing import Any
 
 
+class Wake:
+    """A flag that Zenoh's callback threads set and one thread waits for and clears, as ``threading.Event``.
+
+    Event.set runs Python code under a Condition (its lock, owner checks, a notify loop): on a processor just
+    woken from sleep that cost a callback ~30 us, ahead of every sample.  Here the flag is an unlocked lock and
+    setting it is one C-level release; any thread may release a plain lock.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._lock.acquire()  # locked: not set
+
+    def set(self) -> None:
+        if self._lock.locked():
+            try:
+                self._lock.release()
+            except RuntimeError:  # another thread set it in between
+                pass
+
+    def clear(self) -> None:
+        self._lock.acquire(blocking=False)
+
+    def is_set(self) -> bool:
+        return not self._lock.locked()
+
+    def wait(self, timeout: float) -> bool:
+        """Whether the flag is set, waiting up to ``timeout`` s for it; it stays set."""
+        if not self._lock.acquire(timeout=timeout):
+            return False
+        try:
+            self._lock.release()
+        except RuntimeError:  # a setter released it while this thread held it: set either way
+            pass
+        return True
+
+
 class Inbox:
     """Raw (payload, key, arrival wall time) triples from one or more subscriptions, drained per tick."""
 
     def __init__(self, maxlen: int = 20_000) -> None:
         self.items: deque[tuple[bytes, str, float]] = deque(maxlen=maxlen)
-        self.wake = threading.Event()
+        self.wake = Wake()
         self.errors = 0
 
     def callback(self) -> Callable[[Any], None]:
