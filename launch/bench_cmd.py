@@ -80,6 +80,10 @@ def run(args: argparse.Namespace) -> int:
     quick = bool(args.quick)
     fig: dict[str, Any] = {"quick": quick, "load_average_start": os.getloadavg()[0]}
     rows: list[tuple[str, str, str, str]] = []  # name, value, reference / target, verdict
+    from benchmarks import machine_speed
+
+    # The machine's own speed, before and after: the absolute figures of two runs compare once divided by it.
+    speed_start = machine_speed.measure()
 
     def ok(flag: bool) -> str:
         return "[green]met[/]" if flag else "[red]not met[/]"
@@ -197,6 +201,13 @@ def run(args: argparse.Namespace) -> int:
             else:
                 rows.append(("dashboard_cpu_percent", "failed", res.stderr.strip()[-120:], ok(False)))
 
+    speed_end = machine_speed.measure()
+    for name in ("python_loop_ms", "numpy_sin_ns"):
+        fig[f"machine_{name}_start"], fig[f"machine_{name}_end"] = speed_start[name], speed_end[name]
+    rows.append(("machine_speed (start -> end)",
+                 f"{speed_start['python_loop_ms']:.1f} -> {speed_end['python_loop_ms']:.1f} ms; "
+                 f"{speed_start['numpy_sin_ns']:.1f} -> {speed_end['numpy_sin_ns']:.1f} ns",
+                 "a fixed Python loop; numpy's sine per element: absolute figures scale with these", ""))
     fig["load_average_end"] = os.getloadavg()[0]
     table = Table(title=f"swarm bench{' --quick' if quick else ''} (load average {fig['load_average_start']:.1f} "
                   f"-> {fig['load_average_end']:.1f}, {os.cpu_count()} cores)")

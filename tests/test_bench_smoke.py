@@ -67,3 +67,19 @@ def test_scalar_loop_with_noise_limits_and_both_observers() -> None:
     _, loop_rec = sim_speed.scalar_run(sc, record=True)
     assert loop_rec is not None
     np.testing.assert_allclose(loop_rec, simulate(sc).values, rtol=0, atol=1e-12, equal_nan=True)
+
+
+def test_bench_command_reports_the_machines_speed_at_start_and_end(tmp_path: Path) -> None:
+    import os
+    import subprocess
+
+    out = tmp_path / "bench.json"
+    skips = [a for part in ("sim", "latency", "lockstep", "scale", "dashboard") for a in ("--skip", part)]
+    res = subprocess.run([sys.executable, "-m", "swarm.cli", "bench", *skips, "--json", str(out)],
+                         capture_output=True, text=True, timeout=120, env={**os.environ, "COLUMNS": "200"})
+    assert res.returncode == 0, res.stderr
+    assert "machine_speed" in res.stdout
+    fig = json.loads(out.read_text())
+    for key in ("machine_python_loop_ms_start", "machine_python_loop_ms_end", "machine_numpy_sin_ns_start",
+                "machine_numpy_sin_ns_end"):
+        assert _positive(fig[key]), (key, fig.get(key))
