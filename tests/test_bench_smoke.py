@@ -83,3 +83,13 @@ def test_bench_command_reports_the_machines_speed_at_start_and_end(tmp_path: Pat
     for key in ("machine_python_loop_ms_start", "machine_python_loop_ms_end", "machine_numpy_sin_ns_start",
                 "machine_numpy_sin_ns_end"):
         assert _positive(fig[key]), (key, fig.get(key))
+
+
+def test_receive_path_benchmark_delivers_every_message() -> None:
+    from benchmarks import receive_path
+
+    res = receive_path.measure(samples=80, sleep=0.0, skip=10)
+    assert res["delivered"] == 80 and res["ingested_k"] == 79
+    for key in ("inbox_us", "take_us", "ingest_us", "total_us"):
+        assert _positive(res[key]), (key, res[key])
+    assert res["total_us"] >= res["take_us"]
