@@ -110,17 +110,11 @@ def measure(samples: int = 1500) -> dict[str, Any]:
 def _run(samples: int, woken: bool) -> dict[str, Any]:
     import zenoh
 
-    from agents.controller import RobotController
-    from agents.counters import RobotCounters
-    from agents.guard import RejectLog
     from agents.link import Inbox
-    from agents.parent_link import ParentLink
+    from benchmarks import receive_path
     from launch.processes import child_env
     from launch.zenoh_config import client_config, open_session
-    from swarm.body import SimulatedUnicycle
-    from swarm.faults import FaultSpec, LinkShaper
     from swarm.messages import Rejected, decode_pose
-    from swarm.scenario import load_scenario, with_overrides
 
     port = _free_port()
     ep = f"tcp/127.0.0.1:{port}"
@@ -129,12 +123,7 @@ def _run(samples: int, woken: bool) -> dict[str, Any]:
                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     assert router.stdout is not None
     router.stdout.readline()
-    sc = with_overrides(load_scenario("paper"), dt=0.02)
-    ctrl = RobotController(sc, "s1", SimulatedUnicycle(np.array(sc.robot("s1").pose)))
-    counters = RobotCounters()
-    # The agent's own receive path, with the shaper of a fault-free link as a robot has it.
-    link = ParentLink(ctrl, counters, RejectLog("bench follower", counters.rejected), sc.dt, future=1.0)
-    link.shaper = LinkShaper(FaultSpec(link="m->s1"), "m->s1")
+    sc, ctrl, _counters, link = receive_path.follower()  # the agent's own receive path
     raw_lat: list[float] = []
     stack_lat: list[float] = []
     inbox = Inbox()

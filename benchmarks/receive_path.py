@@ -33,7 +33,7 @@ from agents.parent_link import ParentLink
 from swarm.body import SimulatedUnicycle
 from swarm.faults import FaultSpec, LinkShaper
 from swarm.messages import HISTORY_LEN, PoseMessage
-from swarm.scenario import load_scenario, with_overrides
+from swarm.scenario import Scenario, load_scenario, with_overrides
 
 
 class _Sample:
@@ -50,12 +50,18 @@ class _Sample:
         self.payload, self.key_expr = self._Payload(data), key
 
 
-def measure(samples: int = 600, sleep: float = 0.02, skip: int = 50) -> dict[str, float]:
+def follower() -> tuple[Scenario, RobotController, RobotCounters, ParentLink]:
+    """The paper's s1 at 50 Hz with its own receive path, and the shaper of a fault-free link as a robot has it."""
     sc = with_overrides(load_scenario("paper"), dt=0.02)
     ctrl = RobotController(sc, "s1", SimulatedUnicycle(np.array(sc.robot("s1").pose)))
     counters = RobotCounters()
-    link = ParentLink(ctrl, counters, RejectLog("receive path", counters.rejected), sc.dt, future=1.0)
+    link = ParentLink(ctrl, counters, RejectLog("bench follower", counters.rejected), sc.dt, future=1.0)
     link.shaper = LinkShaper(FaultSpec(link="m->s1"), "m->s1")
+    return sc, ctrl, counters, link
+
+
+def measure(samples: int = 600, sleep: float = 0.02, skip: int = 50) -> dict[str, float]:
+    sc, ctrl, counters, link = follower()
     inbox = Inbox()
     on_sample = inbox.callback()
     phases: dict[str, list[float]] = {"inbox_us": [], "take_us": [], "ingest_us": [], "total_us": []}
