@@ -346,7 +346,7 @@ _POSE_FIELDS = tuple(f.name for f in fields(PoseMessage))
 
 def _checked_pose_message(*values: Any) -> PoseMessage:
     """``PoseMessage(*values)`` for values the decoder has checked, without the frozen dataclass's __init__, which
-    sets each of the 12 fields through ``object.__setattr__``: ~60 % less time, on every sample a robot takes."""
+    sets each of the 12 fields through ``object.__setattr__``: half the time, on every sample a robot takes."""
     msg: PoseMessage = object.__new__(PoseMessage)
     msg.__dict__.update(zip(_POSE_FIELDS, values, strict=True))
     return msg
