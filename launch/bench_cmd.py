@@ -1,7 +1,7 @@
 """``swarm bench``: every benchmark of the project in one go, one table, stable names for ``--json``.
 
 Each figure is printed beside its reference measured in the same run (these machines are noisy), and beside
-its target.  ``--quick`` keeps the whole under about two minutes; the full run takes about fifteen.
+its target.  ``--quick`` keeps the whole under about two minutes; the full run takes about ten.
 ``swarm bench faults`` runs the fault benchmark on its own.
 """
 
@@ -72,11 +72,30 @@ def _port() -> int:
         return int(s.getsockname()[1])
 
 
+class _Stages:
+    """Says which benchmark runs, and how long each took once it is done (the full run takes minutes)."""
+
+    def __init__(self, console: Console) -> None:
+        self.console, self.name, self.t0 = console, "", 0.0
+
+    def begin(self, name: str) -> None:
+        self.end()
+        self.console.print(f"{name} ...")
+        self.name, self.t0 = name, time.perf_counter()
+
+    def end(self) -> None:
+        if self.name:
+            self.console.print(f"  {self.name}: {time.perf_counter() - self.t0:.0f} s")
+        self.name = ""
+
+
 def run(args: argparse.Namespace) -> int:
     root = str(project_root())
     if root not in sys.path:
         sys.path.insert(0, root)
     console = Console()
+    stages = _Stages(console)
+    t_start = time.perf_counter()
     quick = bool(args.quick)
     fig: dict[str, Any] = {"quick": quick, "load_average_start": os.getloadavg()[0]}
     rows: list[tuple[str, str, str, str]] = []  # name, value, reference / target, verdict
@@ -91,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
     if "sim" not in args.skip:
         from benchmarks import sim_speed
 
-        console.print("simulator speed ...")
+        stages.begin("simulator speed")
         s = sim_speed.run(quick=quick)
         fig["core_step_us"] = s["core_step_us"]
         rows.append(("core_step_us", f"{s['core_step_us']:.1f}", "one robot, scalar path", ""))
@@ -110,8 +129,8 @@ def run(args: argparse.Namespace) -> int:
     if "latency" not in args.skip:
         from benchmarks import latency
 
-        console.print("pose latency ...")
-        lat = latency.measure(400 if quick else 2000)
+        stages.begin("pose latency")
+        lat = latency.measure(300 if quick else 2000)
         fig.update(lat)
         rows.append(("pose_latency_us_p50", f"{lat['pose_latency_us_p50']:.0f}",
                      f"bare Zenoh {lat['raw_zenoh_latency_us_p50']:.0f}", ""))
@@ -124,9 +143,9 @@ def run(args: argparse.Namespace) -> int:
         rows.append(("codec_us", f"{lat['codec_us']:.1f}", "encode + decode + validate", ""))
 
     if "lockstep" not in args.skip:
-        console.print("lockstep speed ...")
+        stages.begin("lockstep speed")
         paper, paper_e2e = _lockstep(None, 20.0 if quick else 80.0, _port())
-        chain, chain_e2e = _lockstep(50, 5.0 if quick else 20.0, _port())
+        chain, chain_e2e = _lockstep(50, 2.5 if quick else 20.0, _port())
         fig.update({"lockstep_speedup_paper": paper, "lockstep_speedup_paper_end_to_end": paper_e2e,
                     "lockstep_speedup_chain50": chain, "lockstep_speedup_chain50_end_to_end": chain_e2e})
         rows.append(("lockstep_speedup (paper)", f"{paper:.1f}x", ">= 20x real time", ok(paper >= 20)))
@@ -138,11 +157,11 @@ def run(args: argparse.Namespace) -> int:
         from benchmarks import swarm_scale, zenoh_floor
 
         sizes = [10, 25, 50] if quick else [10, 25, 50, 100, 150, 200, 250]
-        duration = 8.0 if quick else 20.0
+        duration = 4.0 if quick else 20.0
         best = 0
         scale = []
         for n in sizes:
-            console.print(f"real time at 50 Hz with {n} robots ...")
+            stages.begin(f"real time at 50 Hz with {n} robots")
             r = swarm_scale.measure(n, duration, 0.02)
             # The same N as bare Zenoh processes (publish + subscribe at 50 Hz, no control): the floor under
             # the swarm's CPU, measured beside it.
@@ -164,7 +183,7 @@ def run(args: argparse.Namespace) -> int:
         starts = {r["robots"]: r for r in scale}
         if not quick and 100 not in starts:
             # The search stopped below 100: start 100 robots once more, for the start-up figure only.
-            console.print("start-up of 100 robots ...")
+            stages.begin("start-up of 100 robots")
             starts[100] = swarm_scale.measure(100, 3.0, 0.02)
         for n in (10, 100):
             r = starts.get(n)
@@ -173,14 +192,14 @@ def run(args: argparse.Namespace) -> int:
                 rows.append((f"startup_s (N={n})", f"{r['startup_s']:.1f}", "launch to all ticking", ""))
 
     if "dashboard" not in args.skip:
-        console.print("dashboard CPU ...")
+        stages.begin("dashboard CPU")
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "d.json"
             # One process publishes 100 robots' messages (--synthetic): 100 robot processes do not fit on this
             # machine beside a dashboard (see realtime_50hz), and the figure is the dashboard's own cost.  The
             # full run also connects a headless Chromium, so that viser encodes and sends every update.
             cmd = [sys.executable, str(project_root() / "benchmarks" / "dashboard_cpu.py"), "--robots", "100",
-                   "--seconds", "10" if quick else "30", "--json", str(out), "--synthetic"]
+                   "--seconds", "6" if quick else "30", "--json", str(out), "--synthetic"]
             from benchmarks.dashboard_cpu import CHROMIUM
 
             if not quick and Path(CHROMIUM).exists():
@@ -201,6 +220,7 @@ def run(args: argparse.Namespace) -> int:
             else:
                 rows.append(("dashboard_cpu_percent", "failed", res.stderr.strip()[-120:], ok(False)))
 
+    stages.end()
     speed_end = machine_speed.measure()
     for name in ("python_loop_ms", "numpy_sin_ns"):
         fig[f"machine_{name}_start"], fig[f"machine_{name}_end"] = speed_start[name], speed_end[name]
@@ -216,6 +236,7 @@ def run(args: argparse.Namespace) -> int:
     for r in rows:
         table.add_row(*r)
     console.print(table)
+    console.print(f"swarm bench{' --quick' if quick else ''}: {time.perf_counter() - t_start:.0f} s in all")
     if args.json:
         args.json.write_text(json.dumps(fig, indent=2, default=float) + "\n")
     return 0
