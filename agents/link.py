@@ -39,8 +39,8 @@ class Wake:
         return not self._lock.locked()
 
     def wait(self, timeout: float) -> bool:
-        """Whether the flag is set, waiting up to ``timeout`` s for it; it stays set."""
-        if not self._lock.acquire(timeout=timeout):
+        """Whether the flag is set, waiting up to ``timeout`` s for it (none if <= 0, as Event); it stays set."""
+        if not self._lock.acquire(timeout=max(0.0, timeout)):
             return False
         try:
             self._lock.release()

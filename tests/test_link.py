@@ -21,6 +21,9 @@ def test_wake_starts_clear_and_stays_set_until_cleared() -> None:
     assert not w.is_set()
     w.clear()  # clearing a clear flag likewise
     assert w.wait(0.01) is False
+    assert w.wait(-1.0) is False  # a deadline already past: no wait, no error (as threading.Event)
+    w.set()
+    assert w.wait(-0.5) is True
 
 
 def test_wake_wakes_a_waiter_from_another_thread() -> None:
