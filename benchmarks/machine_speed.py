@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import math
 import statistics
-import sys
 import time
 
 import numpy as np
@@ -49,4 +48,3 @@ def measure(repeats: int = 7) -> dict[str, float]:
 if __name__ == "__main__":
     m = measure()
     print(f"python_loop_ms {m['python_loop_ms']:.1f}\nnumpy_sin_ns   {m['numpy_sin_ns']:.2f}")
-    sys.exit(0)

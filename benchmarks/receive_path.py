@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--samples", type=int, default=600)
     p.add_argument("--sleep", type=float, default=0.02, help="s before each message (0: hot)")
     args = p.parse_args(argv)
-    os.environ["SWARM_JIT"] = "0"  # as in a robot process (its one-robot path calls no kernel either way)
+    os.environ["SWARM_JIT"] = "0"  # as in a robot process: a read across a hole would run a kernel interpreted
     res = measure(args.samples, args.sleep)
     print(f"receive path, median of {args.samples - 50} samples, {args.sleep * 1e3:.0f} ms before each:")
     for name in ("inbox_us", "take_us", "ingest_us", "total_us"):
