@@ -73,20 +73,33 @@ def _port() -> int:
 
 
 class _Stages:
-    """Says which benchmark runs, and how long each took once it is done (the full run takes minutes)."""
+    """Says which benchmark runs, and how long each took once it is done (the full run takes minutes), with the
+    yardstick (``benchmarks/machine_speed.py``) just before and just after it: this machine's speed can halve or
+    double from one part to the next, so each part's figures are read beside the speed it ran at."""
 
     def __init__(self, console: Console) -> None:
-        self.console, self.name, self.t0 = console, "", 0.0
+        self.console, self.name, self.t0, self.speed0 = console, "", 0.0, 0.0
+        self.speeds: dict[str, list[float]] = {}  # stage -> [python_loop_ms before, after]
 
     def begin(self, name: str) -> None:
         self.end()
         self.console.print(f"{name} ...")
+        self.speed0 = _python_loop_ms()
         self.name, self.t0 = name, time.perf_counter()
 
     def end(self) -> None:
         if self.name:
-            self.console.print(f"  {self.name}: {time.perf_counter() - self.t0:.0f} s")
+            wall = time.perf_counter() - self.t0
+            after = _python_loop_ms()
+            self.speeds[self.name] = [self.speed0, after]
+            self.console.print(f"  {self.name}: {wall:.0f} s; yardstick {self.speed0:.1f} -> {after:.1f} ms")
         self.name = ""
+
+
+def _python_loop_ms() -> float:
+    from benchmarks import machine_speed
+
+    return machine_speed.measure(repeats=3)["python_loop_ms"]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -224,6 +237,7 @@ def run(args: argparse.Namespace) -> int:
     speed_end = machine_speed.measure()
     for name in ("python_loop_ms", "numpy_sin_ns"):
         fig[f"machine_{name}_start"], fig[f"machine_{name}_end"] = speed_start[name], speed_end[name]
+    fig["machine_python_loop_ms_by_stage"] = stages.speeds
     rows.append(("machine_speed (start -> end)",
                  f"{speed_start['python_loop_ms']:.1f} -> {speed_end['python_loop_ms']:.1f} ms; "
                  f"{speed_start['numpy_sin_ns']:.1f} -> {speed_end['numpy_sin_ns']:.1f} ns",

@@ -83,6 +83,28 @@ def test_bench_command_reports_the_machines_speed_at_start_and_end(tmp_path: Pat
     for key in ("machine_python_loop_ms_start", "machine_python_loop_ms_end", "machine_numpy_sin_ns_start",
                 "machine_numpy_sin_ns_end"):
         assert _positive(fig[key]), (key, fig.get(key))
+    assert fig["machine_python_loop_ms_by_stage"] == {}  # every part skipped
+
+
+def test_each_bench_stage_is_printed_with_its_duration_and_the_yardstick_around_it() -> None:
+    import io
+
+    from rich.console import Console
+
+    from launch.bench_cmd import _Stages
+
+    buf = io.StringIO()
+    stages = _Stages(Console(file=buf, width=200))
+    stages.begin("first part")
+    stages.begin("second part")  # ends the first
+    stages.end()
+    stages.end()  # nothing left to end: prints nothing
+    lines = buf.getvalue().splitlines()
+    assert lines[0] == "first part ..." and lines[2] == "second part ..." and len(lines) == 4
+    assert lines[1].startswith("  first part: 0 s; yardstick ") and lines[1].endswith(" ms")
+    assert list(stages.speeds) == ["first part", "second part"]
+    for before, after in stages.speeds.values():
+        assert _positive(before) and _positive(after)
 
 
 def test_receive_path_benchmark_delivers_every_message() -> None:
