@@ -14,7 +14,7 @@ import numpy as np
 
 from swarm.body import Body
 from swarm.control import braking_input, forward_only, on_track
-from swarm.delay_buffer import DelayBuffer, InsertResult, ReadKind, Sample, as_sample
+from swarm.delay_buffer import DelayBuffer, InsertResult, ReadKind, Sample
 from swarm.messages import PoseMessage
 from swarm.scenario import Scenario
 from swarm.tick import (
@@ -158,11 +158,11 @@ class RobotController:
                 # Older than what the observer has seen: keep the pose for interpolation, with the velocity
                 # the buffer already implies at that time; the observer only moves forward in time.
                 late += 1
-                s, _ = self.buffer.read(msg.t)
-                if self.buffer.insert(msg.t, np.concatenate((np.asarray(msg.q), s[3:]))) is InsertResult.DUPLICATE:
+                s, _ = self.buffer.read_sample(msg.t)
+                if self.buffer.insert(msg.t, (*msg.q, s[3], s[4], s[5])) is InsertResult.DUPLICATE:
                     dup += 1
                 continue
-            self.buffer.insert(msg.t, np.array(ingest_one_parent_sample(self.observer, msg.t, msg.q, msg.u)))
+            self.buffer.insert(msg.t, ingest_one_parent_sample(self.observer, msg.t, msg.q, msg.u))
             self.last_parent_k = k
             self.parent_now = msg
         if len(self.seen) > 4096:
@@ -208,13 +208,12 @@ class RobotController:
         how, gap = None, 0.0
         if self.buffer is not None:
             t_q = t - float(self.params.delay[0])
-            s, how = self.buffer.read(t_q)
+            delayed, how = self.buffer.read_sample(t_q)
             gap = self.buffer.gap_at(t_q)
             if how is ReadKind.BEFORE and t_q >= 0.0:
                 # The parent's run began at t = 0; this robot holds nothing from there to its first sample (it
                 # joined, restarted or re-attached late): a hole like any other, not the parent at rest.
                 gap = self.buffer.times[0] if len(self.buffer) else t_q
-            delayed = as_sample(s)
         # The one robot's laws on its numbers (swarm.tick's one_robot_*: the same numbers as the batch functions)
         target = one_robot_target(self.sc.reference, t, delayed)
         u_law, xi_law = one_robot_input(self.params, (qx, qy, qth), target)

@@ -35,7 +35,7 @@ if __package__ in (None, ""):  # run as a script: make the project importable
 from launch.processes import child_env
 from swarm import jit
 from swarm.body import SimulatedUnicycle
-from swarm.delay_buffer import DelayBuffer, Sample, as_sample
+from swarm.delay_buffer import DelayBuffer, Sample
 from swarm.record import FIELDS
 from swarm.scenario import RobotSpec, Scenario, load_scenario, with_generated_formation, with_overrides
 from swarm.sim import simulate
@@ -120,8 +120,8 @@ class ScalarRobot:
             if parent_pub is not None:
                 (t_p,), (q_p,), (u_p,) = parent_pub.t.tolist(), parent_pub.q.tolist(), parent_pub.u.tolist()
                 sample = ingest_one_parent_sample(self.observer, t_p, tuple(q_p), tuple(u_p))
-                self.buffer.insert(t_p, np.array(sample))
-            delayed = as_sample(self.buffer.read(float(t) - self.delay)[0])
+                self.buffer.insert(t_p, sample)
+            delayed = self.buffer.read_sample(float(t) - self.delay)[0]
         target = one_robot_target(sc.reference, float(t), delayed)
         (nu, om), xi = one_robot_input(self.params, (qx, qy, qth), target)
         self.body.apply(nu, om, self.dt)

@@ -79,6 +79,13 @@ def as_sample(a: Array) -> Sample:
     return v[0], v[1], v[2], v[3], v[4], v[5]
 
 
+def _stored(sample: Sample | Array) -> Sample:
+    """A sample as ``DelayBuffer`` keeps it: six Python floats (a tuple of them is kept as it is)."""
+    if type(sample) is tuple and len(sample) == SAMPLE_WIDTH and all(type(x) is float for x in sample):
+        return sample
+    return as_sample(np.asarray(sample, dtype=np.float64).reshape(SAMPLE_WIDTH))
+
+
 @kernel
 def _interpolate_rows(t_q: Array, t_a: Array, a: Array, t_b: Array, b: Array, out: Array) -> None:
     for i in range(a.shape[0]):
@@ -176,12 +183,15 @@ class DelayBuffer:
     horizon: float
     max_samples: int = 100_000
     times: list[float] = field(default_factory=list)
-    samples: list[Array] = field(default_factory=list)
+    # Python floats, not arrays: an agent inserts one sample and reads one per tick, and each numpy call costs a
+    # processor just woken from its sleep ~40 us against ~1 us for a tuple (docs/performance.md).
+    samples: list[Sample] = field(default_factory=list)
     pruned: bool = False
     tick: float = math.inf
 
-    def insert(self, t: float, sample: Array) -> InsertResult:
-        """Add one sample in time order; a repeated timestamp or one older than the horizon is ignored."""
+    def insert(self, t: float, sample: Sample | Array) -> InsertResult:
+        """Add one sample (6 numbers) in time order; a repeated timestamp or one older than the horizon is
+        ignored."""
         i = bisect.bisect_left(self.times, t)
         if i < len(self.times) and self.times[i] == t:
             return InsertResult.DUPLICATE
@@ -190,7 +200,7 @@ class DelayBuffer:
         if i == 0 and self.pruned:
             return InsertResult.TOO_OLD
         self.times.insert(i, t)
-        self.samples.insert(i, np.asarray(sample, dtype=np.float64))
+        self.samples.insert(i, _stored(sample))
         self._prune()
         return InsertResult.ADDED
 
@@ -210,23 +220,27 @@ class DelayBuffer:
 
     def read(self, t_q: float) -> tuple[Array, ReadKind]:
         """The parent's (pose, velocity) at t_q by the module's reading rule; returns the sample and how."""
+        s, how = self.read_sample(t_q)
+        return np.array(s), how
+
+    def read_sample(self, t_q: float) -> tuple[Sample, ReadKind]:
+        """``read`` as the laws take it: six Python floats (what an agent's tick reads)."""
         n = len(self.times)
         if n == 0:
-            return resting_sample(self.initial_pose), ReadKind.BEFORE
+            return as_sample(resting_sample(self.initial_pose)), ReadKind.BEFORE
         i = bisect.bisect_right(self.times, t_q) - 1
         if i < 0:
             if self.pruned:
-                return self.samples[0].copy(), ReadKind.INTERPOLATED
-            return resting_sample(self.initial_pose), ReadKind.BEFORE
-        tq = np.float64(t_q)
+                return self.samples[0], ReadKind.INTERPOLATED
+            return as_sample(resting_sample(self.initial_pose)), ReadKind.BEFORE
         if i == n - 1:
-            return np.array(predict(t_q, self.times[i], as_sample(self.samples[i]))), ReadKind.PREDICTED
+            return predict(t_q, self.times[i], self.samples[i]), ReadKind.PREDICTED
         t_a, t_b = self.times[i], self.times[i + 1]
         if t_b - t_a > HOLE_TICKS * self.tick:
             s_a, s_b = self.hole_slopes(i)
-            return hermite_samples(tq, np.float64(t_a), s_a, np.float64(t_b), s_b), ReadKind.INTERPOLATED
-        s = interpolate(t_q, t_a, as_sample(self.samples[i]), t_b, as_sample(self.samples[i + 1]))
-        return np.array(s), ReadKind.INTERPOLATED
+            cubic = hermite_samples(np.float64(t_q), np.float64(t_a), s_a, np.float64(t_b), s_b)
+            return as_sample(cubic), ReadKind.INTERPOLATED
+        return interpolate(t_q, t_a, self.samples[i], t_b, self.samples[i + 1]), ReadKind.INTERPOLATED
 
     def hole_slopes(self, i: int) -> tuple[Array, Array]:
         """The samples i and i + 1 around a hole, each with the velocity a Hermite across it should leave and
@@ -238,12 +252,14 @@ class DelayBuffer:
         after holes of 1-2 s); with it the cubic was little better than the chord, and worse across 2 s.
         The message after a hole repeats the parent's last 8 samples, so the neighbour is nearly always there.
         """
-        s_a, s_b = self.samples[i].copy(), self.samples[i + 1].copy()
+        s_a, s_b = np.array(self.samples[i]), np.array(self.samples[i + 1])
         one_tick = HOLE_TICKS * self.tick
         if i > 0 and self.times[i] - self.times[i - 1] <= one_tick:
-            s_a[3:] = arc_velocity(self.times[i - 1], self.samples[i - 1], self.times[i], s_a, float(s_a[2]))
+            before = np.array(self.samples[i - 1])
+            s_a[3:] = arc_velocity(self.times[i - 1], before, self.times[i], s_a, float(s_a[2]))
         if i + 2 < len(self.times) and self.times[i + 2] - self.times[i + 1] <= one_tick:
-            s_b[3:] = arc_velocity(self.times[i + 1], s_b, self.times[i + 2], self.samples[i + 2], float(s_b[2]))
+            after = np.array(self.samples[i + 2])
+            s_b[3:] = arc_velocity(self.times[i + 1], s_b, self.times[i + 2], after, float(s_b[2]))
         return s_a, s_b
 
     def __len__(self) -> int:

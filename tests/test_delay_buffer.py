@@ -280,3 +280,24 @@ def test_reads_between_samples_one_tick_apart_stay_linear_to_the_bit() -> None:
         interpolate_samples(np.float64(i * dt + 0.007), np.float64(i * dt), sample(i * dt),
                             np.float64((i + 1) * dt), sample((i + 1) * dt)),
     )
+
+
+def test_samples_are_kept_as_python_floats_and_read_sample_is_read_to_the_bit() -> None:
+    buf = DelayBuffer(initial_pose=INITIAL, horizon=100.0, tick=0.1)
+    buf.insert(0.1, sample(0.1))  # an array
+    buf.insert(0.2, tuple(sample(0.2).tolist()))  # six floats: kept as given
+    buf.insert(0.3, (1, 2, 3, 4, 5, 6))  # ints
+    buf.insert(0.6, sample(0.6))  # 3 ticks after the one before: a hole, read by a Hermite cubic
+    for s in buf.samples:
+        assert type(s) is tuple and len(s) == SAMPLE_WIDTH and all(type(x) is float for x in s)
+    assert buf.samples[2] == (1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
+    kinds = set()
+    for t_q in (-1.0, 0.05, 0.1, 0.15, 0.25, 0.45, 0.6, 0.9):
+        s, how = buf.read_sample(t_q)
+        a, how_a = buf.read(t_q)
+        kinds.add(how)
+        assert how is how_a and type(s) is tuple and all(type(x) is float for x in s)
+        np.testing.assert_array_equal(np.array(s), a)
+    assert kinds == {ReadKind.BEFORE, ReadKind.INTERPOLATED, ReadKind.PREDICTED}
+    with pytest.raises(ValueError):
+        buf.insert(0.5, [0.0] * 7)  # not six numbers
