@@ -7,6 +7,7 @@ same laws the simulator's kernel calls for all robots at once, on this robot's n
 from __future__ import annotations
 
 import bisect
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
 
@@ -16,6 +17,7 @@ from swarm.body import Body
 from swarm.control import braking_input, forward_only, on_track
 from swarm.delay_buffer import DelayBuffer, InsertResult, ReadKind, Sample
 from swarm.messages import PoseMessage
+from swarm.observer import Vec3
 from swarm.scenario import Scenario
 from swarm.tick import (
     BatchParams,
@@ -25,7 +27,9 @@ from swarm.tick import (
     one_robot_target,
     tick_time,
 )
-from swarm.types import Array
+
+Vec2 = tuple[float, float]
+NO_OBSERVATION: Vec3 = (math.nan, math.nan, math.nan)
 
 BUFFER_MARGIN = 1.0  # s kept beyond T, so a read at t - T always finds the sample before it
 STILL_SPEED = 1e-9  # m/s: a parent whose last input is slower stands still (braked: exactly 0); a tracking law
@@ -42,11 +46,13 @@ class TickOutput:
 
     k: int
     t: float
-    q: Array  # measured pose
-    u: Array  # applied input
-    xi: Array  # tracking error in the body frame
-    target: Array
-    obs: Array | None  # observer error of the parent, None for the root (NaN before the first sample)
+    # Python floats, not arrays: each numpy call costs a processor just woken for its tick ~40 us (see
+    # docs/performance.md), and every consumer (record row, pose message, history) wants floats.
+    q: Vec3  # measured pose
+    u: Vec2  # applied input
+    xi: Vec3  # tracking error in the body frame
+    target: Vec3
+    obs: Vec3 | None  # observer error of the parent, None for the root (NaN before the first sample)
     read: ReadKind | None  # how the delayed target was obtained (None for the root)
     # ok | stale (parent's history has a hole: braking) | lost (parent gone: braking) |
     # hold (the parent says it brakes, or stands still within this robot's braking distance beyond 2 delta:
@@ -54,20 +60,13 @@ class TickOutput:
     mode: str = "ok"
 
     def row(self) -> list[float]:
-        obs = self.obs if self.obs is not None else np.full(3, np.nan)
-        return [*self.q.tolist(), *self.u.tolist(), *self.xi.tolist(), *obs.tolist()]  # Python floats: cheap to print
+        return [*self.q, *self.u, *self.xi, *(self.obs if self.obs is not None else NO_OBSERVATION)]
 
     def message(self, robot: str, wall: float, history: tuple[tuple[float, ...], ...] = (), n: int = 1) -> PoseMessage:
         """This tick's pose message; ``history``: the previous samples, newest first; ``n``: the ticks it publishes."""
-        o = None if self.obs is None or np.isnan(self.obs).any() else (float(self.obs[0]), float(self.obs[1]),
-                                                                       float(self.obs[2]))
+        o = None if self.obs is None or any(map(math.isnan, self.obs)) else self.obs
         return PoseMessage(
-            id=robot, k=self.k, t=self.t, w=wall,
-            q=(float(self.q[0]), float(self.q[1]), float(self.q[2])),
-            u=(float(self.u[0]), float(self.u[1])),
-            e=(float(self.xi[0]), float(self.xi[1]), float(self.xi[2])),
-            g=(float(self.target[0]), float(self.target[1]), float(self.target[2])),
-            o=o,
+            id=robot, k=self.k, t=self.t, w=wall, q=self.q, u=self.u, e=self.xi, g=self.target, o=o,
             h=history,
             braking=self.mode != "ok",
             n=n,
@@ -86,9 +85,9 @@ class RobotController:
         self.parent_id = self.spec.parent
         self.halted = False  # the parent is lost and the policy says stop
         self.holding = False  # stopped behind a parent that stands still
-        self.brake: tuple[float, Array] | None = None  # (start time, input at the start) while braking
+        self.brake: tuple[float, Vec2] | None = None  # (start time, input at the start) while braking
         self.resuming = False  # braked (any mode but ok) and not yet back on track: no reversing
-        self.last_u = np.zeros(2)
+        self.last_u: Vec2 = (0.0, 0.0)
         self.reset_link()
 
     def reattach(self, parent_id: str, delay: float) -> None:
@@ -170,7 +169,7 @@ class RobotController:
             self.seen = {k for k in self.seen if k >= floor}
         return dup, late
 
-    def holds_for_parent(self, q: Array, v_law: float) -> bool:
+    def holds_for_parent(self, q: Vec3, v_law: float) -> bool:
         """Whether to hold: the parent is stopping (its flag ``b`` says it brakes: any mode but ok) or stands still
         (an input of exactly zero), and this robot, following its path T behind, would come within 2 delta of it.
 
@@ -193,7 +192,7 @@ class RobotController:
             left = np.hypot(p.q[0] - self.hold_at[0], p.q[1] - self.hold_at[1]) > 2.0 * self.sc.delta + HOLD_MARGIN
             self.holding = stopping or not left
         elif stopping:
-            v = max(abs(float(self.last_u[0])), abs(v_law))
+            v = max(abs(self.last_u[0]), abs(v_law))
             reach = 2.0 * self.sc.delta + v * self.sc.policy.brake_time / 2.0 + HOLD_MARGIN
             self.holding = bool(np.hypot(q[0] - p.q[0], q[1] - p.q[1]) < reach)
             self.hold_at = (float(p.q[0]), float(p.q[1]))
@@ -217,35 +216,36 @@ class RobotController:
         # The one robot's laws on its numbers (swarm.tick's one_robot_*: the same numbers as the batch functions)
         target = one_robot_target(self.sc.reference, t, delayed)
         u_law, xi_law = one_robot_input(self.params, (qx, qy, qth), target)
-        q, u, xi = np.array([[qx, qy, qth]]), np.array([u_law]), np.array([xi_law])
-        q_t = np.array([target[:3]])
+        q, u, xi = (qx, qy, qth), u_law, xi_law
         limit = self.sc.policy.stale_timeout
         if how is ReadKind.INTERPOLATED:
             limit = max(limit, BRIDGE_LIMIT)
         mode = "lost" if self.halted else "stale" if gap > limit else "ok"
         # Judged at every tick, whatever the mode: a parent that began to brake while this robot was stale is
         # still held for when the hole has passed (lost and stale outrank hold; all three brake alike).
-        hold = self.holds_for_parent(q[0], float(u[0, 0]))
+        hold = self.holds_for_parent(q, u[0])
         if mode == "ok" and hold:
             mode = "hold"
         if mode != "ok":
             # Fail safe: without a trustworthy target, brake to a stop on the current arc.
             if self.brake is None:
-                self.brake = (t, self.last_u.copy())
-            u = braking_input(self.brake[1], t - self.brake[0], self.sc.policy.brake_time).reshape(1, 2)
+                self.brake = (t, self.last_u)
+            nu, om = braking_input(np.array(self.brake[1]), t - self.brake[0], self.sc.policy.brake_time).tolist()
+            u = (nu, om)
             self.resuming = True
         else:
             self.brake = None
-            if self.resuming and on_track(xi[0], self.sc.delta):
+            if self.resuming and on_track(np.array(xi), self.sc.delta):
                 self.resuming = False
             if self.resuming:
                 # Resuming after a fail-safe stop: the target moved on while this robot braked, and the law may
                 # ask to back towards it.  This robot's children follow its past path, so they are behind it:
                 # reversing is the one motion that drives it into a child holding there.  It turns and drives
                 # forward instead until it is back on track, then the plain law again.
-                u = forward_only(u)
-        self.last_u = u[0].copy()
-        obs = None if self.observer is None else np.array(self.observer.q_tilde)
-        self.body.apply(float(u[0, 0]), float(u[0, 1]), self.sc.dt)
-        out = TickOutput(k=k, t=t, q=q[0], u=u[0], xi=xi[0], target=q_t[0], obs=obs, read=how, mode=mode)
+                nu, om = forward_only(np.array(u)).tolist()
+                u = (nu, om)
+        self.last_u = u
+        obs = None if self.observer is None else self.observer.q_tilde
+        self.body.apply(u[0], u[1], self.sc.dt)
+        out = TickOutput(k=k, t=t, q=q, u=u, xi=xi, target=target[:3], obs=obs, read=how, mode=mode)
         return out, dup, late

@@ -269,11 +269,10 @@ class RobotNode:
         self.counters.duplicates += dup
         self.counters.late += late
         e12 = math.hypot(out.xi[0], out.xi[1])
-        self.counters.last_e12, self.counters.last_e3 = e12, abs(float(out.xi[2]))
+        self.counters.last_e12, self.counters.last_e3 = e12, abs(out.xi[2])
         if self.record is not None:
             self.record.write(row_text(out.t, self.id, out.row()))
-        self.history.appendleft((k, out.t, *(float(v) for v in out.q), *(float(v) for v in out.u),
-                                 0.0 if out.mode == "ok" else 1.0))
+        self.history.appendleft((k, out.t, *out.q, *out.u, 0.0 if out.mode == "ok" else 1.0))
         self.last_out = out
         self.last_tick_wall = time.time()
         if self.first_tick_wall is None:

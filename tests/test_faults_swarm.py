@@ -289,7 +289,7 @@ def test_a_follower_resuming_after_a_fail_safe_stop_never_reverses_until_it_is_b
         out = ctrl.step(k)[0]
         assert out.mode == "ok"
         if not ctrl.resuming:
-            assert on_track(out.xi, sc.delta), k
+            assert on_track(np.array(out.xi), sc.delta), k
             break
         assert out.u[0] >= 0.0, (k, out.u)
         clamped += out.u[0] == 0.0
