@@ -437,7 +437,9 @@ def test_fuzz_at_live_robots_crashes_nothing(tmp_path: Path, session_box: list[z
         for r in ROBOTS:
             want = expect.of(r)
             assert wait_for(lambda r=r, want=want: all(watch.counter(r, f"rejected_{n}") >= c
-                                                       for n, c in want.items()), 5), (r, want, watch.status[r])
+                                                       for n, c in want.items()), 5), (
+                r, {n: (c, watch.counter(r, f"rejected_{n}")) for n, c in want.items()
+                    if watch.counter(r, f"rejected_{n}") < c})  # the kinds short of what was sent: (sent, counted)
         assert proc.poll() is None
         session.put(control_key(SWARM, "stop"), ControlMessage("stop").encode())
         assert proc.wait(timeout=20) == 0, launch_log.read_text()[-3000:]
