@@ -192,6 +192,7 @@ class Watch:
 
 
 SKIP = "skip"  # a payload that is a legitimate command (stop, pause, a valid fault...): not sent
+UNSURE = "unsure:"  # + a reason: sent, but whether that is counted depends on the robot's state (see reason)
 
 
 class Expect:
@@ -202,14 +203,22 @@ class Expect:
         self.pose: Counter[str] = Counter()  # s1 only: it alone subscribes to m's pose
         self.shared: Counter[str] = Counter()  # every robot: control and clock
         self.sent = Counter[str]()
+        self.maybe: Counter[str] = Counter()  # s1 only: pose faults counted or not by the robot's state
 
     def reason(self, target: str, payload: bytes) -> str | None:
         if target == "pose":
-            p = decode_pose(payload, "m")
-            if isinstance(p, Rejected):
-                return p.reason
-            bad = tick_mismatch(p, DT)
-            return None if bad is None else bad.reason
+            # A robot in real time decodes the newest sample first, and the whole message only when a tick that
+            # it repeats is missing there (agents.parent_link): a fault in the repeated samples alone is counted
+            # or not according to what the robot holds when the message lands, which the test cannot know.
+            newest = decode_pose(payload, "m", newest_only=True)
+            if isinstance(newest, Rejected):
+                return newest.reason
+            bad = tick_mismatch(newest, DT)
+            if bad is not None:
+                return bad.reason
+            full = decode_pose(payload, "m")
+            bad = full if isinstance(full, Rejected) else tick_mismatch(full, DT)
+            return None if bad is None else UNSURE + bad.reason
         if target == "control":
             c = decode_control(payload)
             if isinstance(c, Rejected):
@@ -236,7 +245,9 @@ class Expect:
 
     def record(self, target: str, reason: str | None) -> None:
         self.sent[target] += 1
-        if reason is not None:
+        if reason is not None and reason.startswith(UNSURE):
+            self.maybe[reason.removeprefix(UNSURE)] += 1
+        elif reason is not None:
             (self.pose if target == "pose" else self.shared)[reason] += 1
 
     def of(self, rid: str) -> Counter[str]:
@@ -450,10 +461,12 @@ def test_fuzz_at_live_robots_crashes_nothing(tmp_path: Path, session_box: list[z
         counters = json.loads((out / "robots" / f"{r}.json").read_text())
         got = Counter(counters["rejected"])
         want = expect.of(r)
+        maybe = expect.maybe if r == "s1" else Counter()
         for reason in set(got) | set(want):
             if reason in FRESHNESS:
                 continue
-            assert got[reason] == want[reason], (r, reason, dict(got), dict(want))
+            assert want[reason] <= got[reason] <= want[reason] + maybe[reason], (r, reason, dict(got), dict(want),
+                                                                                 dict(maybe))
         # No forged epoch was obeyed: the smallest one sent (3 s) would skip or stall 300 ticks.  (A machine
         # loaded by other work can stall a process past the 1 s catch-up limit: a few skipped ticks.)
         assert counters["callback_errors"] == 0 and counters["skipped_ticks"] < 150, counters
