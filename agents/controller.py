@@ -201,7 +201,7 @@ class RobotController:
     def step(self, k: int) -> tuple[TickOutput, int, int]:
         """Steps 1-6 of tick k; the caller publishes and records.  Returns (output, duplicates, late)."""
         t = float(tick_time(k, self.sc.dt))
-        qx, qy, qth = np.asarray(self.body.read_pose(), dtype=np.float64).reshape(3).tolist()
+        qx, qy, qth = map(float, self.body.read_pose())
         dup, late = self._ingest(t)
         delayed: Sample | None = None
         how, gap = None, 0.0

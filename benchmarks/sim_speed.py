@@ -113,7 +113,7 @@ class ScalarRobot:
 
         Returns the publication and xi (1, 3).
         """
-        qx, qy, qth = self.body.read_pose().tolist()
+        qx, qy, qth = self.body.read_pose()
         delayed: Sample | None = None
         if self.follower:
             assert self.observer is not None and self.buffer is not None

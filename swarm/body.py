@@ -12,12 +12,14 @@ from swarm.scenario import NoiseSpec
 from swarm.types import Array
 from swarm.unicycle import arc
 
+Pose = tuple[float, float, float]
+
 
 class Body(Protocol):
     """What an agent needs from a robot: its measured pose once per tick, and a way to drive it."""
 
-    def read_pose(self) -> Array:
-        """The measured pose (x, y, theta) now."""
+    def read_pose(self) -> Pose:
+        """The measured pose (x, y, theta) now, as three floats."""
         ...
 
     def apply(self, v: float, omega: float, dt: float) -> None:
@@ -61,21 +63,33 @@ class SimulatedUnicycle:
     """
 
     def __init__(self, pose: Array, noise: NoiseSpec | None = None) -> None:
-        self.q = np.asarray(pose, dtype=np.float64).reshape(3).copy()
+        # The true pose as Python floats: an agent reads and moves it once a tick, on a processor just woken,
+        # where each numpy call costs ~40 us (docs/performance.md).
+        self.pose = _floats3(pose)
         self.scale = noise_scale(noise)
         self.rng = np.random.default_rng(noise.seed) if noise is not None else None
 
-    def read_pose(self) -> Array:
+    @property
+    def q(self) -> Array:
+        """The true pose (3,)."""
+        return np.array(self.pose)
+
+    def read_pose(self) -> Pose:
         if self.rng is None:
-            return self.q.copy()
-        return measured_pose(self.q, self.scale, self.rng.standard_normal(3))
+            return self.pose
+        return _floats3(measured_pose(self.q, self.scale, self.rng.standard_normal(3)))
 
     def apply(self, v: float, omega: float, dt: float) -> None:
-        x, y, th = self.q.tolist()
+        x, y, th = self.pose
         # unicycle_step of one robot, without the arrays
         s, c = sin_cos(th)
         dx, dy, dth = arc(c, s, float(v), float(omega), float(dt))
-        self.q = np.array([x + dx, y + dy, th + dth])
+        self.pose = (x + dx, y + dy, th + dth)
 
     def reset(self, pose: Array) -> None:
-        self.q = np.asarray(pose, dtype=np.float64).reshape(3).copy()
+        self.pose = _floats3(pose)
+
+
+def _floats3(pose: Array) -> Pose:
+    x, y, th = np.asarray(pose, dtype=np.float64).reshape(3).tolist()
+    return x, y, th

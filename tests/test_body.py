@@ -44,10 +44,11 @@ def test_no_noise_reads_the_exact_pose() -> None:
     for _ in range(5):
         np.testing.assert_array_equal(body.read_pose(), body.q)
         body.apply(0.5, 0.2, 0.1)
-    # The returned pose is a copy: changing it does not move the robot.
+    # Three floats, which moving the robot leaves as they were read.
     p = body.read_pose()
-    p[0] = 99.0
-    assert body.q[0] != 99.0
+    assert type(p) is tuple and len(p) == 3 and all(type(x) is float for x in p)
+    body.apply(0.5, 0.2, 0.1)
+    assert p != body.read_pose() and p == tuple(np.array(p).tolist())
 
 
 def test_apply_is_the_exact_arc() -> None:
