@@ -5,9 +5,10 @@
 Feeds a robot's pose messages (with their 8 repeated samples, as robots send them) one at a time through what a
 follower runs for each: the ``agents.link.Inbox`` callback (what Zenoh's thread runs), ``ParentLink.take``
 (decode, checks, the fault-free shaper, the controller's ``offer``) and the controller's ingestion (observer and
-delay buffer, step 2 of ``swarm/tick.py``).  ``--sleep`` seconds pass before each message, as between a robot's
-ticks at 50 Hz; ``--sleep 0`` gives the hot figures.  Prints the median µs of each phase and of the whole, with
-the laws interpreted as in a robot process.  ``benchmarks/latency.py`` measures the same path end to end
+delay buffer, step 2 of ``swarm/tick.py``), whose sum is ``total_us``; then, as ``step_us``, the rest of the
+robot's tick (``RobotController.step``: the buffer read, the laws, the body).  ``--sleep`` seconds pass before
+each message, as between a robot's ticks at 50 Hz; ``--sleep 0`` gives the hot figures.  Prints the median µs of
+each, with the laws interpreted as in a robot process.  ``benchmarks/latency.py`` measures the same path end to end
 through Zenoh.
 """
 
@@ -64,7 +65,7 @@ def measure(samples: int = 600, sleep: float = 0.02, skip: int = 50) -> dict[str
     sc, ctrl, counters, link = follower()
     inbox = Inbox()
     on_sample = inbox.callback()
-    phases: dict[str, list[float]] = {"inbox_us": [], "take_us": [], "ingest_us": [], "total_us": []}
+    phases: dict[str, list[float]] = {"inbox_us": [], "take_us": [], "ingest_us": [], "total_us": [], "step_us": []}
     now_t = 0.0
     clock = time.perf_counter_ns
     for k in range(samples):
@@ -82,9 +83,11 @@ def measure(samples: int = 600, sleep: float = 0.02, skip: int = 50) -> dict[str
         newest = ctrl.pending[-1][1]
         ctrl._ingest(newest.t + 1e-9)
         t3 = clock()
+        ctrl.step(k + 1)  # the tick after the sample: nothing left to ingest
+        t4 = clock()
         now_t = newest.t + sc.dt
         if k >= skip:
-            for name, v in zip(phases, (t1 - t0, t2 - t1, t3 - t2, t3 - t0), strict=True):
+            for name, v in zip(phases, (t1 - t0, t2 - t1, t3 - t2, t3 - t0, t4 - t3), strict=True):
                 phases[name].append(v / 1e3)
     out = {name: statistics.median(v) for name, v in phases.items()}
     out["delivered"] = float(counters.delivered)  # every message should reach the controller
@@ -100,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
     os.environ["SWARM_JIT"] = "0"  # as in a robot process: a read across a hole would run a kernel interpreted
     res = measure(args.samples, args.sleep)
     print(f"receive path, median of {args.samples - 50} samples, {args.sleep * 1e3:.0f} ms before each:")
-    for name in ("inbox_us", "take_us", "ingest_us", "total_us"):
+    for name in ("inbox_us", "take_us", "ingest_us", "total_us", "step_us"):
         print(f"  {name:10s} {res[name]:8.1f}")
     print(f"  {res['delivered']:.0f} of {args.samples} messages delivered")
     return 0

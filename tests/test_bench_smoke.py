@@ -112,6 +112,6 @@ def test_receive_path_benchmark_delivers_every_message() -> None:
 
     res = receive_path.measure(samples=80, sleep=0.0, skip=10)
     assert res["delivered"] == 80 and res["ingested_k"] == 79
-    for key in ("inbox_us", "take_us", "ingest_us", "total_us"):
+    for key in ("inbox_us", "take_us", "ingest_us", "step_us", "total_us"):
         assert _positive(res[key]), (key, res[key])
     assert res["total_us"] >= res["take_us"]
