@@ -45,6 +45,17 @@ def measure(repeats: int = 7) -> dict[str, float]:
     return {"python_loop_ms": statistics.median(py) * 1e3, "numpy_sin_ns": statistics.median(nps) / len(x) * 1e9}
 
 
+def python_loop_ms(repeats: int = 3) -> float:
+    """``python_loop_ms`` of ``measure`` alone (the quick yardstick around each part of ``swarm bench``)."""
+    _python_work()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        _python_work()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times) * 1e3
+
+
 if __name__ == "__main__":
     m = measure()
     print(f"python_loop_ms {m['python_loop_ms']:.1f}\nnumpy_sin_ns   {m['numpy_sin_ns']:.2f}")

@@ -82,24 +82,27 @@ class _Stages:
         self.speeds: dict[str, list[float]] = {}  # stage -> [python_loop_ms before, after]
 
     def begin(self, name: str) -> None:
-        self.end()
+        after = self.end()  # the previous part's closing yardstick is this one's opening one
         self.console.print(f"{name} ...")
-        self.speed0 = _python_loop_ms()
+        self.speed0 = after if after is not None else _python_loop_ms()
         self.name, self.t0 = name, time.perf_counter()
 
-    def end(self) -> None:
-        if self.name:
-            wall = time.perf_counter() - self.t0
-            after = _python_loop_ms()
-            self.speeds[self.name] = [self.speed0, after]
-            self.console.print(f"  {self.name}: {wall:.0f} s; yardstick {self.speed0:.1f} -> {after:.1f} ms")
+    def end(self) -> float | None:
+        """Close the running part, if any; returns the yardstick taken after it."""
+        if not self.name:
+            return None
+        wall = time.perf_counter() - self.t0
+        after = _python_loop_ms()
+        self.speeds[self.name] = [self.speed0, after]
+        self.console.print(f"  {self.name}: {wall:.0f} s; yardstick {self.speed0:.1f} -> {after:.1f} ms")
         self.name = ""
+        return after
 
 
 def _python_loop_ms() -> float:
     from benchmarks import machine_speed
 
-    return machine_speed.measure(repeats=3)["python_loop_ms"]
+    return machine_speed.python_loop_ms()
 
 
 def run(args: argparse.Namespace) -> int:

@@ -19,6 +19,7 @@ import bisect
 import enum
 import math
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -218,6 +219,10 @@ class DelayBuffer:
     def newest_time(self) -> float | None:
         return self.times[-1] if self.times else None
 
+    @cached_property
+    def _resting(self) -> Sample:
+        return as_sample(resting_sample(self.initial_pose))
+
     def read(self, t_q: float) -> tuple[Array, ReadKind]:
         """The parent's (pose, velocity) at t_q by the module's reading rule; returns the sample and how."""
         s, how = self.read_sample(t_q)
@@ -227,12 +232,12 @@ class DelayBuffer:
         """``read`` as the laws take it: six Python floats (what an agent's tick reads)."""
         n = len(self.times)
         if n == 0:
-            return as_sample(resting_sample(self.initial_pose)), ReadKind.BEFORE
+            return self._resting, ReadKind.BEFORE
         i = bisect.bisect_right(self.times, t_q) - 1
         if i < 0:
             if self.pruned:
                 return self.samples[0], ReadKind.INTERPOLATED
-            return as_sample(resting_sample(self.initial_pose)), ReadKind.BEFORE
+            return self._resting, ReadKind.BEFORE
         if i == n - 1:
             return predict(t_q, self.times[i], self.samples[i]), ReadKind.PREDICTED
         t_a, t_b = self.times[i], self.times[i + 1]
