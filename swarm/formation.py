@@ -54,11 +54,16 @@ class Tree:
         return tot
 
     def breadth_first(self) -> list[int]:
+        """The robots from the root down, each robot's children in file order: every parent before its children."""
+        kids: list[list[int]] = [[] for _ in self.ids]
+        for i, p in enumerate(self.parent.tolist()):
+            if p >= 0:
+                kids[p].append(i)
         order, queue = [], deque([self.root])
         while queue:
             i = queue.popleft()
             order.append(i)
-            queue.extend(self.children(i))
+            queue.extend(kids[i])
         return order
 
     def index(self, robot_id: str) -> int:
