@@ -146,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
         from benchmarks import latency
 
         stages.begin("pose latency")
-        lat = latency.measure(300 if quick else 2000)
+        lat = latency.measure(200 if quick else 2000)
         fig.update(lat)
         rows.append(("pose_latency_us_p50", f"{lat['pose_latency_us_p50']:.0f}",
                      f"bare Zenoh {lat['raw_zenoh_latency_us_p50']:.0f}", ""))
@@ -173,7 +173,7 @@ def run(args: argparse.Namespace) -> int:
         from benchmarks import swarm_scale, zenoh_floor
 
         sizes = [10, 25, 50] if quick else [10, 25, 50, 100, 150, 200, 250]
-        duration = 4.0 if quick else 20.0
+        duration = 3.0 if quick else 20.0
         best = 0
         scale = []
         for n in sizes:
@@ -215,7 +215,7 @@ def run(args: argparse.Namespace) -> int:
             # machine beside a dashboard (see realtime_50hz), and the figure is the dashboard's own cost.  The
             # full run also connects a headless Chromium, so that viser encodes and sends every update.
             cmd = [sys.executable, str(project_root() / "benchmarks" / "dashboard_cpu.py"), "--robots", "100",
-                   "--seconds", "6" if quick else "30", "--json", str(out), "--synthetic"]
+                   "--seconds", "4" if quick else "30", "--json", str(out), "--synthetic"]
             from benchmarks.dashboard_cpu import CHROMIUM
 
             if not quick and Path(CHROMIUM).exists():
