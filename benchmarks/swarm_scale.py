@@ -36,7 +36,8 @@ def free_port() -> int:
 
 
 def _descendants(pid: int) -> dict[int, str]:
-    """pid -> command line of every process below pid."""
+    """pid -> what every process below pid is: "router", "robot" (``python -m agents``, or forked by the launcher's
+    zygote) or "other"."""
     parents: dict[int, int] = {}
     for e in Path("/proc").iterdir():
         if e.name.isdigit():
@@ -44,15 +45,19 @@ def _descendants(pid: int) -> dict[int, str]:
                 parents[int(e.name)] = int((e / "stat").read_text().rsplit(")", 1)[1].split()[1])
             except OSError:
                 pass
+    cmdlines: dict[int, str] = {}
     out, frontier = {}, [pid]
     while frontier:
         p = frontier.pop()
         for c, pp in parents.items():
             if pp == p and c not in out:
                 try:
-                    out[c] = (Path(f"/proc/{c}/cmdline").read_bytes().replace(b"\0", b" ")).decode()
+                    cmdlines[c] = (Path(f"/proc/{c}/cmdline").read_bytes().replace(b"\0", b" ")).decode()
                 except OSError:
-                    out[c] = ""
+                    cmdlines[c] = ""
+                cmd = cmdlines[c]
+                out[c] = ("router" if "launch.router" in cmd else
+                          "robot" if " agents " in cmd or "launch.zygote" in cmdlines.get(p, "") else "other")
                 frontier.append(c)
     return out
 
@@ -115,9 +120,8 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
             time.sleep(0.5)
             # Scan /proc until every robot is known (nothing new starts afterwards), then sample only those.
             if sum(1 for k in kinds.values() if k == "robot") < n:
-                for pid, cmdline in _descendants(proc.pid).items():
-                    kinds.setdefault(pid, "router" if "launch.router" in cmdline else "robot" if " agents " in cmdline
-                                     else "other")
+                for pid, kind in _descendants(proc.pid).items():
+                    kinds.setdefault(pid, kind)
             robots = out / "robots"
             records = list(robots.glob("*.csv")) if robots.exists() else []
             if first_tick is None and any(p.stat().st_size > 0 for p in records):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import shutil
 import signal
 import sys
@@ -274,7 +273,7 @@ class Launch:
                 return
             self.killed[rid] = msg.t
             try:
-                os.kill(child.proc.pid, signal.SIGKILL)
+                child.proc.kill()
             except ProcessLookupError:
                 pass
 

@@ -45,6 +45,16 @@ def children_of(pid: int) -> list[int]:
     return out
 
 
+def descendants_of(pid: int) -> list[int]:
+    """Every live process below pid: its children, theirs (the robots the launcher's zygote forks), and so on."""
+    out, frontier = [], [pid]
+    while frontier:
+        kids = children_of(frontier.pop())
+        out.extend(kids)
+        frontier.extend(kids)
+    return out
+
+
 def alive(pid: int) -> bool:
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -73,7 +83,7 @@ def running(cmd: list[str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
     try:
         yield proc
     finally:
-        seen.update(children_of(proc.pid))
+        seen.update(descendants_of(proc.pid))
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)
             try:

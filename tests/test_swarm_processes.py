@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from swarm.record import read_trajectory
-from tests.procs import ROOT, alive, children_of, env, free_port, port_in_use, running, swarm_cmd, wait_for
+from tests.procs import ROOT, alive, descendants_of, env, free_port, port_in_use, running, swarm_cmd, wait_for
 
 pytestmark = pytest.mark.slow
 
@@ -82,8 +82,9 @@ def test_ctrl_c_stops_every_process_within_two_seconds(tmp_path: Path) -> None:
     port = free_port()
     with running(swarm_cmd("launch", "paper", "--no-dashboard", "--listen", f"tcp/127.0.0.1:{port}"),
                  tmp_path / "launch.log") as proc:
-        assert wait_for(lambda: len(children_of(proc.pid)) >= 5, 20), (tmp_path / "launch.log").read_text()
-        kids = children_of(proc.pid)
+        # router, clock, the robots' zygote and the 3 robots it forked
+        assert wait_for(lambda: len(descendants_of(proc.pid)) >= 6, 20), (tmp_path / "launch.log").read_text()
+        kids = descendants_of(proc.pid)
         assert wait_for(lambda: port_in_use(port), 10)
         time.sleep(2.0)  # robots ticking
         t0 = time.monotonic()

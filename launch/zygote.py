@@ -1,0 +1,201 @@
+"""``python -m launch.zygote``: the process that the launcher's robots are forked from.
+
+Every robot process imports the same code (the core, numpy, msgpack, argparse, ...): ~0.3 s of wall time and
+~0.4 s of CPU each, most of a robot's start-up, and 100 robots want 40 s of CPU for it on a 2-core machine.
+The zygote imports that code once and forks each robot from itself: a robot is still its own OS process (its
+own PID, session, log and Zenoh session, opened after the fork), started in milliseconds, and its imported
+modules are shared copy-on-write.  Nothing here opens a Zenoh session or starts a thread before a fork: a
+process forked while other threads run keeps only the forking one, and whatever they held.
+
+It speaks JSON lines.  On stdin, from the launcher: ``{"spawn": N, "argv": [...], "env": {...}, "cwd": DIR,
+"log": FILE}`` (robot number N, the arguments of ``python -m agents``, its output appended to FILE) and
+``{"signal": N, "sig": S}``.  On stdout, to it: ``{"spawned": N, "pid": P}``, ``{"exited": N, "rc": R}`` (the
+exit code, negative for a signal, as ``subprocess`` gives it) and ``{"failed": N, "detail": "..."}``.  A
+signal goes only to a robot not yet reaped, so it can never reach a process that has taken over a PID.  On
+end of input (the launcher is done, or gone) the robots still running are stopped: SIGTERM, then SIGKILL
+after ``STOP_BUDGET`` seconds; and a robot whose zygote dies is sent SIGTERM by the kernel.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib
+import json
+import os
+import selectors
+import signal
+import sys
+import time
+import traceback
+from typing import Any
+
+STOP_BUDGET = 2.0
+_PR_SET_PDEATHSIG = 1
+_PR_SET_NAME = 15
+
+
+def _preload() -> Any:
+    """Import what a robot imports (``agents.__main__`` and the modules its ``main`` imports on call)."""
+    os.environ.setdefault("SWARM_JIT", "0")  # as agents/__main__.py sets it: robots run the laws interpreted
+    os.environ["OPENBLAS_NUM_THREADS"] = "1"  # else numpy's import starts a thread, and the zygote must have none
+    # zenoh: the module only (no session, no runtime, no thread); the rest: what agents.__main__.main imports
+    for name in ("zenoh", "agents.node", "launch.security", "launch.zenoh_config", "swarm.options"):
+        importlib.import_module(name)
+    robot = importlib.import_module("agents.__main__")
+    return robot
+
+
+def _robot(robot: Any, req: dict[str, Any], keep: set[int]) -> int:
+    """In the forked child: become the robot of ``req`` and run it; returns its exit code."""
+    os.setsid()  # Ctrl-C at the terminal reaches only the launcher, which stops the robots in order
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != req["zygote"]:  # the zygote died before the line above: no one would stop this robot
+        os._exit(1)
+    argv = list(req["argv"])
+    rid = argv[argv.index("--id") + 1] if "--id" in argv[:-1] else "?"
+    libc.prctl(_PR_SET_NAME, f"robot {rid}"[:15].encode())  # what ps -e and top show for it
+    signal.set_wakeup_fd(-1)
+    signal.signal(signal.SIGCHLD, signal.SIG_DFL)
+    for fd in keep:
+        os.close(fd)
+    log = os.open(req["log"], os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+    devnull = os.open(os.devnull, os.O_RDONLY)
+    os.dup2(devnull, 0)
+    os.dup2(log, 1)
+    os.dup2(log, 2)
+    os.close(log)
+    os.close(devnull)
+    os.environ.clear()
+    os.environ.update(req["env"])
+    os.chdir(req["cwd"])
+    try:
+        rc = robot.main(argv)
+    except SystemExit as exc:  # argparse's errors and --help
+        rc = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    except BaseException:  # the robot's crash goes to its log, as an interpreter's would
+        traceback.print_exc()
+        rc = 1
+    return int(rc)
+
+
+class Zygote:
+    def __init__(self, robot: Any) -> None:
+        self.robot = robot
+        self.pid = os.getpid()
+        self.robots: dict[int, int] = {}  # pid -> robot number, until reaped
+        self.out = sys.stdout
+        self.wake_r, self.wake_w = os.pipe()
+        os.set_blocking(self.wake_w, False)
+        signal.set_wakeup_fd(self.wake_w)
+        signal.signal(signal.SIGCHLD, lambda signum, frame: None)  # a handler, so that SIGCHLD wakes select
+        self.sel = selectors.DefaultSelector()
+        self.sel.register(0, selectors.EVENT_READ)
+        self.sel.register(self.wake_r, selectors.EVENT_READ)
+
+    def say(self, **msg: Any) -> None:
+        self.out.write(json.dumps(msg) + "\n")
+        self.out.flush()
+
+    def spawn(self, req: dict[str, Any]) -> None:
+        n = int(req["spawn"])
+        try:
+            pid = os.fork()
+        except OSError as exc:
+            self.say(failed=n, detail=f"fork: {exc.strerror or exc}")
+            return
+        if pid == 0:
+            rc = 1
+            try:
+                rc = _robot(self.robot, {**req, "zygote": self.pid}, {self.wake_r, self.wake_w, self.sel.fileno()})
+            finally:
+                for stream in (sys.stdout, sys.stderr):
+                    try:
+                        stream.flush()
+                    except Exception:  # exiting either way
+                        pass
+                os._exit(rc & 0xFF if rc >= 0 else 1)
+        self.robots[pid] = n
+        self.say(spawned=n, pid=pid)
+
+    def send(self, n: int, sig: int) -> None:
+        for pid, m in self.robots.items():
+            if m == n:
+                try:
+                    os.kill(pid, sig)
+                except ProcessLookupError:
+                    pass
+
+    def reap(self) -> None:
+        while self.robots:
+            try:
+                pid, status = os.waitpid(-1, os.WNOHANG)
+            except ChildProcessError:
+                return
+            if pid == 0:
+                return
+            n = self.robots.pop(pid, None)
+            if n is not None:
+                self.say(exited=n, rc=os.waitstatus_to_exitcode(status))
+
+    def handle(self, line: bytes) -> None:
+        try:
+            req = json.loads(line)
+            if "spawn" in req:
+                self.spawn(req)
+            elif "signal" in req:
+                self.send(int(req["signal"]), int(req["sig"]))
+        except (ValueError, KeyError, TypeError) as exc:
+            print(f"zygote: bad request {line[:200]!r}: {exc}", file=sys.stderr, flush=True)
+
+    def run(self) -> int:
+        buf = b""
+        open_input = True
+        while open_input:
+            for key, _ in self.sel.select(timeout=1.0):
+                if key.fd == self.wake_r:
+                    os.read(self.wake_r, 4096)
+                    continue
+                data = os.read(0, 65536)
+                if not data:
+                    open_input = False
+                    self.sel.unregister(0)
+                    break
+                buf += data
+                *lines, buf = buf.split(b"\n")
+                for line in lines:
+                    if line.strip():
+                        self.handle(line)
+            self.reap()
+        self.stop_all()
+        return 0
+
+    def stop_all(self) -> None:
+        for pid in self.robots:
+            try:
+                os.kill(pid, signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+        end = time.monotonic() + STOP_BUDGET
+        while self.robots and time.monotonic() < end:
+            self.reap()
+            time.sleep(0.02)
+        for pid in self.robots:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        while self.robots:
+            pid, status = os.waitpid(-1, 0)
+            n = self.robots.pop(pid, None)
+            if n is not None:
+                self.say(exited=n, rc=os.waitstatus_to_exitcode(status))
+
+
+def main() -> int:
+    robot = _preload()
+    return Zygote(robot).run()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
