@@ -4,22 +4,22 @@ their code already (``launch/zygote.py``); the router, the clock and the dashboa
 
 from __future__ import annotations
 
-import contextlib
-import json
 import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import IO
 
+from launch.zygote import ForkedProcess, Zygote
 from swarm.cli import project_root
 
-SPAWN_TIMEOUT = 30.0  # s for the zygote to answer a spawn (it forks in milliseconds; a busy machine is slower)
+# Robots are forked where the kernel can stop them with their zygote (PR_SET_PDEATHSIG) and forking a process
+# that has imported numpy and zenoh is safe; elsewhere each robot starts as a program of its own.
+FORK_ROBOTS = sys.platform == "linux"
 
 
 def child_env() -> dict[str, str]:
@@ -30,123 +30,6 @@ def child_env() -> dict[str, str]:
     env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     env["PYTHONUNBUFFERED"] = "1"
     return env
-
-
-class ZygoteError(RuntimeError):
-    """The zygote could not start a robot, or is gone."""
-
-
-class Zygote:
-    """The launcher's end of ``launch/zygote.py``: asks it for robots and learns how each one ends."""
-
-    def __init__(self, log_dir: Path) -> None:
-        self.log = (log_dir / "zygote.log").open("wb")
-        self.proc = subprocess.Popen([sys.executable, "-m", "launch.zygote"], stdin=subprocess.PIPE,
-                                     stdout=subprocess.PIPE, stderr=self.log, env=child_env(),
-                                     start_new_session=True)
-        self.cond = threading.Condition()
-        self.pids: dict[int, int | str] = {}  # robot number -> pid, or why it could not start
-        self.exits: dict[int, int] = {}  # robot number -> exit code
-        self.count = 0
-        self.reader = threading.Thread(target=self._read, name="zygote reader", daemon=True)
-        self.reader.start()
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            try:
-                msg = json.loads(line)
-            except ValueError:
-                continue
-            with self.cond:
-                if "spawned" in msg:
-                    self.pids[int(msg["spawned"])] = int(msg["pid"])
-                elif "exited" in msg:
-                    self.exits[int(msg["exited"])] = int(msg["rc"])
-                elif "failed" in msg:
-                    self.pids[int(msg["failed"])] = str(msg.get("detail", "failed"))
-                self.cond.notify_all()
-        with self.cond:  # the zygote is gone: so are the robots it had (the kernel sends them SIGTERM)
-            for n in self.pids:
-                self.exits.setdefault(n, -signal.SIGTERM)
-            self.cond.notify_all()
-
-    def _say(self, **msg: Any) -> None:
-        assert self.proc.stdin is not None
-        try:
-            self.proc.stdin.write((json.dumps(msg) + "\n").encode())
-            self.proc.stdin.flush()
-        except (BrokenPipeError, ValueError) as exc:
-            raise ZygoteError(f"the robots' zygote is gone (see {self.log.name})") from exc
-
-    def spawn(self, argv: Sequence[str], log_path: Path) -> ForkedProcess:
-        with self.cond:
-            self.count += 1
-            n = self.count
-        self._say(spawn=n, argv=list(argv), env=child_env(), cwd=os.getcwd(), log=str(log_path))
-        end = time.monotonic() + SPAWN_TIMEOUT
-        with self.cond:
-            while n not in self.pids and self.proc.poll() is None and time.monotonic() < end:
-                self.cond.wait(0.1)
-            pid = self.pids.get(n)
-        if not isinstance(pid, int):
-            raise ZygoteError(f"the robots' zygote could not start one: {pid or 'no answer'} (see {self.log.name})")
-        return ForkedProcess(self, n, pid, list(argv))
-
-    def send_signal(self, n: int, sig: int) -> None:
-        self._say(signal=n, sig=int(sig))
-
-    def close(self, timeout: float = 5.0) -> None:
-        """No more robots: the zygote stops any still running and exits."""
-        if self.proc.stdin is not None:
-            try:
-                self.proc.stdin.close()
-            except BrokenPipeError:
-                pass
-        try:
-            self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-        self.reader.join(timeout=1.0)
-        self.log.close()
-
-
-class ForkedProcess:
-    """A robot forked by the zygote, with what the launcher uses of ``subprocess.Popen``; its signals go through
-    the zygote, which sends them only while the robot is not reaped (its PID is still its own)."""
-
-    def __init__(self, zygote: Zygote, n: int, pid: int, args: list[str]) -> None:
-        self.zygote, self.n, self.pid, self.args = zygote, n, pid, args
-        self.returncode: int | None = None
-
-    def poll(self) -> int | None:
-        with self.zygote.cond:
-            self.returncode = self.zygote.exits.get(self.n)
-        return self.returncode
-
-    def wait(self, timeout: float | None = None) -> int:
-        end = None if timeout is None else time.monotonic() + timeout
-        with self.zygote.cond:
-            while self.n not in self.zygote.exits:
-                left = None if end is None else end - time.monotonic()
-                if left is not None and left <= 0:
-                    raise subprocess.TimeoutExpired(["python", "-m", "agents", *self.args], timeout or 0.0)
-                self.zygote.cond.wait(left)
-            self.returncode = self.zygote.exits[self.n]
-        return self.returncode
-
-    def send_signal(self, sig: int) -> None:
-        if self.poll() is None:
-            # A zygote gone meanwhile has had the kernel send its robots SIGTERM: nothing left to send it through.
-            with contextlib.suppress(ZygoteError):
-                self.zygote.send_signal(self.n, sig)
-
-    def terminate(self) -> None:
-        self.send_signal(signal.SIGTERM)
-
-    def kill(self) -> None:
-        self.send_signal(signal.SIGKILL)
 
 
 @dataclass
@@ -176,10 +59,10 @@ class Children:
         log_path = self.log_dir / f"{name}.log"
         log = log_path.open("wb")
         proc: subprocess.Popen[bytes] | ForkedProcess
-        if module == "agents":
+        if module == "agents" and FORK_ROBOTS:
             if self.zygote is None:
-                self.zygote = Zygote(self.log_dir)
-            proc = self.zygote.spawn(args, log_path)
+                self.zygote = Zygote(self.log_dir / "zygote.log", child_env())
+            proc = self.zygote.spawn(args, log_path, child_env())
         else:
             proc = subprocess.Popen(
                 [sys.executable, "-m", module, *args], stdout=log, stderr=subprocess.STDOUT,

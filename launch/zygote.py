@@ -1,4 +1,5 @@
-"""``python -m launch.zygote``: the process that the launcher's robots are forked from.
+"""``python -m launch.zygote``: the process that the launcher's robots are forked from, and (``Zygote``,
+``ForkedProcess``) the launcher's end of it.
 
 Every robot process imports the same code (the core, numpy, msgpack, argparse, ...): ~0.3 s of wall time and
 ~0.4 s of CPU each, most of a robot's start-up, and 100 robots want 40 s of CPU for it on a 2-core machine.
@@ -18,18 +19,24 @@ after ``STOP_BUDGET`` seconds; and a robot whose zygote dies is sent SIGTERM by 
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import importlib
 import json
 import os
 import selectors
 import signal
+import subprocess
 import sys
+import threading
 import time
 import traceback
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 STOP_BUDGET = 2.0
+SPAWN_TIMEOUT = 30.0  # s for the zygote to answer a spawn (it forks in milliseconds; a busy machine is slower)
 _PR_SET_PDEATHSIG = 1
 _PR_SET_NAME = 15
 
@@ -79,7 +86,9 @@ def _robot(robot: Any, req: dict[str, Any], keep: set[int]) -> int:
     return int(rc)
 
 
-class Zygote:
+class _Server:
+    """The zygote process's loop: requests in, forks and exits out."""
+
     def __init__(self, robot: Any) -> None:
         self.robot = robot
         self.pid = os.getpid()
@@ -192,9 +201,131 @@ class Zygote:
                 self.say(exited=n, rc=os.waitstatus_to_exitcode(status))
 
 
+# --- the launcher's end ----------------------------------------------------------------------------------
+
+
+class ZygoteError(RuntimeError):
+    """The zygote could not start a robot, or is gone."""
+
+
+class Zygote:
+    """The launcher's end of ``launch/zygote.py``: asks it for robots and learns how each one ends."""
+
+    def __init__(self, log_path: Path, env: dict[str, str]) -> None:
+        self.log = log_path.open("wb")
+        self.proc = subprocess.Popen([sys.executable, "-m", "launch.zygote"], stdin=subprocess.PIPE,
+                                     stdout=subprocess.PIPE, stderr=self.log, env=env,
+                                     start_new_session=True)  # Ctrl-C at the terminal reaches only the launcher
+        self.cond = threading.Condition()
+        self.pids: dict[int, int | str] = {}  # robot number -> pid, or why it could not start
+        self.exits: dict[int, int] = {}  # robot number -> exit code
+        self.count = 0
+        self.reader = threading.Thread(target=self._read, name="zygote reader", daemon=True)
+        self.reader.start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            try:
+                msg = json.loads(line)
+            except ValueError:
+                continue
+            with self.cond:
+                if "spawned" in msg:
+                    self.pids[int(msg["spawned"])] = int(msg["pid"])
+                elif "exited" in msg:
+                    self.exits[int(msg["exited"])] = int(msg["rc"])
+                elif "failed" in msg:
+                    self.pids[int(msg["failed"])] = str(msg.get("detail", "failed"))
+                self.cond.notify_all()
+        with self.cond:  # the zygote is gone: so are the robots it had (the kernel sends them SIGTERM)
+            for n in self.pids:
+                self.exits.setdefault(n, -signal.SIGTERM)
+            self.cond.notify_all()
+
+    def _say(self, **msg: Any) -> None:
+        assert self.proc.stdin is not None
+        try:
+            self.proc.stdin.write((json.dumps(msg) + "\n").encode())
+            self.proc.stdin.flush()
+        except (BrokenPipeError, ValueError) as exc:
+            raise ZygoteError(f"the robots' zygote is gone (see {self.log.name})") from exc
+
+    def spawn(self, argv: Sequence[str], log_path: Path, env: dict[str, str]) -> ForkedProcess:
+        """A robot running ``python -m agents ARGV`` with this environment, its output appended to log_path."""
+        with self.cond:
+            self.count += 1
+            n = self.count
+        self._say(spawn=n, argv=list(argv), env=env, cwd=os.getcwd(), log=str(log_path))
+        end = time.monotonic() + SPAWN_TIMEOUT
+        with self.cond:
+            while n not in self.pids and self.proc.poll() is None and time.monotonic() < end:
+                self.cond.wait(0.1)
+            pid = self.pids.get(n)
+        if not isinstance(pid, int):
+            raise ZygoteError(f"the robots' zygote could not start one: {pid or 'no answer'} (see {self.log.name})")
+        return ForkedProcess(self, n, pid, list(argv))
+
+    def send_signal(self, n: int, sig: int) -> None:
+        self._say(signal=n, sig=int(sig))
+
+    def close(self, timeout: float = 5.0) -> None:
+        """No more robots: the zygote stops any still running and exits."""
+        if self.proc.stdin is not None:
+            try:
+                self.proc.stdin.close()
+            except BrokenPipeError:
+                pass
+        try:
+            self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        self.reader.join(timeout=1.0)
+        self.log.close()
+
+
+class ForkedProcess:
+    """A robot forked by the zygote, with what the launcher uses of ``subprocess.Popen``; its signals go through
+    the zygote, which sends them only while the robot is not reaped (its PID is still its own)."""
+
+    def __init__(self, zygote: Zygote, n: int, pid: int, args: list[str]) -> None:
+        self.zygote, self.n, self.pid, self.args = zygote, n, pid, args
+        self.returncode: int | None = None
+
+    def poll(self) -> int | None:
+        with self.zygote.cond:
+            self.returncode = self.zygote.exits.get(self.n)
+        return self.returncode
+
+    def wait(self, timeout: float | None = None) -> int:
+        end = None if timeout is None else time.monotonic() + timeout
+        with self.zygote.cond:
+            while self.n not in self.zygote.exits:
+                left = None if end is None else end - time.monotonic()
+                if left is not None and left <= 0:
+                    raise subprocess.TimeoutExpired(["python", "-m", "agents", *self.args], timeout or 0.0)
+                self.zygote.cond.wait(left)
+            self.returncode = self.zygote.exits[self.n]
+        return self.returncode
+
+    def send_signal(self, sig: int) -> None:
+        if self.poll() is None:
+            # A zygote gone meanwhile has had the kernel send its robots SIGTERM: nothing left to send it through.
+            with contextlib.suppress(ZygoteError):
+                self.zygote.send_signal(self.n, sig)
+
+    def terminate(self) -> None:
+        self.send_signal(signal.SIGTERM)
+
+    def kill(self) -> None:
+        self.send_signal(signal.SIGKILL)
+
+
+
 def main() -> int:
     robot = _preload()
-    return Zygote(robot).run()
+    return _Server(robot).run()
 
 
 if __name__ == "__main__":

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from launch.processes import ForkedProcess, Zygote, child_env
+from launch.processes import child_env
+from launch.zygote import ForkedProcess, Zygote
 from tests.procs import ROOT, alive, free_port, wait_for
 
 
@@ -37,7 +38,7 @@ def router() -> Iterator[str]:
 
 @pytest.fixture
 def zygote(tmp_path: Path) -> Iterator[Zygote]:
-    z = Zygote(tmp_path)
+    z = Zygote(tmp_path / "zygote.log", child_env())
     try:
         yield z
     finally:
@@ -51,7 +52,7 @@ def zygote(tmp_path: Path) -> Iterator[Zygote]:
 
 def waiting_robot(z: Zygote, ep: str, log: Path) -> ForkedProcess:
     """A robot connected to the router and waiting for a swarm clock that does not come (for a minute)."""
-    robot = z.spawn(["paper", "--id", "s1", "--connect", ep], log)
+    robot = z.spawn(["paper", "--id", "s1", "--connect", ep], log, child_env())
     assert wait_for(lambda: robot.poll() is not None or "rx-0" in thread_names(robot.pid), 20)  # a link to it
     assert robot.poll() is None, log.read_text()
     return robot
@@ -67,8 +68,8 @@ def thread_names(pid: int) -> list[str]:
 
 def test_a_robot_runs_as_a_process_of_its_own_and_its_exit_code_and_output_come_back(
         zygote: Zygote, tmp_path: Path) -> None:
-    ok = zygote.spawn(["--help"], tmp_path / "help.log")
-    bad = zygote.spawn(["paper", "--id", "s9"], tmp_path / "bad.log")
+    ok = zygote.spawn(["--help"], tmp_path / "help.log", child_env())
+    bad = zygote.spawn(["paper", "--id", "s9"], tmp_path / "bad.log", child_env())
     assert ok.wait(timeout=20) == 0
     assert bad.wait(timeout=20) == 2
     assert "usage: python -m agents" in (tmp_path / "help.log").read_text()
