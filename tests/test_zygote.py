@@ -16,24 +16,16 @@ import pytest
 
 from launch.processes import child_env
 from launch.zygote import ForkedProcess, Zygote
-from tests.procs import ROOT, alive, free_port, wait_for
+from tests.procs import alive, free_port, running, wait_for
 
 
 @pytest.fixture
-def router() -> Iterator[str]:
+def router(tmp_path: Path) -> Iterator[str]:
     ep = f"tcp/127.0.0.1:{free_port()}"
-    proc = subprocess.Popen([sys.executable, "-m", "launch.router", "--listen", ep], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, env=child_env(), cwd=ROOT)
-    try:
-        assert proc.stdout is not None and "router ready" in proc.stdout.readline().decode()
+    log = tmp_path / "router.log"
+    with running([sys.executable, "-m", "launch.router", "--listen", ep], log):
+        assert wait_for(lambda: "router ready" in log.read_text(), 20), log.read_text()
         yield ep
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 @pytest.fixture
