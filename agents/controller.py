@@ -17,7 +17,6 @@ from swarm.body import Body
 from swarm.control import braking_input, forward_only, on_track
 from swarm.delay_buffer import DelayBuffer, InsertResult, ReadKind, Sample
 from swarm.messages import PoseMessage
-from swarm.observer import Vec3
 from swarm.scenario import Scenario
 from swarm.tick import (
     BatchParams,
@@ -27,8 +26,8 @@ from swarm.tick import (
     one_robot_target,
     tick_time,
 )
+from swarm.types import Vec2, Vec3
 
-Vec2 = tuple[float, float]
 NO_OBSERVATION: Vec3 = (math.nan, math.nan, math.nan)
 
 BUFFER_MARGIN = 1.0  # s kept beyond T, so a read at t - T always finds the sample before it

@@ -52,7 +52,7 @@ def _preload() -> Any:
     return robot
 
 
-def _robot(robot: Any, req: dict[str, Any], keep: set[int]) -> int:
+def _robot(robot: Any, req: dict[str, Any], zygote_fds: set[int]) -> int:
     """In the forked child: become the robot of ``req`` and run it; returns its exit code."""
     os.setsid()  # Ctrl-C at the terminal reaches only the launcher, which stops the robots in order
     libc = ctypes.CDLL(None, use_errno=True)
@@ -64,7 +64,7 @@ def _robot(robot: Any, req: dict[str, Any], keep: set[int]) -> int:
     libc.prctl(_PR_SET_NAME, f"robot {rid}"[:15].encode())  # what ps -e and top show for it
     signal.set_wakeup_fd(-1)
     signal.signal(signal.SIGCHLD, signal.SIG_DFL)
-    for fd in keep:
+    for fd in zygote_fds:  # the zygote's own pipes and selector: not the robot's
         os.close(fd)
     log = os.open(req["log"], os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
     devnull = os.open(os.devnull, os.O_RDONLY)

@@ -9,10 +9,10 @@ import numpy as np
 from swarm.batch import as_rows, deliver
 from swarm.jit import kernel, law, sin_cos
 from swarm.scenario import NoiseSpec
-from swarm.types import Array
+from swarm.types import Array, Vec3
 from swarm.unicycle import arc
 
-Pose = tuple[float, float, float]
+Pose = Vec3  # x, y, theta
 
 
 class Body(Protocol):

@@ -23,14 +23,13 @@ import numpy as np
 from swarm.angles import wrap
 from swarm.batch import as_rows, deliver
 from swarm.jit import inlined_law, kernel, law, sin_cos
-from swarm.types import Array, IntArray
+from swarm.types import Array, IntArray, Vec3
 from swarm.unicycle import arc, unicycle_velocity, velocity
 
 PAPER = 0
 POSITION = 1
 OBSERVER_KINDS = {"paper": PAPER, "position": POSITION}
 DEFAULT_GAINS = {"paper": (2.0, 1.0), "position": (10.0, 50.0)}
-Vec3 = tuple[float, float, float]
 
 
 @law
