@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import math
 import os
 import signal
 import socket
@@ -170,8 +171,11 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
     parent_of = {rid: r["parent"] for rid, r in summary["robots"].items()}
     expected = sum(counters[parent_of[r]]["ticks"] for r in counters if parent_of[r] in counters)
     delivered = sum(c["delivered"] for r, c in counters.items() if parent_of[r])
-    p50 = sorted(c["latency_p50_ms"] for r, c in counters.items() if parent_of[r])
-    p99 = [c["latency_p99_ms"] for r, c in counters.items() if parent_of[r]]
+    # Over the followers that received anything: one without a sample has NaN percentiles, and a NaN in a sort or
+    # a max makes its result depend on where the NaN happened to be.
+    followers = [c for r, c in counters.items() if parent_of[r]]
+    p50 = sorted(c["latency_p50_ms"] for c in followers if math.isfinite(c["latency_p50_ms"]))
+    p99 = [c["latency_p99_ms"] for c in followers if math.isfinite(c["latency_p99_ms"])]
     rss = [m[0] for m in mem.values()]
     pss = [m[1] for m in mem.values()]
     result = {
@@ -193,6 +197,10 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
     }
     subprocess.run(["rm", "-rf", str(out)], check=False)
     return result
+
+
+def _ms(v: float, digits: int) -> str:
+    return f"{v:.{digits}f}" if math.isfinite(v) else "-"  # no follower received a sample
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -227,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{r['cpu_cores_router']:.2f}",
                   f"{r['rss_mib_per_robot']:.1f}", f"{r['pss_mib_per_robot']:.1f}",
                   f"{100 * r['deadline_miss_rate']:.2f} %", f"{100 * r['delivered_fraction']:.2f} %",
-                  f"{r['latency_p50_ms']:.2f}", f"{r['latency_p99_ms_worst']:.1f}",
+                  _ms(r["latency_p50_ms"], 2), _ms(r["latency_p99_ms_worst"], 1),
                   "-" if r["startup_s"] is None else f"{r['startup_s']:.1f}",
                   f"{r['floor_cores_total']:.2f}" if "floor_cores_total" in r else "-")
     console.print(t)
