@@ -12,7 +12,7 @@ import sys
 import threading
 from pathlib import Path
 
-from launch.zenoh_config import DEFAULT_ENDPOINT, router_config, use_one_runtime
+from launch.zenoh_config import DEFAULT_ENDPOINT, router_config
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -32,7 +32,6 @@ def main(argv: list[str] | None = None) -> int:
     done = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     signal.signal(signal.SIGINT, lambda *_: done.set())
-    use_one_runtime()
     try:
         session = zenoh.open(router_config(listen, args.connect, args.zenoh_config, extra))
     except Exception as exc:

@@ -9,7 +9,6 @@ multi-router setup need no code here.
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -17,19 +16,6 @@ from typing import Any
 import zenoh
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
-
-# Zenoh's runtimes (rx, tx, net, acc, app: tokio thread pools, 6 threads in all) handed over to one, app: what a
-# router runs with.  A router runs no Python callback, and with one thread its forwarding does not hop between
-# pools: 50 robots at 50 Hz on 2 cores cost the router 0.10 cores instead of 0.15-0.16 and missed fewer deadlines
-# (docs/performance.md).  Not for robots: there it delayed their samples (p50 2.5 -> 5 ms at 30 robots).
-ONE_RUNTIME = "(rx: (handover: app), tx: (handover: app), net: (handover: app), acc: (handover: app))"
-
-
-def use_one_runtime() -> None:
-    """Run this process's Zenoh work on one runtime (``ONE_RUNTIME``), unless ``ZENOH_RUNTIME`` already says how;
-    before the process's first session, which is when Zenoh reads it."""
-    if not os.environ.get("ZENOH_RUNTIME"):  # an empty one Zenoh fails to parse, and panics
-        os.environ["ZENOH_RUNTIME"] = ONE_RUNTIME
 
 
 def _base(config_file: Path | None) -> zenoh.Config:

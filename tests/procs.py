@@ -98,15 +98,6 @@ def running(cmd: list[str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
         f.close()
 
 
-def thread_names(pid: int) -> list[str]:
-    """The names of process pid's threads (empty once it is gone)."""
-    names = []
-    for task in Path(f"/proc/{pid}/task").glob("*"):
-        with contextlib.suppress(OSError):
-            names.append((task / "comm").read_text().strip())
-    return names
-
-
 def wait_for(pred, timeout: float, step: float = 0.1) -> bool:  # type: ignore[no-untyped-def]
     end = time.monotonic() + timeout
     while time.monotonic() < end:

@@ -16,7 +16,7 @@ import pytest
 
 from launch.processes import child_env
 from launch.zygote import ForkedProcess, Zygote
-from tests.procs import alive, free_port, running, thread_names, wait_for
+from tests.procs import alive, free_port, running, wait_for
 
 
 @pytest.fixture
@@ -48,6 +48,14 @@ def waiting_robot(z: Zygote, ep: str, log: Path) -> ForkedProcess:
     assert wait_for(lambda: robot.poll() is not None or "rx-0" in thread_names(robot.pid), 20)  # a link to it
     assert robot.poll() is None, log.read_text()
     return robot
+
+
+def thread_names(pid: int) -> list[str]:
+    names = []
+    for task in Path(f"/proc/{pid}/task").glob("*"):
+        with contextlib.suppress(OSError):
+            names.append((task / "comm").read_text().strip())
+    return names
 
 
 def test_a_robot_runs_as_a_process_of_its_own_and_its_exit_code_and_output_come_back(
