@@ -130,15 +130,14 @@ class _Server:
     def send(self, n: int, sig: int) -> None:
         for pid, m in self.robots.items():
             if m == n:
-                try:
+                with contextlib.suppress(ProcessLookupError):
                     os.kill(pid, sig)
-                except ProcessLookupError:
-                    pass
 
-    def reap(self) -> None:
+    def reap(self, block: bool = False) -> None:
+        """Report each robot that has exited; with ``block``, wait until every one has."""
         while self.robots:
             try:
-                pid, status = os.waitpid(-1, os.WNOHANG)
+                pid, status = os.waitpid(-1, 0 if block else os.WNOHANG)
             except ChildProcessError:
                 return
             if pid == 0:
@@ -180,25 +179,15 @@ class _Server:
         return 0
 
     def stop_all(self) -> None:
-        for pid in self.robots:
-            try:
-                os.kill(pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
-        end = time.monotonic() + STOP_BUDGET
-        while self.robots and time.monotonic() < end:
-            self.reap()
-            time.sleep(0.02)
-        for pid in self.robots:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-        while self.robots:
-            pid, status = os.waitpid(-1, 0)
-            n = self.robots.pop(pid, None)
-            if n is not None:
-                self.say(exited=n, rc=os.waitstatus_to_exitcode(status))
+        for sig in (signal.SIGTERM, signal.SIGKILL):  # SIGKILL for any robot not gone within STOP_BUDGET
+            for pid in self.robots:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, sig)
+            end = time.monotonic() + STOP_BUDGET
+            while self.robots and time.monotonic() < end:
+                self.reap()
+                time.sleep(0.02)
+        self.reap(block=True)
 
 
 # --- the launcher's end ----------------------------------------------------------------------------------
@@ -320,7 +309,6 @@ class ForkedProcess:
 
     def kill(self) -> None:
         self.send_signal(signal.SIGKILL)
-
 
 
 def main() -> int:

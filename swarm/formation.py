@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 from collections import deque
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -34,8 +35,17 @@ class Tree:
     def root(self) -> int:
         return int(np.flatnonzero(self.parent < 0)[0])
 
+    @cached_property
+    def _children(self) -> tuple[tuple[int, ...], ...]:
+        """Each robot's children, in file order (built once: a tree of 10000 asks it 10000 times)."""
+        kids: list[list[int]] = [[] for _ in self.ids]
+        for i, p in enumerate(self.parent.tolist()):
+            if p >= 0:
+                kids[p].append(i)
+        return tuple(map(tuple, kids))
+
     def children(self, i: int) -> list[int]:
-        return [int(c) for c in np.flatnonzero(self.parent == i)]
+        return list(self._children[i])
 
     def depth(self) -> IntArray:
         """Number of links from the root to each robot."""
@@ -55,15 +65,11 @@ class Tree:
 
     def breadth_first(self) -> list[int]:
         """The robots from the root down, each robot's children in file order: every parent before its children."""
-        kids: list[list[int]] = [[] for _ in self.ids]
-        for i, p in enumerate(self.parent.tolist()):
-            if p >= 0:
-                kids[p].append(i)
         order, queue = [], deque([self.root])
         while queue:
             i = queue.popleft()
             order.append(i)
-            queue.extend(kids[i])
+            queue.extend(self._children[i])
         return order
 
     def index(self, robot_id: str) -> int:
