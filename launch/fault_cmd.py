@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -33,20 +34,20 @@ def add_parser(sub: Any) -> None:
 
 def run(args: argparse.Namespace) -> int:
     if args.clear == bool(args.spec):
-        print("swarm fault: give either a fault (LINK:ITEMS) or --clear")
+        print("swarm fault: give either a fault (LINK:ITEMS) or --clear", file=sys.stderr)
         return 2
     if args.spec:
         try:
             parse_fault(args.spec)
         except FaultError as exc:
-            print(f"swarm fault: {exc}")
+            print(f"swarm fault: {exc}", file=sys.stderr)
             return 2
     try:
         extra = client_options_extra(args.credentials, args.tls_ca)
         session = open_session(client_config(args.connect or [DEFAULT_ENDPOINT], args.zenoh_config, extra),
                                "swarm fault")
     except (ConnectionError, SecurityError) as exc:
-        print(f"swarm fault: {exc}")
+        print(exc if isinstance(exc, ConnectionError) else f"swarm fault: {exc}", file=sys.stderr)
         return 3
     try:
         cmd = ControlMessage("clear_faults") if args.clear else ControlMessage("fault", args={"spec": args.spec})

@@ -69,6 +69,12 @@ def router_config(
     return apply(cfg, extra or {})
 
 
+def zenoh_reason(exc: BaseException) -> str:
+    """Zenoh's own reason for a failure, without the Rust source location it appends (`... at /path/...`)."""
+    first = (str(exc).splitlines() or [""])[0]
+    return first.split(" at /", 1)[0].strip()[:120]
+
+
 def open_session(cfg: zenoh.Config, what: str) -> zenoh.Session:
     """Open a session; a missing router or a refused login becomes one clear line naming the endpoints."""
     try:
@@ -79,7 +85,7 @@ def open_session(cfg: zenoh.Config, what: str) -> zenoh.Session:
         except Exception:
             eps = "?"
         raise ConnectionError(
-            f"{what}: cannot reach a Zenoh router at {eps} ({str(exc).splitlines()[0][:120]}); "
+            f"{what}: cannot reach a Zenoh router at {eps} ({zenoh_reason(exc)}); "
             "is `swarm launch` running, or pass --connect/--zenoh-config"
         ) from None
 

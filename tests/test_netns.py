@@ -29,9 +29,7 @@ import itertools
 import json
 import math
 import os
-import random
 import shutil
-import socket
 import sys
 import time
 from collections.abc import Iterator
@@ -48,6 +46,8 @@ from swarm.record import Records, merge_robot_records, read_trajectory
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import netns  # tests/netns.py, beside this file
+
+from tests.procs import free_port
 
 EP = f"tcp/{netns.Net.addr(1)}:7447"
 IDS = ("m", "s1", "s2")
@@ -167,17 +167,6 @@ def run_across_hosts(net: netns.Net, out: Path, scenario: list[str], clock: str,
                               else 0.01)
     return Run(rec, counters, read_events(probe_path), wall)
 
-
-def free_port() -> int:
-    for _ in range(200):
-        port = random.randint(20000, 60000)
-        with socket.socket() as s:
-            try:
-                s.bind(("127.0.0.1", port))
-            except OSError:
-                continue
-            return port
-    raise RuntimeError("no free port on 127.0.0.1")
 
 
 def start_loopback_launch(net: netns.Net, out: Path, scenario: list[str], *extra: str) -> netns.Proc:

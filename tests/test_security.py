@@ -13,10 +13,8 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import random
 import select
 import shutil
-import socket
 import stat
 import subprocess
 import sys
@@ -31,6 +29,7 @@ import zenoh
 
 from launch import security as sec
 from launch.zenoh_config import client_config
+from tests.procs import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 SWARM = "t"
@@ -53,17 +52,6 @@ finally:
 
 # --- helpers ------------------------------------------------------------------------------------------
 
-
-def free_port() -> int:
-    for _ in range(200):
-        port = random.randint(20000, 60000)
-        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-            try:
-                s.bind(("127.0.0.1", port))
-            except OSError:
-                continue
-            return port
-    raise RuntimeError("no free port on 127.0.0.1 in 20000-60000")
 
 
 class Router:

@@ -140,3 +140,19 @@ def test_robot_whose_folder_vanishes_says_so_and_exits(tmp_path: Path) -> None:
     last = log.strip().splitlines()[-1]
     assert last.startswith("swarm: robot s2: could not write its files in ") and str(hand) in last, log
     assert "Traceback" not in log
+
+
+@pytest.mark.parametrize("cmd", [["fault", "m->s1:drop=0.3"], ["robot"]])
+def test_a_missing_router_is_one_line_naming_its_endpoint(cmd: list[str]) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"  # nothing listens there
+    if cmd == ["robot"]:
+        argv = [sys.executable, "-m", "agents", "paper", "--id", "s1", "--connect", endpoint, "--connect-timeout", "1"]
+    else:
+        argv = swarm_cmd(*cmd, "--connect", endpoint)
+    res = subprocess.run(argv, capture_output=True, text=True, timeout=60, env=env(), cwd=ROOT)
+    assert res.returncode == 3, res
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1, res.stderr
+    assert f'cannot reach a Zenoh router at ["{endpoint}"]' in lines[0]
+    assert " at /" not in lines[0]  # Zenoh's Rust source location is cut off
+    assert res.stdout == ""
