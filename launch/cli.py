@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from launch.out_dir import OutDirError
 from swarm.scenario import ScenarioError, builtin_names
 
 DESCRIPTION = """\
@@ -37,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return int(args.run(args) or 0)
-    except ScenarioError as exc:
+    except (ScenarioError, OutDirError) as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

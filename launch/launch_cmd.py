@@ -15,9 +15,11 @@ from typing import Any
 
 from rich.console import Console
 from rich.live import Live
+from rich.markup import escape
 
+from launch.out_dir import prepare as prepare_out_dir
 from launch.processes import Children
-from launch.sim_cmd import wide_console
+from launch.sim_cmd import error_console, wide_console
 from launch.table import render
 from launch.watch import SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session
@@ -82,12 +84,11 @@ def add_parser(sub: Any) -> None:
 
 
 class Launch:
-    def __init__(self, args: argparse.Namespace, sc: Scenario, console: Console) -> None:
-        self.args, self.sc, self.console = args, sc, console
+    def __init__(self, args: argparse.Namespace, sc: Scenario, console: Console, errors: Console) -> None:
+        self.args, self.sc, self.console, self.errors = args, sc, console, errors
         self.tmp: Path | None = None
         if args.out is not None:
-            self.run_dir: Path = args.out
-            self.run_dir.mkdir(parents=True, exist_ok=True)
+            self.run_dir: Path = prepare_out_dir(args.out)
         else:
             self.tmp = Path(tempfile.mkdtemp(prefix=f"swarm-{sc.name}-"))
             self.run_dir = self.tmp
@@ -210,7 +211,7 @@ class Launch:
         if self.children.wait_for_line(self.dashboard, "dashboard ready", DASHBOARD_START_TIMEOUT):
             print(f"dashboard: {url}", flush=True)
         else:
-            self.console.print(f"[yellow]the dashboard did not start:[/] {self.dashboard.tail(2)}")
+            self.errors.print(f"[yellow]the dashboard did not start:[/] {escape(self.dashboard.tail(2))}")
 
     def start_robot(self, rid: str, start_pose: str | None = None, log_name: str | None = None) -> Any:
         argv = [*scenario_options_argv(self.args), "--id", rid, "--clock", self.args.clock,
@@ -246,7 +247,8 @@ class Launch:
                 if by_us:
                     self.console.print(f"killed robot {rid} at t = {self.killed[rid]:.2f} s (--kill)")
                 else:
-                    self.console.print(f"[red]robot {rid} died (exit code {rc}); its last output:[/]\n{child.tail()}")
+                    self.errors.print(f"[red]robot {rid} died (exit code {rc}); its last output:[/]\n"
+                                      f"{escape(child.tail())}")
                 if self.sc.policy.restart and not self.stop_requested and self.restarts.get(rid, 0) < MAX_RESTARTS:
                     self.restart(rid)
                     running = True
@@ -256,8 +258,8 @@ class Launch:
                     self.failed.append(rid)
         if self.clock.proc.poll() not in (None, 0) and "clock" not in self.failed:
             self.failed.append("clock")
-            self.console.print(f"[red]the clock stopped (exit code {self.clock.proc.returncode}):[/]\n"
-                               f"{self.clock.tail()}")
+            self.errors.print(f"[red]the clock stopped (exit code {self.clock.proc.returncode}):[/]\n"
+                              f"{escape(self.clock.tail())}")
             return False
         return running
 
@@ -345,44 +347,46 @@ def run(args: argparse.Namespace) -> int:
     from launch.sim_cmd import print_summary
 
     sc = scenario_from_args(args)
-    console = wide_console(args.quiet)
+    console, errors = wide_console(args.quiet), error_console()
     for w in sc.warnings:
-        console.print(f"[yellow]warning:[/] {w}")
+        errors.print(f"[yellow]warning:[/] {escape(w)}")
     from swarm.faults import FaultError, parse_fault
 
     try:
         for f in args.fault:
             parse_fault(f)
     except FaultError as exc:
-        console.print(f"swarm: --fault: {exc}")
+        errors.print(f"swarm: --fault: {escape(str(exc))}")
         return 2
     for rid in args.skip:
         if rid not in sc.tree.ids:
-            console.print(f"swarm: --skip: \"{rid}\" is not a robot of {sc.name}")
+            errors.print(f"swarm: --skip: \"{escape(rid)}\" is not a robot of {sc.name}")
             return 2
     for k in args.kill:
         try:
             rid, _ = parse_kill(k)
         except ValueError as exc:
-            console.print(f"swarm: --kill: {exc}")
+            errors.print(f"swarm: --kill: {escape(str(exc))}")
             return 2
         if rid not in sc.tree.ids or rid in args.skip:
-            console.print(f"swarm: --kill: \"{rid}\" is not a robot this launcher starts")
+            errors.print(f"swarm: --kill: \"{escape(rid)}\" is not a robot this launcher starts")
             return 2
-    launch = Launch(args, sc, console)
+    launch = Launch(args, sc, console, errors)
     from launch.security import SecurityError
 
     try:
         launch.setup_security()
     except SecurityError as exc:
-        console.print(f"swarm: {exc}")
+        errors.print(f"swarm: {escape(str(exc))}")
         launch.cleanup()
         return 2
 
     def on_signal(signum: int, frame: FrameType | None) -> None:
         launch.stop_requested = True
 
-    old = signal.signal(signal.SIGTERM, on_signal), signal.signal(signal.SIGINT, on_signal)
+    # SIGHUP: the terminal closed (or ssh dropped); stop the run as on Ctrl-C, keeping what it recorded.
+    stop_signals = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+    old = {sig: signal.signal(sig, on_signal) for sig in stop_signals}
     t0 = time.perf_counter()
     code = 0
     try:
@@ -403,15 +407,21 @@ def run(args: argparse.Namespace) -> int:
             console.print("stopping")
             code = 130
     except (RuntimeError, ConnectionError) as exc:
-        console.print(f"swarm: {exc}")
+        errors.print(f"swarm: {escape(str(exc))}")
         code = 3
     finally:
         launch.children.stop(list(launch.robots.values()))
         wall = time.perf_counter() - t0
-        summary = launch.finish(wall)
-        launch.cleanup()
-        signal.signal(signal.SIGTERM, old[0])
-        signal.signal(signal.SIGINT, old[1])
+        try:
+            summary = launch.finish(wall)
+        except (OSError, ValueError) as exc:  # a full disk, a record cut short: the robots' files stay
+            errors.print(f"swarm: --out {args.out}: cannot write the run's results ({escape(str(exc))}); the "
+                         f"robots' own records are in {launch.run_dir / 'robots'}")
+            summary, code = None, code or 1
+        finally:
+            launch.cleanup()
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
     if summary is not None:
         print_summary(console, summary)
         console.print(f"wrote {args.out / 'trajectory.csv'} and {args.out / 'summary.json'}")

@@ -4,6 +4,7 @@ their code already (``launch/zygote.py``); the router, the clock and the dashboa
 
 from __future__ import annotations
 
+import functools
 import os
 import signal
 import subprocess
@@ -14,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
+from launch.parent_death import die_with_parent
 from launch.zygote import ForkedProcess, Zygote
 from swarm.cli import project_root
 
@@ -68,6 +70,7 @@ class Children:
                 [sys.executable, "-m", module, *args], stdout=log, stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL, env=child_env(),
                 start_new_session=True,  # Ctrl-C reaches only the launcher, which stops them in order
+                preexec_fn=functools.partial(die_with_parent, os.getpid()),
             )
         child = Child(name, proc, log_path, log)
         self.items.append(child)

@@ -9,9 +9,11 @@ from pathlib import Path
 from typing import Any
 
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from launch.out_dir import prepare as prepare_out_dir
 from swarm.options import add_scenario_options, scenario_from_args
 from swarm.record import summarize, write_trajectory
 from swarm.sim import simulate
@@ -21,6 +23,12 @@ def wide_console(quiet: bool) -> Console:
     """Progress and tables on stderr; a pipe or a file gets whole tables, not 80 columns of them."""
     c = Console(stderr=True, quiet=quiet)
     return c if c.is_terminal else Console(stderr=True, quiet=quiet, width=160)
+
+
+def error_console() -> Console:
+    """Warnings and errors on stderr, also under --quiet (which hides only progress and tables), one line each
+    however narrow the terminal."""
+    return Console(stderr=True, soft_wrap=True, highlight=False)
 
 
 def add_parser(sub: Any) -> None:
@@ -62,9 +70,8 @@ def run(args: argparse.Namespace) -> int:
     sc = scenario_from_args(args)
     console = wide_console(args.quiet)
     for w in sc.warnings:
-        console.print(f"[yellow]warning:[/] {w}")
-    out: Path = args.out or Path("runs") / f"{sc.name}-sim"
-    out.mkdir(parents=True, exist_ok=True)
+        error_console().print(f"[yellow]warning:[/] {escape(w)}")
+    out = prepare_out_dir(args.out or Path("runs") / f"{sc.name}-sim")
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeRemainingColumn(), console=console, transient=True) as bar:
         task = bar.add_task("sim", total=sc.ticks)

@@ -20,7 +20,6 @@ after ``STOP_BUDGET`` seconds; and a robot whose zygote dies is sent SIGTERM by 
 from __future__ import annotations
 
 import contextlib
-import ctypes
 import importlib
 import json
 import os
@@ -35,10 +34,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from launch.parent_death import die_with_parent, set_process_name
+
 STOP_BUDGET = 2.0
 SPAWN_TIMEOUT = 30.0  # s for the zygote to answer a spawn (it forks in milliseconds; a busy machine is slower)
-_PR_SET_PDEATHSIG = 1
-_PR_SET_NAME = 15
 
 
 def _preload() -> Any:
@@ -55,13 +54,10 @@ def _preload() -> Any:
 def _robot(robot: Any, req: dict[str, Any], zygote_fds: set[int]) -> int:
     """In the forked child: become the robot of ``req`` and run it; returns its exit code."""
     os.setsid()  # Ctrl-C at the terminal reaches only the launcher, which stops the robots in order
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
-    if os.getppid() != req["zygote"]:  # the zygote died before the line above: no one would stop this robot
-        os._exit(1)
+    die_with_parent(req["zygote"])
     argv = list(req["argv"])
     rid = argv[argv.index("--id") + 1] if "--id" in argv[:-1] else "?"
-    libc.prctl(_PR_SET_NAME, f"robot {rid}"[:15].encode())  # what ps -e and top show for it
+    set_process_name(f"robot {rid}")
     signal.set_wakeup_fd(-1)
     signal.signal(signal.SIGCHLD, signal.SIG_DFL)
     for fd in zygote_fds:  # the zygote's own pipes and selector: not the robot's

@@ -97,6 +97,54 @@ def test_ctrl_c_stops_every_process_within_two_seconds(tmp_path: Path) -> None:
     assert "stopping" in (tmp_path / "launch.log").read_text()
 
 
+@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGKILL])
+def test_a_closed_terminal_or_a_killed_launcher_leaves_no_process(tmp_path: Path, sig: signal.Signals) -> None:
+    """SIGHUP (the terminal closed) stops the run as Ctrl-C does and keeps its results; after SIGKILL, which
+    the launcher cannot catch, the kernel stops its router, clock and dashboard (PR_SET_PDEATHSIG) and the
+    zygote its robots."""
+    port, web_port = free_port(), free_port()
+    out = tmp_path / "run"
+    with running(swarm_cmd("launch", "paper", "--quiet", "--dashboard-port", str(web_port), "--out", str(out),
+                           "--listen", f"tcp/127.0.0.1:{port}"), tmp_path / "launch.log") as proc:
+        # router, dashboard, clock, the robots' zygote and the 3 robots it forked
+        assert wait_for(lambda: len(descendants_of(proc.pid)) >= 7, 30), (tmp_path / "launch.log").read_text()
+        kids = descendants_of(proc.pid)
+        assert wait_for(lambda: (out / "robots" / "s2.csv").exists(), 20)
+        time.sleep(1.0)  # robots ticking
+        proc.send_signal(sig)
+        proc.wait(timeout=10)
+        assert wait_for(lambda: [k for k in kids if alive(k)] == [], 10), [k for k in kids if alive(k)]
+    assert not port_in_use(port) and not port_in_use(web_port)
+    if sig == signal.SIGHUP:
+        assert proc.returncode == 130
+        summary = json.loads((out / "summary.json").read_text())
+        assert set(summary["robots"]) == {"m", "s1", "s2"}
+
+
+def test_errors_show_under_quiet_and_a_failed_run_leaves_no_old_results(tmp_path: Path) -> None:
+    res = run_swarm("launch", "paper", "--quiet", "--no-dashboard", "--fault", "m->s1:drop=2")
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == ['swarm: --fault: fault "m->s1:drop=2": "drop=2": must be between '
+                                               '0 and 1, got 2.0']
+    out = tmp_path / "run"
+    out.mkdir()
+    for name in ("trajectory.csv", "summary.json"):
+        (out / name).write_text("an earlier run's\n")
+    res = run_swarm("launch", "paper", "--quiet", "--no-dashboard", "--out", str(out),
+                    "--connect", f"tcp/127.0.0.1:{free_port()}")  # no router there
+    assert res.returncode == 3
+    assert "cannot reach a Zenoh router" in res.stderr
+    assert not (out / "trajectory.csv").exists() and not (out / "summary.json").exists()
+
+
+@pytest.mark.parametrize("cmd", ["sim", "launch"])
+def test_an_unusable_out_folder_is_one_line(tmp_path: Path, cmd: str) -> None:
+    (tmp_path / "a-file").write_text("")
+    res = run_swarm(cmd, "paper", "--quiet", "--out", str(tmp_path / "a-file" / "run"))
+    assert res.returncode == 2
+    assert res.stderr.strip().splitlines() == [f"swarm: --out {tmp_path / 'a-file' / 'run'}: Not a directory"]
+
+
 def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
