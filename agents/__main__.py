@@ -12,16 +12,16 @@ from pathlib import Path
 # SWARM_JIT=1 in the environment compiles them here too.
 os.environ.setdefault("SWARM_JIT", "0")
 
-from swarm.scenario import ScenarioError
+from swarm.scenario import ScenarioError, fault_option
 
 
 def main(argv: list[str] | None = None) -> int:
     from agents.node import main_node
     from launch.security import add_client_options, client_options_extra
-    from launch.zenoh_config import DEFAULT_ENDPOINT
-    from swarm.faults import FaultError, parse_fault
+    from launch.zenoh_config import DEFAULT_ENDPOINT, load_config_file
+    from swarm.faults import FaultError
     from swarm.messages import LOCKSTEP_WINDOW
-    from swarm.options import add_scenario_options, scenario_from_args
+    from swarm.options import add_scenario_options, count, scenario_from_args
 
     p = argparse.ArgumentParser(
         prog="python -m agents",
@@ -42,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fault", action="append", default=[], metavar="LINK:ITEMS",
                    help='inject a fault on this robot\'s parent link, e.g. "m->s1:delay=0.5,drop=0.2" (repeatable)')
     p.add_argument("--start-pose", metavar="X,Y,THETA", help="start here instead of the scenario's pose (a restart)")
-    p.add_argument("--window", type=int, default=LOCKSTEP_WINDOW, metavar="K",
+    p.add_argument("--window", type=count, default=LOCKSTEP_WINDOW, metavar="K",
                    help="lockstep: the clock's --window (at most K ticks past its last one per clock message)")
     p.add_argument("--connect-timeout", type=float, default=2.0, metavar="S",
                    help="keep trying to reach the router for S seconds before giving up (default 2; the launcher, "
@@ -53,12 +53,14 @@ def main(argv: list[str] | None = None) -> int:
         sc = scenario_from_args(args)
         if args.id not in sc.tree.ids:
             raise ScenarioError(f"--id: \"{args.id}\" is not a robot of {sc.name} ({', '.join(sc.tree.ids)})")
-        faults = [parse_fault(f) for f in args.fault]
+        faults = [fault_option(f, sc.tree) for f in args.fault]
         start = None
         if args.start_pose:
             start = [float(v) for v in args.start_pose.split(",")]
             if len(start) != 3:
                 raise ValueError("--start-pose: expected X,Y,THETA")
+        if args.zenoh_config is not None:
+            load_config_file(args.zenoh_config)
         if not args.connect_timeout > 0:
             raise ValueError(f"--connect-timeout: expected a positive number of seconds, got {args.connect_timeout:g}")
         extra = {**client_options_extra(args.credentials, args.tls_ca),

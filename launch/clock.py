@@ -24,7 +24,7 @@ from pathlib import Path
 import zenoh
 
 from launch.security import SecurityError, add_client_options, client_options_extra
-from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session, undeclare_all
+from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, client_config, open_session, undeclare_all
 from swarm.messages import (
     LOCKSTEP_WINDOW,
     ClockMessage,
@@ -38,6 +38,7 @@ from swarm.messages import (
     progress_key,
     robot_of_key,
 )
+from swarm.options import count, positive_float
 
 REPUBLISH = 0.5  # s between repeats of the realtime clock message
 START_LEAD = 0.3  # s between announcing the epoch and tick 0
@@ -167,8 +168,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--mode", choices=("realtime", "lockstep"), default="realtime")
     p.add_argument("--dt", type=float, required=True)
     p.add_argument("--ticks", type=int, required=True)
-    p.add_argument("--speed", type=float, default=1.0)
-    p.add_argument("--window", type=int, default=LOCKSTEP_WINDOW)
+    p.add_argument("--speed", type=positive_float, default=1.0)
+    p.add_argument("--window", type=count, default=LOCKSTEP_WINDOW)
     p.add_argument("--expect", default="", help="comma-separated robot ids to wait for")
     p.add_argument("--start-timeout", type=float, default=60.0)
     p.add_argument("--connect", action="append", metavar="ENDPOINT")
@@ -181,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         extra = client_options_extra(args.credentials, args.tls_ca)
         session = open_session(client_config(args.connect or [DEFAULT_ENDPOINT], args.zenoh_config, extra), "clock")
-    except (ConnectionError, SecurityError) as exc:
+    except (ConnectionError, SecurityError, ZenohConfigError) as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 3
     clock = None

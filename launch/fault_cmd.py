@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from launch.security import SecurityError, add_client_options, client_options_extra
-from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session
+from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, client_config, open_session
 from swarm.faults import FaultError, parse_fault
 from swarm.messages import ControlMessage, control_key
 
@@ -46,6 +46,9 @@ def run(args: argparse.Namespace) -> int:
         extra = client_options_extra(args.credentials, args.tls_ca)
         session = open_session(client_config(args.connect or [DEFAULT_ENDPOINT], args.zenoh_config, extra),
                                "swarm fault")
+    except ZenohConfigError as exc:
+        print(f"swarm fault: {exc}", file=sys.stderr)
+        return 2
     except (ConnectionError, SecurityError) as exc:
         print(exc if isinstance(exc, ConnectionError) else f"swarm fault: {exc}", file=sys.stderr)
         return 3

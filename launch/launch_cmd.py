@@ -22,9 +22,9 @@ from launch.processes import Children
 from launch.sim_cmd import error_console, wide_console
 from launch.table import render
 from launch.watch import SwarmWatch
-from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session
+from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
 from swarm.messages import LOCKSTEP_WINDOW, Rejected, decode_pose, pose_key
-from swarm.options import add_scenario_options, scenario_from_args, scenario_options_argv
+from swarm.options import add_scenario_options, count, port, positive_float, scenario_from_args, scenario_options_argv
 from swarm.record import merge_robot_files, summarize, write_rows
 from swarm.scenario import Scenario
 
@@ -47,13 +47,13 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
                    help="realtime: tick on the wall clock at 1/dt Hz (default); lockstep: as fast as possible, "
                    "deterministic, identical to `swarm sim`")
-    p.add_argument("--speed", type=float, default=1.0, help="realtime only: run X times faster than real time")
-    p.add_argument("--window", type=int, default=LOCKSTEP_WINDOW, metavar="K",
+    p.add_argument("--speed", type=positive_float, default=1.0, help="realtime only: run X times faster than real time")
+    p.add_argument("--window", type=count, default=LOCKSTEP_WINDOW, metavar="K",
                    help=f"lockstep only: ticks robots may run ahead of the slowest (default {LOCKSTEP_WINDOW}; "
                    "1 = strict barrier; same result, slower)")
     p.add_argument("--out", type=Path, metavar="DIR", help="write trajectory.csv, summary.json, logs and records here")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the web dashboard")
-    p.add_argument("--dashboard-port", type=int, default=8080, metavar="PORT",
+    p.add_argument("--dashboard-port", type=port, default=8080, metavar="PORT",
                    help="the dashboard's web port (default 8080)")
     p.add_argument("--dashboard-host", default="127.0.0.1", metavar="HOST",
                    help="the address the dashboard listens on (default 127.0.0.1: this machine only)")
@@ -261,7 +261,8 @@ class Launch:
             self.errors.print(f"[red]the clock stopped (exit code {self.clock.proc.returncode}):[/]\n"
                               f"{escape(self.clock.tail())}")
             return False
-        return running
+        # Robots started elsewhere (--skip) need this router until the run's end, which the clock marks.
+        return running or (bool(self.args.skip) and self.clock.proc.poll() is None)
 
     def kill_when_due(self, rid: str, at: float) -> Any:
         """A pose callback that SIGKILLs robot rid (once) as soon as it has published its tick of time >= at."""
@@ -350,11 +351,12 @@ def run(args: argparse.Namespace) -> int:
     console, errors = wide_console(args.quiet), error_console()
     for w in sc.warnings:
         errors.print(f"[yellow]warning:[/] {escape(w)}")
-    from swarm.faults import FaultError, parse_fault
+    from swarm.faults import FaultError
+    from swarm.scenario import fault_option
 
     try:
         for f in args.fault:
-            parse_fault(f)
+            fault_option(f, sc.tree)
     except FaultError as exc:
         errors.print(f"swarm: --fault: {escape(str(exc))}")
         return 2
@@ -371,6 +373,16 @@ def run(args: argparse.Namespace) -> int:
         if rid not in sc.tree.ids or rid in args.skip:
             errors.print(f"swarm: --kill: \"{escape(rid)}\" is not a robot this launcher starts")
             return 2
+    if args.zenoh_config is not None:
+        try:
+            load_config_file(args.zenoh_config)  # every process gets this file: refuse it once, here
+        except ValueError as exc:
+            errors.print(f"swarm: {escape(str(exc))}")
+            return 2
+    if args.connect and args.listen:
+        errors.print("swarm: --listen is where the router this launcher starts listens, --connect joins a router "
+                     "instead: give one or the other")
+        return 2
     launch = Launch(args, sc, console, errors)
     from launch.security import SecurityError
 

@@ -12,7 +12,7 @@ import sys
 import threading
 from pathlib import Path
 
-from launch.zenoh_config import DEFAULT_ENDPOINT, router_config
+from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, router_config, zenoh_reason
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -33,10 +33,14 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, lambda *_: done.set())
     signal.signal(signal.SIGINT, lambda *_: done.set())
     try:
-        session = zenoh.open(router_config(listen, args.connect, args.zenoh_config, extra))
-    except Exception as exc:
-        print(f"swarm: router: cannot listen on {', '.join(listen)} ({str(exc).splitlines()[0][:160]})",
-              file=sys.stderr)
+        cfg = router_config(listen, args.connect, args.zenoh_config, extra)
+    except ZenohConfigError as exc:
+        print(f"router: {exc}", file=sys.stderr)
+        return 2
+    try:
+        session = zenoh.open(cfg)
+    except Exception as exc:  # zenoh.ZError: the port is taken, the address is not this host's
+        print(f"router: cannot listen on {', '.join(listen)} ({zenoh_reason(exc)})", file=sys.stderr)
         return 3
     try:
         print(f"router ready on {', '.join(listen)}", flush=True)

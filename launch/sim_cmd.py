@@ -14,7 +14,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from launch.out_dir import prepare as prepare_out_dir
-from swarm.options import add_scenario_options, scenario_from_args
+from swarm.options import add_scenario_options, count, scenario_from_args
 from swarm.record import summarize, write_trajectory
 from swarm.sim import simulate
 
@@ -42,7 +42,7 @@ def add_parser(sub: Any) -> None:
     add_scenario_options(p)
     p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: runs/<scenario>-sim)")
     p.add_argument("--plot", action="store_true", help="also write fig3.png .. fig6.png")
-    p.add_argument("--record-every", type=int, default=1, metavar="K", help="record every K-th tick (default 1)")
+    p.add_argument("--record-every", type=count, default=1, metavar="K", help="record every K-th tick (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or table")
     p.set_defaults(run=run)
 

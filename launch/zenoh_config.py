@@ -18,8 +18,22 @@ import zenoh
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
+class ZenohConfigError(ValueError):
+    """A ``--zenoh-config`` file that is missing or that Zenoh refuses; the message names the file."""
+
+
+def load_config_file(config_file: Path) -> zenoh.Config:
+    """The user's own Zenoh JSON5 file, or ZenohConfigError naming it and Zenoh's reason."""
+    if not config_file.is_file():
+        raise ZenohConfigError(f"--zenoh-config {config_file}: no such file")
+    try:
+        return zenoh.Config.from_file(str(config_file))
+    except Exception as exc:  # zenoh.ZError: JSON5 syntax, an unknown key, a bad value
+        raise ZenohConfigError(f"--zenoh-config {config_file}: {zenoh_reason(exc) or 'refused by Zenoh'}") from None
+
+
 def _base(config_file: Path | None) -> zenoh.Config:
-    cfg = zenoh.Config.from_file(str(config_file)) if config_file else zenoh.Config()
+    cfg = load_config_file(config_file) if config_file else zenoh.Config()
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("scouting/gossip/enabled", "false")
     # Pose messages are far below shared memory's 3 KiB threshold, and every session would leave a file in
@@ -71,8 +85,12 @@ def router_config(
 
 def zenoh_reason(exc: BaseException) -> str:
     """Zenoh's own reason for a failure, without the Rust source location it appends (`... at /path/...`)."""
-    first = (str(exc).splitlines() or [""])[0]
-    return first.split(" at /", 1)[0].strip()[:120]
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    text = lines[0] if lines else ""
+    if text.startswith("-->"):  # a JSON5 syntax error: " --> line:column", the line, then "= what was expected"
+        what = next((ln[1:].strip() for ln in lines if ln.startswith("=")), "syntax error")
+        text = f"at line:column {text[3:].strip()}, {what}"
+    return text.split(" at /", 1)[0].strip()[:160]
 
 
 def open_session(cfg: zenoh.Config, what: str) -> zenoh.Session:

@@ -10,12 +10,45 @@ from swarm.formation import TOPOLOGIES
 from swarm.scenario import Scenario, load_scenario, with_generated_formation, with_overrides
 
 
+def positive_float(text: str) -> float:
+    """An argparse type: a finite number > 0 (a speed, a time)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not 0.0 < v < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+    return v
+
+
+def count(text: str) -> int:
+    """An argparse type: a whole number >= 1 (ticks, robots, children)."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
+    return v
+
+
+def port(text: str) -> int:
+    """An argparse type: a TCP port, 1 to 65535."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 1 <= v <= 65535:
+        raise argparse.ArgumentTypeError(f"must be a port from 1 to 65535, got {text}")
+    return v
+
+
 def add_scenario_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO", help="a scenario TOML file or a built-in name (paper)")
-    p.add_argument("--robots", type=int, metavar="N", help="replace the file's robots by a generated formation of N")
+    p.add_argument("--robots", type=count, metavar="N", help="replace the file's robots by a generated formation of N")
     p.add_argument("--topology", default="chain", choices=TOPOLOGIES,
                    help="shape of the generated formation (with --robots; default chain)")
-    p.add_argument("--branching", type=int, default=2, help="children per robot for --topology tree (default 2)")
+    p.add_argument("--branching", type=count, default=2, help="children per robot for --topology tree (default 2)")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration (s)")
     p.add_argument("--dt", type=float, metavar="S", help="override the scenario's tick (s)")
 

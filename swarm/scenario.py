@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm.faults import FaultError, FaultSpec, fault_from_table, split_link
+from swarm.faults import FaultError, FaultSpec, fault_from_table, parse_fault, split_link
 from swarm.formation import (
     TOPOLOGIES,
     Tree,
@@ -368,6 +368,33 @@ def _formation(raw: Any, reference: Reference, d: dict[str, float]) -> list[Robo
     )
 
 
+def link_problem(link: str, tree: Tree) -> str | None:
+    """Why a fault's link is not "*" nor a parent->child link of the tree, or None if it is one."""
+    pair = split_link(link)
+    if pair is None:
+        return None
+    parent, child = pair
+    for rid in (child, parent):
+        if rid not in tree.ids:
+            return f'"{link}": "{rid}" is not a robot'
+    p = int(tree.parent[tree.index(child)])
+    if p < 0:
+        return f'"{link}" is not a link of the formation ({child} is the root)'
+    if tree.ids[p] != parent:
+        return f'"{link}" is not a link of the formation ({child}\'s parent is {tree.ids[p]})'
+    return None
+
+
+def fault_option(text: str, tree: Tree) -> FaultSpec:
+    """A ``--fault LINK:ITEMS`` of the command line, its link checked against the formation as a [[fault]]
+    table's is; raises FaultError with one line naming the option's text."""
+    spec = parse_fault(text)
+    problem = link_problem(spec.link, tree)
+    if problem is not None:
+        raise FaultError(f'fault "{text}": {problem}')
+    return spec
+
+
 def _faults(raw: Any, tree: Tree) -> tuple[FaultSpec, ...]:
     """The [[fault]] tables; each link must be "*" or a parent->child link of the tree."""
     if not isinstance(raw, list) or not raw:
@@ -379,20 +406,9 @@ def _faults(raw: Any, tree: Tree) -> tuple[FaultSpec, ...]:
             spec = fault_from_table(_table(t, key), key)
         except FaultError as exc:
             raise ScenarioError(str(exc)) from None
-        pair = split_link(spec.link)
-        if pair is not None:
-            parent, child = pair
-            for rid in (child, parent):
-                if rid not in tree.ids:
-                    raise _fail(f"{key}.link", f'"{spec.link}": "{rid}" is not a robot')
-            p = int(tree.parent[tree.index(child)])
-            if p < 0:
-                raise _fail(f"{key}.link", f'"{spec.link}" is not a link of the formation ({child} is the root)')
-            if tree.ids[p] != parent:
-                raise _fail(
-                    f"{key}.link",
-                    f'"{spec.link}" is not a link of the formation ({child}\'s parent is {tree.ids[p]})',
-                )
+        problem = link_problem(spec.link, tree)
+        if problem is not None:
+            raise _fail(f"{key}.link", problem)
         faults.append(spec)
     return tuple(faults)
 
@@ -495,6 +511,8 @@ def with_generated_formation(sc: Scenario, topology: str, n: int, branching: int
         raise ScenarioError(f'--topology: "{topology}" is not one of {", ".join(TOPOLOGIES)}')
     if n < 1:
         raise ScenarioError(f"--robots: must be >= 1, got {n}")
+    if branching < 1:
+        raise ScenarioError(f"--branching: must be >= 1, got {branching}")
     robots = generated_robots(
         sc.reference,
         topology,
@@ -514,7 +532,12 @@ def with_generated_formation(sc: Scenario, topology: str, n: int, branching: int
 def with_overrides(sc: Scenario, **changes: Any) -> Scenario:
     """A copy with top-level values changed (``duration``, ``dt``) after the same range checks."""
     if "dt" in changes:
-        _number(changes["dt"], "--dt", lo=0.0, lo_open=True, hi=1.0)
+        dt = _number(changes["dt"], "--dt", lo=0.0, lo_open=True, hi=1.0)
+        # A delay shorter than one tick is refused in the file (delay >= dt); so it is here.
+        for r in sc.robots:
+            if r.parent is not None and r.delay < dt:
+                raise ScenarioError(f"--dt: {dt:g} s is longer than robot {r.id}'s delay of {r.delay:g} s "
+                                    "(a delay is at least one tick)")
     if "duration" in changes:
         _duration(changes["duration"], "--duration", changes.get("dt", sc.dt))
     return replace(sc, **changes)

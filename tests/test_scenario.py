@@ -6,11 +6,13 @@ Every mistake must raise ScenarioError with a one-line message ``<file>: <key>: 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from swarm.faults import FaultError
 from swarm.formation import generated_parents
 from swarm.observer import DEFAULT_GAINS
 from swarm.reference import Circle, Lissajous, Waypoints, reference_state
@@ -20,6 +22,7 @@ from swarm.scenario import (
     ObserverSpec,
     ScenarioError,
     builtin_names,
+    fault_option,
     load_scenario,
     with_generated_formation,
     with_overrides,
@@ -291,6 +294,35 @@ def test_overrides_and_generated_formation() -> None:
         with_generated_formation(sc, "ring", 5)
     with pytest.raises(ScenarioError, match=r"^--robots: "):
         with_generated_formation(sc, "chain", 0)
+    with pytest.raises(ScenarioError, match=r"^--branching: must be >= 1, got 0$"):
+        with_generated_formation(sc, "tree", 5, branching=0)
+
+
+def test_a_longer_tick_must_not_exceed_any_delay() -> None:
+    """The file refuses a delay shorter than its tick; --dt must not let one through."""
+    sc = load_scenario("paper")
+    assert with_overrides(sc, dt=3.0 / 4).dt == 0.75
+    with pytest.raises(ScenarioError, match=r"^--dt: 0\.9 s is longer than robot \w+'s delay of 0\.8 s"):
+        with_overrides(replace(sc, robots=tuple(replace(r, delay=0.8) if r.parent else r for r in sc.robots)),
+                       dt=0.9)
+
+
+@pytest.mark.parametrize(
+    ("text", "why"),
+    [
+        ("s1->m:drop=0.5", '"s1->m" is not a link of the formation (m is the root)'),
+        ("m->s9:drop=0.5", '"m->s9": "s9" is not a robot'),
+        ("m->s2:drop=0.5", '"m->s2" is not a link of the formation (s2\'s parent is s1)'),
+        ("m->s1:drop=5", '"drop=5": must be between 0 and 1, got 5.0'),
+    ],
+)
+def test_a_fault_option_is_checked_against_the_formation(text: str, why: str) -> None:
+    tree = load_scenario("paper").tree
+    with pytest.raises(FaultError) as exc:
+        fault_option(text, tree)
+    assert str(exc.value) == f'fault "{text}": {why}'
+    assert fault_option("m->s1:drop=0.5", tree).drop == 0.5
+    assert fault_option("*:delay=0.1", tree).link == "*"
 
 
 # --- one test per kind of mistake ----------------------------------------------------------------------

@@ -167,6 +167,24 @@ def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
     assert e12[-1] < 0.1 * e12[0]
 
 
+def test_a_launcher_that_starts_no_robot_serves_those_started_elsewhere(tmp_path: Path) -> None:
+    """With every robot --skip'ped, the launcher's router and clock stay up until the run's end."""
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    skip = [a for rid in ("m", "s1", "s2") for a in ("--skip", rid)]
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", *skip, "--duration", "6", "--listen", ep),
+                 tmp_path / "launch.log") as proc:
+        assert wait_for(lambda: port_in_use(port), 20), (tmp_path / "launch.log").read_text()
+        hand = tmp_path / "hand"
+        with running([sys.executable, "-m", "agents", "paper", "--id", "m", "--connect", ep, "--duration", "6",
+                      "--out", str(hand)], tmp_path / "m.log") as robot:
+            robot.wait(timeout=60)
+            assert robot.returncode == 0, (tmp_path / "m.log").read_text()
+        proc.wait(timeout=30)
+        assert proc.returncode == 0, (tmp_path / "launch.log").read_text()
+    assert json.loads((hand / "m.json").read_text())["ticks"] > 300
+
+
 def test_robot_whose_folder_vanishes_says_so_and_exits(tmp_path: Path) -> None:
     """A robot that cannot write its files at the end (its folder was removed under it) says which robot and
     where in one line, and still closes its Zenoh session and exits instead of hanging on its callback threads."""

@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, open_session
+from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
 from swarm.messages import CONTROL_COMMANDS, ControlMessage, Rejected, control_key, decode_pose, pose_key
 from swarm.scenario import Scenario
 from web.model import SwarmModel, initial_link_values
@@ -224,13 +224,14 @@ class Dashboard:
 
 def add_dashboard_options(p: argparse.ArgumentParser) -> None:
     from swarm.formation import TOPOLOGIES
+    from swarm.options import count, port
 
     p.add_argument("scenario", nargs="?", metavar="SCENARIO",
                    help="the running swarm's scenario (file or built-in name); without it the robots and their "
                    "parents are discovered from the wire")
-    p.add_argument("--robots", type=int, metavar="N", help="as given to `swarm launch` (a generated formation)")
+    p.add_argument("--robots", type=count, metavar="N", help="as given to `swarm launch` (a generated formation)")
     p.add_argument("--topology", default="chain", choices=TOPOLOGIES, help="as given to `swarm launch`")
-    p.add_argument("--branching", type=int, default=2, help="as given to `swarm launch`")
+    p.add_argument("--branching", type=count, default=2, help="as given to `swarm launch`")
     p.add_argument("--duration", type=float, metavar="S", help="as given to `swarm launch`")
     p.add_argument("--dt", type=float, metavar="S", help="as given to `swarm launch`")
     p.add_argument("--swarm", metavar="NAME", help="the swarm's name (default: the scenario's, else paper)")
@@ -239,7 +240,7 @@ def add_dashboard_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a standard Zenoh JSON5 config to start from")
     p.add_argument("--host", default=DEFAULT_HOST,
                    help=f"address the web server listens on (default {DEFAULT_HOST}: this machine only)")
-    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"web server port (default {DEFAULT_PORT})")
+    p.add_argument("--port", type=port, default=DEFAULT_PORT, help=f"web server port (default {DEFAULT_PORT})")
     p.add_argument("--no-labels", action="store_true", help="do not label the robots in the scene")
     p.add_argument("--stats", type=float, default=0.0, metavar="S",
                    help="print the dashboard's frame rate, frame time and CPU every S seconds")
@@ -266,6 +267,8 @@ def dashboard_from_args(args: argparse.Namespace) -> Dashboard:
     reference_sc = None
     if sc is None and swarm in builtin_names():
         reference_sc = load_scenario(swarm)  # its path and delta; the robots come from the wire
+    if args.zenoh_config is not None:
+        load_config_file(args.zenoh_config)  # a bad file is a usage error, not a router to wait for
     security = _security()
     extra = None
     if security is not None and (getattr(args, "credentials", None) or getattr(args, "tls_ca", None)):
@@ -278,7 +281,7 @@ def dashboard_from_args(args: argparse.Namespace) -> Dashboard:
 def run_args(args: argparse.Namespace) -> int:
     try:
         dash = dashboard_from_args(args)
-    except ValueError as exc:  # ScenarioError, SecurityError: one line naming what is wrong
+    except ValueError as exc:  # ScenarioError, SecurityError, ZenohConfigError: one line naming what is wrong
         print(f"swarm: {exc}", file=sys.stderr)
         return 2
     stop = threading.Event()

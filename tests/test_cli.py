@@ -1,0 +1,76 @@
+"""Mistakes on the command line: each is refused before anything starts, in one line naming the option."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from launch.cli import build_parser
+from launch.cli import main as swarm_main
+from tests.procs import ROOT, env
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["launch", "paper", "--speed", "0"], "argument --speed: must be > 0, got 0"),
+        (["launch", "paper", "--speed", "-1"], "argument --speed: must be > 0, got -1"),
+        (["launch", "paper", "--speed", "fast"], "argument --speed: expected a number, got 'fast'"),
+        (["launch", "paper", "--window", "0"], "argument --window: must be >= 1, got 0"),
+        (["launch", "paper", "--dashboard-port", "70000"],
+         "argument --dashboard-port: must be a port from 1 to 65535, got 70000"),
+        (["sim", "paper", "--robots", "5", "--topology", "tree", "--branching", "0"],
+         "argument --branching: must be >= 1, got 0"),
+        (["sim", "paper", "--record-every", "0"], "argument --record-every: must be >= 1, got 0"),
+        (["dashboard", "--port", "0"], "argument --port: must be a port from 1 to 65535, got 0"),
+    ],
+)
+def test_a_bad_option_value_is_refused_by_the_parser(argv: list[str], message: str,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args(argv)
+    assert exc.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1].endswith(f"error: {message}")
+
+
+@pytest.fixture()
+def bad_config(tmp_path: Path) -> Path:
+    path = tmp_path / "zenoh.json5"
+    path.write_text('{ mode: "client", bogus')
+    return path
+
+
+BAD_CONFIG = "at line:column 1:9, expected boolean or null"
+
+
+@pytest.mark.parametrize("cmd", [["launch", "paper"], ["dashboard"], ["fault", "--clear"]])
+def test_a_broken_zenoh_config_is_named(cmd: list[str], bad_config: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert swarm_main([*cmd, "--zenoh-config", str(bad_config)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].endswith(f"--zenoh-config {bad_config}: {BAD_CONFIG}"), err
+
+
+def test_a_missing_zenoh_config_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    missing = tmp_path / "nowhere.json5"
+    assert swarm_main(["launch", "paper", "--zenoh-config", str(missing)]) == 2
+    assert capsys.readouterr().err.strip() == f"swarm: --zenoh-config {missing}: no such file"
+
+
+@pytest.mark.parametrize("module", ["launch.router", "agents"])
+def test_a_process_given_a_broken_zenoh_config_names_it(module: str, bad_config: Path) -> None:
+    argv = [sys.executable, "-m", module, "--zenoh-config", str(bad_config)]
+    if module == "agents":
+        argv += ["paper", "--id", "m"]
+    res = subprocess.run(argv, capture_output=True, text=True, timeout=60, env=env(), cwd=ROOT)
+    assert res.returncode == 2, res
+    assert res.stderr.strip().endswith(f"--zenoh-config {bad_config}: {BAD_CONFIG}"), res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_listen_and_connect_together_are_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    code = swarm_main(["launch", "paper", "--listen", "tcp/127.0.0.1:7447", "--connect", "tcp/127.0.0.1:7448"])
+    assert code == 2
+    assert "give one or the other" in capsys.readouterr().err
