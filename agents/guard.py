@@ -124,7 +124,12 @@ class ClockGuard:
         now = time.time() if now is None else now
         if msg.epoch > now + AHEAD_LIMIT:
             return Rejected("out_of_range", f"epoch {msg.epoch - now:.1f} s ahead of this host's clock")
-        if msg.epoch < now - self.ticks * self.dt / msg.speed - LATE_MARGIN:
+        if msg.paused_at is not None:
+            # Paused, the epoch stays where it was for as long as the pause lasts: the pause's time is what is
+            # bounded by the run instead.
+            if not 0.0 <= msg.paused_at <= self.ticks * self.dt + LATE_MARGIN:
+                return Rejected("out_of_range", f"paused at {msg.paused_at:.1f} s, outside the run")
+        elif msg.epoch < now - self.ticks * self.dt / msg.speed - LATE_MARGIN:
             return Rejected("out_of_range", f"epoch {now - msg.epoch:.1f} s ago, longer than the run")
         if cur is not None and msg.epoch != cur.epoch:
             if msg.epoch < cur.epoch:

@@ -177,6 +177,7 @@ class RobotNode:
             if self.link.raw_newest_k >= self.sc.ticks - 1:
                 return
             self.lost_at_k = self.link.raw_newest_k
+            self.link.new_span(forget=False)
             if self.sc.policy.on_parent_loss == "reattach":
                 self.reattach()
             else:
@@ -197,6 +198,7 @@ class RobotNode:
                 self.counters.reattached += 1
                 self.event(float(tick_time(self.next_k, self.sc.dt)), f"reattached to {aid}")
                 self.subscribe_parent()
+                self.link.new_span(forget=True)
                 self.configure_shaper()
                 return
             delay += float(tree.delay[anc])
@@ -224,6 +226,8 @@ class RobotNode:
             if cmd.command == "reset":
                 self.body.reset(np.asarray(self.spec.pose))
                 self.ctrl.reset_link()
+                self.link.new_span(forget=True)
+                self.configure_shaper()
             elif cmd.command == "stop":
                 raise Stop
             elif cmd.command == "fault":
@@ -308,10 +312,9 @@ class RobotNode:
         k = self.last_out.k if self.last_out else -1
         t = self.last_out.t if self.last_out else 0.0
         numbers = self.counters.status_numbers()
-        if self.link.first_raw_k >= 0:
-            # Messages of the parent's ticks since the first one seen that never reached the controller.
-            expected = self.link.raw_newest_k - self.link.first_raw_k + 1
-            numbers["drop_rate"] = max(0.0, 1.0 - self.counters.delivered / expected)
+        drop_rate = self.link.drop_rate()
+        if drop_rate is not None:
+            numbers["drop_rate"] = drop_rate
         if self.link.shaper is not None:
             numbers.update({f"shaper_{n}": float(v) for n, v in self.link.shaper.counters().items()})
         numbers.update({f"rejected_{r}": float(n) for r, n in self.counters.rejected.items()})
@@ -365,6 +368,8 @@ class RobotNode:
                 self.sleep(0.02)
             k = self.clock.k
         while k < ticks:
+            if self.stopping:
+                raise Stop
             self.handle_control()
             assert self.clock is not None
             if self.clock.k < k:
@@ -403,7 +408,11 @@ class RobotNode:
         dt = self.sc.dt
         assert self.clock is not None
         k = max(0, math.ceil((time.time() - self.clock.epoch) * self.clock.speed / dt))
+        if self.clock.paused_at is not None:  # joined during a pause: the swarm's time is where it paused
+            k = min(k, math.ceil(self.clock.paused_at / dt - 1e-9))
         while k < ticks:
+            if self.stopping:  # checked here too: a robot behind schedule never sleeps, where it is checked
+                raise Stop
             self.handle_control()
             clock = self.clock
             t = k * dt

@@ -33,7 +33,11 @@ class ParentLink:
         self.shaper: LinkShaper[Any] | None = None
         self.lockstep = False
         self.raw_newest_k = -1  # newest parent tick received, before the fault shaper
-        self.first_raw_k = -1
+        # The drop rate's spans: the parent's ticks from the first to the newest received since the link began
+        # (or since the parent was last lost, re-attached or reset), and how many of them reached the controller.
+        self.span_first_k = self.span_newest_k = -1
+        self.span_delivered = 0
+        self.spans_expected = self.spans_delivered = 0  # the earlier spans
 
     def take(self, items: Iterable[tuple[bytes, str, float]], now_t: float, shaper_now: float) -> None:
         """The (payload, key, arrival wall time) items that arrived; ``now_t`` is this robot's tick time,
@@ -76,8 +80,9 @@ class ParentLink:
         if newest:
             self.counters.latencies.append(arrived - msg.w)  # one-way, publish to arrival
         self.raw_newest_k = max(self.raw_newest_k, msg.k)
-        if self.first_raw_k < 0 or msg.k < self.first_raw_k:
-            self.first_raw_k = msg.k
+        self.span_newest_k = max(self.span_newest_k, msg.k)
+        if self.span_first_k < 0 or msg.k < self.span_first_k:
+            self.span_first_k = msg.k
         if self.shaper is None or (not self.shaper.spec.active and not self.shaper.pending()):
             self.deliver(msg)  # a fault-free link (a fault may be set at run time): no draws, no queue
         else:
@@ -86,9 +91,13 @@ class ParentLink:
             self.shaper.offer(msg, msg.t, msg.t if self.lockstep else shaper_now)
 
     def deliver(self, msg: PoseMessage) -> None:
-        self.counters.delivered += 1
+        if msg.id != self.ctrl.parent_id:
+            return  # held by the shaper for a parent this robot no longer follows
         if not self.ctrl.offer(msg):
             self.counters.duplicates += 1
+        else:  # a tick's first copy: a copy the shaper duplicated is not a sample more
+            self.counters.delivered += 1
+            self.span_delivered += 1
         # The repeated previous samples fill the holes that lost messages left; usually none is missing (one set
         # difference tells), and only the missing ones are built.
         c = self.ctrl
@@ -98,3 +107,23 @@ class ParentLink:
         for old in history_samples(msg, lambda k: k > floor and not c.knows(k)):
             self.ctrl.offer(old)
             self.counters.recovered += 1
+
+    def new_span(self, forget: bool) -> None:
+        """The parent was lost (its ticks while it was away were never sent, so are not drops); with ``forget``,
+        this robot follows another parent or starts over (reset): what the shaper holds and the ticks seen go."""
+        if self.span_first_k >= 0:
+            self.spans_expected += self.span_newest_k - self.span_first_k + 1
+            self.spans_delivered += self.span_delivered
+        self.span_first_k = self.span_newest_k = -1
+        self.span_delivered = 0
+        if forget:
+            self.raw_newest_k = -1
+            self.shaper = None
+
+    def drop_rate(self) -> float | None:
+        """The share of the parent's ticks, over the spans it was followed, whose message never reached the
+        controller; None before any was received."""
+        expected = self.spans_expected + (self.span_newest_k - self.span_first_k + 1 if self.span_first_k >= 0 else 0)
+        if expected <= 0:
+            return None
+        return max(0.0, 1.0 - (self.spans_delivered + self.span_delivered) / expected)

@@ -143,6 +143,21 @@ def test_realtime_clock_rules() -> None:
     assert reason(ClockMessage("realtime", epoch=e + 6.0)) == "changed"
 
 
+def test_a_long_pause_keeps_its_clock() -> None:
+    """Paused, the epoch stays put however long the pause: the clock stays accepted (by robots running and by one
+    that joins during the pause), and a pause outside the run is refused."""
+    now = 1_700_000_000.0
+    epoch = now - 500.0  # an 80 s run paused at 10 s, 490 s ago
+    for done in (1000, -1):
+        g = ClockGuard("realtime", ticks=8000, dt=0.01)
+        assert g.check(ClockMessage("realtime", epoch=epoch, paused_at=10.0), done, now) == ClockMessage(
+            "realtime", epoch=epoch, paused_at=10.0)
+    g = ClockGuard("realtime", ticks=8000, dt=0.01)
+    late = g.check(ClockMessage("realtime", epoch=epoch, paused_at=500.0), -1, now)
+    assert isinstance(late, Rejected) and late.reason == "out_of_range"
+    assert isinstance(g.check(ClockMessage("realtime", epoch=epoch), -1, now), Rejected)  # not paused: too old
+
+
 def test_a_pose_time_must_be_its_ticks() -> None:
     ok = PoseMessage("m", 300, 300 * DT, 0.0, (0, 0, 0), (0, 0), (0, 0, 0), (0, 0, 0),
                      h=((299, 299 * DT, 0, 0, 0, 0, 0),))

@@ -145,6 +145,56 @@ def test_an_unusable_out_folder_is_one_line(tmp_path: Path, cmd: str) -> None:
     assert res.stderr.strip().splitlines() == [f"swarm: --out {tmp_path / 'a-file' / 'run'}: Not a directory"]
 
 
+def test_robots_behind_schedule_still_stop_on_ctrl_c(tmp_path: Path) -> None:
+    """At 100 times real time no robot keeps up, so none ever sleeps: each must still see the stop, and close
+    (its counters file is written then) instead of being killed when the launcher's budget runs out."""
+    out = tmp_path / "run"
+    with running(swarm_cmd("launch", "paper", "--speed", "100", "--duration", "5000", "--no-dashboard", "--quiet",
+                           "--out", str(out), "--listen", f"tcp/127.0.0.1:{free_port()}"),
+                 tmp_path / "launch.log") as proc:
+        assert wait_for(lambda: all((out / "robots" / f"{r}.csv").exists() for r in ("m", "s1", "s2")), 30)
+        time.sleep(2.0)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=20)
+    for rid in ("m", "s1", "s2"):
+        counters = json.loads((out / "robots" / f"{rid}.json").read_text())
+        assert counters["deadline_misses"] > 0.9 * counters["ticks"] > 100, (rid, counters)
+
+
+def test_a_robot_that_joins_during_a_pause_starts_where_the_swarm_paused(tmp_path: Path) -> None:
+    import zenoh
+
+    from launch.zenoh_config import client_config
+    from swarm.messages import ControlMessage, control_key
+
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "30",
+                           "--listen", ep, "--out", str(tmp_path / "launch")), tmp_path / "launch.log"):
+        assert wait_for(lambda: port_in_use(port), 20)
+        session = zenoh.open(client_config([ep]))
+        try:
+            assert wait_for(lambda: (tmp_path / "launch" / "robots" / "s1.csv").exists(), 30)
+            time.sleep(1.0)
+            session.put(control_key("paper", "pause"), ControlMessage("pause", sender="test").encode())
+            time.sleep(0.5)
+            paused_at = float((tmp_path / "launch" / "robots" / "m.csv").read_text().splitlines()[-1].split(",")[0])
+            time.sleep(1.5)  # s2 joins 2 s into the pause
+            hand = tmp_path / "hand"
+            with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", "30",
+                          "--out", str(hand)], tmp_path / "s2.log") as robot:
+                time.sleep(3.0)  # the pause goes on with s2 up
+                session.put(control_key("paper", "resume"), ControlMessage("resume", sender="test").encode())
+                assert wait_for(lambda: (hand / "s2.csv").exists() and (hand / "s2.csv").stat().st_size > 0, 5), (
+                    tmp_path / "s2.log").read_text()
+                robot.send_signal(signal.SIGTERM)
+                robot.wait(timeout=10)
+        finally:
+            session.close()
+    first = float((hand / "s2.csv").read_text().splitlines()[0].split(",")[0])
+    assert abs(first - paused_at) < 0.5, (first, paused_at)  # not as far on as the pause had lasted
+
+
 def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
