@@ -22,6 +22,7 @@ class RobotCounters:
     duplicates: int = 0
     rejected: Counter[str] = field(default_factory=Counter)
     callback_errors: int = 0
+    inbox_overflow: int = 0  # samples lost unread because an inbox was full
     lockstep_timeouts: int = 0
     predicted_ticks: int = 0
     stale_ticks: int = 0
@@ -60,6 +61,7 @@ class RobotCounters:
             "rejected": dict(self.rejected),
             "rejected_total": sum(self.rejected.values()),
             "callback_errors": self.callback_errors,
+            "inbox_overflow": self.inbox_overflow,
             "lockstep_timeouts": self.lockstep_timeouts,
             "predicted_ticks": self.predicted_ticks,
             "stale_ticks": self.stale_ticks,

@@ -54,12 +54,16 @@ class Inbox:
 
     def __init__(self, maxlen: int = 20_000) -> None:
         self.items: deque[tuple[bytes, str, float]] = deque(maxlen=maxlen)
+        self.maxlen = maxlen
         self.wake = Wake()
         self.errors = 0
+        self.overflowed = 0  # items pushed out unread, the oldest first (a main thread stalled for minutes)
 
     def callback(self) -> Callable[[Any], None]:
         def on_sample(sample: Any) -> None:
             try:
+                if len(self.items) >= self.maxlen:
+                    self.overflowed += 1
                 self.items.append((sample.payload.to_bytes(), str(sample.key_expr), time.time()))
                 self.wake.set()
             except Exception:  # an exception here would only be printed by Zenoh: count it instead
@@ -74,6 +78,8 @@ class Inbox:
         def on_sample(sample: Any) -> None:
             try:
                 kind = "delete" if sample.kind == zenoh.SampleKind.DELETE else "put"
+                if len(self.items) >= self.maxlen:
+                    self.overflowed += 1
                 self.items.append((b"", str(sample.key_expr), kind))  # type: ignore[arg-type]
                 self.wake.set()
             except Exception:

@@ -23,6 +23,7 @@ from agents.link import Inbox
 from agents.parent_link import ParentLink
 from launch.zenoh_config import client_config, open_session
 from swarm.body import SimulatedUnicycle
+from swarm.delay_buffer import ReadKind
 from swarm.faults import FaultError, FaultSpec, LinkShaper, link_name, link_spec, parse_fault
 from swarm.messages import (
     BATCH_MAX,
@@ -255,7 +256,9 @@ class RobotNode:
         """Validate what arrived, pass it through the link's fault shaper, hand what is due to the controller."""
         self.link.lockstep = self.clock is not None and self.clock.mode == "lockstep"
         self.link.take(self.parent_inbox.drain(), now_t, self.swarm_now())
-        self.counters.callback_errors = self.parent_inbox.errors + self.ctl_inbox.errors
+        inboxes = (self.parent_inbox, self.ctl_inbox, self.alive_inbox)
+        self.counters.callback_errors = sum(i.errors for i in inboxes)
+        self.counters.inbox_overflow = sum(i.overflowed for i in inboxes)
 
     # --- one tick -------------------------------------------------------------------------------------
 
@@ -270,6 +273,8 @@ class RobotNode:
         self.take_parent_samples(t)
         out, dup, late = self.ctrl.step(k)
         self.counters.ticks += 1
+        if out.read is ReadKind.PREDICTED:  # the delayed time is past the parent's newest sample
+            self.counters.predicted_ticks += 1
         self.counters.duplicates += dup
         self.counters.late += late
         e12 = math.hypot(out.xi[0], out.xi[1])

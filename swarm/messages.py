@@ -271,12 +271,20 @@ def _finite_floats(values: list[Any]) -> list[float] | None:
     return floats
 
 
-def _vec(obj: dict[str, Any], key: str, n: int) -> tuple[float, ...] | None:
+def _shape(v: Any) -> str:
+    """What a value that should have been a list of numbers is, for a refusal's detail."""
+    if v is None:
+        return "nothing"
+    return f"{len(v)} items" if isinstance(v, list) else type(v).__name__
+
+
+def _vec(obj: dict[str, Any], key: str, n: int) -> tuple[float, ...] | Rejected:
+    """Field ``key`` as n finite numbers, or the refusal naming it."""
     v = obj.get(key)
     if not isinstance(v, list) or len(v) != n:
-        return None
+        return Rejected("type", f"{key}: expected {n} numbers, got {_shape(v)}")
     floats = _finite_floats(v)
-    return None if floats is None else tuple(floats)
+    return Rejected("not_finite", key) if floats is None else tuple(floats)
 
 
 def _sender_and_tick(obj: dict[str, Any], key_robot: str | None) -> tuple[str, int] | Rejected:
@@ -363,14 +371,21 @@ def _checked_pose(obj: dict[str, Any], key_robot: str | None) -> PoseMessage | R
     w = obj.get("w")
     if not ((isinstance(w, (float, int))) and not isinstance(w, bool) and math.isfinite(w)):
         return Rejected("not_finite", "w")
-    q, u, e, g = _vec(obj, "q", 3), _vec(obj, "u", 2), _vec(obj, "e", 3), _vec(obj, "g", 3)
-    if q is None or u is None or e is None or g is None:
-        return Rejected("not_finite", "q/u/e/g")
-    o = None
-    if obj.get("o") is not None:
-        o = _vec(obj, "o", 3)
-        if o is None:
-            return Rejected("not_finite", "o")
+    q = _vec(obj, "q", 3)
+    if isinstance(q, Rejected):
+        return q
+    u = _vec(obj, "u", 2)
+    if isinstance(u, Rejected):
+        return u
+    e = _vec(obj, "e", 3)
+    if isinstance(e, Rejected):
+        return e
+    g = _vec(obj, "g", 3)
+    if isinstance(g, Rejected):
+        return g
+    o = None if obj.get("o") is None else _vec(obj, "o", 3)
+    if isinstance(o, Rejected):
+        return o
     b = obj.get("b", False)
     if b is not True and b is not False:  # msgpack decodes only its bool type to these two singletons
         return Rejected("type", "b")
@@ -407,11 +422,17 @@ def _history(raw: Any, k: int, n: int) -> tuple[tuple[float, ...], ...] | Reject
     if not raw:
         return ()
     if not _LIST_TYPE.issuperset(map(type, raw)):
-        return Rejected("not_finite", "h")
+        i = next(i for i, entry in enumerate(raw) if type(entry) is not list)
+        return Rejected("type", f"h[{i}]: expected a list, got {_shape(raw[i])}")
     lengths = set(map(len, raw))
-    floats = _history_floats(raw, lengths, []) if _ENTRY_LENGTHS.issuperset(lengths) else None
+    if not _ENTRY_LENGTHS.issuperset(lengths):
+        i = next(i for i, entry in enumerate(raw) if len(entry) not in _ENTRY_LENGTHS)
+        return Rejected("type", f"h[{i}]: expected {' or '.join(map(str, sorted(_ENTRY_LENGTHS)))} numbers, "
+                                f"got {len(raw[i])}")
+    floats = _history_floats(raw, lengths, [])
     if floats is None:
-        return Rejected("not_finite", "h")
+        i = next(i for i, entry in enumerate(raw) if _history_floats([entry], {len(entry)}, []) is None)
+        return Rejected("not_finite", f"h[{i}]")
     return _history_entries(raw, k, n, lengths, floats)
 
 
@@ -523,8 +544,12 @@ def decode_status(payload: bytes, key_robot: str | None = None) -> StatusMessage
         return Rejected("spoofed_id" if isinstance(rid, str) else "type", "id")
     if parent is not None and not isinstance(parent, str):
         return Rejected("type", "parent")
-    if not isinstance(state, str) or not isinstance(k, int) or isinstance(k, bool) or not _finite(obj.get("t")):
-        return Rejected("type", "state/k/t")
+    if not isinstance(state, str):
+        return Rejected("type", "state")
+    if not isinstance(k, int) or isinstance(k, bool):
+        return Rejected("type", "k")
+    if not _finite(obj.get("t")):
+        return Rejected("type", "t")
     if not isinstance(c, dict) or not all(isinstance(n, str) and _finite(v, MAX_COUNT) for n, v in c.items()):
         return Rejected("type", "c")
     return StatusMessage(

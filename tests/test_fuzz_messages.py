@@ -625,3 +625,28 @@ def test_status_counters_past_a_million_decode() -> None:
     assert msg.decode_status(m.encode()) == m
     too_big = replace(m, counters={"ticks": msg.MAX_COUNT * 2})
     assert msg.decode_status(too_big.encode()) == Rejected("type", "c")
+
+
+@pytest.mark.parametrize(
+    ("change", "reason", "detail"),
+    [
+        (lambda o: o.pop("g"), "type", "g: expected 3 numbers, got nothing"),
+        (lambda o: o.__setitem__("u", [1.0, 2.0, 3.0]), "type", "u: expected 2 numbers, got 3 items"),
+        (lambda o: o.__setitem__("q", "here"), "type", "q: expected 3 numbers, got str"),
+        (lambda o: o["h"].__setitem__(1, o["h"][1][:6]), "type", "h[1]: expected 7 or 8 numbers, got 6"),
+        (lambda o: o["h"][1].__setitem__(3, math.nan), "not_finite", "h[1]"),
+        (lambda o: o["h"].__setitem__(0, 5), "type", "h[0]: expected a list, got int"),
+    ],
+)
+def test_a_refused_pose_names_the_field_at_fault(change: Any, reason: str, detail: str) -> None:
+    obj = fields_of(PoseMessage("s1", 3, 0.03, 1.7e9, (1, 2, 3), (1, 0), (0, 0, 0), (1, 2, 3),
+                                h=((2, 0.02, 0, 0, 0, 0, 0), (1, 0.01, 0, 0, 0, 0, 0))))
+    change(obj)
+    assert check("pose", pack(obj)) == Rejected(reason, detail)
+
+
+@pytest.mark.parametrize(("field", "value"), [("state", 3), ("k", "7"), ("t", math.nan)])
+def test_a_refused_status_names_the_field_at_fault(field: str, value: Any) -> None:
+    obj = {"v": 1, "id": "s1", "parent": "m", "state": "ok", "k": 7, "t": 0.07, "c": {}}
+    obj[field] = value
+    assert check("status", pack(obj)) == Rejected("type", field)
