@@ -182,13 +182,20 @@ class DelayBuffer:
 
     initial_pose: Array
     horizon: float
-    max_samples: int = 100_000
+    # None: what the horizon holds at one sample a tick, and some (a cap below that would cut reads short of T);
+    # 100,000 without a tick.
+    max_samples: int | None = None
     times: list[float] = field(default_factory=list)
     # Python floats, not arrays: an agent inserts one sample and reads one per tick, and each numpy call costs a
     # processor just woken from its sleep ~40 us against ~1 us for a tuple (docs/performance.md).
     samples: list[Sample] = field(default_factory=list)
     pruned: bool = False
     tick: float = math.inf
+
+    def __post_init__(self) -> None:
+        if self.max_samples is None:
+            whole = math.isfinite(self.tick) and math.isfinite(self.horizon)
+            self.max_samples = math.ceil(self.horizon / self.tick) + 16 if whole else 100_000
 
     def insert(self, t: float, sample: Sample | Array) -> InsertResult:
         """Add one sample (6 numbers) in time order; a repeated timestamp or one older than the horizon is
@@ -209,6 +216,7 @@ class DelayBuffer:
         limit = self.times[-1] - self.horizon
         # Keep the newest sample at or before the limit: a read at the limit interpolates from it.
         keep_from = max(bisect.bisect_right(self.times, limit) - 1, 0)
+        assert self.max_samples is not None
         keep_from = max(keep_from, len(self.times) - self.max_samples)
         if keep_from > 0:
             del self.times[:keep_from]

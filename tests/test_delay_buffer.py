@@ -129,6 +129,21 @@ def test_max_samples_bounds_memory() -> None:
     assert len(buf.samples) == 100
 
 
+def test_a_buffer_of_many_ticks_keeps_its_whole_horizon() -> None:
+    """T / dt over 100,000 (a tiny tick, or a long own delay): reads T back must still find their samples."""
+    tick = 1e-5
+    buf = DelayBuffer(initial_pose=INITIAL, horizon=1.2, tick=tick)
+    n = 130_000
+    for k in range(n):
+        buf.insert(k * tick, sample(k * tick))
+    newest = (n - 1) * tick
+    assert buf.times[0] <= newest - 1.2 and len(buf) <= 1.2 / tick + 20
+    t_q = newest - 1.19999
+    s, kind = buf.read(t_q)
+    assert kind is ReadKind.INTERPOLATED and buf.gap_at(t_q) == pytest.approx(tick)
+    np.testing.assert_allclose(s[:2], sample(t_q)[:2], atol=1e-9)
+
+
 def test_too_old_samples_are_refused() -> None:
     buf = DelayBuffer(initial_pose=INITIAL, horizon=1.0)
     for k in range(31):
