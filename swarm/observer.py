@@ -171,6 +171,22 @@ def observer_update(
     return qh, ax, qt, vel
 
 
+def correction_step_growth(kind: str, lam1: Vec3, lam2: Vec3, h: float) -> float:
+    """The most one correction step of length h multiplies the observation error by, over the three axes, with
+    the model term exact: the spectral radius of (q~, sigma) -> (q~ - h (L1 q~ + L2 sigma), sigma + h q~) for
+    ``paper``, eq. (16)-(17) as ``_paper_axis`` steps it, and of (q~, v~) -> (q~ + h v~ - h L1 q~, v~ - h L2 q~)
+    for ``position``.  At 1 or more the discretised observer diverges however exact its samples: the tick is too
+    long for the gains (the continuous observer converges for any positive gains)."""
+    worst = 0.0
+    for l1, l2 in zip(lam1, lam2, strict=True):
+        if kind == "paper":
+            m = np.array([[1.0 - h * l1, -h * l2], [h, 1.0]])
+        else:
+            m = np.array([[1.0 - h * l1, h], [-h * l2, 1.0]])
+        worst = max(worst, float(np.max(np.abs(np.linalg.eigvals(m)))))
+    return worst
+
+
 @law
 def _paper_axis(
     q_hat: float, sigma: float, q_tilde: float, lam1: float, lam2: float, model: float, h: float

@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import tomllib
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -27,7 +28,7 @@ from swarm.formation import (
     generated_parents,
 )
 from swarm.messages import MAX_ABS
-from swarm.observer import DEFAULT_GAINS, OBSERVER_KINDS
+from swarm.observer import DEFAULT_GAINS, OBSERVER_KINDS, correction_step_growth
 from swarm.reference import Circle, Lissajous, Reference, Waypoints, reference_state
 
 DEFAULT_GAINS_K = (1.5, 2.0, 0.5)
@@ -453,8 +454,15 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
         if not isinstance(raw_robots, list) or not raw_robots:
             raise _fail("robot", "expected one or more [[robot]] tables")
         robots = [_robot(r, i, base) for i, r in enumerate(raw_robots)]
+        problem = observer_step_problem(robots, dt)
+        if problem is not None:
+            i, why = problem
+            raise _fail(f"robot[{i}].observer", why)
     else:
         robots = _formation(data["formation"], reference, base)
+        problem = observer_step_problem(robots, dt)
+        if problem is not None:
+            raise _fail("formation.observer", problem[1])
     sc = _assemble(base, robots, reference, source)
     if "fault" in data:
         sc = replace(sc, faults=_faults(data["fault"], sc.tree))
@@ -505,6 +513,24 @@ def load_scenario(spec: str | Path) -> Scenario:
         raise ScenarioError(f"{source}: {exc}") from None
 
 
+def observer_step_problem(robots: Sequence[RobotSpec], dt: float) -> tuple[int, str] | None:
+    """The first robot whose observer diverges at this tick (``correction_step_growth`` >= 1), and why."""
+    for i, r in enumerate(robots):
+        o = r.observer
+        if o is None:
+            continue
+        growth = correction_step_growth(o.type, o.lambda1, o.lambda2, dt)
+        if growth >= 1.0:
+            return i, (f"dt = {dt:g} s is too long for robot {r.id}'s {o.type} observer (lambda1 "
+                       f"{_gains_text(o.lambda1)}, lambda2 {_gains_text(o.lambda2)}): each tick would multiply its "
+                       f"error by up to {growth:.2f}; shorten dt or lower the gains")
+    return None
+
+
+def _gains_text(v: tuple[float, float, float]) -> str:
+    return f"{v[0]:g}" if v[0] == v[1] == v[2] else "[" + ", ".join(f"{x:g}" for x in v) + "]"
+
+
 def with_generated_formation(sc: Scenario, topology: str, n: int, branching: int = 2) -> Scenario:
     """The same scenario with its robots replaced by a generated formation (``--robots N --topology``)."""
     if topology not in TOPOLOGIES:
@@ -538,6 +564,9 @@ def with_overrides(sc: Scenario, **changes: Any) -> Scenario:
             if r.parent is not None and r.delay < dt:
                 raise ScenarioError(f"--dt: {dt:g} s is longer than robot {r.id}'s delay of {r.delay:g} s "
                                     "(a delay is at least one tick)")
+        problem = observer_step_problem(sc.robots, dt)
+        if problem is not None:
+            raise ScenarioError(f"--dt: {problem[1]}")
     if "duration" in changes:
         _duration(changes["duration"], "--duration", changes.get("dt", sc.dt))
     return replace(sc, **changes)

@@ -298,10 +298,23 @@ def test_overrides_and_generated_formation() -> None:
         with_generated_formation(sc, "tree", 5, branching=0)
 
 
+def test_a_tick_too_long_for_an_observer_is_refused(tmp_path: Path) -> None:
+    """The observers' correction is an Euler step of one tick: at dt = 0.6 s s2's (4I, 2I) would diverge."""
+    sc = load_scenario("paper")
+    assert with_overrides(sc, dt=0.5).dt == 0.5
+    with pytest.raises(ScenarioError, match=r"^--dt: dt = 0\.6 s is too long for robot s2's paper observer "
+                                            r"\(lambda1 4, lambda2 2\): each tick would multiply its error by up "
+                                            r"to 1\.05; shorten dt or lower the gains$"):
+        with_overrides(sc, dt=0.6)
+    msg = error_of(tmp_path, doc("dt = 0.3", robots=with_robot(1, 'observer = { type = "position" }')))
+    assert_names_key(msg, "robot[1].observer")
+    assert "dt = 0.3 s is too long for robot s1's position observer (lambda1 10, lambda2 50)" in msg
+
+
 def test_a_longer_tick_must_not_exceed_any_delay() -> None:
     """The file refuses a delay shorter than its tick; --dt must not let one through."""
     sc = load_scenario("paper")
-    assert with_overrides(sc, dt=3.0 / 4).dt == 0.75
+    assert with_overrides(sc, dt=0.5).dt == 0.5
     with pytest.raises(ScenarioError, match=r"^--dt: 0\.9 s is longer than robot \w+'s delay of 0\.8 s"):
         with_overrides(replace(sc, robots=tuple(replace(r, delay=0.8) if r.parent else r for r in sc.robots)),
                        dt=0.9)
