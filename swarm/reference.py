@@ -172,8 +172,11 @@ class Waypoints:
         if self.period_s <= 0:
             raise ValueError("period must be positive")
         chords = np.linalg.norm(np.roll(pts, -1, axis=0) - pts, axis=1)
+        if chords[-1] < 1e-9:
+            raise ValueError("the last point repeats the first: the path is closed already, leave it out")
         if np.any(chords < 1e-9):
-            raise ValueError("two consecutive points coincide")
+            i = int(np.argmax(chords < 1e-9))
+            raise ValueError(f"points {i} and {i + 1} coincide")
         knots = np.concatenate(([0.0], np.cumsum(chords))) * (self.period_s / chords.sum())
         object.__setattr__(self, "_pts", pts)
         object.__setattr__(self, "_knots", knots)

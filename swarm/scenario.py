@@ -424,6 +424,9 @@ def _assemble(base: dict[str, Any], robots: list[RobotSpec], reference: Referenc
         f"robots {a} and {b} have the same total delay behind the root: they converge onto the same point"
         for a, b in tree.equal_total_delays()
     )
+    slow = reference_stops(reference, base["duration"])
+    if slow is not None:
+        warnings += (slow,)
     return Scenario(reference=reference, robots=tuple(robots), tree=tree, source=source, warnings=warnings, **base)
 
 
@@ -511,6 +514,19 @@ def load_scenario(spec: str | Path) -> Scenario:
         return parse_scenario(data, source=Path(str(spec)).name)
     except ScenarioError as exc:
         raise ScenarioError(f"{source}: {exc}") from None
+
+
+def reference_stops(reference: Reference, duration: float, samples: int = 10_001) -> str | None:
+    """A warning if the reference's speed nu_r (5) falls to about 0 within the run (or its first period): the
+    law's convergence (Theorem 1) needs a moving reference, and where it stands its heading is undefined."""
+    span = min(duration, reference.period or duration)
+    t = np.linspace(0.0, span, samples)
+    nu = reference_state(reference, t).nu
+    i = int(np.argmin(nu))
+    if nu[i] > 1e-3 * max(float(nu.max()), 1e-12):
+        return None
+    return (f"reference: its speed falls to {nu[i]:.2g} m/s at t = {t[i]:.2f} s: the tracking law needs a moving "
+            "reference (Theorem 1), and the robots may stand or hold where it stops")
 
 
 def observer_step_problem(robots: Sequence[RobotSpec], dt: float) -> tuple[int, str] | None:

@@ -170,8 +170,10 @@ def test_waypoints_are_c1_and_c2_at_the_knots() -> None:
 def test_waypoints_reject_bad_input() -> None:
     with pytest.raises(ValueError, match="at least 3"):
         Waypoints(points=((0.0, 0.0), (1.0, 0.0)))
-    with pytest.raises(ValueError, match="coincide"):
+    with pytest.raises(ValueError, match="the last point repeats the first"):
         Waypoints(points=((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 0.0)))
+    with pytest.raises(ValueError, match="^points 1 and 2 coincide$"):
+        Waypoints(points=((0.0, 0.0), (1.0, 0.0), (1.0, 0.0), (0.0, 1.0)))
     with pytest.raises(ValueError, match="period"):
         Waypoints(points=((0.0, 0.0), (1.0, 0.0), (1.0, 1.0)), period_s=0.0)
 

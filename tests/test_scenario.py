@@ -298,6 +298,28 @@ def test_overrides_and_generated_formation() -> None:
         with_generated_formation(sc, "tree", 5, branching=0)
 
 
+@pytest.mark.parametrize(
+    ("ref", "stops"),
+    [
+        ('type = "circle"\nomega = 0.0', True),
+        ('type = "waypoints"\npoints = [[0, 0], [1, 0], [2, 0]]', True),  # there and back: it turns on the spot
+        ('type = "waypoints"\npoints = [[0, 0], [1, 0], [1, 1], [0, 1]]', False),
+        ('type = "lissajous"', False),
+    ],
+)
+def test_a_reference_that_stops_is_warned_about(tmp_path: Path, ref: str, stops: bool) -> None:
+    warnings = load_text(tmp_path, doc(ref=ref)).warnings
+    slow = [w for w in warnings if w.startswith("reference: its speed falls to")]
+    assert bool(slow) is stops, warnings
+    if stops:
+        assert "the tracking law needs a moving reference (Theorem 1)" in slow[0]
+
+
+def test_a_closing_point_is_named_as_such(tmp_path: Path) -> None:
+    msg = error_of(tmp_path, doc(ref='type = "waypoints"\npoints = [[0, 0], [1, 0], [1, 1], [0, 0]]'))
+    assert msg == "reference.points: the last point repeats the first: the path is closed already, leave it out"
+
+
 def test_a_tick_too_long_for_an_observer_is_refused(tmp_path: Path) -> None:
     """The observers' correction is an Euler step of one tick: at dt = 0.6 s s2's (4I, 2I) would diverge."""
     sc = load_scenario("paper")
