@@ -19,7 +19,7 @@ from rich.markup import escape
 
 from launch.out_dir import prepare as prepare_out_dir
 from launch.processes import Children
-from launch.sim_cmd import error_console, wide_console
+from launch.sim_cmd import error_console, formation_warnings, wide_console
 from launch.table import render
 from launch.watch import SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
@@ -349,7 +349,7 @@ def run(args: argparse.Namespace) -> int:
 
     sc = scenario_from_args(args)
     console, errors = wide_console(args.quiet), error_console()
-    for w in sc.warnings:
+    for w in formation_warnings(sc):
         errors.print(f"[yellow]warning:[/] {escape(w)}")
     from swarm.faults import FaultError
     from swarm.scenario import fault_option

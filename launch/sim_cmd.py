@@ -14,8 +14,10 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from launch.out_dir import prepare as prepare_out_dir
+from swarm.collision import closest_pair_warning
 from swarm.options import add_scenario_options, count, scenario_from_args
 from swarm.record import summarize, write_trajectory
+from swarm.scenario import Scenario
 from swarm.sim import simulate
 
 
@@ -23,6 +25,13 @@ def wide_console(quiet: bool) -> Console:
     """Progress and tables on stderr; a pipe or a file gets whole tables, not 80 columns of them."""
     c = Console(stderr=True, quiet=quiet)
     return c if c.is_terminal else Console(stderr=True, quiet=quiet, width=160)
+
+
+def formation_warnings(sc: Scenario) -> list[str]:
+    """The scenario's own warnings, and robots that would meet on the path (which takes the path's samples: here,
+    once per run, not in every robot process that loads the scenario)."""
+    pair = closest_pair_warning(sc.reference, sc.tree.ids, sc.tree.total_delay(), sc.delta, sc.duration)
+    return [*sc.warnings, *([pair] if pair else [])]
 
 
 def error_console() -> Console:
@@ -69,7 +78,7 @@ def print_summary(console: Console, summary: dict[str, Any]) -> None:
 def run(args: argparse.Namespace) -> int:
     sc = scenario_from_args(args)
     console = wide_console(args.quiet)
-    for w in sc.warnings:
+    for w in formation_warnings(sc):
         error_console().print(f"[yellow]warning:[/] {escape(w)}")
     out = prepare_out_dir(args.out or Path("runs") / f"{sc.name}-sim")
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm.collision import collision_margin, nearest_distances
+from swarm.collision import closest_pair_on_path, collision_margin, nearest_distances
 from swarm.scenario import Scenario
 from swarm.types import Array
 
@@ -96,6 +96,13 @@ def _nearest_present(xy: Array) -> Array:
     return out
 
 
+def _closest_pair(sc: Scenario) -> dict[str, Any] | None:
+    pair = closest_pair_on_path(sc.reference, sc.tree.ids, sc.tree.total_delay(), sc.duration)
+    if pair is None:
+        return None
+    return {"robots": [pair[0], pair[1]], "separation": pair[2], "margin": pair[2] - 2.0 * sc.delta}
+
+
 def summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Per robot: final and RMS (last 20 s) |(e1, e2)| and |e3|, the observer's RMS error, the minimum
     distance to any other robot, and the collision condition's margin for its own delay."""
@@ -127,6 +134,8 @@ def summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, A
         "robots": robots,
         "min_distance": float(np.nanmin(nearest)) if np.isfinite(nearest).any() else None,
         "two_delta": 2 * sc.delta,
+        # Any two robots on the path, not only parent and child: on a closed path robots far apart may meet.
+        "closest_pair": _closest_pair(sc),
         "wall_time_s": wall_time_s,
     }
     if extra:

@@ -74,3 +74,16 @@ def test_listen_and_connect_together_are_refused(capsys: pytest.CaptureFixture[s
     code = swarm_main(["launch", "paper", "--listen", "tcp/127.0.0.1:7447", "--connect", "tcp/127.0.0.1:7448"])
     assert code == 2
     assert "give one or the other" in capsys.readouterr().err
+
+
+def test_robots_that_would_meet_on_the_path_are_warned_about(tmp_path: Path,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    """A generated chain of 25 on the paper's path: m and s21, 63 s apart, nearly meet once a period (62.83 s)."""
+    import json
+
+    out = tmp_path / "run"
+    assert swarm_main(["sim", "paper", "--robots", "25", "--duration", "2", "--quiet", "--out", str(out)]) == 0
+    assert ("warning: robots m and s21 come within 0.012 m of each other on the path (2 delta = 0.2 m)"
+            in capsys.readouterr().err)
+    pair = json.loads((out / "summary.json").read_text())["closest_pair"]
+    assert pair["robots"] == ["m", "s21"] and pair["margin"] == pytest.approx(0.0118 - 0.2, abs=1e-3)

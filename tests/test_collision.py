@@ -8,6 +8,8 @@ import numpy as np
 import pytest
 
 from swarm.collision import (
+    closest_pair_on_path,
+    closest_pair_warning,
     collision_margin,
     min_path_separation,
     nearest_distances,
@@ -75,3 +77,50 @@ def test_nearest_distances_large_matches_brute_force(n: int) -> None:
     d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
     np.fill_diagonal(d, np.inf)
     np.testing.assert_allclose(nearest_distances(xy), d.min(axis=1), rtol=1e-12, atol=0)
+
+
+def brute_force_closest(ref: Lissajous, delays: list[float], horizon: float) -> tuple[int, int, float]:
+    """Every pair's |p(t) - p(t - D)| over the path, D their total delays' difference (t >= D off a closed path)."""
+    best = (0, 0, math.inf)
+    for i in range(len(delays)):
+        for j in range(i + 1, len(delays)):
+            d = abs(delays[i] - delays[j])
+            if ref.period is not None:
+                sep = min_path_separation(ref, d, horizon, step=0.01)
+            else:
+                t = np.arange(d, horizon, 0.01)
+                sep = float(path_separation(ref, d, t).min())
+            if sep < best[2]:
+                best = (i, j, sep)
+    return best
+
+
+@pytest.mark.parametrize(
+    "ref",
+    [PAPER, Lissajous(amplitude=(1.0, 1.0), frequency=(0.2, 0.1 * math.sqrt(2.0)))],  # closed, and not
+)
+def test_the_closest_pair_on_the_path_is_that_of_every_pair(ref: Lissajous) -> None:
+    """A chain of 25 robots 3 s apart on the paper's path (period 62.83 s): m and s21, 63 s apart, nearly meet."""
+    delays = [3.0 * i for i in range(25)]
+    ids = ["m", *(f"s{i}" for i in range(1, 25))]
+    pair = closest_pair_on_path(ref, ids, np.array(delays), horizon=100.0)
+    assert pair is not None
+    i, j, sep = brute_force_closest(ref, delays, 100.0)
+    assert {pair[0], pair[1]} == {ids[i], ids[j]}
+    assert pair[2] == pytest.approx(sep, abs=2e-3)  # delays on the path's grid: within a step's travel
+    if ref.period is not None:
+        assert {pair[0], pair[1]} == {"m", "s21"} and pair[2] < 0.02
+
+
+def test_robots_at_the_same_total_delay_meet() -> None:
+    pair = closest_pair_on_path(PAPER, ["a", "b", "c"], np.array([0.0, 5.0, 5.0]), horizon=80.0)
+    assert pair == ("b", "c", 0.0)
+    assert closest_pair_on_path(PAPER, ["a"], np.array([0.0]), horizon=80.0) is None
+
+
+def test_the_closest_pair_is_warned_about_only_within_two_delta() -> None:
+    ids, delays = ["m", "s1", "s2"], np.array([0.0, 3.0, 6.0])
+    assert closest_pair_warning(PAPER, ids, delays, delta=0.1, horizon=80.0) is None  # the paper's: 0.208 m
+    text = closest_pair_warning(PAPER, ids, delays, delta=0.11, horizon=80.0)
+    assert text == ("robots m and s1 come within 0.208 m of each other on the path (2 delta = 0.22 m): their total "
+                    "delays behind the root differ by 3 s (the path's period is 62.83 s)")

@@ -172,7 +172,7 @@ def test_waypoints_reject_bad_input() -> None:
         Waypoints(points=((0.0, 0.0), (1.0, 0.0)))
     with pytest.raises(ValueError, match="the last point repeats the first"):
         Waypoints(points=((0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 0.0)))
-    with pytest.raises(ValueError, match="^points 1 and 2 coincide$"):
+    with pytest.raises(ValueError, match=r"^points 1 and 2 coincide$"):
         Waypoints(points=((0.0, 0.0), (1.0, 0.0), (1.0, 0.0), (0.0, 1.0)))
     with pytest.raises(ValueError, match="period"):
         Waypoints(points=((0.0, 0.0), (1.0, 0.0), (1.0, 1.0)), period_s=0.0)
