@@ -19,6 +19,8 @@ def wrap(a: float) -> float:
     x = math.pi - a
     if not (x >= 0.0 and x < TWO_PI):
         x = x % TWO_PI
+        if x >= TWO_PI:  # a tiny negative x rounds up to 2 pi: the angle is pi, which (-pi, pi] keeps
+            x = 0.0
     return math.pi - x
 
 

@@ -210,3 +210,15 @@ def test_error_rate_is_eq_10() -> None:
     out = error_rate(xi, u, np.array(0.9), np.array(-0.1))
     expect = [0.9 * np.cos(0.4) + -0.2 * 0.7 - 0.5, 0.9 * np.sin(0.4) - 0.3 * 0.7, -0.1 - 0.7]
     np.testing.assert_allclose(out, expect, rtol=1e-15)
+
+
+@pytest.mark.parametrize("a", [np.nextafter(np.pi, 4.0), np.pi, -np.pi, np.nextafter(-np.pi, -4.0), 3 * np.pi,
+                               -3 * np.pi, 1e-300, -1e-300, 0.0])
+def test_wrap_stays_within_minus_pi_exclusive_to_pi(a: float) -> None:
+    """(-pi, pi], also where the remainder of a tiny negative number rounds up to 2 pi; interpreted and compiled."""
+    from swarm.angles import wrap, wrap_angle
+
+    w = wrap(float(a))
+    assert -np.pi < w <= np.pi, w
+    assert wrap_angle(np.array([a]))[0] == w
+    assert abs(np.cos(w) - np.cos(a)) < 1e-12 and abs(np.sin(w) - np.sin(a)) < 1e-12  # the same angle

@@ -56,7 +56,10 @@ def test_sin_cos_is_one_sincos_call_with_the_numbers_of_sin_and_cos() -> None:
     compiled, interpreted = both(_sin_cos_rows, x, np.empty((len(x), 2)))
     same(compiled, interpreted)
     np.testing.assert_array_equal(interpreted[1], np.column_stack((np.sin(x), np.cos(x))))
-    assert "sincos" in "".join(_sin_cos_rows._serial.inspect_llvm().values())  # type: ignore[union-attr]
+    # A build of its own: one loaded from numba's cache (a second run) has no LLVM to inspect.
+    fresh = jit.numba_module().njit(cache=False)(_sin_cos_rows.fn)  # type: ignore[union-attr]
+    fresh(x, np.empty((len(x), 2)))
+    assert "sincos" in "".join(fresh.inspect_llvm().values())
 
 
 def test_wrap() -> None:
