@@ -200,6 +200,8 @@ class Launch:
             return
         argv = [*scenario_options_argv(self.args), *self.common("dashboard"),
                 "--host", self.args.dashboard_host, "--port", str(self.args.dashboard_port)]
+        for f in self.args.fault:  # or its sliders start without them, and the first move sends them away
+            argv += ["--fault", f]
         self.dashboard = self.children.start("dashboard", "web", argv)
 
     def show_dashboard(self) -> None:

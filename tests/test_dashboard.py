@@ -167,6 +167,46 @@ def test_initial_slider_values_come_from_the_scenarios_faults() -> None:
     assert v["s1->s2"] == (0.4, 0.0, 0.1)
 
 
+def test_the_launch_s_faults_reach_the_dashboard_s_sliders_and_survive_a_slider_move(tmp_path: Path) -> None:
+    import argparse
+
+    from launch.cli import build_parser
+    from launch.launch_cmd import Launch
+    from web.dashboard import add_dashboard_options, dashboard_from_args
+
+    args = build_parser().parse_args(["launch", "paper", "--fault", "*:drop=0.2", "--fault", "m->s1:delay=0.3",
+                                      "--out", str(tmp_path / "run"), "--dashboard-port", "18080"])
+    sc = load_scenario("paper")
+    launch = Launch(args, sc, None, None)  # type: ignore[arg-type]
+    started: list[tuple[str, str, list[str]]] = []
+    launch.children.start = lambda name, module, argv: started.append((name, module, list(argv)))  # type: ignore
+    launch.start_dashboard()
+    [(name, module, argv)] = started
+    assert (name, module) == ("dashboard", "web")
+    p = argparse.ArgumentParser()
+    add_dashboard_options(p)
+    dash = dashboard_from_args(p.parse_args(argv))
+    assert dash.initial_faults == {"*": (0.0, 0.0, 0.2), "m->s1": (0.3, 0.0, 0.2), "s1->s2": (0.0, 0.0, 0.2)}
+    fc = FaultControls(["*", "m->s1", "s1->s2"], dash.initial_faults, lambda c, a: None)
+    spec = fc.set("*", 0.1, *fc.shown("*")[1:])  # the * delay slider moved
+    robots = [*sc.faults, *(parse_fault(f) for f in args.fault), parse_fault(spec)]  # as agents.node applies them
+    s2 = link_spec(robots, "s1", "s2")
+    assert s2 is not None and (s2.delay, s2.drop) == (0.1, 0.2)
+
+
+def test_a_dashboard_fault_option_is_checked_against_the_formation() -> None:
+    import argparse
+
+    from web.dashboard import add_dashboard_options, dashboard_from_args
+
+    p = argparse.ArgumentParser()
+    add_dashboard_options(p)
+    with pytest.raises(ValueError, match=r"--fault: .*s9"):
+        dashboard_from_args(p.parse_args(["paper", "--fault", "m->s9:drop=0.1"]))
+    found = dashboard_from_args(p.parse_args(["--fault", "*:delay=0.5"]))  # no scenario: "*" alone
+    assert found.initial_faults == {"*": (0.5, 0.0, 0.0)}
+
+
 def test_fault_controls_publish_one_full_spec_per_change_and_clear() -> None:
     sent: list[tuple[str, dict[str, object]]] = []
     fc = FaultControls(["*", "m->s1", "s1->s2"], {}, lambda c, a: sent.append((c, a)))

@@ -16,7 +16,8 @@ def add_parser(sub: Any) -> None:
         "trails, targets and delta discs, a table of rates, latencies, drops and errors, live error plots, "
         "Pause/Resume/Reset and per-link fault sliders. It joins the swarm's Zenoh router as a client "
         "(`swarm launch` starts one itself unless --no-dashboard). Give the SCENARIO and the --robots/--duration "
-        "options the swarm was launched with; without a SCENARIO the robots are discovered from the wire.",
+        "options the swarm was launched with (and its --fault ones, for the sliders to start from them); without a "
+        "SCENARIO the robots are discovered from the wire.",
     )
     add_dashboard_options(p)
     p.set_defaults(run=run)

@@ -17,10 +17,12 @@ import socket
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
+from swarm.faults import FaultSpec
 from swarm.messages import CONTROL_COMMANDS, ControlMessage, Rejected, control_key, decode_pose, pose_key
 from swarm.scenario import Scenario
 from web.model import SwarmModel, initial_link_values
@@ -47,7 +49,8 @@ def port_free(host: str, port: int) -> bool:
 class Dashboard:
     def __init__(self, swarm: str, sc: Scenario | None, *, connect: list[str], zenoh_config: Path | None,
                  host: str, port: int, reference_sc: Scenario | None = None, labels: bool = True,
-                 zenoh_extra: dict[str, Any] | None = None, stats_every: float = 0.0) -> None:
+                 zenoh_extra: dict[str, Any] | None = None, stats_every: float = 0.0,
+                 faults: Sequence[FaultSpec] = ()) -> None:
         self.swarm, self.sc = swarm, sc
         self.connect, self.zenoh_config, self.zenoh_extra = connect, zenoh_config, zenoh_extra
         self.host, self.port = host, port
@@ -55,7 +58,8 @@ class Dashboard:
         parents = {r.id: r.parent for r in sc.robots} if sc else {}
         starts = {r.id: r.pose for r in sc.robots} if sc else {}
         self.model = SwarmModel(parents, look.delta if look else 0.1, starts)
-        self.initial_faults = initial_link_values(sc.faults, parents) if sc else {}
+        # In the order the robots apply them (agents.node): the scenario's, then the command line's.
+        self.initial_faults = initial_link_values([*(sc.faults if sc else ()), *faults], parents)
         self.reference = look.reference if look else None
         self.duration = look.duration if look else 60.0
         self.labels = labels
@@ -241,6 +245,11 @@ def add_dashboard_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--host", default=DEFAULT_HOST,
                    help=f"address the web server listens on (default {DEFAULT_HOST}: this machine only)")
     p.add_argument("--port", type=port, default=DEFAULT_PORT, help=f"web server port (default {DEFAULT_PORT})")
+    p.add_argument("--fault", action="append", default=[], metavar="LINK:ITEMS",
+                   help='as given to `swarm launch` (repeatable), e.g. "*:drop=0.2": the fault sliders start '
+                   "from these, applied after the scenario's faults as the robots apply them (a slider moved "
+                   "without them would send their delay, jitter or drop away); without a SCENARIO only \"*\" "
+                   "faults are shown")
     p.add_argument("--no-labels", action="store_true", help="do not label the robots in the scene")
     p.add_argument("--stats", type=float, default=0.0, metavar="S",
                    help="print the dashboard's frame rate, frame time and CPU every S seconds")
@@ -259,10 +268,15 @@ def _security() -> Any:
 
 
 def dashboard_from_args(args: argparse.Namespace) -> Dashboard:
+    from swarm.faults import FaultError, parse_fault
     from swarm.options import scenario_from_args
-    from swarm.scenario import builtin_names, load_scenario
+    from swarm.scenario import builtin_names, fault_option, load_scenario
 
     sc = scenario_from_args(args) if args.scenario else None
+    try:
+        faults = [fault_option(f, sc.tree) if sc else parse_fault(f) for f in args.fault]
+    except FaultError as exc:
+        raise ValueError(f"--fault: {exc}") from None
     swarm = args.swarm or (sc.name if sc else "paper")
     reference_sc = None
     if sc is None and swarm in builtin_names():
@@ -275,7 +289,7 @@ def dashboard_from_args(args: argparse.Namespace) -> Dashboard:
         extra = security.client_options_extra(args.credentials, args.tls_ca)
     return Dashboard(swarm, sc, connect=args.connect or [DEFAULT_ENDPOINT], zenoh_config=args.zenoh_config,
                      host=args.host, port=args.port, reference_sc=reference_sc, labels=not args.no_labels,
-                     zenoh_extra=extra, stats_every=args.stats)
+                     zenoh_extra=extra, stats_every=args.stats, faults=faults)
 
 
 def run_args(args: argparse.Namespace) -> int:

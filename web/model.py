@@ -113,7 +113,8 @@ def fault_spec(link: str, delay: float, jitter: float, drop: float) -> str:
 
 
 def initial_link_values(faults: Iterable[FaultSpec], parents: Mapping[str, str | None]) -> dict[str, tuple[float, ...]]:
-    """(delay, jitter, drop) in force on each link and on "*" from a scenario's own faults."""
+    """(delay, jitter, drop) in force on each link and on "*" from ``faults`` in the order the robots apply them
+    (a scenario's, then ``--fault``'s)."""
     faults = list(faults)
     star = {"delay": 0.0, "jitter": 0.0, "drop": 0.0}
     for f in faults:
