@@ -162,9 +162,23 @@ def test_initial_slider_values_come_from_the_scenarios_faults() -> None:
     parents = {"m": None, "s1": "m", "s2": "s1"}
     faults = [FaultSpec(link="*", drop=0.1), FaultSpec(link="s1->s2", delay=0.4, given=frozenset({"delay"}))]
     v = initial_link_values(faults, parents)
-    assert v["*"] == (0.0, 0.0, 0.1)
-    assert v["m->s1"] == (0.0, 0.0, 0.1)
-    assert v["s1->s2"] == (0.4, 0.0, 0.1)
+    assert v == {"*": (0.0, 0.0, 0.1), "s1->s2": (0.4, 0.0, 0.1)}  # m->s1 has no fault of its own: it follows *
+    fc = FaultControls(links_of(parents), v, lambda c, a: None)
+    assert fc.shown("m->s1") == (0.0, 0.0, 0.1) and [ln for ln, _ in fc.active()] == ["*", "s1->s2"]
+    zero = initial_link_values([*faults, FaultSpec(link="m->s1", given=frozenset({"drop"}))], parents)
+    assert zero["m->s1"] == (0.0, 0.0, 0.0)  # its own drop=0 overrides the * drop on the robots
+    assert "m->s1" in FaultControls(links_of(parents), zero, lambda c, a: None).explicit
+
+
+def test_a_link_without_a_fault_of_its_own_follows_the_star_sliders_as_on_the_robots() -> None:
+    parents = {"m": None, "s1": "m", "s2": "s1"}
+    given = [parse_fault("*:drop=0.2")]
+    fc = FaultControls(links_of(parents), initial_link_values(given, parents), lambda c, a: None)
+    star = parse_fault(fc.set("*", 0.1, 0.0, 0.2))
+    assert fc.shown("s1->s2") == (0.1, 0.0, 0.2) and [ln for ln, _ in fc.active()] == ["*"]
+    own = parse_fault(fc.set("s1->s2", *fc.shown("s1->s2")[:2], 0.3))  # its drop slider moved
+    robot = link_spec([*given, star, own], "s1", "s2")
+    assert robot is not None and (robot.delay, robot.drop) == (0.1, 0.3)  # the * delay kept
 
 
 def test_the_launch_s_faults_reach_the_dashboard_s_sliders_and_survive_a_slider_move(tmp_path: Path) -> None:
@@ -186,7 +200,7 @@ def test_the_launch_s_faults_reach_the_dashboard_s_sliders_and_survive_a_slider_
     p = argparse.ArgumentParser()
     add_dashboard_options(p)
     dash = dashboard_from_args(p.parse_args(argv))
-    assert dash.initial_faults == {"*": (0.0, 0.0, 0.2), "m->s1": (0.3, 0.0, 0.2), "s1->s2": (0.0, 0.0, 0.2)}
+    assert dash.initial_faults == {"*": (0.0, 0.0, 0.2), "m->s1": (0.3, 0.0, 0.2)}
     fc = FaultControls(["*", "m->s1", "s1->s2"], dash.initial_faults, lambda c, a: None)
     spec = fc.set("*", 0.1, *fc.shown("*")[1:])  # the * delay slider moved
     robots = [*sc.faults, *(parse_fault(f) for f in args.fault), parse_fault(spec)]  # as agents.node applies them

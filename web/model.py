@@ -113,8 +113,11 @@ def fault_spec(link: str, delay: float, jitter: float, drop: float) -> str:
 
 
 def initial_link_values(faults: Iterable[FaultSpec], parents: Mapping[str, str | None]) -> dict[str, tuple[float, ...]]:
-    """(delay, jitter, drop) in force on each link and on "*" from ``faults`` in the order the robots apply them
-    (a scenario's, then ``--fault``'s)."""
+    """(delay, jitter, drop) in force on "*" and on each link that a fault of its own sets one of them on, from
+    ``faults`` in the order the robots apply them (a scenario's, then ``--fault``'s).
+
+    The other links are left out: on the robots they follow "*", so the sliders must too (``FaultControls``);
+    given their values here, a "*" slider moved later would leave them showing, and sending, the old ones."""
     faults = list(faults)
     star = {"delay": 0.0, "jitter": 0.0, "drop": 0.0}
     for f in faults:
@@ -122,9 +125,12 @@ def initial_link_values(faults: Iterable[FaultSpec], parents: Mapping[str, str |
             star.update({n: getattr(f, n) for n in star if n in f.fields_given})
     out: dict[str, tuple[float, ...]] = {"*": (star["delay"], star["jitter"], star["drop"])}
     for c, p in parents.items():
-        if p is not None:
-            spec = link_spec(faults, p, c)
-            out[link_name(p, c)] = (spec.delay, spec.jitter, spec.drop) if spec else (0.0, 0.0, 0.0)
+        if p is None:
+            continue
+        name = link_name(p, c)
+        if any(f.link == name and f.fields_given & set(star) for f in faults):
+            spec = link_spec(faults, p, c) or FaultSpec(link=name)
+            out[name] = (spec.delay, spec.jitter, spec.drop)
     return out
 
 

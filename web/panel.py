@@ -40,7 +40,8 @@ def _num(v: object, spec: str, scale: float = 1.0, suffix: str = "") -> str:
 class FaultControls:
     """The link dropdown and the delay/jitter/drop sliders: each change publishes the link's full spec.
 
-    Values are remembered per link; a link never set on its own shows (and has) the "*" values."""
+    Values are remembered per link; a link never set on its own shows (and has) the "*" values.  Every link in
+    ``initial`` counts as set on its own, zeros too: a fault of its own overrides "*" on the robots."""
 
     def __init__(self, links: list[str], initial: Mapping[str, tuple[float, ...]], send: Send) -> None:
         self.links = links
@@ -50,7 +51,7 @@ class FaultControls:
         for ln, v in initial.items():
             if ln in self.values:
                 self.values[ln] = (float(v[0]), float(v[1]), float(v[2]))
-                if ln != "*" and any(v):
+                if ln != "*":
                     self.explicit.add(ln)
         self.lock = threading.Lock()
         self.sent: list[str] = []
