@@ -510,6 +510,55 @@ def test_the_panel_copes_with_robots_appearing_one_by_one() -> None:
         server.stop()
 
 
+def test_faults_beyond_the_sliders_ranges_widen_them() -> None:
+    viser = pytest.importorskip("viser")
+    from web.panel import Panel
+
+    parents = {"m": None, "s1": "m", "s2": "s1"}
+    faults = [FaultSpec(link="*", delay=4.0), FaultSpec(link="s1->s2", jitter=0.8)]  # (a scenario's 4 s delay)
+    m = SwarmModel(parents, 0.1)
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        panel = Panel(server, m, "far", lambda c, a: None, initial_link_values(faults, parents))
+        panel.update(10.0)
+        gui = panel.fault_gui
+        assert set(gui) == {"link", "delay", "jitter", "drop", "clear", "active"}
+        assert gui["delay"].value == 4.0 and gui["delay"].max >= 4.0 and gui["jitter"].max >= 0.8
+        assert gui["drop"].max == 1.0  # within its range: as it was
+        gui["link"].value = "s1->s2"
+        assert (gui["delay"].value, gui["jitter"].value) == (4.0, 0.8)
+    finally:
+        server.stop()
+
+
+def test_a_failure_while_building_the_sliders_is_retried_without_leftovers(monkeypatch: pytest.MonkeyPatch) -> None:
+    viser = pytest.importorskip("viser")
+    from web.panel import Panel
+
+    m = SwarmModel({"m": None, "s1": "m"}, 0.1)
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        panel = Panel(server, m, "retry", lambda c, a: None)
+        real = server.gui.add_slider
+        calls = []
+
+        def flaky(*args: Any, **kwargs: Any) -> Any:
+            calls.append(args)
+            if len(calls) == 2:
+                raise ValueError("the second slider fails once")
+            return real(*args, **kwargs)
+
+        monkeypatch.setattr(server.gui, "add_slider", flaky)
+        with pytest.raises(ValueError):
+            panel.update(10.0)
+        assert panel.faults is None and panel.fault_gui == {} and not panel.fault_folder._children
+        panel.update(10.2)
+        assert panel.faults is not None and panel.faults.links == ["*", "m->s1"]
+        assert len(panel.fault_gui) == len(panel.fault_folder._children) == 6  # nothing of the failed build left
+    finally:
+        server.stop()
+
+
 def test_plots_are_sampled_and_sent_at_plot_hz() -> None:
     viser = pytest.importorskip("viser")
     from web.panel import PLOT_HZ, Panel

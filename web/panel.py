@@ -88,6 +88,14 @@ class FaultControls:
         return out
 
 
+def slider_max(faults: FaultControls, j: int, hi: float, step: float) -> float:
+    """The end of slider ``j``'s range: ``hi``, or beyond it to the largest value any link has (a scenario's
+    4 s delay, say), on a step.  Clamped instead, the slider would show less than is in force, and moving another
+    slider would send the clamped value."""
+    top = max((v[j] for v in faults.values.values()), default=0.0)
+    return hi if top <= hi else max(top, round(math.ceil(round(top / step, 6)) * step, 6))
+
+
 # The table's styles, once per table rather than in each of its ~800 cells (100 robots): the HTML went from ~80 to
 # ~25 kB per refresh, built and sent at 5 Hz.
 TABLE_STYLE = ("<style>.swarm-robots{width:100%;border-collapse:collapse;font-size:12px;"
@@ -184,24 +192,36 @@ class Panel:
         links = links_of({ids[i]: parents[ids[i]] for i in self.model.display_order()})
         if links == self.links and self.faults is not None:
             return
+        # Built aside and kept only once every widget is there: a failure half-way is retried at the next update
+        # instead of leaving the panel without sliders for good.
         old = self.faults
-        self.links = links
-        self.faults = FaultControls(links, old.values if old else self._initial_faults, self.send)
+        faults = FaultControls(links, old.values if old else self._initial_faults, self.send)
         if old is not None:
-            self.faults.explicit = {ln for ln in old.explicit if ln in links}
+            faults.explicit = {ln for ln in old.explicit if ln in links}
         for h in self.fault_gui.values():
             h.remove()
+        self.fault_gui = {}
         gui = self.server.gui
-        with self.fault_folder:
-            link = gui.add_dropdown("Link", links, initial_value="*",
-                                    hint='"*": every link; PARENT->CHILD: that link only (overrides "*")')
-            sliders = {}
-            for name, label, hi, step in SLIDERS:
-                sliders[name] = gui.add_slider(label, min=0.0, max=hi, step=step,
-                                               initial_value=self.faults.shown("*")[len(sliders)])
-            clear = gui.add_button("Clear faults", icon=self.viser.Icon.ERASER, color="red")
-            active = gui.add_html("")
+        built: list[Any] = []
+        try:
+            with self.fault_folder:
+                link = gui.add_dropdown("Link", links, initial_value="*",
+                                        hint='"*": every link; PARENT->CHILD: that link only (overrides "*")')
+                built.append(link)
+                sliders = {}
+                for j, (name, label, hi, step) in enumerate(SLIDERS):
+                    sliders[name] = gui.add_slider(label, min=0.0, max=slider_max(faults, j, hi, step), step=step,
+                                                   initial_value=faults.shown("*")[j])
+                    built.append(sliders[name])
+                clear = gui.add_button("Clear faults", icon=self.viser.Icon.ERASER, color="red")
+                built.append(clear)
+                active = gui.add_html("")
+        except Exception:
+            for h in built:  # or the retry adds a second dropdown under the first
+                h.remove()
+            raise
         self.fault_gui = {"link": link, **sliders, "clear": clear, "active": active}
+        self.links, self.faults = links, faults
 
         def load(event: Any) -> None:  # another link chosen: show its values (no command is sent)
             assert self.faults is not None
