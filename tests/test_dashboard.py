@@ -297,6 +297,8 @@ def test_rates_keep_one_pose_sample_per_rate_step_and_restart_with_the_robot() -
     (True, True, "ok", 3.0, "stale"),
     (True, True, "stale", 0.1, "stale"),  # braking: its parent's samples stopped
     (True, True, "lost", 0.1, "stale"),  # its parent is gone; it is alive
+    (True, True, "hold", 0.1, "hold"),  # braking behind a parent that brakes or stands
+    (True, True, "hold", 3.0, "stale"),  # and silent since
     (True, True, "paused", 3.0, "paused"),
     (False, True, "ok", 0.1, "lost"),  # its token went away
     (False, False, None, 5.0, "lost"),  # never seen alive and silent
@@ -448,6 +450,22 @@ def test_table_and_summary_html() -> None:
     assert "t = 12.3 s" in s and "2 ok" in s and "1 lost" in s and ">1</b>" in s
 
 
+def test_a_holding_robot_is_hold_in_its_own_colour_and_counted_apart_from_ok() -> None:
+    m = SwarmModel({"m": None, "s1": "m", "s2": "s1"}, 0.1)
+    for rid, parent, st in (("m", None, "stale"), ("s1", "m", "hold"), ("s2", "s1", "ok")):
+        m.on_pose(pose(rid, 100, 0.0, 0.0), 10.0)
+        m.on_status(rid, status(rid, parent, 100, state=st), True, True)
+    rows = m.rows(10.1)
+    assert [r["state"] for r in rows] == ["stale", "hold", "ok"] == m.states(10.1)
+    hold = wm.STATE_STYLE["hold"]
+    assert hold not in (wm.STATE_STYLE["ok"], wm.STATE_STYLE["stale"])
+    assert f"<i style=color:{hold}>hold</i>" in robots_table(rows, m.colors())
+    s = summary_html("paper", 1.0, [str(r["state"]) for r in rows], 0, 0)
+    assert f"color:{hold};font-weight:600'>1 hold<" in s and ">1 ok<" in s and ">1 stale<" in s
+    from launch.table import STATE_STYLE as TERMINAL
+    assert "hold" in TERMINAL  # the terminal's table says hold too
+
+
 # --- on a real viser server (no browser) ----------------------------------------------------------------
 
 
@@ -484,6 +502,25 @@ def test_scene_and_panel_keep_a_fixed_number_of_nodes_for_100_robots() -> None:
         assert len(scene.labels) == 100
         assert scene.handles["bodies"].batched_positions.shape == (100, 3)
         assert len(panel.plots) == 3 and panel.faults is not None and len(panel.faults.links) == 100
+    finally:
+        server.stop()
+
+
+def test_the_scene_fades_a_holding_robot_less_than_a_stale_one() -> None:
+    viser = pytest.importorskip("viser")
+    from web.scene import Scene
+
+    m = SwarmModel({"a": None, "b": None, "c": None}, 0.1)  # three roots: one colour before any state
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        scene = Scene(server, m, None, 60.0, show_labels=False)
+        for i, (rid, st) in enumerate((("a", "ok"), ("b", "hold"), ("c", "stale"))):
+            m.on_pose(pose(rid, 100, float(i), 0.0), 10.0)
+            m.on_status(rid, status(rid, None, 100, state=st), True, True)
+        scene.update(10.1, trails=True)
+        ok, hold, stale = (np.asarray(c, dtype=np.float64) for c in scene.handles["bodies"].batched_colors)
+        grey = np.asarray(wm.GREY, dtype=np.float64)
+        assert np.abs(stale - grey).sum() < np.abs(hold - grey).sum() < np.abs(ok - grey).sum()  # nearer grey
     finally:
         server.stop()
 

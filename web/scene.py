@@ -178,10 +178,14 @@ class Scene:
         states = m.states(now)
         dead = np.array([s in DEAD_STATES for s in states], dtype=bool)
         stale = np.array([s == "stale" for s in states], dtype=bool)
+        hold = np.array([s == "hold" for s in states], dtype=bool)
         colors = m.colors()
-        if dead.any() or stale.any():
+        if dead.any() or stale.any() or hold.any():
             colors = colors.astype(np.float64)
             colors[stale] = faded(colors[stale], 0.45, GREY)
+            # Braking too, but only because its parent does: a lighter fade, so that the robot whose own link
+            # failed (stale) stands out from the ones waiting behind it.
+            colors[hold] = faded(colors[hold], 0.25, GREY)
             colors[dead] = GREY
             colors = colors.astype(np.uint8)
         self.pairs, close = m.update_close_pairs(now, q, has, states)
