@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import shutil
 import signal
@@ -16,6 +17,8 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
+RUN_MARK = "SWARM_TEST_RUN"
+_RUNS = itertools.count()
 
 
 def free_port() -> int:
@@ -78,12 +81,17 @@ def swarm_cmd(*args: str) -> list[str]:
 def running(cmd: list[str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
     """Start cmd; on exit stop it and every child it started, whatever happened."""
     f = log.open("wb")
-    proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=env(), cwd=ROOT)
+    # Every process below it inherits the mark, also one orphaned when its parent died (reparented to init, so no
+    # longer a descendant): the cleanup finds them all by it.
+    mark = f"{os.getpid()}-{next(_RUNS)}"
+    proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                            env={**env(), RUN_MARK: mark}, cwd=ROOT)
     seen: set[int] = set()
     try:
         yield proc
     finally:
         seen.update(descendants_of(proc.pid))
+        seen.update(marked(mark))
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)
             try:
@@ -96,6 +104,21 @@ def running(cmd: list[str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(pid, signal.SIGKILL)
         f.close()
+
+
+def marked(mark: str) -> list[int]:
+    """Every live process whose environment carries RUN_MARK=mark."""
+    needle = f"{RUN_MARK}={mark}".encode()
+    out = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            if needle in (entry / "environ").read_bytes().split(b"\0"):
+                out.append(int(entry.name))
+        except OSError:
+            continue
+    return out
 
 
 def wait_for(pred, timeout: float, step: float = 0.1) -> bool:  # type: ignore[no-untyped-def]
