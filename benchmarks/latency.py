@@ -5,8 +5,15 @@ subscriber that only decodes it to read its publish time, one received the way a
 (``agents.link.Inbox``, then the robot's own ``agents.parent_link.ParentLink``: ``decode_pose``, the tick and
 freshness checks, the link shaper, skipped on a fault-free link as in a robot, the controller's ``offer``; then
 the observer/buffer ingestion of ``swarm.tick``), timestamped once the sample is in the delay buffer.  Both
-go through one router process.  The publisher stamps ``w`` just before ``put``; the receivers compare with
-their own clock (same host).
+go through one router process.  The publisher stamps ``w`` just before encoding and putting; the receivers
+compare with their own clock (same host).
+
+The two puts of a tick go back to back, and which goes first alternates (odd ticks: bare Zenoh first, even
+ticks: the stack first).  Both subscribers share the session's receive thread and the GIL, so the second
+sample of a pair waits behind the first one's callback (the stack's is a few hundred µs) and was put after
+the first ``put`` too.  Each path's figures are therefore taken only from the ticks where it went first:
+the bare-Zenoh figures from the odd ticks, the stack's from the even ones, half the samples each, after
+the first second (50 ticks) of warm-up.
 
 The stack's path runs in the subscriber's callback, as soon as the sample lands: that is the latency the
 stack adds.  A robot itself takes its parent's samples at its next tick (the wait, up to one dt, is the tick
@@ -49,7 +56,7 @@ for k in range(n):
                       g=(0.1, 0.2, 0.3), h=tuple((k - i, (k - i) * 0.02, 0.1, 0.2, 0.3, 0.2, 0.1)
                                                  for i in range(1, min(k, 8) + 1)))
     data = msg.encode()
-    # Alternate which goes first, so neither path is always second in line.
+    # Which goes first alternates by tick; each receiver keeps only the ticks it came first in.
     pair = ((raw, data), (stack, data)) if k % 2 else ((stack, data), (raw, data))
     for pub, d in pair:
         pub.put(d)
@@ -76,6 +83,14 @@ def codec_us(repeats: int = 20000) -> float:
         m = decode_pose(msg.encode(), "m")
         check_freshness(m, 2.0, None, 4.0, 1.0)  # type: ignore[arg-type]
     return (time.perf_counter() - t0) / repeats * 1e6
+
+
+WARMUP_TICKS = 50  # the first second: sessions, routes and caches settling
+
+
+def raw_went_first(k: int) -> bool:
+    """Whether the publisher put tick k's bare-Zenoh sample before the stack's (the PUBLISHER's alternation)."""
+    return k % 2 == 1
 
 
 def measure(samples: int = 1500) -> dict[str, Any]:
@@ -132,7 +147,7 @@ def _run(samples: int, woken: bool) -> dict[str, Any]:
     def on_raw(sample: zenoh.Sample) -> None:
         now = time.time()
         m = decode_pose(sample.payload.to_bytes())
-        if not isinstance(m, Rejected):
+        if not isinstance(m, Rejected) and m.k >= WARMUP_TICKS and raw_went_first(m.k):
             raw_lat.append(now - m.w)
 
     clock = {"now": 0.0}  # the follower's tick time: just after the newest sample, as at a robot's next tick
@@ -149,7 +164,8 @@ def _run(samples: int, woken: bool) -> dict[str, Any]:
         newest = ctrl.pending[-1][1]
         clock["now"] = newest.t + sc.dt
         ctrl._ingest(newest.t + 1e-9)
-        stack_lat.append(time.time() - newest.w)
+        if newest.k >= WARMUP_TICKS and not raw_went_first(newest.k):
+            stack_lat.append(time.time() - newest.w)
 
     def consume() -> None:
         while not stop.is_set():
@@ -180,8 +196,8 @@ def _run(samples: int, woken: bool) -> dict[str, Any]:
         session.close()
         router.terminate()
         router.wait(timeout=5)
-    raw = np.array(raw_lat[50:]) * 1e6
-    stack = np.array(stack_lat[50:]) * 1e6
+    raw = np.array(raw_lat) * 1e6
+    stack = np.array(stack_lat) * 1e6
     out = {
         "raw_zenoh_latency_us_p50": float(np.percentile(raw, 50)),
         "raw_zenoh_latency_us_p99": float(np.percentile(raw, 99)),
