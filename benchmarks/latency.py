@@ -27,8 +27,11 @@ at p50 and ``codec_us`` (encode + decode + validate).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import functools
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -93,6 +96,16 @@ def raw_went_first(k: int) -> bool:
     return k % 2 == 1
 
 
+def _stop(proc: subprocess.Popen[Any], grace: float = 5.0) -> None:
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(timeout=grace)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
 def measure(samples: int = 1500) -> dict[str, Any]:
     """The stack in the callback (the figures and the ratio), then woken through a waiting thread.
 
@@ -109,8 +122,28 @@ def measure(samples: int = 1500) -> dict[str, Any]:
             from launch.processes import child_env
 
             env = {**child_env(), "SWARM_JIT": "0"}
-            subprocess.run([sys.executable, "-m", "benchmarks.latency", "--samples", str(samples), "--json",
-                            str(path)], env=env, cwd=ROOT, check=True, capture_output=True, text=True)
+            child = subprocess.Popen([sys.executable, "-m", "benchmarks.latency", "--samples", str(samples),
+                                      "--json", str(path)], env=env, cwd=ROOT, stdout=subprocess.PIPE,
+                                     stderr=subprocess.PIPE, text=True)
+            try:
+                _, err = child.communicate(timeout=2 * (samples * 0.05 + 30) + 30)
+            except BaseException:
+                # SIGINT lets its finally stop its router and publisher (a Ctrl-C here may have sent it one
+                # already: a second one would cut that short, hence the wait first); after SIGKILL the kernel
+                # stops them (die_with_parent).
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    child.wait(timeout=1)
+                if child.poll() is None:
+                    child.send_signal(signal.SIGINT)
+                    try:
+                        child.wait(timeout=15)
+                    except subprocess.TimeoutExpired:
+                        child.kill()
+                        child.wait()
+                raise
+            if child.returncode != 0:
+                last = err.strip().splitlines()[-1:] or ["no output"]
+                raise RuntimeError(f"benchmarks.latency exited {child.returncode}: {last[0][:200]}")
             result: dict[str, Any] = json.loads(path.read_text())
             return result
     out = _run(samples, woken=False)
@@ -127,6 +160,7 @@ def _run(samples: int, woken: bool) -> dict[str, Any]:
 
     from agents.link import Inbox
     from benchmarks import receive_path
+    from launch.parent_death import die_with_parent
     from launch.processes import child_env
     from launch.zenoh_config import client_config, open_session
     from swarm.messages import Rejected, decode_pose
@@ -134,68 +168,86 @@ def _run(samples: int, woken: bool) -> dict[str, Any]:
     port = _free_port()
     ep = f"tcp/127.0.0.1:{port}"
     env = child_env()
+    # Both children end with this process however it ends (SIGKILL too), besides the finally below.
+    orphan_guard = functools.partial(die_with_parent, os.getpid())
     router = subprocess.Popen([sys.executable, "-m", "launch.router", "--listen", ep], env=env, cwd=ROOT,
-                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
-    assert router.stdout is not None
-    router.stdout.readline()
-    sc, ctrl, _counters, link = receive_path.follower()  # the agent's own receive path
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, preexec_fn=orphan_guard)
+    pub: subprocess.Popen[bytes] | None = None
+    session: Any = None
+    subs: list[Any] = []
     raw_lat: list[float] = []
     stack_lat: list[float] = []
-    inbox = Inbox()
     stop = threading.Event()
-
-    def on_raw(sample: zenoh.Sample) -> None:
-        now = time.time()
-        m = decode_pose(sample.payload.to_bytes())
-        if not isinstance(m, Rejected) and m.k >= WARMUP_TICKS and raw_went_first(m.k):
-            raw_lat.append(now - m.w)
-
-    clock = {"now": 0.0}  # the follower's tick time: just after the newest sample, as at a robot's next tick
-
-    def follow() -> None:
-        # The follower's path, run as soon as a sample lands instead of at the next tick: the agent's
-        # ParentLink (decode, batch, checks, shaper, offer), then the observer and buffer (step 2 of the tick).
-        items = inbox.drain()
-        if not items:
-            return
-        link.take(items, clock["now"], clock["now"])
-        if not ctrl.pending:
-            return
-        newest = ctrl.pending[-1][1]
-        clock["now"] = newest.t + sc.dt
-        ctrl._ingest(newest.t + 1e-9)
-        if newest.k >= WARMUP_TICKS and not raw_went_first(newest.k):
-            stack_lat.append(time.time() - newest.w)
-
-    def consume() -> None:
-        while not stop.is_set():
-            if inbox.wait(0.05):
-                follow()
-
-    on_inbox = inbox.callback()
-
-    def on_stack(sample: zenoh.Sample) -> None:
-        on_inbox(sample)
-        follow()
-
-    session = open_session(client_config([ep]), "bench subscriber")
-    subs = [session.declare_subscriber("bench/raw", on_raw),
-            session.declare_subscriber("swarm/bench/robot/m/pose", on_inbox if woken else on_stack)]
-    worker = threading.Thread(target=consume, daemon=True)
-    if woken:
-        worker.start()
-    pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, ep, str(samples), str(ROOT)], env=env, cwd=ROOT)
+    worker: threading.Thread | None = None
     try:
-        pub.wait(timeout=samples * 0.05 + 30)
+        assert router.stdout is not None
+        ready = router.stdout.readline().decode(errors="replace").strip()
+        if not ready.startswith("router ready"):
+            raise RuntimeError(f"the router did not start: {ready or 'no output'}")
+        sc, ctrl, _counters, link = receive_path.follower()  # the agent's own receive path
+        inbox = Inbox()
+
+        def on_raw(sample: zenoh.Sample) -> None:
+            now = time.time()
+            m = decode_pose(sample.payload.to_bytes())
+            if not isinstance(m, Rejected) and m.k >= WARMUP_TICKS and raw_went_first(m.k):
+                raw_lat.append(now - m.w)
+
+        clock = {"now": 0.0}  # the follower's tick time: just after the newest sample, as at a robot's next tick
+
+        def follow() -> None:
+            # The follower's path, run as soon as a sample lands instead of at the next tick: the agent's
+            # ParentLink (decode, batch, checks, shaper, offer), then the observer and buffer (step 2 of the tick).
+            items = inbox.drain()
+            if not items:
+                return
+            link.take(items, clock["now"], clock["now"])
+            if not ctrl.pending:
+                return
+            newest = ctrl.pending[-1][1]
+            clock["now"] = newest.t + sc.dt
+            ctrl._ingest(newest.t + 1e-9)
+            if newest.k >= WARMUP_TICKS and not raw_went_first(newest.k):
+                stack_lat.append(time.time() - newest.w)
+
+        def consume() -> None:
+            while not stop.is_set():
+                if inbox.wait(0.05):
+                    follow()
+
+        on_inbox = inbox.callback()
+
+        def on_stack(sample: zenoh.Sample) -> None:
+            on_inbox(sample)
+            follow()
+
+        session = open_session(client_config([ep]), "bench subscriber")
+        subs.append(session.declare_subscriber("bench/raw", on_raw))
+        subs.append(session.declare_subscriber("swarm/bench/robot/m/pose", on_inbox if woken else on_stack))
+        if woken:
+            worker = threading.Thread(target=consume, daemon=True)
+            worker.start()
+        pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, ep, str(samples), str(ROOT)], env=env, cwd=ROOT,
+                               preexec_fn=orphan_guard)
+        if pub.wait(timeout=samples * 0.05 + 30) != 0:
+            raise RuntimeError(f"the publisher exited {pub.returncode}")
     finally:
         stop.set()
-        if woken:
+        if pub is not None:
+            _stop(pub)
+        if worker is not None:
             worker.join(timeout=2)
         for s in subs:
-            s.undeclare()
-        session.close()
-        router.terminate()
-        router.wait(timeout=5)
+            with contextlib.suppress(Exception):
+                s.undeclare()
+        if session is not None:
+            with contextlib.suppress(Exception):
+                session.close()
+        _stop(router)
+        if router.stdout is not None:
+            router.stdout.close()
+    if not raw_lat or not stack_lat:
+        raise RuntimeError(f"too few samples arrived (bare Zenoh {len(raw_lat)}, stack {len(stack_lat)})")
     raw = np.array(raw_lat) * 1e6
     stack = np.array(stack_lat) * 1e6
     out = {
