@@ -1,11 +1,11 @@
 """How many robots one machine runs in real time: ``swarm launch --robots N`` at 50 Hz, measured.
 
 For each N it runs a generated chain for the given duration with no dashboard and prints total CPU (all
-processes of the run, in cores), memory per robot (RSS and PSS), the router's CPU, the deadline-miss rate,
-the fraction of samples delivered, one-way latency p50/p99 (median and worst over robots) and the time from
-``swarm launch`` to every robot ticking; beside it, the same N as bare Zenoh processes
-(``benchmarks/zenoh_floor.py``: publish and subscribe at the same rate, no control), the floor under the
-swarm's CPU.  A benchmark, not a test:
+processes of the run, in cores), memory per robot (RSS and PSS), the router's CPU, the deadline-miss rate (a
+tick a robot skipped to catch up counts as missed), the fraction of samples delivered, one-way latency
+p50/p99 (median and worst over robots) and the time from ``swarm launch`` to every robot ticking; beside it,
+the same N as bare Zenoh processes (``benchmarks/zenoh_floor.py``: publish and subscribe at the same rate, no
+control), the floor under the swarm's CPU.  A benchmark, not a test:
 
     .venv/bin/python benchmarks/swarm_scale.py [--robots 10 50 100 200] [--duration 20] [--json FILE]
 """
@@ -95,6 +95,23 @@ def _mem_kb(pid: int) -> tuple[float, float]:
     return rss, pss
 
 
+def run_figures(counters: dict[str, dict[str, Any]], parent_of: dict[str, str | None]) -> dict[str, Any]:
+    """Deadline misses and delivered samples of a run, from its robots' counters (``<id>.json``).
+
+    A skipped tick (a robot far behind jumps to the current tick, ``agents/node.py``) is a tick it should have
+    run and did not: a miss, and a tick of the run.  Left out of both, a swarm that stalls and jumps ahead
+    would read as keeping its deadlines.  For the same reason the samples a follower should have had are all
+    the ticks its parent should have run, skipped ones included."""
+    ticks = sum(c["ticks"] for c in counters.values())
+    skipped = sum(c.get("skipped_ticks", 0) for c in counters.values())
+    misses = sum(c["deadline_misses"] for c in counters.values())
+    expected = sum(counters[p]["ticks"] + counters[p].get("skipped_ticks", 0)
+                   for r, p in parent_of.items() if r in counters and p in counters)
+    delivered = sum(c["delivered"] for r, c in counters.items() if parent_of.get(r))
+    return {"deadline_miss_rate": (misses + skipped) / max(1, ticks + skipped),
+            "delivered_fraction": delivered / max(1, expected), "skipped_ticks": skipped}
+
+
 def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> dict[str, Any]:
     out = Path(tempfile.mkdtemp(prefix=f"swarm-scale-{n}-"))
     port = free_port()
@@ -156,7 +173,8 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
         return {"robots": n, "cpu_cores_total": nan, "machine_busy_cores": nan, "cpu_cores_robots": nan,
                 "cpu_cores_router": nan,
                 "rss_mib_per_robot": nan, "pss_mib_per_robot": nan, "deadline_miss_rate": 1.0,
-                "delivered_fraction": 0.0, "latency_p50_ms": nan, "latency_p99_ms_worst": nan, "startup_s": None,
+                "delivered_fraction": 0.0, "skipped_ticks": 0, "latency_p50_ms": nan, "latency_p99_ms_worst": nan,
+                "startup_s": None,
                 "failed": [f"swarm launch exited {proc.returncode}: {err[-1][:160] if err else 'no output'}"]}
     err_file.close()
     summary = json.loads((out / "summary.json").read_text())
@@ -166,11 +184,8 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
     for pid, kind in kinds.items():
         if first_tick is not None and pid in cpu_mark:
             cpu_by[kind] += last_cpu.get(pid, cpu_mark[pid]) - cpu_mark[pid]
-    ticks = sum(c["ticks"] for c in counters.values())
-    misses = sum(c["deadline_misses"] for c in counters.values())
     parent_of = {rid: r["parent"] for rid, r in summary["robots"].items()}
-    expected = sum(counters[parent_of[r]]["ticks"] for r in counters if parent_of[r] in counters)
-    delivered = sum(c["delivered"] for r, c in counters.items() if parent_of[r])
+    figures = run_figures(counters, parent_of)
     # Over the followers that received anything: one without a sample has NaN percentiles, and a NaN in a sort or
     # a max makes its result depend on where the NaN happened to be.
     followers = [c for r, c in counters.items() if parent_of[r]]
@@ -188,8 +203,7 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
         "cpu_cores_router": cpu_by["router"] / span,
         "rss_mib_per_robot": sum(rss) / max(1, len(rss)) / 1024,
         "pss_mib_per_robot": sum(pss) / max(1, len(pss)) / 1024,
-        "deadline_miss_rate": misses / max(1, ticks),
-        "delivered_fraction": delivered / max(1, expected),
+        **figures,
         "latency_p50_ms": p50[len(p50) // 2] if p50 else float("nan"),
         "latency_p99_ms_worst": max(p99) if p99 else float("nan"),
         "startup_s": started,
