@@ -1,11 +1,11 @@
 """How many robots one machine runs in real time: ``swarm launch --robots N`` at 50 Hz, measured.
 
 For each N it runs a generated chain for the given duration with no dashboard and prints total CPU (all
-processes of the run, in cores), memory per robot (RSS and PSS), the router's CPU, the deadline-miss rate (a
-tick a robot skipped to catch up counts as missed), the fraction of samples delivered, one-way latency
-p50/p99 (median and worst over robots) and the time from ``swarm launch`` to every robot ticking; beside it,
-the same N as bare Zenoh processes (``benchmarks/zenoh_floor.py``: publish and subscribe at the same rate, no
-control), the floor under the swarm's CPU.  A benchmark, not a test:
+processes of the run, the launcher's included, in cores), memory per robot (RSS and PSS), the router's CPU,
+the deadline-miss rate (a tick a robot skipped to catch up counts as missed), the fraction of samples
+delivered, one-way latency p50/p99 (median and worst over robots) and the time from ``swarm launch`` to every
+robot ticking; beside it, the same N as bare Zenoh processes (``benchmarks/zenoh_floor.py``: publish and
+subscribe at the same rate, no control), the floor under the swarm's CPU.  A benchmark, not a test:
 
     .venv/bin/python benchmarks/swarm_scale.py [--robots 10 50 100 200] [--duration 20] [--json FILE]
 """
@@ -125,7 +125,9 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
     proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err_file,
                             preexec_fn=_default_priority)
     mem: dict[int, tuple[float, float]] = {}
-    kinds: dict[int, str] = {}
+    # The launcher's own CPU (it starts, watches and stops the rest) is the run's too, and _descendants gives
+    # only what is below it.
+    kinds: dict[int, str] = {proc.pid: "other"}
     started = None
     first_tick: float | None = None
     last_cpu: dict[int, float] = {}
