@@ -71,8 +71,12 @@ def process_cpu_s(pid: int) -> float:
         return 0.0
 
 
-def _default_priority() -> None:
-    os.setpriority(os.PRIO_PROCESS, 0, 0)  # the swarm at normal priority, whatever this sampler runs at
+def default_priority() -> None:
+    """A child's ``preexec_fn``: the measured processes at normal priority, whatever the sampler runs at."""
+    # Run under ``nice`` an unprivileged caller cannot go back to 0: its children then keep its priority,
+    # rather than not starting at all.
+    with contextlib.suppress(PermissionError):
+        os.setpriority(os.PRIO_PROCESS, 0, 0)
 
 
 def _machine_busy_s() -> float:
@@ -122,8 +126,9 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
     t0 = time.monotonic()
     # stderr to a file, not a pipe: a launch that reports many failed robots must never block on a full pipe.
     err_file = tempfile.TemporaryFile()  # noqa: SIM115 - read back after the run, closed on both exits
+    priority = os.getpriority(os.PRIO_PROCESS, 0)
     proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err_file,
-                            preexec_fn=_default_priority)
+                            preexec_fn=default_priority)
     mem: dict[int, tuple[float, float]] = {}
     # The launcher's own CPU (it starts, watches and stops the rest) is the run's too, and _descendants gives
     # only what is below it.
@@ -131,11 +136,12 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
     started = None
     first_tick: float | None = None
     last_cpu: dict[int, float] = {}
-    with contextlib.suppress(PermissionError):
-        # Above the swarm it measures (its processes, started before this, keep their priority): a starved
-        # sampler reads the window late.
-        os.setpriority(os.PRIO_PROCESS, 0, -10)
     try:
+        with contextlib.suppress(PermissionError):
+            # Above the swarm it measures (its processes, started before this, keep their priority): a starved
+            # sampler reads the window late.  Restored below: what runs after this in the same process (the
+            # bare-Zenoh floor, the other parts of `swarm bench`, their yardsticks) must not run above normal.
+            os.setpriority(os.PRIO_PROCESS, 0, -10)
         while proc.poll() is None:
             time.sleep(0.5)
             # Scan /proc until every robot is known (nothing new starts afterwards), then sample only those.
@@ -162,9 +168,13 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
                 last_wall = time.monotonic()
                 last_busy = _machine_busy_s()
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGTERM)
-            proc.wait(timeout=10)
+        try:
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGTERM)
+                proc.wait(timeout=10)
+        finally:
+            with contextlib.suppress(PermissionError):
+                os.setpriority(os.PRIO_PROCESS, 0, priority)
     if not (out / "summary.json").exists():
         # The launch itself failed (e.g. robots that never reached the router): say why, measure nothing.
         err_file.seek(0)

@@ -22,7 +22,7 @@ from typing import Any
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))  # run as a script: the project importable
 
-from benchmarks.swarm_scale import free_port, process_cpu_s  # noqa: E402
+from benchmarks.swarm_scale import default_priority, free_port, process_cpu_s  # noqa: E402
 
 PAYLOAD_BYTES = 420  # a pose message with its 8 repeated samples
 
@@ -63,15 +63,17 @@ def measure(n: int, duration: float = 10.0, dt: float = 0.02) -> dict[str, Any]:
 
     ep = f"tcp/127.0.0.1:{free_port()}"
     env = child_env()
+    # At normal priority, as the swarm it is the floor of, whatever priority its caller runs at.
     router = subprocess.Popen([sys.executable, "-m", "launch.router", "--listen", ep], env=env, cwd=ROOT,
-                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+                              stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, preexec_fn=default_priority)
     nodes: list[subprocess.Popen[str]] = []
     try:
         assert router.stdout is not None
         router.stdout.readline()
         nodes = [subprocess.Popen([sys.executable, "-c", NODE, str(ROOT), ep, str(i), repr(dt), repr(duration),
                                    str(PAYLOAD_BYTES)],
-                                  env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+                                  env=env, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                                  preexec_fn=default_priority)
                  for i in range(n)]
         time.sleep(1.0 + min(3.0, duration / 4))  # started, connected, ticking
         window = duration / 2
