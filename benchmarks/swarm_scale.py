@@ -17,6 +17,7 @@ import contextlib
 import json
 import math
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -123,9 +124,16 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
     cmd = [sys.executable, "-c", "import sys; from swarm.cli import main; sys.exit(main())", "launch", "paper",
            "--robots", str(n), "--duration", repr(duration), "--dt", repr(dt), "--speed", repr(speed),
            "--no-dashboard", "--quiet", "--out", str(out), "--listen", f"tcp/127.0.0.1:{port}"]
+    try:
+        # stderr to a file, not a pipe: a launch that reports many failed robots must never block on a full pipe.
+        with tempfile.TemporaryFile() as err_file:
+            return _sample(out, n, duration, cmd, env, err_file)
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+
+
+def _sample(out: Path, n: int, duration: float, cmd: list[str], env: dict[str, str], err_file: Any) -> dict[str, Any]:
     t0 = time.monotonic()
-    # stderr to a file, not a pipe: a launch that reports many failed robots must never block on a full pipe.
-    err_file = tempfile.TemporaryFile()  # noqa: SIM115 - read back after the run, closed on both exits
     priority = os.getpriority(os.PRIO_PROCESS, 0)
     proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err_file,
                             preexec_fn=default_priority)
@@ -171,7 +179,11 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
         try:
             if proc.poll() is None:
                 proc.send_signal(signal.SIGTERM)
-                proc.wait(timeout=10)
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()  # its children end with it (PR_SET_PDEATHSIG, launch/parent_death.py)
+                    proc.wait()
         finally:
             with contextlib.suppress(PermissionError):
                 os.setpriority(os.PRIO_PROCESS, 0, priority)
@@ -179,8 +191,6 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
         # The launch itself failed (e.g. robots that never reached the router): say why, measure nothing.
         err_file.seek(0)
         err = err_file.read().decode(errors="replace").strip().splitlines()
-        err_file.close()
-        subprocess.run(["rm", "-rf", str(out)], check=False)
         nan = float("nan")
         return {"robots": n, "cpu_cores_total": nan, "machine_busy_cores": nan, "cpu_cores_robots": nan,
                 "cpu_cores_router": nan,
@@ -188,7 +198,6 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
                 "delivered_fraction": 0.0, "skipped_ticks": 0, "latency_p50_ms": nan, "latency_p99_ms_worst": nan,
                 "startup_s": None,
                 "failed": [f"swarm launch exited {proc.returncode}: {err[-1][:160] if err else 'no output'}"]}
-    err_file.close()
     summary = json.loads((out / "summary.json").read_text())
     counters = summary["counters"]
     span = max(1e-9, last_wall - wall_mark) if first_tick is not None else float("nan")
@@ -221,7 +230,6 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
         "startup_s": started,
         "failed": summary.get("failed", []),
     }
-    subprocess.run(["rm", "-rf", str(out)], check=False)
     return result
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import Any
@@ -36,3 +37,40 @@ def test_counters_without_skipped_ticks_read_as_none_skipped() -> None:
                                                                             "delivered": 50}}
     res = swarm_scale.run_figures(old, {"m": None, "s1": "m"})
     assert res == {"deadline_miss_rate": 2 / 100, "delivered_fraction": 1.0, "skipped_ticks": 0}
+
+
+class _FakeLaunch:
+    """A launcher that has exited before the first sample, or whose poll raises once (a sampler bug, Ctrl-C)."""
+
+    def __init__(self, polls: list[int | BaseException | None]) -> None:
+        self.polls, self.pid, self.returncode = polls, os.getpid(), 0
+
+    def poll(self) -> int | None:
+        p = self.polls.pop(0) if len(self.polls) > 1 else self.polls[0]
+        if isinstance(p, BaseException):
+            raise p
+        return p
+
+
+@pytest.mark.parametrize("raises", [False, True])
+def test_the_scale_sampler_restores_its_priority_and_removes_its_folder(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, raises: bool) -> None:
+    made: list[Path] = []
+
+    def mkdtemp(prefix: str) -> str:
+        made.append(tmp_path / f"{prefix}run")
+        made[-1].mkdir()
+        return str(made[-1])
+
+    polls: list[int | BaseException | None] = [None, RuntimeError("boom"), 0] if raises else [0]
+    monkeypatch.setattr(swarm_scale.tempfile, "mkdtemp", mkdtemp)
+    monkeypatch.setattr(swarm_scale.subprocess, "Popen", lambda *a, **k: _FakeLaunch(list(polls)))
+    before = os.getpriority(os.PRIO_PROCESS, 0)
+    if raises:
+        with pytest.raises(RuntimeError, match="boom"):
+            swarm_scale.measure(3, 1.0)
+    else:
+        res = swarm_scale.measure(3, 1.0)
+        assert res["failed"] and res["deadline_miss_rate"] == 1.0
+    assert os.getpriority(os.PRIO_PROCESS, 0) == before
+    assert made and not made[0].exists()
