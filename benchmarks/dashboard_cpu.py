@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import itertools
 import json
 import os
@@ -51,46 +52,32 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def descendants(pid: int) -> list[int]:
-    kids: dict[int, list[int]] = {}
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            with contextlib.suppress(OSError, IndexError, ValueError):
-                ppid = int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1])
-                kids.setdefault(ppid, []).append(int(entry.name))
-    out, todo = [], [pid]
-    while todo:
-        for c in kids.get(todo.pop(), []):
-            out.append(c)
-            todo.append(c)
-    return out
-
-
 class Proc:
     def __init__(self, argv: list[str], log: Path) -> None:
+        from launch.parent_death import die_with_parent
+
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
         self.log_path = log
         self.log = log.open("wb")
+        # In a session of its own a Ctrl-C at the terminal never reaches it, so it ends only when this process
+        # stops it or, should this process die without doing so (SIGKILL), by the kernel's SIGTERM.
         self.p = subprocess.Popen(argv, stdout=self.log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                  env=env, cwd=ROOT, start_new_session=True)
+                                  env=env, cwd=ROOT, start_new_session=True,
+                                  preexec_fn=functools.partial(die_with_parent, os.getpid()))
 
     def text(self) -> str:
         return self.log_path.read_text(errors="replace")
 
-    def stop(self, timeout: float = 10.0) -> None:
-        kids = descendants(self.p.pid)
-        if self.p.poll() is None:
-            self.p.send_signal(signal.SIGTERM)
-            try:
-                self.p.wait(timeout=timeout)
-            except subprocess.TimeoutExpired:
-                self.p.kill()
-                self.p.wait()
-        for pid in kids:  # whatever the launcher could not stop
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.kill(pid, signal.SIGKILL)
-        self.log.close()
+    def stop(self) -> None:
+        # SIGTERM, then SIGKILL of what is left of its tree, each process checked by its start time first: a
+        # pid recorded before the stop may be another process's by the time it is killed.
+        from launch.bench_faults import stop_tree
+
+        try:
+            stop_tree(self.p)
+        finally:
+            self.log.close()
 
 
 def emit(n: int, connect: str, dt: float, topology: str) -> int:
@@ -226,6 +213,11 @@ def measure(args: argparse.Namespace, tmp: Path) -> dict[str, Any]:
             p.stop()
 
 
+def _on_sigterm(signum: int, frame: Any) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    raise SystemExit(128 + signum)
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--robots", type=int, default=100)
@@ -266,4 +258,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
+    # SIGTERM (`swarm bench`'s timeout) unwinds like Ctrl-C, so that measure's finally stops the processes it
+    # started; a second one is ignored rather than cut that short.  (``--emit`` sets its own.)
+    signal.signal(signal.SIGTERM, _on_sigterm)
     sys.exit(main())

@@ -160,7 +160,7 @@ def run_stopping_all(argv: list[str], timeout: float) -> subprocess.CompletedPro
         raise
 
 
-def stop_tree(proc: subprocess.Popen[str]) -> None:
+def stop_tree(proc: subprocess.Popen[Any]) -> None:
     """SIGTERM the launcher (it stops its children in order), then SIGKILL whatever of its tree is left."""
     tree = descendants(proc.pid)
     if proc.poll() is None:

@@ -74,3 +74,11 @@ def test_the_scale_sampler_restores_its_priority_and_removes_its_folder(
         assert res["failed"] and res["deadline_miss_rate"] == 1.0
     assert os.getpriority(os.PRIO_PROCESS, 0) == before
     assert made and not made[0].exists()
+
+
+def test_the_dashboard_benchmarks_processes_are_stopped(tmp_path: Path) -> None:
+    from benchmarks.dashboard_cpu import Proc
+
+    p = Proc([sys.executable, "-c", "import time; time.sleep(120)"], tmp_path / "sleeper.log")
+    p.stop()
+    assert p.p.poll() is not None and p.log.closed
