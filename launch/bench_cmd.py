@@ -14,12 +14,15 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
+from launch.bench_faults import run_stopping_all, swarm_argv
 from swarm.cli import project_root
 
 
@@ -41,10 +44,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 
 def _swarm(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
-    from launch.processes import child_env
-
-    cmd = [sys.executable, "-c", "import sys; from swarm.cli import main; sys.exit(main())", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=child_env(), cwd=project_root())
+    # Past the timeout the launcher gets SIGTERM, to stop its children in order, before anything is killed.
+    return run_stopping_all(swarm_argv(*args), timeout)
 
 
 def _lockstep(robots: int | None, duration: float, port: int) -> tuple[float, float]:
@@ -59,7 +60,7 @@ def _lockstep(robots: int | None, duration: float, port: int) -> tuple[float, fl
         res = _swarm(*args)
         wall = time.perf_counter() - t0
         if res.returncode != 0:
-            raise RuntimeError(f"lockstep run failed: {res.stderr.strip().splitlines()[-1:]}")
+            raise RuntimeError(f"lockstep run exited {res.returncode}: {_last_line(res.stderr) or 'no output'}")
         ticking = json.loads((Path(tmp) / "summary.json").read_text())["ticking_wall_s"]
         return duration / ticking, duration / wall
 
@@ -105,6 +106,49 @@ def _python_loop_ms() -> float:
     return machine_speed.python_loop_ms()
 
 
+def _last_line(text: str | bytes | None) -> str:
+    if isinstance(text, bytes):
+        text = text.decode(errors="replace")
+    lines = [line.strip() for line in (text or "").splitlines() if line.strip()]
+    return lines[-1] if lines else ""
+
+
+def failure_reason(exc: BaseException) -> str:
+    """One line for a part that raised: what went wrong and, when a child process failed, the last line it
+    wrote on stderr (usually its own error; ``subprocess``'s exceptions keep it out of their message)."""
+    if isinstance(exc, subprocess.CalledProcessError):
+        head = f"a child exited {exc.returncode}"
+    elif isinstance(exc, subprocess.TimeoutExpired):
+        head = f"a child timed out after {exc.timeout:.0f} s"
+    else:
+        text = str(exc).strip().splitlines()
+        head = f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+    err = _last_line(getattr(exc, "stderr", None))
+    if err and err not in head:
+        head += f" ({err})"
+    return head[:200]
+
+
+class _Parts:
+    """Runs each part so that one that raises is a failed row (and a ``failed`` entry in the JSON) with its
+    reason, and the others still run: a whole run of minutes is not lost to one part."""
+
+    def __init__(self, rows: list[tuple[str, str, str, str]], fig: dict[str, Any]) -> None:
+        self.rows, self.fig = rows, fig
+
+    def run(self, name: str, part: Callable[[], None]) -> bool:
+        try:
+            part()
+        except Exception as exc:
+            self.fail(name, failure_reason(exc))
+            return False
+        return True
+
+    def fail(self, name: str, reason: str) -> None:
+        self.fig.setdefault("failed", {})[name] = reason
+        self.rows.append((name, "failed", escape(reason), "[red]failed[/]"))
+
+
 def run(args: argparse.Namespace) -> int:
     root = str(project_root())
     if root not in sys.path:
@@ -115,6 +159,7 @@ def run(args: argparse.Namespace) -> int:
     quick = bool(args.quick)
     fig: dict[str, Any] = {"quick": quick, "load_average_start": os.getloadavg()[0]}
     rows: list[tuple[str, str, str, str]] = []  # name, value, reference / target, verdict
+    parts = _Parts(rows, fig)
     from benchmarks import machine_speed
 
     # The machine's own speed, before and after: the absolute figures of two runs compare once divided by it.
@@ -123,10 +168,9 @@ def run(args: argparse.Namespace) -> int:
     def ok(flag: bool) -> str:
         return "[green]met[/]" if flag else "[red]not met[/]"
 
-    if "sim" not in args.skip:
+    def sim() -> None:
         from benchmarks import sim_speed
 
-        stages.begin("simulator speed")
         s = sim_speed.run(quick=quick)
         fig["core_step_us"] = s["core_step_us"]
         rows.append(("core_step_us", f"{s['core_step_us']:.1f}", "one robot, scalar path", ""))
@@ -142,10 +186,9 @@ def run(args: argparse.Namespace) -> int:
         rows.append(("sim_chain1000_60s_s", f"{t['chain1000_60s_s']:.2f}", "<= 2 s", ok(t["chain1000_60s_ok"])))
         rows.append(("sim_robot_steps_per_s (N=10000)", f"{t['rate_10000']:.3g}", ">= 1e7", ok(t["rate_10000_ok"])))
 
-    if "latency" not in args.skip:
+    def latency_part() -> None:
         from benchmarks import latency
 
-        stages.begin("pose latency")
         lat = latency.measure(200 if quick else 2000)
         fig.update(lat)
         rows.append(("pose_latency_us_p50", f"{lat['pose_latency_us_p50']:.0f}",
@@ -158,33 +201,44 @@ def run(args: argparse.Namespace) -> int:
                      f"x{lat['latency_ratio_woken_vs_raw_zenoh']:.2f} bare Zenoh, woken thread (lockstep)", ""))
         rows.append(("codec_us", f"{lat['codec_us']:.1f}", "encode + decode + validate", ""))
 
-    if "lockstep" not in args.skip:
-        stages.begin("lockstep speed")
+    def lockstep() -> None:
         paper, paper_e2e = _lockstep(None, 20.0 if quick else 80.0, _port())
-        chain, chain_e2e = _lockstep(50, 2.5 if quick else 20.0, _port())
-        fig.update({"lockstep_speedup_paper": paper, "lockstep_speedup_paper_end_to_end": paper_e2e,
-                    "lockstep_speedup_chain50": chain, "lockstep_speedup_chain50_end_to_end": chain_e2e})
+        fig.update({"lockstep_speedup_paper": paper, "lockstep_speedup_paper_end_to_end": paper_e2e})
         rows.append(("lockstep_speedup (paper)", f"{paper:.1f}x", ">= 20x real time", ok(paper >= 20)))
         rows.append(("lockstep_speedup (paper, end to end)", f"{paper_e2e:.1f}x",
                      "the whole `swarm launch`, start-up included", ""))
+
+    def lockstep_chain() -> None:
+        chain, chain_e2e = _lockstep(50, 2.5 if quick else 20.0, _port())
+        fig.update({"lockstep_speedup_chain50": chain, "lockstep_speedup_chain50_end_to_end": chain_e2e})
         rows.append(("lockstep_speedup (chain of 50)", f"{chain:.1f}x", f"end to end {chain_e2e:.1f}x", ""))
 
-    if "scale" not in args.skip:
+    def scale_part() -> None:
         from benchmarks import swarm_scale, zenoh_floor
 
         sizes = [10, 25, 50] if quick else [10, 25, 50, 100, 150, 200, 250]
         duration = 3.0 if quick else 20.0
         best = 0
-        scale = []
+        scale: list[dict[str, Any]] = []
+        fig["scale"] = scale
         for n in sizes:
             stages.begin(f"real time at 50 Hz with {n} robots")
-            r = swarm_scale.measure(n, duration, 0.02)
-            # The same N as bare Zenoh processes (publish + subscribe at 50 Hz, no control): the floor under
-            # the swarm's CPU, measured beside it.
-            r.update(zenoh_floor.measure(n, min(duration, 10.0)))
+            got: dict[str, Any] = {}
+
+            def one(n: int = n, got: dict[str, Any] = got) -> None:
+                got.update(swarm_scale.measure(n, duration, 0.02))
+                # The same N as bare Zenoh processes (publish + subscribe at 50 Hz, no control): the floor
+                # under the swarm's CPU, measured beside it.
+                got.update(zenoh_floor.measure(n, min(duration, 10.0)))
+
+            name = f"realtime_50hz (N={n})"
+            if not parts.run(name, one):
+                break  # a size that cannot be measured has not kept real time: the search ends as on a miss
+            r = got
             scale.append(r)
             good = r["deadline_miss_rate"] < 0.01 and r["delivered_fraction"] >= 0.99 and not r["failed"]
-            rows.append((f"realtime_50hz (N={n})", f"misses {100 * r['deadline_miss_rate']:.2f} %, delivered "
+            skipped = f", skipped {r['skipped_ticks']}" if r.get("skipped_ticks") else ""
+            rows.append((name, f"misses {100 * r['deadline_miss_rate']:.2f} %{skipped}, delivered "
                          f"{100 * r['delivered_fraction']:.1f} %", f"CPU {r['cpu_cores_total']:.2f} cores (machine "
                          f"{r['machine_busy_cores']:.2f}, router {r['cpu_cores_router']:.2f}; bare Zenoh floor "
                          f"{r['floor_cores_total']:.2f}), PSS "
@@ -193,22 +247,27 @@ def run(args: argparse.Namespace) -> int:
                 best = n
             elif n > 10:
                 break
-        fig["scale"] = scale
         fig["max_robots_realtime_50hz"] = best
         rows.append(("max_robots_realtime_50hz", str(best), ">= 100", ok(best >= 100)))
         starts = {r["robots"]: r for r in scale}
         if not quick and 100 not in starts:
             # The search stopped below 100: start 100 robots once more, for the start-up figure only.
             stages.begin("start-up of 100 robots")
-            starts[100] = swarm_scale.measure(100, 3.0, 0.02)
+
+            def start100() -> None:
+                starts[100] = swarm_scale.measure(100, 3.0, 0.02)
+
+            parts.run("startup_s (N=100)", start100)
         for n in (10, 100):
             r = starts.get(n)
             if r is not None and r["startup_s"] is not None:
                 fig[f"startup_s_{n}"] = r["startup_s"]
                 rows.append((f"startup_s (N={n})", f"{r['startup_s']:.1f}", "launch to all ticking", ""))
 
-    if "dashboard" not in args.skip:
-        stages.begin("dashboard CPU")
+    def dashboard() -> None:
+        from benchmarks.dashboard_cpu import CHROMIUM
+        from benchmarks.swarm_scale import default_priority
+
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "d.json"
             # One process publishes 100 robots' messages (--synthetic): 100 robot processes do not fit on this
@@ -216,25 +275,45 @@ def run(args: argparse.Namespace) -> int:
             # full run also connects a headless Chromium, so that viser encodes and sends every update.
             cmd = [sys.executable, str(project_root() / "benchmarks" / "dashboard_cpu.py"), "--robots", "100",
                    "--seconds", "4" if quick else "30", "--json", str(out), "--synthetic"]
-            from benchmarks.dashboard_cpu import CHROMIUM
-
             if not quick and Path(CHROMIUM).exists():
                 cmd.append("--browser")
-            from launch.processes import child_env
+            # Its whole tree is stopped on a timeout (its children are in sessions of their own), and it runs
+            # at normal priority as the swarm does, whatever this process runs at.
+            res = run_stopping_all(cmd, 600, preexec_fn=default_priority)
+            if res.returncode != 0 or not out.exists():
+                raise RuntimeError(f"dashboard_cpu.py exited {res.returncode}: {_last_line(res.stderr) or 'no output'}")
+            d = json.loads(out.read_text())
+        fig["dashboard_cpu_percent"] = d["dashboard_cpu_percent_of_one_core"]
+        st = d.get("last_stats") or {}
+        fig["dashboard_frames_per_s"] = st.get("frames_per_s", 0.0)
+        shown = (f"{st.get('frames_per_s', 0.0):.1f} frames/s, {st.get('ok', 0):.0f}/{st.get('robots', 0):.0f} "
+                 f"robots, {st.get('clients', 0):.0f} browser(s)")
+        good = fig["dashboard_cpu_percent"] < 25 and fig["dashboard_frames_per_s"] >= 19
+        rows.append(("dashboard_cpu_percent (100 robots)", f"{fig['dashboard_cpu_percent']:.1f}",
+                     f"< 25 % of a core at 20 frames/s; {shown}", ok(good)))
 
-            res = subprocess.run(cmd, capture_output=True, text=True, timeout=600, env=child_env())
-            if res.returncode == 0 and out.exists():
-                d = json.loads(out.read_text())
-                fig["dashboard_cpu_percent"] = d["dashboard_cpu_percent_of_one_core"]
-                st = d.get("last_stats") or {}
-                fig["dashboard_frames_per_s"] = st.get("frames_per_s", 0.0)
-                shown = (f"{st.get('frames_per_s', 0.0):.1f} frames/s, {st.get('ok', 0):.0f}/{st.get('robots', 0):.0f} "
-                         f"robots, {st.get('clients', 0):.0f} browser(s)")
-                good = fig["dashboard_cpu_percent"] < 25 and fig["dashboard_frames_per_s"] >= 19
-                rows.append(("dashboard_cpu_percent (100 robots)", f"{fig['dashboard_cpu_percent']:.1f}",
-                             f"< 25 % of a core at 20 frames/s; {shown}", ok(good)))
-            else:
-                rows.append(("dashboard_cpu_percent", "failed", res.stderr.strip()[-120:], ok(False)))
+    plan: list[tuple[str, str, str, Callable[[], None]]] = [  # --skip name, stage, row if it fails, part
+        ("sim", "simulator speed", "simulator speed", sim),
+        ("latency", "pose latency", "pose latency", latency_part),
+        ("lockstep", "lockstep speed", "lockstep_speedup (paper)", lockstep),
+        ("lockstep", "", "lockstep_speedup (chain of 50)", lockstep_chain),
+        ("scale", "", "real time at 50 Hz", scale_part),
+        ("dashboard", "dashboard CPU", "dashboard_cpu_percent (100 robots)", dashboard),
+    ]
+    interrupted = False
+    try:
+        for skip, stage, name, part in plan:
+            if skip in args.skip:
+                continue
+            if stage:
+                stages.begin(stage)
+            parts.run(name, part)
+    except KeyboardInterrupt:
+        # What was measured so far is still printed and written; the parts' own finally blocks have stopped
+        # their processes.
+        interrupted = True
+        fig["interrupted"] = True
+        rows.append(("interrupted", "Ctrl-C", "the parts after this did not run", "[red]failed[/]"))
 
     stages.end()
     speed_end = machine_speed.measure()
@@ -256,4 +335,6 @@ def run(args: argparse.Namespace) -> int:
     console.print(f"swarm bench{' --quick' if quick else ''}: {time.perf_counter() - t_start:.0f} s in all")
     if args.json:
         args.json.write_text(json.dumps(fig, indent=2, default=float) + "\n")
-    return 0
+    if interrupted:
+        return 130
+    return 1 if fig.get("failed") else 0

@@ -24,6 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from importlib import resources
@@ -143,11 +144,12 @@ def descendants(pid: int) -> list[tuple[int, str]]:
     return out
 
 
-def run_stopping_all(argv: list[str], timeout: float) -> subprocess.CompletedProcess[str]:
+def run_stopping_all(argv: list[str], timeout: float,
+                     preexec_fn: Callable[[], None] | None = None) -> subprocess.CompletedProcess[str]:
     """Run argv; past the timeout stop it (SIGTERM: the launcher stops its children) and SIGKILL whatever of its
     process tree is left, so that a hung run leaves nothing behind."""
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=child_env(),
-                            cwd=project_root(), stdin=subprocess.DEVNULL)
+                            cwd=project_root(), stdin=subprocess.DEVNULL, preexec_fn=preexec_fn)
     try:
         out, err = proc.communicate(timeout=timeout)
         return subprocess.CompletedProcess(argv, proc.returncode, out, err)

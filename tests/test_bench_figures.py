@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import argparse
+import json
 import os
+import subprocess
 import sys
 from pathlib import Path
 from typing import Any
@@ -12,6 +15,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # benchmarks/ is not an installed package
 
 from benchmarks import swarm_scale
+from launch import bench_cmd
 
 
 def _counters(ticks: int, misses: int = 0, skipped: int = 0, delivered: int = 0) -> dict[str, Any]:
@@ -37,6 +41,69 @@ def test_counters_without_skipped_ticks_read_as_none_skipped() -> None:
                                                                             "delivered": 50}}
     res = swarm_scale.run_figures(old, {"m": None, "s1": "m"})
     assert res == {"deadline_miss_rate": 2 / 100, "delivered_fraction": 1.0, "skipped_ticks": 0}
+
+
+def test_a_failed_child_is_named_with_its_last_stderr_line() -> None:
+    exc = subprocess.CalledProcessError(1, ["python", "-m", "x"], stderr="Traceback\n  File x\nValueError: boom\n\n")
+    assert bench_cmd.failure_reason(exc) == "a child exited 1 (ValueError: boom)"
+    timeout = subprocess.TimeoutExpired(["x"], 600, stderr=b"still waiting for s7\n")
+    assert bench_cmd.failure_reason(timeout) == "a child timed out after 600 s (still waiting for s7)"
+    assert bench_cmd.failure_reason(RuntimeError("lockstep run exited 1: robot s1 failed\nmore")) == (
+        "RuntimeError: lockstep run exited 1: robot s1 failed")
+
+
+@pytest.fixture
+def no_yardstick(monkeypatch: pytest.MonkeyPatch) -> None:
+    from benchmarks import machine_speed
+
+    monkeypatch.setattr(machine_speed, "measure", lambda: {"python_loop_ms": 9.0, "numpy_sin_ns": 10.0})
+    monkeypatch.setattr(bench_cmd, "_python_loop_ms", lambda: 9.0)
+
+
+@pytest.mark.usefixtures("no_yardstick")
+def test_a_failing_part_is_a_failed_row_and_the_run_still_writes_its_table_and_json(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    def lockstep(robots: int | None, duration: float, port: int) -> tuple[float, float]:
+        if robots is None:
+            raise RuntimeError("lockstep run exited 1: robot [s1] failed")
+        return 3.0, 2.0
+
+    monkeypatch.setattr(bench_cmd, "_lockstep", lockstep)
+    monkeypatch.setenv("COLUMNS", "250")
+    out = tmp_path / "bench.json"
+    args = argparse.Namespace(quick=True, json=out, skip=["sim", "latency", "scale", "dashboard"])
+    assert bench_cmd.run(args) == 1
+    printed = capsys.readouterr().out
+    assert "lockstep run exited 1: robot [s1] failed" in printed  # markup in a reason is shown as it is
+    assert "lockstep_speedup (chain of 50)" in printed and "machine_speed" in printed
+    fig = json.loads(out.read_text())
+    assert fig["failed"] == {"lockstep_speedup (paper)": "RuntimeError: lockstep run exited 1: robot [s1] failed"}
+    assert fig["lockstep_speedup_chain50_end_to_end"] == 2.0
+    assert "lockstep_speedup_paper" not in fig
+
+
+@pytest.mark.usefixtures("no_yardstick")
+def test_a_size_that_cannot_be_measured_ends_the_real_time_search(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    from benchmarks import zenoh_floor
+
+    def measure(n: int, duration: float, dt: float) -> dict[str, Any]:
+        if n == 25:
+            raise subprocess.CalledProcessError(1, ["x"], stderr="OSError: no router\n")
+        return {"robots": n, "cpu_cores_total": 0.3, "machine_busy_cores": 0.4, "cpu_cores_router": 0.1,
+                "pss_mib_per_robot": 10.0, "deadline_miss_rate": 0.0, "delivered_fraction": 1.0, "skipped_ticks": 0,
+                "startup_s": 1.0, "failed": []}
+
+    monkeypatch.setattr(swarm_scale, "measure", measure)
+    monkeypatch.setattr(zenoh_floor, "measure", lambda n, duration: {"floor_cores_total": 0.2})
+    out = tmp_path / "bench.json"
+    args = argparse.Namespace(quick=True, json=out, skip=["sim", "latency", "lockstep", "dashboard"])
+    assert bench_cmd.run(args) == 1
+    capsys.readouterr()
+    fig = json.loads(out.read_text())
+    assert fig["failed"] == {"realtime_50hz (N=25)": "a child exited 1 (OSError: no router)"}
+    assert fig["max_robots_realtime_50hz"] == 10 and [r["robots"] for r in fig["scale"]] == [10]
+    assert fig["startup_s_10"] == 1.0
 
 
 class _FakeLaunch:
