@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # benchmarks/ is not an installed package
@@ -43,6 +45,14 @@ def test_counters_without_skipped_ticks_read_as_none_skipped() -> None:
     assert res == {"deadline_miss_rate": 2 / 100, "delivered_fraction": 1.0, "skipped_ticks": 0}
 
 
+def test_json_has_null_where_a_figure_is_nan() -> None:
+    fig = {"a": float("nan"), "b": [1.5, float("inf"), np.float64("nan"), np.float32(2.0)], "c": {"d": -math.inf},
+           "n": 3, "flag": True, "s": "text", "none": None}
+    text = json.dumps(bench_cmd.json_ready(fig), allow_nan=False, default=float)
+    assert json.loads(text) == {"a": None, "b": [1.5, None, None, 2.0], "c": {"d": None}, "n": 3, "flag": True,
+                                "s": "text", "none": None}
+
+
 def test_a_failed_child_is_named_with_its_last_stderr_line() -> None:
     exc = subprocess.CalledProcessError(1, ["python", "-m", "x"], stderr="Traceback\n  File x\nValueError: boom\n\n")
     assert bench_cmd.failure_reason(exc) == "a child exited 1 (ValueError: boom)"
@@ -66,7 +76,7 @@ def test_a_failing_part_is_a_failed_row_and_the_run_still_writes_its_table_and_j
     def lockstep(robots: int | None, duration: float, port: int) -> tuple[float, float]:
         if robots is None:
             raise RuntimeError("lockstep run exited 1: robot [s1] failed")
-        return 3.0, 2.0
+        return float("nan"), 2.0  # the chain ran, with a figure that could not be measured
 
     monkeypatch.setattr(bench_cmd, "_lockstep", lockstep)
     monkeypatch.setenv("COLUMNS", "250")
@@ -78,7 +88,7 @@ def test_a_failing_part_is_a_failed_row_and_the_run_still_writes_its_table_and_j
     assert "lockstep_speedup (chain of 50)" in printed and "machine_speed" in printed
     fig = json.loads(out.read_text())
     assert fig["failed"] == {"lockstep_speedup (paper)": "RuntimeError: lockstep run exited 1: robot [s1] failed"}
-    assert fig["lockstep_speedup_chain50_end_to_end"] == 2.0
+    assert fig["lockstep_speedup_chain50"] is None and fig["lockstep_speedup_chain50_end_to_end"] == 2.0
     assert "lockstep_speedup_paper" not in fig
 
 
