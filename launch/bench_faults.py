@@ -488,7 +488,9 @@ def run(args: argparse.Namespace) -> int:
             console.print(table(results, f"paper, {duration:g} s, {clock} (dt {dt:g} s): RMS |(e1,e2)| over the "
                                 f"last {RMS_WINDOW:g} s, x the fault-free run's"))
             out["modes"][clock] = [asdict(r) for r in results]
-            ok = ok and all(r.returncode == 0 for r in results)
+            # A run that exits 0 with records its own checks find wrong (ticks missing, a robot ending early)
+            # is a failure too: the table says so, and so must the exit code.
+            ok = ok and all(r.returncode == 0 and not r.problems for r in results)
     finally:
         if args.keep is None:
             shutil.rmtree(work, ignore_errors=True)

@@ -1,4 +1,6 @@
-"""How the benchmarks turn what they read into figures and verdicts, without timing anything."""
+"""How the benchmarks turn what they read into figures and verdicts, without timing anything: skipped ticks are
+misses, a part that fails is a failed row and the rest still runs, the JSON has no bare NaN, a sampler's raised
+priority and its run folder do not outlive it, and a fault run whose own checks fail exits non-zero."""
 
 from __future__ import annotations
 
@@ -17,7 +19,7 @@ import pytest
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # benchmarks/ is not an installed package
 
 from benchmarks import swarm_scale
-from launch import bench_cmd
+from launch import bench_cmd, bench_faults
 
 
 def _counters(ticks: int, misses: int = 0, skipped: int = 0, delivered: int = 0) -> dict[str, Any]:
@@ -159,3 +161,18 @@ def test_the_dashboard_benchmarks_processes_are_stopped(tmp_path: Path) -> None:
     p = Proc([sys.executable, "-c", "import time; time.sleep(120)"], tmp_path / "sleeper.log")
     p.stop()
     assert p.p.poll() is not None and p.log.closed
+
+
+def test_a_fault_run_whose_own_checks_fail_exits_non_zero(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    problems: list[str] = []
+
+    def run_mode(clock: str, *args: Any) -> list[bench_faults.CaseResult]:
+        return [bench_faults.CaseResult("fault-free", clock, 0, problems=list(problems))]
+
+    monkeypatch.setattr(bench_faults, "run_mode", run_mode)
+    args = argparse.Namespace(duration=1.0, quick=True, clock="lockstep", only=[], jobs=1, json=None, keep=tmp_path)
+    assert bench_faults.run(args) == 0
+    problems.append("s1: ticks missing")
+    assert bench_faults.run(args) == 1
+    assert "ticks missing" in capsys.readouterr().out
