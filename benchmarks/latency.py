@@ -96,16 +96,6 @@ def raw_went_first(k: int) -> bool:
     return k % 2 == 1
 
 
-def _stop(proc: subprocess.Popen[Any], grace: float = 5.0) -> None:
-    if proc.poll() is None:
-        proc.terminate()
-        try:
-            proc.wait(timeout=grace)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-
-
 def measure(samples: int = 1500) -> dict[str, Any]:
     """The stack in the callback (the figures and the ratio), then woken through a waiting thread.
 
@@ -119,7 +109,7 @@ def measure(samples: int = 1500) -> dict[str, Any]:
 
         with tempfile.TemporaryDirectory(prefix="swarm-bench-latency-") as tmp:
             path = Path(tmp) / "latency.json"
-            from launch.processes import child_env
+            from launch.processes import child_env, stop_process
 
             env = {**child_env(), "SWARM_JIT": "0"}
             child = subprocess.Popen([sys.executable, "-m", "benchmarks.latency", "--samples", str(samples),
@@ -133,13 +123,7 @@ def measure(samples: int = 1500) -> dict[str, Any]:
                 # stops them (die_with_parent).
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     child.wait(timeout=1)
-                if child.poll() is None:
-                    child.send_signal(signal.SIGINT)
-                    try:
-                        child.wait(timeout=15)
-                    except subprocess.TimeoutExpired:
-                        child.kill()
-                        child.wait()
+                stop_process(child, signal.SIGINT, grace=15)
                 raise
             if child.returncode != 0:
                 last = err.strip().splitlines()[-1:] or ["no output"]
@@ -161,7 +145,7 @@ def _run(samples: int, woken: bool) -> dict[str, Any]:
     from agents.link import Inbox
     from benchmarks import receive_path
     from launch.parent_death import die_with_parent
-    from launch.processes import child_env
+    from launch.processes import child_env, stop_process
     from launch.zenoh_config import client_config, open_session
     from swarm.messages import Rejected, decode_pose
 
@@ -234,7 +218,7 @@ def _run(samples: int, woken: bool) -> dict[str, Any]:
     finally:
         stop.set()
         if pub is not None:
-            _stop(pub)
+            stop_process(pub)
         if worker is not None:
             worker.join(timeout=2)
         for s in subs:
@@ -243,7 +227,7 @@ def _run(samples: int, woken: bool) -> dict[str, Any]:
         if session is not None:
             with contextlib.suppress(Exception):
                 session.close()
-        _stop(router)
+        stop_process(router)
         if router.stdout is not None:
             router.stdout.close()
     if not raw_lat or not stack_lat:

@@ -18,7 +18,6 @@ import json
 import math
 import os
 import shutil
-import signal
 import socket
 import subprocess
 import sys
@@ -28,6 +27,8 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))  # run as a script: the project's packages beside this folder
 CLK = os.sysconf("SC_CLK_TCK")
 
 
@@ -133,6 +134,8 @@ def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> di
 
 
 def _sample(out: Path, n: int, duration: float, cmd: list[str], env: dict[str, str], err_file: Any) -> dict[str, Any]:
+    from launch.processes import stop_process
+
     t0 = time.monotonic()
     priority = os.getpriority(os.PRIO_PROCESS, 0)
     proc = subprocess.Popen(cmd, env=env, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err_file,
@@ -177,13 +180,7 @@ def _sample(out: Path, n: int, duration: float, cmd: list[str], env: dict[str, s
                 last_busy = _machine_busy_s()
     finally:
         try:
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGTERM)
-                try:
-                    proc.wait(timeout=10)
-                except subprocess.TimeoutExpired:
-                    proc.kill()  # its children end with it (PR_SET_PDEATHSIG, launch/parent_death.py)
-                    proc.wait()
+            stop_process(proc, grace=10)  # killed, its children end with it (PR_SET_PDEATHSIG)
         finally:
             with contextlib.suppress(PermissionError):
                 os.setpriority(os.PRIO_PROCESS, 0, priority)
@@ -255,7 +252,6 @@ def main(argv: list[str] | None = None) -> int:
         console.print(f"running {n} robots for {args.duration:g} s at {1 / args.dt:g} Hz ...")
         r = measure(n, args.duration, args.dt)
         if not args.no_floor:
-            sys.path.insert(0, str(ROOT))
             from benchmarks import zenoh_floor
 
             r.update(zenoh_floor.measure(n, min(args.duration, 10.0), args.dt))

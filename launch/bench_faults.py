@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from launch.processes import child_env
+from launch.processes import child_env, stop_process
 from swarm.cli import project_root
 from swarm.messages import LOCKSTEP_WINDOW
 from swarm.record import RMS_WINDOW
@@ -165,13 +165,7 @@ def run_stopping_all(argv: list[str], timeout: float,
 def stop_tree(proc: subprocess.Popen[Any]) -> None:
     """SIGTERM the launcher (it stops its children in order), then SIGKILL whatever of its tree is left."""
     tree = descendants(proc.pid)
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+    stop_process(proc, grace=10)
     for pid, started in tree:
         st = _stat(pid)
         if st is not None and st[1] == started:  # the same process, not a new one with a reused pid
