@@ -371,21 +371,15 @@ def _checked_pose(obj: dict[str, Any], key_robot: str | None) -> PoseMessage | R
     w = obj.get("w")
     if not ((isinstance(w, (float, int))) and not isinstance(w, bool) and math.isfinite(w)):
         return Rejected("not_finite", "w")
-    q = _vec(obj, "q", 3)
-    if isinstance(q, Rejected):
-        return q
-    u = _vec(obj, "u", 2)
-    if isinstance(u, Rejected):
-        return u
-    e = _vec(obj, "e", 3)
-    if isinstance(e, Rejected):
-        return e
-    g = _vec(obj, "g", 3)
-    if isinstance(g, Rejected):
-        return g
-    o = None if obj.get("o") is None else _vec(obj, "o", 3)
-    if isinstance(o, Rejected):
-        return o
+    vecs: dict[str, tuple[float, ...]] = {}
+    for key, size in (("q", 3), ("u", 2), ("e", 3), ("g", 3), ("o", 3)):
+        if key == "o" and obj.get("o") is None:
+            continue
+        v = _vec(obj, key, size)
+        if isinstance(v, Rejected):
+            return v
+        vecs[key] = v
+    q, u, e, g, o = vecs["q"], vecs["u"], vecs["e"], vecs["g"], vecs.get("o")
     b = obj.get("b", False)
     if b is not True and b is not False:  # msgpack decodes only its bool type to these two singletons
         return Rejected("type", "b")

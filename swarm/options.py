@@ -4,18 +4,25 @@ and ``python -m agents`` so that every process of a run derives the very same sc
 from __future__ import annotations
 
 import argparse
-from typing import Any
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 from swarm.formation import TOPOLOGIES
 from swarm.scenario import Scenario, load_scenario, with_generated_formation, with_overrides
 
+T = TypeVar("T")
+
+
+def _parsed(text: str, parse: Callable[[str], T], expected: str) -> T:
+    try:
+        return parse(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+
 
 def positive_float(text: str) -> float:
     """An argparse type: a finite number > 0 (a speed, a time)."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    v = _parsed(text, float, "a number")
     if not 0.0 < v < float("inf"):
         raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
     return v
@@ -23,10 +30,7 @@ def positive_float(text: str) -> float:
 
 def count(text: str) -> int:
     """An argparse type: a whole number >= 1 (ticks, robots, children)."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    v = _parsed(text, int, "a whole number")
     if v < 1:
         raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
     return v
@@ -34,10 +38,7 @@ def count(text: str) -> int:
 
 def port(text: str) -> int:
     """An argparse type: a TCP port, 1 to 65535."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    v = _parsed(text, int, "a port number")
     if not 1 <= v <= 65535:
         raise argparse.ArgumentTypeError(f"must be a port from 1 to 65535, got {text}")
     return v
