@@ -56,6 +56,7 @@ FUTURE_TOLERANCE = 1.0  # s of swarm time a sample may be ahead of this robot
 ROBOT_LEASE_MS = 1000  # a hung robot's liveliness token disappears after about this long
 MAX_EVENTS = 10_000  # mode changes kept for the robot's .json
 PARENT_GONE_GRACE = 0.05  # s of wall time to wait for a vanished parent's last samples
+PARENT_ABSENT_GRACE = 2.0  # s of wall time a restarted robot ticks before it takes an absent parent as lost
 
 
 class Stop(Exception):  # noqa: N818 - a control-flow signal, not an error
@@ -167,6 +168,12 @@ class RobotNode:
         parent = self.ctrl.parent_id
         if parent is None:
             return
+        if (self.restarted and parent not in self.ever_alive and self.first_tick_wall is not None
+                and time.time() - self.first_tick_wall > PARENT_ABSENT_GRACE):
+            # Restarted into a swarm whose parent had died already: its token went before this robot subscribed,
+            # so no loss will be announced; its absence this long into the run is the loss.
+            self.ever_alive.add(parent)
+            changed = True
         if changed and parent in self.ever_alive and parent not in self.alive:
             # The parent's last samples left before its token went but may arrive just after it: take them, then
             # judge (a parent that finished its run is gone, but not lost).

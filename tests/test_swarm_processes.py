@@ -195,6 +195,36 @@ def test_a_robot_that_joins_during_a_pause_starts_where_the_swarm_paused(tmp_pat
     assert abs(first - paused_at) < 0.5, (first, paused_at)  # not as far on as the pause had lasted
 
 
+def test_a_robot_restarted_after_its_parent_died_reattaches(tmp_path: Path) -> None:
+    """s1 is killed at 2 s and not restarted; s2 starts afterwards, as a restart does (--start-pose). It never
+    saw s1's token, so no loss is announced to it: after PARENT_ABSENT_GRACE it takes s1 as lost, and re-attaches
+    to m (on_parent_loss = "reattach") instead of standing stale for the rest of the run."""
+    text = (ROOT / "swarm" / "scenarios" / "paper.toml").read_text()
+    scenario = tmp_path / "reattach.toml"
+    scenario.write_text(text.replace('name = "paper"', 'name = "paper"\non_parent_loss = "reattach"', 1))
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    with running(swarm_cmd("launch", str(scenario), "--skip", "s2", "--kill", "s1@2", "--duration", "15",
+                           "--no-dashboard", "--quiet", "--listen", ep, "--out", str(tmp_path / "launch")),
+                 tmp_path / "launch.log"):
+        m_csv = tmp_path / "launch" / "robots" / "m.csv"
+
+        def m_time() -> float:
+            lines = m_csv.read_text().splitlines() if m_csv.exists() else []
+            return float(lines[-1].split(",")[0]) if lines else -1.0
+
+        assert wait_for(lambda: m_time() > 3.0, 30), (tmp_path / "launch.log").read_text()  # s1 killed at 2 s
+        hand = tmp_path / "hand"
+        with running([sys.executable, "-m", "agents", str(scenario), "--id", "s2", "--connect", ep, "--duration",
+                      "15", "--start-pose=-1.5,-1.0,0.0", "--out", str(hand)], tmp_path / "s2.log") as robot:
+            robot.wait(timeout=60)
+            assert robot.returncode == 0, (tmp_path / "s2.log").read_text()
+    counters = json.loads((hand / "s2.json").read_text())
+    reattached = [e[1] for e in counters["events"] if e[1].startswith("reattached")]
+    assert counters["reattached"] == 1 and reattached == ["reattached to m"], counters["events"]
+    assert counters["delivered"] > 300  # m's samples
+
+
 def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
