@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
-import numbers
 import os
 import subprocess
 import sys
@@ -26,6 +24,7 @@ from rich.table import Table
 
 from launch.bench_faults import run_stopping_all, swarm_argv
 from swarm.cli import project_root
+from swarm.record import json_text
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
@@ -129,19 +128,6 @@ def failure_reason(exc: BaseException) -> str:
     if err and err not in head:
         head += f" ({err})"
     return head[:200]
-
-
-def json_ready(x: Any) -> Any:
-    """``x`` with every NaN or infinity as None: ``json.dumps`` writes them as bare ``NaN``, which is not JSON
-    and which strict readers refuse; a figure that could not be measured reads null."""
-    if isinstance(x, dict):
-        return {k: json_ready(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [json_ready(v) for v in x]
-    if isinstance(x, numbers.Real) and not isinstance(x, numbers.Integral):
-        f = float(x)
-        return f if math.isfinite(f) else None
-    return x
 
 
 class _Parts:
@@ -349,7 +335,7 @@ def run(args: argparse.Namespace) -> int:
     console.print(table)
     console.print(f"swarm bench{' --quick' if quick else ''}: {time.perf_counter() - t_start:.0f} s in all")
     if args.json:
-        args.json.write_text(json.dumps(json_ready(fig), indent=2, default=float, allow_nan=False) + "\n")
+        args.json.write_text(json_text(fig, default=float))
     if interrupted:
         return 130
     return 1 if fig.get("failed") else 0

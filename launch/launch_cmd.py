@@ -25,7 +25,7 @@ from launch.watch import SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
 from swarm.messages import LOCKSTEP_WINDOW, Rejected, decode_pose, pose_key
 from swarm.options import add_scenario_options, count, port, positive_float, scenario_from_args, scenario_options_argv
-from swarm.record import merge_robot_files, summarize, write_rows
+from swarm.record import json_text, merge_robot_files, summarize, write_rows
 from swarm.scenario import Scenario
 
 ROUTER_START_TIMEOUT = 10.0
@@ -325,7 +325,7 @@ class Launch:
         summary = summarize(self.sc, rec, wall, extra={"clock": self.args.clock, "ticking_wall_s": ticking,
                                                        "counters": counters, "failed": self.failed,
                                                        "killed": self.killed, "restarts": self.restarts})
-        (self.run_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        (self.run_dir / "summary.json").write_text(json_text(summary))
         return summary
 
     def cleanup(self) -> None:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 from typing import Any
@@ -16,7 +15,7 @@ from rich.table import Table
 from launch.out_dir import prepare as prepare_out_dir
 from swarm.collision import closest_pair_warning
 from swarm.options import add_scenario_options, count, scenario_from_args
-from swarm.record import summarize, write_trajectory
+from swarm.record import json_text, summarize, write_trajectory
 from swarm.scenario import Scenario
 from swarm.sim import simulate
 
@@ -90,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
         wall = time.perf_counter() - t0
     write_trajectory(out / "trajectory.csv", rec)
     summary = summarize(sc, rec, wall)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    (out / "summary.json").write_text(json_text(summary))
     if args.plot:
         from launch.figures import write_figures
 

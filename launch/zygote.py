@@ -32,7 +32,7 @@ import time
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from launch.parent_death import die_with_parent, set_process_name
 
@@ -89,7 +89,7 @@ class _Server:
         self.robot = robot
         self.pid = os.getpid()
         self.robots: dict[int, int] = {}  # pid -> robot number, until reaped
-        self.out = sys.stdout
+        self.out: TextIO | None = sys.stdout
         self.wake_r, self.wake_w = os.pipe()
         os.set_blocking(self.wake_w, False)
         signal.set_wakeup_fd(self.wake_w)
@@ -99,8 +99,15 @@ class _Server:
         self.sel.register(self.wake_r, selectors.EVENT_READ)
 
     def say(self, **msg: Any) -> None:
-        self.out.write(json.dumps(msg) + "\n")
-        self.out.flush()
+        if self.out is None:
+            return
+        try:
+            self.out.write(json.dumps(msg) + "\n")
+            self.out.flush()
+        except OSError:  # the launcher is gone: nobody to tell, but its robots must still be stopped
+            self.out = None
+            with contextlib.suppress(OSError):  # and what is left in the buffer must not fail the exit
+                os.dup2(os.open(os.devnull, os.O_WRONLY), 1)
 
     def spawn(self, req: dict[str, Any]) -> None:
         n = int(req["spawn"])

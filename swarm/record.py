@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Iterable
+import json
+import math
+import numbers
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,6 +42,24 @@ def format_value(v: float) -> str:
     return "" if v != v else repr(float(v))
 
 
+def json_ready(x: Any) -> Any:
+    """``x`` with every NaN or infinity as None: ``json.dumps`` writes them as bare ``NaN``, which is not JSON
+    and which strict readers refuse; a figure that could not be measured reads null."""
+    if isinstance(x, dict):
+        return {k: json_ready(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [json_ready(v) for v in x]
+    if isinstance(x, numbers.Real) and not isinstance(x, numbers.Integral):
+        f = float(x)
+        return f if math.isfinite(f) else None
+    return x
+
+
+def json_text(x: Any, default: Callable[[Any], Any] | None = None) -> str:
+    """``x`` as strict JSON (``json_ready``), indented, with a final newline: summary.json, bench.json."""
+    return json.dumps(json_ready(x), indent=2, default=default, allow_nan=False) + "\n"
+
+
 def row_text(t: float, robot: str, values: Iterable[float]) -> str:
     """One trajectory.csv row: the same text as format_value for every number (written every tick by every robot,
     so the finite numbers take repr directly)."""
@@ -61,24 +82,28 @@ def write_trajectory(path: Path, rec: Records) -> None:
 
 
 def read_trajectory(path: Path) -> Records:
-    """Parse a trajectory.csv (as written by ``write_trajectory`` or merged by the launcher)."""
+    """Parse a trajectory.csv (as written by ``write_trajectory`` or merged by the launcher).  Rows are placed by
+    their own time and robot: a launched run has no row for a tick a robot did not run (it was killed, joined
+    late or skipped ticks), and its values there are NaN."""
     with path.open(newline="") as f:
         reader = csv.reader(f)
         header = next(reader)
         if tuple(header) != COLUMNS:
             raise ValueError(f"{path}: unexpected columns {header}")
         rows = list(reader)
-    ids: list[str] = []
+    ids: dict[str, int] = {}
+    times: dict[float, int] = {}
     for row in rows:
-        if row[1] in ids:
-            break
-        ids.append(row[1])
-    n = len(ids)
-    if n == 0 or len(rows) % n:
-        raise ValueError(f"{path}: {len(rows)} rows do not divide into ticks of {n} robots")
-    vals = np.array([[float(c) if c else np.nan for c in row[2:]] for row in rows]).reshape(-1, n, len(FIELDS))
-    t = np.array([float(rows[r * n][0]) for r in range(len(rows) // n)])
-    return Records(t=t, values=vals, ids=tuple(ids))
+        ids.setdefault(row[1], len(ids))
+        times.setdefault(float(row[0]), len(times))
+    if not ids:
+        raise ValueError(f"{path}: no rows")
+    order = sorted(times)
+    slot = {t: i for i, t in enumerate(order)}
+    vals = np.full((len(order), len(ids), len(FIELDS)), np.nan)
+    for row in rows:
+        vals[slot[float(row[0])], ids[row[1]]] = [float(c) if c else np.nan for c in row[2:]]
+    return Records(t=np.array(order), values=vals, ids=tuple(ids))
 
 
 def _rms(x: Array) -> float:
@@ -165,10 +190,14 @@ def merge_robot_files(files: dict[str, Path], ids: tuple[str, ...], dt: float) -
                 row = line.rstrip("\n").split(",")
                 if not line.endswith("\n") or len(row) != len(COLUMNS) or row[1] != rid:
                     continue
-                t = float(row[0])
+                try:
+                    t = float(row[0])
+                    numbers = [float(c) if c else np.nan for c in row[2:]]
+                except ValueError:  # a line garbled by a crash (a disk filling up): the others still count
+                    continue
                 k = round(t / dt)
                 times[k] = t
-                rows[k] = ([float(c) if c else np.nan for c in row[2:]], line)
+                rows[k] = (numbers, line)
         per_robot[rid] = rows
     ticks = sorted(times)
     values = np.full((len(ticks), len(ids), len(FIELDS)), np.nan)

@@ -267,7 +267,9 @@ def _robot(raw: Any, i: int, d: dict[str, float]) -> RobotSpec:
     rid = _str(t.get("id"), f"{key}.id")
     if any(c in rid for c in '/*$#? ,"\n\r'):
         raise _fail(f"{key}.id", f'{json.dumps(rid)} may not contain "/", "*", "$", "#", "?", spaces (it is a Zenoh '
-                    'key), commas, quotes or line breaks (it is a trajectory.csv cell)')
+                    'key), commas, double quotes or line breaks (it is a trajectory.csv cell)')
+    if rid.startswith("@"):  # Zenoh takes a chunk starting with @ verbatim: no wildcard would ever match it
+        raise _fail(f"{key}.id", f'{json.dumps(rid)} may not start with "@" (a verbatim Zenoh key chunk)')
     parent = _str(t["parent"], f"{key}.parent") if "parent" in t else None
     if "pose" not in t:
         raise _fail(f"{key}.pose", "missing: every robot needs its initial [x, y, theta]")
@@ -447,6 +449,8 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
         raise _fail(
             "name", f'"{base["name"]}" may not contain "/", "*", "$", "#", "?" or spaces (it is part of a Zenoh key)'
         )
+    if base["name"].startswith("@"):
+        raise _fail("name", f'"{base["name"]}" may not start with "@" (a verbatim Zenoh key chunk)')
     if "reference" not in data:
         raise _fail("reference", "missing: the root needs a reference path ([reference] with a type)")
     reference = _reference(data["reference"])

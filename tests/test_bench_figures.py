@@ -6,14 +6,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # benchmarks/ is not an installed package
@@ -45,14 +43,6 @@ def test_counters_without_skipped_ticks_read_as_none_skipped() -> None:
                                                                             "delivered": 50}}
     res = swarm_scale.run_figures(old, {"m": None, "s1": "m"})
     assert res == {"deadline_miss_rate": 2 / 100, "delivered_fraction": 1.0, "skipped_ticks": 0}
-
-
-def test_json_has_null_where_a_figure_is_nan() -> None:
-    fig = {"a": float("nan"), "b": [1.5, float("inf"), np.float64("nan"), np.float32(2.0)], "c": {"d": -math.inf},
-           "n": 3, "flag": True, "s": "text", "none": None}
-    text = json.dumps(bench_cmd.json_ready(fig), allow_nan=False, default=float)
-    assert json.loads(text) == {"a": None, "b": [1.5, None, None, 2.0], "c": {"d": None}, "n": 3, "flag": True,
-                                "s": "text", "none": None}
 
 
 def test_a_failed_child_is_named_with_its_last_stderr_line() -> None:

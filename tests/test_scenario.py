@@ -581,14 +581,14 @@ def test_missing_reference(tmp_path: Path) -> None:
     assert_names_key(msg, "reference.type")
 
 
-@pytest.mark.parametrize("name", ["a/b", "a*", "a$", "a#", "a?", "a b"])
+@pytest.mark.parametrize("name", ["a/b", "a*", "a$", "a#", "a?", "a b", "@a"])
 def test_name_not_a_key(tmp_path: Path, name: str) -> None:
     msg = error_of(tmp_path, doc(top=f'name = "{name}"'))
     assert_names_key(msg, "name")
     assert "Zenoh key" in msg
 
 
-@pytest.mark.parametrize("rid", ["a/b", "a*", "a$", "a#", "a?", "a b"])
+@pytest.mark.parametrize("rid", ["a/b", "a*", "a$", "a#", "a?", "a b", "@m"])
 def test_id_not_a_key(tmp_path: Path, rid: str) -> None:
     robots = [f'id = "{rid}"\npose = [0, 0, 0]']
     msg = error_of(tmp_path, doc(robots=robots))

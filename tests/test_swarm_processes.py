@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -119,6 +121,32 @@ def test_a_closed_terminal_or_a_killed_launcher_leaves_no_process(tmp_path: Path
         assert proc.returncode == 130
         summary = json.loads((out / "summary.json").read_text())
         assert set(summary["robots"]) == {"m", "s1", "s2"}
+
+
+def test_a_robot_slow_to_stop_is_killed_when_the_launcher_dies(tmp_path: Path) -> None:
+    """The launcher SIGKILLed, its zygote stops the robots: SIGTERM, then SIGKILL after its budget for one that
+    does not end (here stopped with SIGSTOP), although there is nobody left to report to."""
+    port = free_port()
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--listen", f"tcp/127.0.0.1:{port}"),
+                 tmp_path / "launch.log") as proc:
+        assert wait_for(lambda: len(descendants_of(proc.pid)) >= 5, 30), (tmp_path / "launch.log").read_text()
+
+        def robot(name: str) -> int | None:
+            for pid in descendants_of(proc.pid):
+                with contextlib.suppress(OSError):
+                    if Path(f"/proc/{pid}/comm").read_text().strip() == name:
+                        return pid
+            return None
+
+        assert wait_for(lambda: robot("robot s2") is not None, 20)
+        s2 = robot("robot s2")
+        assert s2 is not None
+        os.kill(s2, signal.SIGSTOP)
+        proc.send_signal(signal.SIGKILL)
+        proc.wait(timeout=10)
+        assert wait_for(lambda: not alive(s2), 15), "robot s2 outlived its zygote"
+    log = (tmp_path / "launch.log").parent / "zygote.log"
+    assert not log.exists() or "Traceback" not in log.read_text()
 
 
 def test_errors_show_under_quiet_and_a_failed_run_leaves_no_old_results(tmp_path: Path) -> None:
