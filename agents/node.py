@@ -6,6 +6,7 @@ import contextlib
 import itertools
 import json
 import math
+import os
 import signal
 import sys
 import time
@@ -96,7 +97,10 @@ class RobotNode:
             out.mkdir(parents=True, exist_ok=True)
             # Appended to: a restarted robot continues its own record.  Line-buffered: one write per tick, so
             # the record is complete up to the last tick even if the process is killed (SIGKILL, a crash).
-            self.record = (out / f"{robot_id}.csv").open("a", buffering=1)
+            path = out / f"{robot_id}.csv"
+            self.record = path.open("a", buffering=1)
+            if path.stat().st_size and not _ends_with_newline(path):
+                self.record.write("\n")  # the last process's line cut short (a disk that filled up): not this one's
         self.restarted = start_pose is not None
         self.mode = "ok"
         self.events: list[tuple[float, str]] = []  # (swarm time, new mode or "reattached to ID"), in the .json
@@ -480,6 +484,12 @@ class RobotNode:
             with contextlib.suppress(Exception):
                 self.token.undeclare()
             self.session.close()
+
+
+def _ends_with_newline(path: Path) -> bool:
+    with path.open("rb") as f:
+        f.seek(-1, os.SEEK_END)
+        return f.read(1) == b"\n"
 
 
 def install_stop_handlers(node_ref: list[RobotNode]) -> None:

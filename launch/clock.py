@@ -41,7 +41,15 @@ from swarm.messages import (
 from swarm.options import count, positive_float
 
 REPUBLISH = 0.5  # s between repeats of the realtime clock message
+NOBODY_LEFT = 5.0  # s without a living robot after which a lockstep clock ends (they all died before the end)
 START_LEAD = 0.3  # s between announcing the epoch and tick 0
+
+
+def lowest_tick(done: dict[str, int], live: set[str]) -> int:
+    """The last tick every robot has run: over the living ones (a dead robot holds nobody back), or, once all are
+    gone, over those that reported (their last progress and their tokens' going race each other, and no robot
+    left alive is not a tick of -1); -1 before any report."""
+    return min((done.get(r, -1) for r in (live or done)), default=-1)
 
 
 class Clock:
@@ -140,11 +148,17 @@ class Clock:
         bound = self.window - 1
         last_pub = 0.0
         sent = -2  # the last tick bound announced (-1: paused)
+        last_live = time.monotonic()
         while not stop.is_set():
             with self.lock:
-                live = [r for r in self.done.keys() | self.alive if r in self.alive]
-                low = min((self.done.get(r, -1) for r in live), default=-1)
+                live = set(self.alive)
+                low = lowest_tick(self.done, live)
                 if low >= self.ticks - 1:
+                    return
+                if live:
+                    last_live = time.monotonic()
+                elif time.monotonic() - last_live > NOBODY_LEFT:
+                    print(f"clock: no robot left at tick {low} of {self.ticks}", flush=True)
                     return
                 if not self.paused:
                     bound = max(bound, low + self.window)

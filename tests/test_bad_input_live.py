@@ -501,3 +501,13 @@ def test_fuzz_at_live_robots_crashes_nothing(tmp_path: Path, session_box: list[z
     assert expect.shared["control_unknown_command"] >= 31 and expect.shared["clock_backwards"] >= 1
     assert expect.shared["clock_mode"] >= 1 and expect.shared["clock_out_of_range"] >= 2
     assert expect.pose["oversized"] >= 1 and expect.shared["clock_oversized"] >= 1
+
+
+def test_the_lockstep_clock_ends_when_every_robot_reported_the_last_tick_and_left() -> None:
+    from launch.clock import lowest_tick
+
+    assert lowest_tick({"m": 399, "s1": 120}, {"m", "s1"}) == 120
+    assert lowest_tick({"m": 399, "s1": 120}, {"m"}) == 399  # s1 died: it holds nobody back
+    assert lowest_tick({"m": 399, "s1": 399}, set()) == 399  # all reported the end, then left before the check
+    assert lowest_tick({}, {"m"}) == -1
+    assert lowest_tick({}, set()) == -1

@@ -293,6 +293,28 @@ def test_a_launcher_that_starts_no_robot_serves_those_started_elsewhere(tmp_path
     assert json.loads((hand / "m.json").read_text())["ticks"] > 300
 
 
+def test_a_record_cut_short_is_not_glued_to_the_next_process_rows(tmp_path: Path) -> None:
+    """A robot appends to its record (a restart continues it): after a line cut short by the last process (a disk
+    that filled up), its own first row must still be a row of its own."""
+    from swarm.record import merge_robot_files
+
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    hand = tmp_path / "hand"
+    hand.mkdir()
+    (hand / "s2.csv").write_text("0.0,s2,0.1,0.2")  # no newline: cut short
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "4",
+                           "--clock", "lockstep", "--listen", ep, "--out", str(tmp_path / "launch")),
+                 tmp_path / "launch.log") as proc:
+        with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", "4",
+                      "--clock", "lockstep", "--out", str(hand)], tmp_path / "s2.log") as robot:
+            robot.wait(timeout=60)
+            assert robot.returncode == 0, (tmp_path / "s2.log").read_text()
+        proc.wait(timeout=30)
+    rec, rows = merge_robot_files({"s2": hand / "s2.csv"}, ("s2",), 0.01)
+    assert len(rows) == 400 and rec.t[0] == 0.0  # every tick from 0, the cut line left out
+
+
 def test_robot_whose_folder_vanishes_says_so_and_exits(tmp_path: Path) -> None:
     """A robot that cannot write its files at the end (its folder was removed under it) says which robot and
     where in one line, and still closes its Zenoh session and exits instead of hanging on its callback threads."""
