@@ -260,6 +260,8 @@ def test_a_drop_slider_raises_that_links_drop_rate_only(page: Any, swarm: Swarm)
     assert before["m->s1"] < 0.05 and before["s1->s2"] < 0.05, before
     page.get_by_role("combobox").first.click()
     page.get_by_role("option", name="m->s1", exact=True).click()
+    # The page sends its choice to the dashboard, which says when it has it: a slider moved before would edit "*".
+    page.get_by_text(re.compile(r"the sliders edit\s+m->s1")).wait_for()
     slider = page.locator('[role="slider"][aria-valuemax="1"]')  # the drop rate (delay: 2 s, jitter: 0.5 s)
     slider.focus()
     for _ in range(10):

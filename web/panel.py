@@ -227,6 +227,7 @@ class Panel:
             assert self.faults is not None
             for (name, *_), v in zip(SLIDERS, self.faults.shown(link.value), strict=True):
                 sliders[name].value = v
+            self._show_active()  # says which link the sliders now edit: the server's choice, not the page's
 
         def moved(event: Any) -> None:
             if event.client is None or self.faults is None:
@@ -251,13 +252,15 @@ class Panel:
         if self.faults is None:
             return
         items = self.faults.active()
+        editing = (f"<div style='font-size:12px'>the sliders edit <code>"
+                   f"{html.escape(str(self.fault_gui['link'].value))}</code></div>")
         if not items:
             text = "<span style='color:#888;font-size:12px'>no faults added from here</span>"
         else:
             text = "<div style='font-size:12px'>" + "<br>".join(
                 f"<code>{html.escape(ln)}</code> delay {v[0]:.2f} s, jitter {v[1]:.2f} s, drop {v[2] * 100:.0f}%"
                 for ln, v in items) + "</div>"
-        self.fault_gui["active"].content = text
+        self.fault_gui["active"].content = editing + text
 
     # --- plots ---
 
