@@ -85,7 +85,9 @@ class Children:
                 [sys.executable, "-m", module, *args], stdout=log, stderr=subprocess.STDOUT,
                 stdin=subprocess.DEVNULL, env=child_env(),
                 start_new_session=True,  # Ctrl-C reaches only the launcher, which stops them in order
-                preexec_fn=functools.partial(die_with_parent, os.getpid()),
+                # SIGKILL: a router, clock or dashboard keeps nothing to save, and a SIGTERM may never be handled
+                # (its main thread blocked in a Zenoh call whose router died at the same moment).
+                preexec_fn=functools.partial(die_with_parent, os.getpid(), signal.SIGKILL),
             )
         child = Child(name, proc, log_path, log)
         self.items.append(child)

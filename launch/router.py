@@ -12,6 +12,7 @@ import sys
 import threading
 from pathlib import Path
 
+from launch.parent_death import exit_within
 from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, router_config, zenoh_reason
 
 
@@ -30,8 +31,13 @@ def main(argv: list[str] | None = None) -> int:
     extra = json.loads(args.extra.read_text()) if args.extra else None
     listen = args.listen or [DEFAULT_ENDPOINT]
     done = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: done.set())
-    signal.signal(signal.SIGINT, lambda *_: done.set())
+
+    def on_signal(*_: object) -> None:
+        done.set()
+        exit_within()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
     try:
         cfg = router_config(listen, args.connect, args.zenoh_config, extra)
     except ZenohConfigError as exc:

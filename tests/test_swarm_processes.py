@@ -115,7 +115,8 @@ def test_a_closed_terminal_or_a_killed_launcher_leaves_no_process(tmp_path: Path
         time.sleep(1.0)  # robots ticking
         proc.send_signal(sig)
         proc.wait(timeout=10)
-        assert wait_for(lambda: [k for k in kids if alive(k)] == [], 10), [k for k in kids if alive(k)]
+        assert wait_for(lambda: [k for k in kids if alive(k)] == [], 10), [
+            (k, Path(f"/proc/{k}/cmdline").read_bytes().replace(b"\0", b" ")[:120]) for k in kids if alive(k)]
     assert not port_in_use(port) and not port_in_use(web_port)
     if sig == signal.SIGHUP:
         assert proc.returncode == 130

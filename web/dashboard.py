@@ -299,7 +299,14 @@ def run_args(args: argparse.Namespace) -> int:
         print(f"swarm: {exc}", file=sys.stderr)
         return 2
     stop = threading.Event()
-    old = [signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGTERM, signal.SIGINT)]
+
+    def on_signal(*_: object) -> None:
+        stop.set()
+        from launch.parent_death import exit_within
+
+        exit_within()
+
+    old = [signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)]
     try:
         return dash.run(stop)
     finally:
