@@ -93,10 +93,10 @@ class ParentLink:
     def deliver(self, msg: PoseMessage) -> None:
         if msg.id != self.ctrl.parent_id:
             return  # held by the shaper for a parent this robot no longer follows
+        self.counters.delivered += 1  # every message handed to the controller, as the dashboard's rates count them
         if not self.ctrl.offer(msg):
             self.counters.duplicates += 1
-        else:  # a tick's first copy: a copy the shaper duplicated is not a sample more
-            self.counters.delivered += 1
+        else:  # a tick's first copy: for the drop rate, a copy the shaper duplicated is not a sample more
             self.span_delivered += 1
         # The repeated previous samples fill the holes that lost messages left; usually none is missing (one set
         # difference tells), and only the missing ones are built.
