@@ -128,8 +128,9 @@ def test_a_robot_slow_to_stop_is_killed_when_the_launcher_dies(tmp_path: Path) -
     """The launcher SIGKILLed, its zygote stops the robots: SIGTERM, then SIGKILL after its budget for one that
     does not end (here stopped with SIGSTOP), although there is nobody left to report to."""
     port = free_port()
-    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--listen", f"tcp/127.0.0.1:{port}"),
-                 tmp_path / "launch.log") as proc:
+    # --out: a launcher killed cannot remove the temporary run folder it makes without one.
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--listen", f"tcp/127.0.0.1:{port}",
+                           "--out", str(tmp_path / "run")), tmp_path / "launch.log") as proc:
         assert wait_for(lambda: len(descendants_of(proc.pid)) >= 5, 30), (tmp_path / "launch.log").read_text()
 
         def robot(name: str) -> int | None:
