@@ -331,6 +331,7 @@ class RobotNode:
         drop_rate = self.link.drop_rate()
         if drop_rate is not None:
             numbers["drop_rate"] = drop_rate
+            numbers["parent_ticks"], numbers["parent_ticks_delivered"] = map(float, self.link.ticks_followed())
         if self.link.shaper is not None:
             numbers.update({f"shaper_{n}": float(v) for n, v in self.link.shaper.counters().items()})
         numbers.update({f"rejected_{r}": float(n) for r, n in self.counters.rejected.items()})

@@ -120,10 +120,18 @@ class ParentLink:
             self.raw_newest_k = -1
             self.shaper = None
 
+    def ticks_followed(self) -> tuple[int, int]:
+        """The parent's ticks over the spans it was followed, and how many of them reached the controller.
+
+        Both count the parent's own ticks, so a window's drop rate from them does not depend on when the
+        parent ran them: a parent behind schedule sends fewer samples per second, and loses none."""
+        expected = self.spans_expected + (self.span_newest_k - self.span_first_k + 1 if self.span_first_k >= 0 else 0)
+        return expected, self.spans_delivered + self.span_delivered
+
     def drop_rate(self) -> float | None:
         """The share of the parent's ticks, over the spans it was followed, whose message never reached the
         controller; None before any was received."""
-        expected = self.spans_expected + (self.span_newest_k - self.span_first_k + 1 if self.span_first_k >= 0 else 0)
+        expected, delivered = self.ticks_followed()
         if expected <= 0:
             return None
-        return max(0.0, 1.0 - (self.spans_delivered + self.span_delivered) / expected)
+        return max(0.0, 1.0 - delivered / expected)

@@ -101,19 +101,22 @@ class Tap:
         b = self.snapshot()
         return all(b.get(r, -1) > a.get(r, -1) >= 0 for r in ROBOTS)
 
-    def rates(self, seconds: float) -> dict[str, float]:
-        """Per swarm second over ``seconds`` of wall time: each robot's ticks and deliveries (status counters)."""
+    def drop_rates(self, seconds: float) -> dict[str, float]:
+        """Each link's drop rate over ``seconds`` of wall time, from its child's status counters: of the
+        parent's ticks in that time, the share that did not reach the controller.  (The parent's tick rate
+        would not do: a parent running behind schedule sends fewer samples a second, and loses none.)"""
         with self.lock:
             a = dict(self.status)
         time.sleep(seconds)
         with self.lock:
             b = dict(self.status)
         out = {}
-        for r in ROBOTS:
-            dt = b[r].t - a[r].t
-            assert dt > 0.5 * seconds, f"{r} did not tick"
-            out[f"{r}.ticks"] = (b[r].counters["ticks"] - a[r].counters["ticks"]) / dt
-            out[f"{r}.delivered"] = (b[r].counters.get("delivered", 0) - a[r].counters.get("delivered", 0)) / dt
+        for parent, child in (("m", "s1"), ("s1", "s2")):
+            assert b[child].t - a[child].t > 0.5 * seconds, f"{child} did not tick"
+            ticks, got = (b[child].counters[c] - a[child].counters[c]
+                          for c in ("parent_ticks", "parent_ticks_delivered"))
+            assert ticks > 0.5 * seconds / 0.01, (child, ticks)  # the paper's dt: its parent's ticks came
+            out[f"{parent}->{child}"] = 1 - got / ticks
         return out
 
     def close(self) -> None:
@@ -121,11 +124,6 @@ class Tap:
             with contextlib.suppress(Exception):
                 s.undeclare()
         self.session.close()
-
-
-def drop_rates(r: dict[str, float]) -> dict[str, float]:
-    """Measured drop rate of each link: 1 - the child's deliveries / the parent's ticks."""
-    return {"m->s1": 1 - r["s1.delivered"] / r["m.ticks"], "s1->s2": 1 - r["s2.delivered"] / r["s1.ticks"]}
 
 
 # --- fixtures -------------------------------------------------------------------------------------------
@@ -256,7 +254,7 @@ def test_pause_stops_the_ticks_and_resume_restarts_them(page: Any, swarm: Swarm)
 
 
 def test_a_drop_slider_raises_that_links_drop_rate_only(page: Any, swarm: Swarm) -> None:
-    before = drop_rates(swarm.tap.rates(3.0))
+    before = swarm.tap.drop_rates(3.0)
     assert before["m->s1"] < 0.05 and before["s1->s2"] < 0.05, before
     page.get_by_role("combobox").first.click()
     page.get_by_role("option", name="m->s1", exact=True).click()
@@ -269,7 +267,7 @@ def test_a_drop_slider_raises_that_links_drop_rate_only(page: Any, swarm: Swarm)
     assert slider.get_attribute("aria-valuenow") == "0.5"
     page.get_by_text(re.compile(r"m->s1\s+delay 0\.00 s, jitter 0\.00 s, drop 50%")).wait_for()  # listed as active
     time.sleep(1.0)
-    during = drop_rates(swarm.tap.rates(5.0))
+    during = swarm.tap.drop_rates(5.0)
     assert 0.38 < during["m->s1"] < 0.62, during
     assert during["s1->s2"] < 0.05, during
     # The panel measures it too (over its last 4 s).
@@ -277,7 +275,7 @@ def test_a_drop_slider_raises_that_links_drop_rate_only(page: Any, swarm: Swarm)
     page.get_by_role("button", name="Clear faults").click()
     assert slider.get_attribute("aria-valuenow") == "0"
     time.sleep(1.0)
-    after = drop_rates(swarm.tap.rates(3.0))
+    after = swarm.tap.drop_rates(3.0)
     assert after["m->s1"] < 0.05 and after["s1->s2"] < 0.05, after
 
 

@@ -257,27 +257,29 @@ def test_drop_rate_is_the_share_of_parent_samples_not_delivered() -> None:
     assert math.isnan(drop_rate(50.0, float("nan"))) and math.isnan(drop_rate(5.0, 0.0))
 
 
-def test_the_model_measures_one_links_drop_rate_from_status_counters() -> None:
+def test_the_model_measures_one_links_drop_rate_from_the_childs_counters() -> None:
     m = SwarmModel({"m": None, "s1": "m", "s2": "s1"}, 0.1)
     for j in range(40):  # 4 s of statuses every 0.1 s: m ticks at 100/s, s1 gets half, s2 all of s1's
         k = 10 * j
         m.on_status("m", status("m", None, k, ticks=k + 1), True, True)
-        m.on_status("s1", status("s1", "m", k, ticks=k + 1, delivered=k // 2), True, True)
-        m.on_status("s2", status("s2", "s1", k, ticks=k + 1, delivered=k), True, True)
+        m.on_status("s1", status("s1", "m", k, ticks=k + 1, parent_ticks=k, parent_ticks_delivered=k // 2), True, True)
+        m.on_status("s2", status("s2", "s1", k, ticks=k + 1, parent_ticks=k, parent_ticks_delivered=k), True, True)
     assert m.drop_rate("s1") == pytest.approx(0.5, abs=0.01)
     assert m.drop_rate("s2") == pytest.approx(0.0, abs=0.01)
     assert math.isnan(m.drop_rate("m"))
 
 
-def test_without_the_parents_status_its_pose_samples_count_its_ticks() -> None:
-    m = SwarmModel({"m": None, "s1": "m"}, 0.1)
-    for j in range(40):
+def test_a_parent_running_behind_schedule_is_not_read_as_drops() -> None:
+    # s1 falls 0.5 s behind over the window, then sends its ticks late: s2, on time, gets 3.5 s of s1's ticks
+    # in 4 s of its own, and loses none of them.
+    m = SwarmModel({"m": None, "s1": "m", "s2": "s1"}, 0.1)
+    for j in range(41):
         k = 10 * j
-        m.on_pose(pose("m", k, 0.0, 0.0), 1000.0 + k * 0.01)
-        m.on_status("s1", status("s1", "m", k, ticks=k + 1, delivered=int(k * 0.8)), True, True)
-    assert m.drop_rate("s1") == pytest.approx(0.2, abs=0.01)
-    assert m.tick_rate("m", 1000.0 + 3.9) == pytest.approx(100.0)
-    assert m.tick_rate("m", 1000.0 + 3.9 + 5.0) == 0.0  # samples stopped
+        k1 = int(k * 3.5 / 4)  # the newest tick s1 has run by s2's tick k
+        m.on_status("s1", status("s1", "m", k1, ticks=k1 + 1, parent_ticks=k1, parent_ticks_delivered=k1), True, True)
+        m.on_status("s2", status("s2", "s1", k, ticks=k + 1, delivered=k1, parent_ticks=k1,
+                                 parent_ticks_delivered=k1), True, True)
+    assert m.drop_rate("s2") == pytest.approx(0.0, abs=1e-9)
 
 
 def test_rates_keep_one_pose_sample_per_rate_step_and_restart_with_the_robot() -> None:
@@ -285,11 +287,11 @@ def test_rates_keep_one_pose_sample_per_rate_step_and_restart_with_the_robot() -
     for k in range(500):  # 5 s at 100 Hz
         m.on_pose(pose("m", k, 0.0, 0.0), 1000.0 + k * 0.01)
     assert m.tick_rate("m", 1000.0 + 4.99) == pytest.approx(100.0)
-    kept = m.tracks["m"].pose_ticks.samples
+    kept = m.tracks["m"].wall_ticks.samples
     assert len(kept) <= wm.RATE_WINDOW / wm.RATE_STEP + 2
     assert all(b[0] - a[0] >= wm.RATE_STEP - 1e-9 for a, b in zip(kept, list(kept)[1:], strict=False))
     m.on_pose(pose("m", 3, 0.0, 0.0), 1005.0)  # restarted: its time went back
-    assert list(m.tracks["m"].pose_ticks.samples) == [(0.03, 3.0)]
+    assert list(m.tracks["m"].wall_ticks.samples) == [(1005.0, 3.0)]
 
 
 @pytest.mark.parametrize(("alive", "ever", "st", "age", "expected"), [

@@ -87,6 +87,7 @@ def test_the_drop_rate_leaves_out_the_ticks_a_lost_parent_never_sent() -> None:
     link.new_span(forget=False)  # the parent was lost at 99 and is back (restarted) at 900
     feed(link, list(range(900, 1000)))
     assert link.drop_rate() == pytest.approx(9 / 199)
+    assert link.ticks_followed() == (199, 190)  # the status carries both: a window's rate is their differences'
 
 
 @pytest.mark.parametrize("forget", [True, False])

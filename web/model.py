@@ -340,12 +340,12 @@ class Track:
     alive: bool = False
     ever_alive: bool = False
     status: StatusMessage | None = None
-    ticks: RateWindow = field(default_factory=RateWindow)  # its status' tick counter per swarm second
-    delivered: RateWindow = field(default_factory=RateWindow)  # its status' delivered counter per swarm second
-    pose_ticks: RateWindow = field(default_factory=RateWindow)  # its pose samples' k per swarm second
+    # Its status' counts of its parent's ticks and of those delivered to it, per swarm second.
+    parent_ticks: RateWindow = field(default_factory=RateWindow)
+    parent_delivered: RateWindow = field(default_factory=RateWindow)
     wall_ticks: RateWindow = field(default_factory=RateWindow)  # its pose samples' k per wall second
     restarts: int = 0
-    rate_t: float = -math.inf  # swarm time of the pose sample last offered to pose_ticks and wall_ticks
+    rate_t: float = -math.inf  # swarm time of the pose sample last offered to wall_ticks
 
     @property
     def current_parent(self) -> str | None:
@@ -459,7 +459,6 @@ class SwarmModel:
         tr.samples += 1
         self.inputs += 1
         if not tr.rate_t < msg.t < tr.rate_t + RATE_STEP:  # (a time that went back is a restart: offered too)
-            tr.pose_ticks.add(msg.t, msg.k)
             tr.wall_ticks.add(now, msg.k)
             tr.rate_t = msg.t
 
@@ -470,8 +469,8 @@ class SwarmModel:
             return
         tr.status = status
         self.inputs += 1  # its parent may have changed (a re-attachment)
-        tr.ticks.add(status.t, status.counters.get("ticks", float("nan")))
-        tr.delivered.add(status.t, status.counters.get("delivered", float("nan")))
+        tr.parent_ticks.add(status.t, status.counters.get("parent_ticks", float("nan")))
+        tr.parent_delivered.add(status.t, status.counters.get("parent_ticks_delivered", float("nan")))
 
     # --- what the scene draws ---
 
@@ -546,15 +545,12 @@ class SwarmModel:
         return max((tr.msg.t for tr in seen), default=float("nan"))  # type: ignore[union-attr]
 
     def drop_rate(self, rid: str) -> float:
-        """The share of the parent's samples that did not reach ``rid``, over the last RATE_WINDOW s."""
+        """The share of the parent's samples that did not reach ``rid``, over the last RATE_WINDOW s.
+
+        Both counts are the child's, in the parent's ticks: the parent's own tick rate, or the samples that
+        arrived in a wall-clock window, would read a parent running behind schedule as drops."""
         tr = self.tracks[rid]
-        p = self.tracks.get(tr.current_parent) if tr.current_parent else None
-        if p is None:
-            return float("nan")
-        published = p.ticks.rate()
-        if not math.isfinite(published):  # no status from the parent: count its pose samples instead
-            published = p.pose_ticks.rate()
-        return drop_rate(tr.delivered.rate(), published)
+        return drop_rate(tr.parent_delivered.rate(), tr.parent_ticks.rate())
 
     def tick_rate(self, rid: str, now: float) -> float:
         """Ticks per wall-clock second, from the pose samples (0 once they stopped)."""
