@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import json
 import math
 from collections import Counter, deque
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 
@@ -77,3 +79,18 @@ class RobotCounters:
         # NaN (no latency measured yet, no parent) is left out: the wire carries finite numbers only.
         return {k: float(v) for k, v in d.items()
                 if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)}
+
+
+def save_counters(path: Path, counters: dict[str, Any]) -> None:
+    """Write a robot's counters to ``path`` as JSON; the counters of an earlier process of the same robot (it
+    was restarted) that are there already move into the new file's ``earlier_runs``, oldest first."""
+    earlier: list[Any] = []
+    if path.exists():
+        text = path.read_text()
+        try:
+            old = json.loads(text)
+        except ValueError:
+            old = {"unreadable": text}  # cut short by a kill: kept as it is
+        if isinstance(old, dict):
+            earlier = [*old.pop("earlier_runs", []), old]
+    path.write_text(json.dumps({**counters, "earlier_runs": earlier} if earlier else counters, indent=1) + "\n")

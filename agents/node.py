@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-import json
 import math
 import os
 import signal
@@ -18,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from agents.controller import RobotController, TickOutput
-from agents.counters import RobotCounters
+from agents.counters import RobotCounters, save_counters
 from agents.guard import ClockGuard, RejectLog
 from agents.link import Inbox
 from agents.parent_link import ParentLink
@@ -473,7 +472,7 @@ class RobotNode:
             if self.out is not None:
                 counters = {**self.counters.as_dict(), "events": self.events,
                             "first_tick_wall": self.first_tick_wall, "last_tick_wall": self.last_tick_wall}
-                (self.out / f"{self.id}.json").write_text(json.dumps(counters, indent=1) + "\n")
+                save_counters(self.out / f"{self.id}.json", counters)
         except OSError as exc:
             # The session is closed whatever happened here: its callback threads would keep the process alive.
             self.write_error = f"robot {self.id}: could not write its files in {self.out}: {exc.strerror or exc}"

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from agents.counters import RobotCounters
+from agents.counters import RobotCounters, save_counters
 
 
 @given(st.lists(st.floats(0.0, 10.0), min_size=1, max_size=300))
@@ -25,3 +27,20 @@ def test_latency_percentiles_keep_the_recent_window_and_are_nan_before_any() -> 
     assert all(math.isnan(v) for v in c.latency_percentiles_ms((50.0, 99.0)))
     c.latencies.extend([1.0] * 5000 + [0.001] * 2000)  # only the newest 2000 are kept
     assert c.latency_percentiles_ms((50.0, 99.0)) == (1.0, 1.0)
+
+
+def test_a_restarted_robots_counters_keep_its_earlier_runs(tmp_path: Path) -> None:
+    path = tmp_path / "s1.json"
+    save_counters(path, {"ticks": 100, "events": [["lost", 1.0]]})
+    save_counters(path, {"ticks": 40})  # restarted once
+    save_counters(path, {"ticks": 7})  # and again
+    got = json.loads(path.read_text())
+    assert got["ticks"] == 7
+    assert got["earlier_runs"] == [{"ticks": 100, "events": [["lost", 1.0]]}, {"ticks": 40}]
+
+
+def test_counters_cut_short_by_a_kill_are_kept_as_text(tmp_path: Path) -> None:
+    path = tmp_path / "s1.json"
+    path.write_text('{"ticks": 1')
+    save_counters(path, {"ticks": 2})
+    assert json.loads(path.read_text()) == {"ticks": 2, "earlier_runs": [{"unreadable": '{"ticks": 1'}]}
