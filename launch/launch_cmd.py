@@ -7,7 +7,6 @@ import json
 import shutil
 import signal
 import sys
-import tempfile
 import time
 from pathlib import Path
 from types import FrameType
@@ -18,6 +17,7 @@ from rich.live import Live
 from rich.markup import escape
 
 from launch.out_dir import prepare as prepare_out_dir
+from launch.out_dir import temporary_run_dir
 from launch.processes import Children
 from launch.sim_cmd import error_console, formation_warnings, wide_console
 from launch.table import render
@@ -90,7 +90,7 @@ class Launch:
         if args.out is not None:
             self.run_dir: Path = prepare_out_dir(args.out)
         else:
-            self.tmp = Path(tempfile.mkdtemp(prefix=f"swarm-{sc.name}-"))
+            self.tmp = temporary_run_dir(sc.name)
             self.run_dir = self.tmp
         self.children = Children(self.run_dir / "logs")
         shutil.rmtree(self.run_dir / "robots", ignore_errors=True)  # records are appended to: start empty

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import shutil
+import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -25,4 +27,35 @@ def prepare(path: Path, stale: Sequence[str] = RESULTS) -> Path:
     except OSError as exc:
         where = f" {exc.filename}:" if exc.filename and Path(exc.filename) != path else ""
         raise OutDirError(f"--out {path}:{where} {exc.strerror or exc}") from None
+    return path
+
+
+OWNER_FILE = ".launcher"  # in a temporary run folder: "PID START" of the launcher that made it
+
+
+def _start_time(pid: int) -> str | None:
+    """The process's start time in clock ticks since boot (/proc/PID/stat field 22), None if it is gone: with
+    the PID it names one process, whatever PID reuse does later."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return None
+    return stat.rpartition(")")[2].split()[19]
+
+
+def temporary_run_dir(name: str) -> Path:
+    """A new run folder in the temporary directory (``swarm launch`` without --out), marked as this process's,
+    after removing the ones whose launcher was killed before it could (they may hold a secure run's logins)."""
+    abandoned = []
+    for d in Path(tempfile.gettempdir()).glob("swarm-*"):
+        try:
+            pid, start = (d / OWNER_FILE).read_text().split()
+            if d.is_dir() and d.stat().st_uid == os.getuid() and _start_time(int(pid)) != start:
+                abandoned.append(d)
+        except (OSError, ValueError):
+            continue  # not one of these folders, or not ours
+    for d in abandoned:
+        shutil.rmtree(d, ignore_errors=True)
+    path = Path(tempfile.mkdtemp(prefix=f"swarm-{name}-"))
+    (path / OWNER_FILE).write_text(f"{os.getpid()} {_start_time(os.getpid())}\n")
     return path
