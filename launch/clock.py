@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import signal
 import sys
 import threading
 import time
@@ -23,7 +22,7 @@ from pathlib import Path
 
 import zenoh
 
-from launch.parent_death import exit_within
+from launch.parent_death import stop_on_signals
 from launch.security import SecurityError, add_client_options, client_options_extra
 from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, client_config, open_session, undeclare_all
 from swarm.messages import (
@@ -192,13 +191,7 @@ def main(argv: list[str] | None = None) -> int:
     add_client_options(p)
     args = p.parse_args(argv)
     stop = threading.Event()
-
-    def on_signal(*_: object) -> None:
-        stop.set()
-        exit_within()
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop_on_signals(stop)
     try:
         extra = client_options_extra(args.credentials, args.tls_ca)
         session = open_session(client_config(args.connect or [DEFAULT_ENDPOINT], args.zenoh_config, extra), "clock")

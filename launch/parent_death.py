@@ -14,6 +14,7 @@ import os
 import signal
 import sys
 import threading
+from collections.abc import Callable
 
 _PR_SET_PDEATHSIG = 1
 _PR_SET_NAME = 15
@@ -40,6 +41,23 @@ def exit_within(seconds: float = STOP_BUDGET, code: int = 0) -> None:
     timer = threading.Timer(seconds, os._exit, args=(code,))
     timer.daemon = True
     timer.start()
+
+
+def stop_on_signals(stop: threading.Event) -> Callable[[], None]:
+    """SIGTERM and SIGINT set ``stop`` and bound the shutdown that follows (``exit_within``), for the router,
+    the clock and the dashboard; returns what puts the earlier handlers back."""
+
+    def on_signal(*_: object) -> None:
+        stop.set()
+        exit_within()
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+
+    def restore() -> None:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+    return restore
 
 
 def set_process_name(name: str) -> None:

@@ -7,12 +7,11 @@ work (table, clock) from ever delaying a sample.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
 import threading
 from pathlib import Path
 
-from launch.parent_death import exit_within
+from launch.parent_death import stop_on_signals
 from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, router_config, zenoh_reason
 
 
@@ -31,13 +30,7 @@ def main(argv: list[str] | None = None) -> int:
     extra = json.loads(args.extra.read_text()) if args.extra else None
     listen = args.listen or [DEFAULT_ENDPOINT]
     done = threading.Event()
-
-    def on_signal(*_: object) -> None:
-        done.set()
-        exit_within()
-
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    stop_on_signals(done)
     try:
         cfg = router_config(listen, args.connect, args.zenoh_config, extra)
     except ZenohConfigError as exc:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import signal
 import socket
 import sys
 import threading
@@ -298,17 +297,11 @@ def run_args(args: argparse.Namespace) -> int:
     except ValueError as exc:  # ScenarioError, SecurityError, ZenohConfigError: one line naming what is wrong
         print(f"swarm: {exc}", file=sys.stderr)
         return 2
+    from launch.parent_death import stop_on_signals
+
     stop = threading.Event()
-
-    def on_signal(*_: object) -> None:
-        stop.set()
-        from launch.parent_death import exit_within
-
-        exit_within()
-
-    old = [signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)]
+    restore = stop_on_signals(stop)
     try:
         return dash.run(stop)
     finally:
-        signal.signal(signal.SIGTERM, old[0])
-        signal.signal(signal.SIGINT, old[1])
+        restore()
