@@ -16,7 +16,7 @@ SCENARIO is a TOML file or a built-in name ({builtins}); see the README for ever
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from launch import bench_cmd, bench_faults, fault_cmd, launch_cmd, sim_cmd
+    from launch import bench_cmd, bench_faults, fault_cmd, launch_cmd, report_cmd, sim_cmd
     from web import cli as dashboard_cmd
 
     p = argparse.ArgumentParser(
@@ -27,6 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     sim_cmd.add_parser(sub)
     launch_cmd.add_parser(sub)
+    report_cmd.add_parser(sub)
     fault_cmd.add_parser(sub)
     bench_cmd.add_parser(sub)
     bench_faults.add_parser(sub)  # swarm bench faults (joins a `swarm bench` group if one exists)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import shutil
 import signal
 import sys
@@ -19,13 +18,13 @@ from rich.markup import escape
 from launch.out_dir import prepare as prepare_out_dir
 from launch.out_dir import temporary_run_dir
 from launch.processes import Children
+from launch.results import robot_files, write_results
 from launch.sim_cmd import error_console, formation_warnings, wide_console
 from launch.table import render
 from launch.watch import SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
 from swarm.messages import LOCKSTEP_WINDOW, Rejected, decode_pose, pose_key
 from swarm.options import add_scenario_options, count, port, positive_float, scenario_from_args, scenario_options_argv
-from swarm.record import json_text, merge_robot_files, summarize, write_rows
 from swarm.scenario import Scenario
 
 ROUTER_START_TIMEOUT = 10.0
@@ -52,6 +51,8 @@ def add_parser(sub: Any) -> None:
                    help=f"lockstep only: ticks robots may run ahead of the slowest (default {LOCKSTEP_WINDOW}; "
                    "1 = strict barrier; same result, slower)")
     p.add_argument("--out", type=Path, metavar="DIR", help="write trajectory.csv, summary.json, logs and records here")
+    p.add_argument("--plot", action="store_true",
+                   help="with --out: also write fig3.png .. fig6.png of the run, as `swarm sim --plot` does")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the web dashboard")
     p.add_argument("--dashboard-port", type=port, default=8080, metavar="PORT",
                    help="the dashboard's web port (default 8080)")
@@ -304,28 +305,19 @@ class Launch:
             session.close()
 
     def finish(self, wall: float) -> dict[str, Any] | None:
-        robots_dir = self.run_dir / "robots"
-        files = {rid: robots_dir / f"{rid}.csv" for rid in self.sc.tree.ids}
-        if self.args.out is None or not any(p.exists() for p in files.values()):
+        if self.args.out is None or not (self.run_dir / "robots").is_dir():
+            return None  # no --out, or no robot of its own ever started
+        done = write_results(self.sc, robot_files(self.sc, [self.run_dir / "robots"]), self.run_dir, wall,
+                             extra={"clock": self.args.clock, "failed": self.failed, "killed": self.killed,
+                                    "restarts": self.restarts})
+        if done is None:
             return None
-        rec, rows = merge_robot_files(files, self.sc.tree.ids, self.sc.dt)
-        if len(rec.t) == 0:
-            return None
-        write_rows(self.run_dir / "trajectory.csv", rows)
-        counters = {}
-        for rid in self.sc.tree.ids:
-            p = robots_dir / f"{rid}.json"
-            if p.exists():
-                counters[rid] = json.loads(p.read_text())
-        firsts = [c["first_tick_wall"] for c in counters.values() if c.get("first_tick_wall") is not None]
-        lasts = [c["last_tick_wall"] for c in counters.values() if c.get("last_tick_wall") is not None]
-        # From the end of the first robot's first tick to the end of the last robot's last: the run without
-        # the start-up (wall_time_s has it).
-        ticking = max(lasts) - min(firsts) if firsts and lasts else None
-        summary = summarize(self.sc, rec, wall, extra={"clock": self.args.clock, "ticking_wall_s": ticking,
-                                                       "counters": counters, "failed": self.failed,
-                                                       "killed": self.killed, "restarts": self.restarts})
-        (self.run_dir / "summary.json").write_text(json_text(summary))
+        summary, rec = done
+        if self.args.plot:
+            from launch.figures import write_figures
+
+            for path in write_figures(self.sc, rec, self.run_dir):
+                self.console.print(f"wrote {path}")
         return summary
 
     def cleanup(self) -> None:
@@ -381,6 +373,9 @@ def run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             errors.print(f"swarm: {escape(str(exc))}")
             return 2
+    if args.plot and args.out is None:
+        errors.print("swarm: --plot writes the figures into --out DIR: give one")
+        return 2
     if args.connect and args.listen:
         errors.print("swarm: --listen is where the router this launcher starts listens, --connect joins a router "
                      "instead: give one or the other")

@@ -35,8 +35,9 @@ def test_lockstep_run_reproduces_the_simulator(tmp_path: Path) -> None:
     port = free_port()
     out = tmp_path / "launch"
     res = run_swarm("launch", "paper", "--clock", "lockstep", "--no-dashboard", "--quiet", "--out", str(out),
-                    "--listen", f"tcp/127.0.0.1:{port}")
+                    "--listen", f"tcp/127.0.0.1:{port}", "--plot")
     assert res.returncode == 0, res.stderr
+    assert all((out / f"fig{i}.png").stat().st_size > 10_000 for i in (3, 4, 5, 6))
     a = read_trajectory(out / "trajectory.csv")
     b = read_trajectory(sim(tmp_path, "paper") / "trajectory.csv")
     assert a.ids == b.ids and np.array_equal(a.t, b.t)

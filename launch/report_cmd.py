@@ -1,0 +1,64 @@
+"""``swarm report``: a run's trajectory.csv, summary.json and figures from its robots' own records, collected
+afterwards (a multi-host run leaves each robot's files on its own host)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from rich.markup import escape
+
+from launch.out_dir import prepare as prepare_out_dir
+from launch.results import ResultsError, robot_files, write_results
+from launch.sim_cmd import error_console, print_summary, wide_console
+from swarm.options import add_scenario_options, scenario_from_args
+
+
+def add_parser(sub: Any) -> None:
+    p = sub.add_parser(
+        "report",
+        help="join the robots' own records of a run into trajectory.csv, summary.json and figures",
+        description="Read each robot's record and counters (<id>.csv, <id>.json, as `python -m agents --out` and "
+        "`swarm launch --out DIR` (in DIR/robots) write them) from the FOLDERs, e.g. one per host, and write "
+        "DIR/trajectory.csv and DIR/summary.json as `swarm sim` does; --plot adds fig3.png..fig6.png. Give "
+        "the SCENARIO and scenario options of the run.",
+    )
+    add_scenario_options(p)
+    p.add_argument("folders", nargs="+", type=Path, metavar="FOLDER",
+                   help="a folder of robots' records, or a launch's --out DIR (its robots/ is read)")
+    p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: runs/<scenario>-report)")
+    p.add_argument("--plot", action="store_true", help="also write fig3.png .. fig6.png")
+    p.add_argument("--quiet", action="store_true", help="no table")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    sc = scenario_from_args(args)
+    console, errors = wide_console(args.quiet), error_console()
+    try:
+        files = robot_files(sc, args.folders)
+    except ResultsError as exc:
+        errors.print(f"swarm: {escape(str(exc))}")
+        return 2
+    missing = [rid for rid, p in files.records.items() if not p.exists()]
+    if len(missing) == len(files.records):
+        errors.print(f"swarm: no record of any robot of {sc.name} in {', '.join(map(str, args.folders))}")
+        return 2
+    if missing:
+        they = "it has" if len(missing) == 1 else "they have"
+        errors.print(f"[yellow]warning:[/] no record of {', '.join(missing)}: {they} no rows in trajectory.csv")
+    out = prepare_out_dir(args.out or Path("runs") / f"{sc.name}-report")
+    done = write_results(sc, files, out, None)
+    if done is None:
+        errors.print(f"swarm: the records in {', '.join(map(str, args.folders))} hold no tick")
+        return 2
+    summary, rec = done
+    if args.plot:
+        from launch.figures import write_figures
+
+        for path in write_figures(sc, rec, out):
+            console.print(f"wrote {path}")
+    print_summary(console, summary)
+    console.print(f"wrote {out / 'trajectory.csv'} and {out / 'summary.json'}")
+    return 0

@@ -1,0 +1,76 @@
+"""A distributed run's results: every robot's own record (``<id>.csv``) and counters (``<id>.json``) joined into
+``trajectory.csv`` and ``summary.json`` as ``swarm sim`` writes them, by ``swarm launch --out`` at the end of
+its run and by ``swarm report`` for records collected afterwards (from several hosts, say)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from swarm.record import Records, json_text, merge_robot_files, summarize, write_rows
+from swarm.scenario import Scenario
+
+
+class ResultsError(Exception):
+    """The records given cannot be joined; the message is one line naming the file or folder."""
+
+
+@dataclass(frozen=True)
+class RobotFiles:
+    records: dict[str, Path]  # robot -> its <id>.csv (which may not exist: it never ran)
+    counters: dict[str, Path]  # robot -> its <id>.json
+
+
+def robot_files(sc: Scenario, folders: Sequence[Path]) -> RobotFiles:
+    """Each robot's files in ``folders``: a folder that holds ``robots/`` (a launch's --out DIR) stands for it.
+    A robot whose record is in two of the folders is refused (which one is the run's?)."""
+    dirs = [f / "robots" if (f / "robots").is_dir() else f for f in folders]
+    for f, d in zip(folders, dirs, strict=True):
+        if not d.is_dir():
+            raise ResultsError(f"{f}: not a folder")
+    records, counters = {}, {}
+    for rid in sc.tree.ids:
+        found = [d for d in dirs if (d / f"{rid}.csv").exists()]
+        if len(found) > 1:
+            raise ResultsError(f"robot {rid} has a record in {found[0]} and in {found[1]}: give only one of them")
+        home = found[0] if found else dirs[0]
+        records[rid], counters[rid] = home / f"{rid}.csv", home / f"{rid}.json"
+    return RobotFiles(records, counters)
+
+
+def read_counters(path: Path) -> dict[str, Any] | None:
+    """A robot's counters, None if it wrote none; a file cut short by a kill is kept as its text."""
+    if not path.exists():
+        return None
+    text = path.read_text()
+    try:
+        got = json.loads(text)
+    except ValueError:
+        return {"unreadable": text}
+    return got if isinstance(got, dict) else {"unreadable": text}
+
+
+def write_results(sc: Scenario, files: RobotFiles, out: Path, wall: float | None,
+                  extra: dict[str, Any] | None = None) -> tuple[dict[str, Any], Records] | None:
+    """Write ``out/trajectory.csv`` and ``out/summary.json``; None (and nothing written) if no robot recorded a
+    tick. ``wall`` is the run's wall time (None: not known here, the robots' first to last tick is used)."""
+    if not any(p.exists() for p in files.records.values()):
+        return None
+    rec, rows = merge_robot_files(files.records, sc.tree.ids, sc.dt)
+    if len(rec.t) == 0:
+        return None
+    write_rows(out / "trajectory.csv", rows)
+    counters = {rid: c for rid, p in files.counters.items() if (c := read_counters(p)) is not None}
+    firsts = [c["first_tick_wall"] for c in counters.values() if c.get("first_tick_wall") is not None]
+    lasts = [c["last_tick_wall"] for c in counters.values() if c.get("last_tick_wall") is not None]
+    # From the end of the first robot's first tick to the end of the last robot's last: the run without
+    # the start-up (wall_time_s has it).
+    ticking = max(lasts) - min(firsts) if firsts and lasts else None
+    if wall is None:
+        wall = float("nan") if ticking is None else ticking
+    summary = summarize(sc, rec, wall, extra={"ticking_wall_s": ticking, "counters": counters, **(extra or {})})
+    (out / "summary.json").write_text(json_text(summary))
+    return summary, rec
