@@ -54,7 +54,13 @@ from swarm.messages import (
     pose_key,
     status_key,
 )
-from tests.procs import free_port, running, swarm_cmd, wait_for
+from tests.procs import (
+    free_port,
+    remove_run_folder,  # noqa: F401  (autouse: each test's run folder, logins and all, goes)
+    running,
+    swarm_cmd,
+    wait_for,
+)
 
 SWARM = "paper"
 DT = 0.01
@@ -494,7 +500,7 @@ def test_fuzz_at_live_robots_crashes_nothing(tmp_path: Path, session_box: list[z
         # Refusals logged at most once per reason per 5 s, with counts that add up to the robot's own.
         lines, flushed = log_lines(out / "logs" / f"{r}.log", r)
         for reason, ns in lines.items():
-            assert len(ns) <= 1 + span // 5, (r, reason, ns)
+            assert len(ns) <= 1 + (span + 1.0) // 5, (r, reason, ns)  # (its clock is not the test's: a second's margin)
             assert sum(ns) + flushed[reason] == got[reason], (r, reason, ns, flushed[reason], got[reason])
         assert set(lines) == {n for n, c in got.items() if c}
         assert len(lines["control_unknown_command"]) >= 2 and lines["control_unknown_command"][0] == 1

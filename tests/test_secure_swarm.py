@@ -44,7 +44,15 @@ from swarm.messages import (
     status_key,
 )
 from swarm.record import read_trajectory
-from tests.procs import ROOT, env, free_port, running, swarm_cmd, wait_for
+from tests.procs import (
+    ROOT,
+    env,
+    free_port,
+    remove_run_folder,  # noqa: F401  (autouse: each test's run folder, logins and all, goes)
+    running,
+    swarm_cmd,
+    wait_for,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -244,8 +252,14 @@ def test_secured_tls_run_refuses_a_client_without_the_ca(tmp_path: Path, session
                              capture_output=True, text=True, timeout=30, env=env(), cwd=ROOT)
         assert res.returncode == 0 and "cleared" in res.stdout, res.stdout + res.stderr
         # A robot's credential may not stop the swarm; the operator's may (the run is 6 s: it ends sooner).
-        sessions.open(ep, hosts / "s1.json5").put(control_key(SWARM, "stop"), ControlMessage("stop").encode())
-        time.sleep(0.5)
+        routed = Seen(observer, f"swarm/{SWARM}/**")
+        attacker = sessions.open(ep, hosts / "s1.json5")
+        probe = f"swarm/{SWARM}/robot/s1/probe"
+        assert wait_for(lambda: routed.has(status_key(SWARM, "m")), 10)  # the observer's subscription is up
+        attacker.put(control_key(SWARM, "stop"), ControlMessage("stop").encode())
+        attacker.put(probe, b"after the stop")  # one session's puts arrive in order: the stop came first
+        assert wait_for(lambda: routed.has(probe, b"after the stop"), 10), "the attacker's sentinel never came"
+        assert not routed.has(control_key(SWARM, "stop")), "the router passed a robot's stop command"
         assert proc.poll() is None
         t0 = time.monotonic()
         observer.put(control_key(SWARM, "stop"), ControlMessage("stop").encode())
