@@ -178,7 +178,22 @@ def subscribe(session: zenoh.Session, key: str = f"swarm/{SWARM}/**") -> Inbox:
 
 
 def settle() -> None:
-    time.sleep(0.15)  # a subscriber's declaration reaches the router asynchronously
+    time.sleep(0.15)  # a liveliness subscriber's declaration reaches the router asynchronously
+
+
+def ready(publisher: zenoh.Session, key: str, *inboxes: Inbox) -> None:
+    """Instead of a fixed wait for the subscribers' declarations to reach the router: put numbered warm-up
+    samples on ``key`` until every inbox has the newest (one publisher's samples arrive in order, so the earlier
+    ones are in too), then empty the inboxes."""
+    for n in range(200):
+        payload = f"warm-up {n}".encode()
+        publisher.put(key, payload)
+        if all(inbox.wait_for(lambda items, p=payload: (key, p) in items, 0.1) for inbox in inboxes):
+            break
+    else:
+        raise AssertionError(f"no warm-up sample on {key} reached every subscriber")
+    for inbox in inboxes:
+        inbox.items.clear()
 
 
 # --- fixtures -----------------------------------------------------------------------------------------
@@ -303,8 +318,8 @@ def test_wrong_password_or_unknown_user_refused(
 def test_robot_may_publish_only_its_own_keys(secure_router: Router, clients: Clients, creds: sec.Credentials) -> None:
     ep = secure_router.endpoint
     inbox = subscribe(clients.open(ep, login(creds, "s2")))
-    settle()
     s1 = clients.open(ep, login(creds, "s1"))
+    ready(s1, f"swarm/{SWARM}/robot/s1/pose", inbox)
     s1.put(f"swarm/{SWARM}/robot/s1/pose", b"own pose")
     s1.put(f"swarm/{SWARM}/robot/s1/status", b"own status")
     s1.put(f"swarm/{SWARM}/robot/m/pose", b"spoofed pose")
@@ -356,7 +371,7 @@ def test_dashboard_and_operator_may_command_only_clock_may_tick(
 ) -> None:
     ep = secure_router.endpoint
     inbox = subscribe(clients.open(ep, login(creds, "m")))
-    settle()
+    ready(clients.open(ep, login(creds, "m")), f"swarm/{SWARM}/robot/m/pose", inbox)
     ctl, clock = f"swarm/{SWARM}/control/pause", f"swarm/{SWARM}/clock"
     for who in ("dashboard", "operator"):
         s = clients.open(ep, login(creds, who))
@@ -386,7 +401,7 @@ def test_everyone_may_subscribe(secure_router: Router, clients: Clients, creds: 
     ep = secure_router.endpoint
     inboxes = {who: subscribe(clients.open(ep, login(creds, who))) for who in creds.principals}
     poses = subscribe(clients.open(ep, login(creds, "s1")), f"swarm/{SWARM}/robot/*/pose")  # narrower: fine
-    settle()
+    ready(clients.open(ep, login(creds, "m")), f"swarm/{SWARM}/robot/m/pose", poses, *inboxes.values())
     clients.open(ep, login(creds, "clock")).put(f"swarm/{SWARM}/clock", b"tick")
     clients.open(ep, login(creds, "s2")).put(f"swarm/{SWARM}/robot/s2/pose", b"pose")
     for who, inbox in inboxes.items():
@@ -398,10 +413,16 @@ def test_everyone_may_subscribe(secure_router: Router, clients: Clients, creds: 
 @pytest.mark.slow  # starts a router process
 def test_nothing_outside_the_swarm_is_routed(secure_router: Router, clients: Clients, creds: sec.Credentials) -> None:
     ep = secure_router.endpoint
-    wide = subscribe(clients.open(ep, login(creds, "s2")), "**")  # a subscription wider than the swarm is refused
+    s2, dashboard = clients.open(ep, login(creds, "s2")), clients.open(ep, login(creds, "dashboard"))
+    wide = subscribe(s2, "**")  # a subscription wider than the swarm is refused
     mine = subscribe(clients.open(ep, login(creds, "m")))
-    other = subscribe(clients.open(ep, login(creds, "dashboard")), "swarm/other/**")
-    settle()
+    other = subscribe(dashboard, "swarm/other/**")
+    # A session's declarations reach the router in order: once a later, permitted one of each session gets the
+    # warm-up, the router has ruled on the refused ones.  (Its warm-up samples reach "**" in the same session
+    # too, by local matching, and are cleared with the rest.)
+    warm = f"swarm/{SWARM}/robot/s1/pose"
+    later = [subscribe(s2, warm), subscribe(dashboard, warm)]
+    ready(clients.open(ep, login(creds, "s1")), warm, mine, *later, wide)
     pub = clients.open(ep, login(creds, "operator"))
     pub.put("swarm/other/control/stop", b"other swarm")
     pub.put("elsewhere", b"elsewhere")
@@ -459,8 +480,8 @@ def test_tls_client_with_ca_connects_and_exchanges(
     shutil.copy(tls.ca_certificate, copied_ca)
     sub = clients.open(ep, {**sec.client_tls_extra(copied_ca), **login(creds, "dashboard")})
     inbox = subscribe(sub)
-    settle()
     pub = clients.open(ep, {**sec.client_tls_extra(tls), **login(creds, "s1")})
+    ready(pub, f"swarm/{SWARM}/robot/s1/pose", inbox)
     pub.put(f"swarm/{SWARM}/robot/s1/pose", b"over tls")
     pub.put(f"swarm/{SWARM}/robot/m/pose", b"still checked")
     pub.put(f"swarm/{SWARM}/robot/s1/pose", b"sentinel")
@@ -480,9 +501,9 @@ def test_one_file_per_host_is_enough(
     assert stat.S_IMODE(host_file.stat().st_mode) == 0o600
     assert creds.password("s2") not in host_file.read_text()
     inbox = subscribe(clients.open(tls_router.endpoint, {**sec.client_tls_extra(tls), **login(creds, "operator")}))
-    settle()
     s1 = zenoh.open(client_config([tls_router.endpoint], config_file=host_file))
     clients.sessions.append(s1)
+    ready(s1, f"swarm/{SWARM}/robot/s1/pose", inbox)
     s1.put(f"swarm/{SWARM}/robot/s1/pose", b"from host B")
     assert inbox.wait_for(lambda items: (f"swarm/{SWARM}/robot/s1/pose", b"from host B") in items)
     without_ca = sec.write_client_file(creds, "s1", tmp_path / "hostC" / "s1.json5", [tls_router.endpoint])
