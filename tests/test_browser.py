@@ -241,15 +241,12 @@ def test_the_scene_moves_with_the_robots(page: Any) -> None:
 def test_pause_stops_the_ticks_and_resume_restarts_them(page: Any, swarm: Swarm) -> None:
     tap = swarm.tap
     page.get_by_role("button", name="Pause").click()
-    time.sleep(1.5)
+    assert wait_for(lambda: "3 paused" in summary(page)[1], 20), summary(page)  # every robot says it holds
     held = tap.snapshot()
     time.sleep(2.0)
     assert tap.snapshot() == held, (held, tap.snapshot())
-    assert wait_for(lambda: "3 paused" in summary(page)[1], 20), summary(page)
     page.get_by_role("button", name="Resume").click()
-    time.sleep(2.0)
-    now = tap.snapshot()
-    assert all(now[r] > held[r] + 50 for r in ROBOTS), (held, now)
+    assert wait_for(lambda: all(tap.snapshot()[r] > held[r] + 50 for r in ROBOTS), 20), (held, tap.snapshot())
     assert wait_for(lambda: "3 ok" in summary(page)[1], 20), summary(page)
 
 
@@ -290,7 +287,7 @@ def test_reset_puts_every_robot_back_at_its_initial_pose(page: Any, swarm: Swarm
             q = {r: np.array(swarm.tap.poses[r]) for r in ROBOTS}
         return {r: float(np.hypot(q[r][:, 0] - start[r][0], q[r][:, 1] - start[r][1]).min()) for r in ROBOTS}
 
-    assert min(closest().values()) > 0.1  # a while into the run, far from where they began
+    assert wait_for(lambda: min(closest().values()) > 0.1, 30), closest()  # far from where they began
     page.get_by_role("button", name="Reset").click()
     assert wait_for(lambda: max(closest().values()) < 0.03, 10), closest()  # each was back (and drives on)
     assert swarm.tap.all_ticking()
