@@ -35,6 +35,8 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from launch.parent_death import die_with_parent
+
 PREFIX = "swt"  # namespace names: swt<pid>-sw, swt<pid>-h1, ...
 SUBNET = "10.213.0"
 PROJECT = Path(__file__).resolve().parents[1]
@@ -245,8 +247,12 @@ class Net:
         self.log_dir.mkdir(parents=True, exist_ok=True)
         path = self.log_dir / f"{name}.log"
         log = path.open("wb")
+        # Killed by the kernel if the test run dies (SIGKILL leaves no teardown); the next run's sweep deletes
+        # its namespaces.
+        me = os.getpid()
         proc = subprocess.Popen(["ip", "netns", "exec", ns, *argv], stdout=log, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL, env=env or python_env(), start_new_session=True)
+                                stdin=subprocess.DEVNULL, env=env or python_env(), start_new_session=True,
+                                preexec_fn=lambda: die_with_parent(me, signal.SIGKILL))
         p = Proc(name, proc, path, log)
         self.procs.append(p)
         return p

@@ -86,12 +86,9 @@ def running(cmd: list[str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
     mark = f"{os.getpid()}-{next(_RUNS)}"
     proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                             env={**env(), RUN_MARK: mark}, cwd=ROOT)
-    seen: set[int] = set()
     try:
         yield proc
     finally:
-        seen.update(descendants_of(proc.pid))
-        seen.update(marked(mark))
         if proc.poll() is None:
             proc.send_signal(signal.SIGTERM)
             try:
@@ -99,7 +96,8 @@ def running(cmd: list[str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait()
-        for pid in seen:
+        # Found by the mark after the wait, not by PIDs noted before it: by now such a PID may be another's.
+        for pid in marked(mark):
             if alive(pid):
                 with contextlib.suppress(ProcessLookupError):
                     os.kill(pid, signal.SIGKILL)
