@@ -478,7 +478,8 @@ def _free_port() -> int:
 
 
 def test_scene_and_panel_keep_a_fixed_number_of_nodes_for_100_robots() -> None:
-    viser = pytest.importorskip("viser")
+    import viser
+
     from web.panel import Panel
     from web.scene import Scene
 
@@ -509,7 +510,8 @@ def test_scene_and_panel_keep_a_fixed_number_of_nodes_for_100_robots() -> None:
 
 
 def test_the_scene_fades_a_holding_robot_less_than_a_stale_one() -> None:
-    viser = pytest.importorskip("viser")
+    import viser
+
     from web.scene import Scene
 
     m = SwarmModel({"a": None, "b": None, "c": None}, 0.1)  # three roots: one colour before any state
@@ -528,7 +530,8 @@ def test_the_scene_fades_a_holding_robot_less_than_a_stale_one() -> None:
 
 
 def test_the_panel_copes_with_robots_appearing_one_by_one() -> None:
-    viser = pytest.importorskip("viser")
+    import viser
+
     from web.panel import Panel
     from web.scene import Scene
 
@@ -550,7 +553,8 @@ def test_the_panel_copes_with_robots_appearing_one_by_one() -> None:
 
 
 def test_faults_beyond_the_sliders_ranges_widen_them() -> None:
-    viser = pytest.importorskip("viser")
+    import viser
+
     from web.panel import Panel
 
     parents = {"m": None, "s1": "m", "s2": "s1"}
@@ -571,7 +575,8 @@ def test_faults_beyond_the_sliders_ranges_widen_them() -> None:
 
 
 def test_a_failure_while_building_the_sliders_is_retried_without_leftovers(monkeypatch: pytest.MonkeyPatch) -> None:
-    viser = pytest.importorskip("viser")
+    import viser
+
     from web.panel import Panel
 
     m = SwarmModel({"m": None, "s1": "m"}, 0.1)
@@ -599,7 +604,8 @@ def test_a_failure_while_building_the_sliders_is_retried_without_leftovers(monke
 
 
 def test_plots_are_sampled_and_sent_at_plot_hz() -> None:
-    viser = pytest.importorskip("viser")
+    import viser
+
     from web.panel import PLOT_HZ, Panel
 
     m = SwarmModel({"m": None, "s1": "m"}, 0.1)
@@ -639,7 +645,8 @@ def test_the_cpu_benchmark_runs_and_prints_a_figure(tmp_path: Path, capsys: pyte
 
 
 def test_labels_move_through_viser_s_message_queue_with_the_setter_s_message() -> None:
-    viser = pytest.importorskip("viser")
+    import viser
+
     from web.viser_fast import label_mover, set_position
 
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
@@ -681,7 +688,8 @@ def _same(a: Any, b: Any) -> bool:
 def test_fast_assignments_queue_what_viser_s_setter_queues() -> None:
     """web.viser_fast skips viser's type-hint casting: on the installed viser it must take its fast path and queue
     the very messages (and keep the very values) that viser's own setter does."""
-    viser = pytest.importorskip("viser")
+    import viser
+
     from web.scene import dart_mesh
     from web.viser_fast import FastProps, _fast_value
 

@@ -89,6 +89,15 @@ def require(reason: str | None) -> None:
     pytest.skip(reason)
 
 
+def has_ping() -> bool:
+    """Whether ping (iputils-ping) is there to check the network faults themselves: optional here, required in CI."""
+    if shutil.which("ping"):
+        return True
+    if os.environ.get("CI"):
+        pytest.fail("CI is set but ping is missing (apt-get install iputils-ping): the faults would go unchecked")
+    return False
+
+
 @pytest.fixture
 def net(tmp_path: Path) -> Iterator[netns.Net]:
     require(netns.unavailable())
@@ -241,7 +250,7 @@ LOCKSTEP = ["paper", "--duration", "30"]
 @pytest.mark.root
 @pytest.mark.slow
 def test_lockstep_across_hosts_is_the_simulator(net: netns.Net, tmp_path: Path) -> None:
-    if shutil.which("ping"):
+    if has_ping():
         assert net.ping(2, 1) and net.ping(3, 1), "the hosts do not reach h1"
     run = run_across_hosts(net, tmp_path / "net", LOCKSTEP, "lockstep", timeout=120)
     assert swarm_main(["sim", *LOCKSTEP, "--out", str(tmp_path / "sim"), "--quiet"]) == 0
@@ -265,22 +274,38 @@ def test_lockstep_across_hosts_is_the_simulator(net: netns.Net, tmp_path: Path) 
 # --- B: loss and delay on the network -------------------------------------------------------------------
 
 REALTIME = ["paper", "--dt", "0.02", "--duration", "30"]
+
+
+@pytest.fixture(scope="module")
+def fault_free(tmp_path_factory: pytest.TempPathFactory) -> dict[str, float]:
+    """Each follower's final |(e1, e2)| in the simulator's run of REALTIME, without faults: what a converged
+    formation reaches in that time (s1 ~3e-5, s2 ~1.3e-3)."""
+    out = tmp_path_factory.mktemp("fault-free")
+    assert swarm_main(["sim", *REALTIME, "--out", str(out), "--quiet"]) == 0
+    robots = json.loads((out / "summary.json").read_text())["robots"]
+    return {rid: robots[rid]["final_e12"] for rid in ("s1", "s2")}
+
+
+def near(e: float, ref: float) -> bool:
+    """As converged as the fault-free run, but for the faults' lasting traces: 3 times its error, plus 0.1 mm."""
+    return e < 3 * ref + 1e-4
 DELAY, LOSS = 0.2, 0.2
 
 
 @pytest.mark.root
 @pytest.mark.slow
-def test_network_loss_and_delay_match_the_application_level_fault(net: netns.Net, tmp_path: Path) -> None:
+def test_network_loss_and_delay_match_the_application_level_fault(net: netns.Net, tmp_path: Path,
+                                                                  fault_free: dict[str, float]) -> None:
     require(netns.netfilterqueue_missing())
     # The application-level run on loopback goes on meanwhile (it shares nothing with the hosts).
     app = start_loopback_launch(net, tmp_path / "app", REALTIME, "--fault", f"m->s1:delay={DELAY},drop={LOSS}")
-    has_ping = shutil.which("ping") is not None  # iputils-ping: optional, it only checks the faults themselves
+    ping = has_ping()
     rtt_ms = ping_lost = math.nan
     with net.delay(1, 2, DELAY, jitter=0.0) as delayer:
-        if has_ping:
+        if ping:
             _, rtt_ms = net.ping_stats(1, 2, count=20)  # the echo request is held, the reply is not
         with net.loss(1, 2, LOSS):
-            if has_ping:
+            if ping:
                 ping_lost, _ = net.ping_stats(1, 2, count=100)
             run = run_across_hosts(net, tmp_path / "net", REALTIME, "realtime", timeout=90)
     assert app.wait(60) == 0, app.tail()
@@ -300,7 +325,7 @@ def test_network_loss_and_delay_match_the_application_level_fault(net: netns.Net
           f"s2 {e_app['s2']:.2e}; wall {run.wall:.1f} s")
 
     # The network fault is there: every frame h1 -> h2 held 0.2 s, a fifth of them dropped.
-    if has_ping:
+    if ping:
         assert DELAY * 1e3 <= rtt_ms <= DELAY * 1e3 + 20, rtt_ms
         assert 0.05 <= ping_lost <= 0.40, ping_lost
     assert held["released"] > 1000 and held["errors"] == 0, held
@@ -315,10 +340,9 @@ def test_network_loss_and_delay_match_the_application_level_fault(net: netns.Net
     assert s1["received"] >= m["ticks"] - (DELAY + 1.0) / 0.02, (s1, m)
     assert s1.get("recovered", 0) == 0 and s1["late"] == 0, s1
     assert a_s1["delivered"] < (1 - LOSS / 2) * a_m["ticks"], a_s1
-    # The formation converges, under the network fault as under the application-level one, alike.
+    # The formation converges, under the network fault as under the application-level one, as far as without.
     for rid in ("s1", "s2"):
-        assert e_net[rid] < 0.05 and e_app[rid] < 0.05, (rid, e_net, e_app)
-        assert abs(e_net[rid] - e_app[rid]) < 0.03, (rid, e_net, e_app)
+        assert near(e_net[rid], fault_free[rid]) and near(e_app[rid], fault_free[rid]), (rid, e_net, e_app, fault_free)
 
 
 # --- C: a partition --------------------------------------------------------------------------------------
@@ -329,7 +353,8 @@ PARTITIONED = ["paper", "--dt", "0.02", "--duration", "30"]
 
 @pytest.mark.root
 @pytest.mark.slow
-def test_partition_makes_s2_stale_then_it_recovers(net: netns.Net, tmp_path: Path) -> None:
+def test_partition_makes_s2_stale_then_it_recovers(net: netns.Net, tmp_path: Path,
+                                                   fault_free: dict[str, float]) -> None:
     cut: dict[str, float] = {}
 
     def partition(probe_path: Path) -> None:
@@ -378,5 +403,5 @@ def test_partition_makes_s2_stale_then_it_recovers(net: netns.Net, tmp_path: Pat
     assert all(st in ("ok", "done", "stopped") for st in states_after[last_stale + 1:]), states_after
     assert last_stale < len(states_after) - 10, states_after
     assert peak > 2 * before, (before, peak)
-    assert run.final_e12("s2") < 0.05, run.final_e12("s2")
-    assert run.final_e12("s1") < 0.05, run.final_e12("s1")
+    assert run.final_e12("s2") < 0.05, run.final_e12("s2")  # still closing in, 17 s after the cut (~0.016)
+    assert near(run.final_e12("s1"), fault_free["s1"]), (run.final_e12("s1"), fault_free)  # never cut off

@@ -8,6 +8,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from tests.procs import ROOT
 
 
@@ -47,3 +49,12 @@ def test_children_get_this_project_first_on_their_path(tmp_path: Path) -> None:
     first, launch_file = res.stdout.split()
     assert Path(first) == ROOT
     assert Path(launch_file).is_relative_to(ROOT)
+
+
+def test_ci_has_what_the_tests_that_skip_elsewhere_need() -> None:
+    """tests/test_jit.py skips without numba (SWARM_JIT=0 turns it off too); in CI it must run."""
+    from swarm import jit
+
+    if not os.environ.get("CI"):
+        pytest.skip("checks CI's installation (the CI variable is not set)")
+    assert jit.enabled(), "CI is set but numba is not installed (or SWARM_JIT=0): the compiled kernels go untested"
