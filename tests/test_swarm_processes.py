@@ -51,7 +51,7 @@ def test_lockstep_run_reproduces_the_simulator(tmp_path: Path) -> None:
     assert header == "t,robot,x,y,theta,v,omega,e1,e2,e3,obs_x,obs_y,obs_theta"
 
 
-def test_realtime_at_50_hz_ends_within_a_centimetre_of_the_simulator(tmp_path: Path) -> None:
+def test_realtime_at_50_hz_ends_as_close_to_the_formation_as_the_simulator(tmp_path: Path) -> None:
     port = free_port()
     out = tmp_path / "launch"
     opts = ("--dt", "0.02", "--duration", "30")
@@ -60,8 +60,9 @@ def test_realtime_at_50_hz_ends_within_a_centimetre_of_the_simulator(tmp_path: P
     assert res.returncode == 0, res.stderr
     got = json.loads((out / "summary.json").read_text())
     want = json.loads((sim(tmp_path, "paper", *opts) / "summary.json").read_text())
-    for rid in ("m", "s1", "s2"):
-        assert abs(got["robots"][rid]["final_e12"] - want["robots"][rid]["final_e12"]) < 0.01, rid
+    for rid in ("m", "s1", "s2"):  # (in 30 s s1 reaches ~3e-5 and s2 ~1.3e-3: a fixed tolerance would hide them)
+        g, w = got["robots"][rid]["final_e12"], want["robots"][rid]["final_e12"]
+        assert abs(g - w) < 2 * w + 1e-4, (rid, g, w)
         assert got["counters"][rid]["ticks"] >= 1490, got["counters"][rid]
     assert got["counters"]["s2"]["deadline_misses"] < 0.01 * got["counters"]["s2"]["ticks"]
 
@@ -148,8 +149,8 @@ def test_a_robot_slow_to_stop_is_killed_when_the_launcher_dies(tmp_path: Path) -
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
         assert wait_for(lambda: not alive(s2), 15), "robot s2 outlived its zygote"
-    log = (tmp_path / "launch.log").parent / "zygote.log"
-    assert not log.exists() or "Traceback" not in log.read_text()
+    log = tmp_path / "run" / "logs" / "zygote.log"
+    assert log.exists() and "Traceback" not in log.read_text(), log.read_text() if log.exists() else "no zygote log"
 
 
 def test_errors_show_under_quiet_and_a_failed_run_leaves_no_old_results(tmp_path: Path) -> None:
