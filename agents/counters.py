@@ -9,6 +9,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from swarm.record import json_ready
+
 
 @dataclass
 class RobotCounters:
@@ -93,4 +95,5 @@ def save_counters(path: Path, counters: dict[str, Any]) -> None:
             old = {"unreadable": text}  # cut short by a kill: kept as it is
         if isinstance(old, dict):
             earlier = [*old.pop("earlier_runs", []), old]
-    path.write_text(json.dumps({**counters, "earlier_runs": earlier} if earlier else counters, indent=1) + "\n")
+    doc = {**counters, "earlier_runs": earlier} if earlier else counters
+    path.write_text(json.dumps(json_ready(doc), indent=1, allow_nan=False) + "\n")  # strict: NaN as null

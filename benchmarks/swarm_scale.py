@@ -114,8 +114,20 @@ def run_figures(counters: dict[str, dict[str, Any]], parent_of: dict[str, str | 
     expected = sum(counters[p]["ticks"] + counters[p].get("skipped_ticks", 0)
                    for r, p in parent_of.items() if r in counters and p in counters)
     delivered = sum(c["delivered"] for r, c in counters.items() if parent_of.get(r))
+    # Latency over the followers that received anything: one without a sample has no percentiles (null in
+    # summary.json, NaN in a robot's own counters), and a NaN in a sort or a max makes its result depend on
+    # where the NaN happened to be.
+    followers = [c for r, c in counters.items() if parent_of.get(r)]
+    p50 = sorted(v for c in followers if _finite(v := c.get("latency_p50_ms")))
+    p99 = [v for c in followers if _finite(v := c.get("latency_p99_ms"))]
     return {"deadline_miss_rate": (misses + skipped) / max(1, ticks + skipped),
-            "delivered_fraction": delivered / max(1, expected), "skipped_ticks": skipped}
+            "delivered_fraction": delivered / max(1, expected), "skipped_ticks": skipped,
+            "latency_p50_ms": p50[len(p50) // 2] if p50 else float("nan"),
+            "latency_p99_ms_worst": max(p99) if p99 else float("nan")}
+
+
+def _finite(v: Any) -> bool:
+    return isinstance(v, int | float) and math.isfinite(v)
 
 
 def measure(n: int, duration: float, dt: float = 0.02, speed: float = 1.0) -> dict[str, Any]:
@@ -204,11 +216,6 @@ def _sample(out: Path, n: int, duration: float, cmd: list[str], env: dict[str, s
             cpu_by[kind] += last_cpu.get(pid, cpu_mark[pid]) - cpu_mark[pid]
     parent_of = {rid: r["parent"] for rid, r in summary["robots"].items()}
     figures = run_figures(counters, parent_of)
-    # Over the followers that received anything: one without a sample has NaN percentiles, and a NaN in a sort or
-    # a max makes its result depend on where the NaN happened to be.
-    followers = [c for r, c in counters.items() if parent_of[r]]
-    p50 = sorted(c["latency_p50_ms"] for c in followers if math.isfinite(c["latency_p50_ms"]))
-    p99 = [c["latency_p99_ms"] for c in followers if math.isfinite(c["latency_p99_ms"])]
     rss = [m[0] for m in mem.values()]
     pss = [m[1] for m in mem.values()]
     result = {
@@ -222,8 +229,6 @@ def _sample(out: Path, n: int, duration: float, cmd: list[str], env: dict[str, s
         "rss_mib_per_robot": sum(rss) / max(1, len(rss)) / 1024,
         "pss_mib_per_robot": sum(pss) / max(1, len(pss)) / 1024,
         **figures,
-        "latency_p50_ms": p50[len(p50) // 2] if p50 else float("nan"),
-        "latency_p99_ms_worst": max(p99) if p99 else float("nan"),
         "startup_s": started,
         "failed": summary.get("failed", []),
     }

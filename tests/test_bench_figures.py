@@ -42,7 +42,18 @@ def test_counters_without_skipped_ticks_read_as_none_skipped() -> None:
     old = {"m": {"ticks": 50, "deadline_misses": 0, "delivered": 0}, "s1": {"ticks": 50, "deadline_misses": 2,
                                                                             "delivered": 50}}
     res = swarm_scale.run_figures(old, {"m": None, "s1": "m"})
-    assert res == {"deadline_miss_rate": 2 / 100, "delivered_fraction": 1.0, "skipped_ticks": 0}
+    assert {k: res[k] for k in ("deadline_miss_rate", "delivered_fraction", "skipped_ticks")} == {
+        "deadline_miss_rate": 2 / 100, "delivered_fraction": 1.0, "skipped_ticks": 0}
+
+
+def test_latency_is_taken_over_the_followers_that_received_samples() -> None:
+    # summary.json (strict JSON) has null where a follower measured nothing; a robot's own counters had NaN.
+    counters = {"m": _counters(100), "s1": {**_counters(100), "latency_p50_ms": 2.0, "latency_p99_ms": 9.0},
+                "s2": {**_counters(100), "latency_p50_ms": None, "latency_p99_ms": None},
+                "s3": {**_counters(100), "latency_p50_ms": float("nan"), "latency_p99_ms": float("nan")},
+                "s4": {**_counters(100), "latency_p50_ms": 4.0, "latency_p99_ms": 5.0}}
+    res = swarm_scale.run_figures(counters, {"m": None, "s1": "m", "s2": "s1", "s3": "s2", "s4": "s3"})
+    assert res["latency_p50_ms"] == 4.0 and res["latency_p99_ms_worst"] == 9.0
 
 
 def test_a_failed_child_is_named_with_its_last_stderr_line() -> None:

@@ -44,3 +44,10 @@ def test_counters_cut_short_by_a_kill_are_kept_as_text(tmp_path: Path) -> None:
     path.write_text('{"ticks": 1')
     save_counters(path, {"ticks": 2})
     assert json.loads(path.read_text()) == {"ticks": 2, "earlier_runs": [{"unreadable": '{"ticks": 1'}]}
+
+
+def test_the_counters_file_is_strict_json(tmp_path: Path) -> None:
+    path = tmp_path / "m.json"
+    save_counters(path, RobotCounters().as_dict())  # no latency measured yet: NaN percentiles
+    text = path.read_text()
+    assert "NaN" not in text and json.loads(text)["latency_p50_ms"] is None
