@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 from pathlib import Path
@@ -21,9 +20,9 @@ def main(argv: list[str] | None = None) -> int:
     from launch.zenoh_config import DEFAULT_ENDPOINT, load_config_file
     from swarm.faults import FaultError
     from swarm.messages import LOCKSTEP_WINDOW
-    from swarm.options import add_scenario_options, count, scenario_from_args
+    from swarm.options import OneLineParser, add_scenario_options, count, scenario_from_args
 
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="python -m agents",
         description="Run one robot of SCENARIO: it ticks on the swarm's clock, follows its parent's "
         "published poses delayed by T (or the reference, for the root), and publishes its own pose on "

@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from launch.out_dir import OutDirError
+from swarm.options import OneLineParser
 from swarm.scenario import ScenarioError, builtin_names
 
 DESCRIPTION = """\
@@ -19,7 +20,7 @@ def build_parser() -> argparse.ArgumentParser:
     from launch import bench_cmd, bench_faults, fault_cmd, launch_cmd, report_cmd, sim_cmd
     from web import cli as dashboard_cmd
 
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="swarm",
         description=DESCRIPTION.format(builtins=", ".join(builtin_names())),
         formatter_class=argparse.RawDescriptionHelpFormatter,

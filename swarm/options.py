@@ -13,6 +13,14 @@ from swarm.scenario import Scenario, load_scenario, with_generated_formation, wi
 T = TypeVar("T")
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose mistakes are one line, naming the option and where the help is (argparse
+    prints its whole usage first, which buries the one line that says what is wrong)."""
+
+    def error(self, message: str) -> Any:
+        self.exit(2, f"{self.prog}: {message} (see {self.prog} --help)\n")
+
+
 def _parsed(text: str, parse: Callable[[str], T], expected: str) -> T:
     try:
         return parse(text)

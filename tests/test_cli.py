@@ -33,7 +33,8 @@ def test_a_bad_option_value_is_refused_by_the_parser(argv: list[str], message: s
     with pytest.raises(SystemExit) as exc:
         build_parser().parse_args(argv)
     assert exc.value.code == 2
-    assert capsys.readouterr().err.strip().splitlines()[-1].endswith(f"error: {message}")
+    cmd = "swarm " + argv[0]
+    assert capsys.readouterr().err.strip().splitlines() == [f"{cmd}: {message} (see {cmd} --help)"]  # one line
 
 
 @pytest.fixture()

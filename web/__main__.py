@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 
 
 def main(argv: list[str] | None = None) -> int:
+    from swarm.options import OneLineParser
     from web.dashboard import add_dashboard_options, run_args
 
-    p = argparse.ArgumentParser(prog="python -m web", description="The swarm's live web dashboard.")
+    p = OneLineParser(prog="python -m web", description="The swarm's live web dashboard.")
     add_dashboard_options(p)
     return run_args(p.parse_args(argv))
 
