@@ -20,7 +20,7 @@ def main(argv: list[str] | None = None) -> int:
     from launch.zenoh_config import DEFAULT_ENDPOINT, load_config_file
     from swarm.faults import FaultError
     from swarm.messages import LOCKSTEP_WINDOW
-    from swarm.options import OneLineParser, add_scenario_options, count, scenario_from_args
+    from swarm.options import OneLineParser, add_scenario_options, count, endpoint, scenario_from_args
 
     p = OneLineParser(
         prog="python -m agents",
@@ -31,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     add_scenario_options(p)
     p.add_argument("--id", required=True, help="which robot of the scenario this process is")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+    p.add_argument("--connect", action="append", type=endpoint, metavar="ENDPOINT",
                    help=f"Zenoh router endpoint (repeatable; default {DEFAULT_ENDPOINT})")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a standard Zenoh JSON5 config to start from")
     p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",

@@ -12,6 +12,7 @@ from launch.security import SecurityError, add_client_options, client_options_ex
 from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, client_config, open_session
 from swarm.faults import FaultError, parse_fault
 from swarm.messages import ControlMessage, control_key
+from swarm.options import endpoint
 
 
 def add_parser(sub: Any) -> None:
@@ -26,7 +27,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("spec", nargs="?", metavar="LINK:ITEMS", help='PARENT->CHILD or "*", then items')
     p.add_argument("--clear", action="store_true", help="remove every fault, the scenario's included")
     p.add_argument("--swarm", default="paper", help="the swarm's name (its scenario's name; default paper)")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT", help=f"router (default {DEFAULT_ENDPOINT})")
+    p.add_argument("--connect", action="append", type=endpoint, metavar="ENDPOINT",
+                   help=f"router (default {DEFAULT_ENDPOINT})")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE")
     add_client_options(p)  # --credentials: the operator's file of a `swarm launch --secure` run
     p.set_defaults(run=run)

@@ -24,7 +24,15 @@ from launch.table import render
 from launch.watch import SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
 from swarm.messages import LOCKSTEP_WINDOW, Rejected, decode_pose, pose_key
-from swarm.options import add_scenario_options, count, port, positive_float, scenario_from_args, scenario_options_argv
+from swarm.options import (
+    add_scenario_options,
+    count,
+    endpoint,
+    port,
+    positive_float,
+    scenario_from_args,
+    scenario_options_argv,
+)
 from swarm.scenario import Scenario
 
 ROUTER_START_TIMEOUT = 10.0
@@ -58,9 +66,9 @@ def add_parser(sub: Any) -> None:
                    help="the dashboard's web port (default 8080)")
     p.add_argument("--dashboard-host", default="127.0.0.1", metavar="HOST",
                    help="the address the dashboard listens on (default 127.0.0.1: this machine only)")
-    p.add_argument("--listen", action="append", metavar="ENDPOINT",
+    p.add_argument("--listen", action="append", type=endpoint, metavar="ENDPOINT",
                    help=f"where the router listens (repeatable; default {DEFAULT_ENDPOINT})")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT",
+    p.add_argument("--connect", action="append", type=endpoint, metavar="ENDPOINT",
                    help="join an existing Zenoh router instead of starting one (repeatable)")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE",
                    help="a standard Zenoh JSON5 config for every process (TLS, login, multi-router)")

@@ -9,6 +9,7 @@ multi-router setup need no code here.
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -45,7 +46,11 @@ def _base(config_file: Path | None) -> zenoh.Config:
 def apply(cfg: zenoh.Config, values: dict[str, Any]) -> zenoh.Config:
     """Set each "a/b/c" path of ``values`` (JSON-serialisable) in the config."""
     for path, value in values.items():
-        cfg.insert_json5(path, json.dumps(value))
+        try:
+            cfg.insert_json5(path, json.dumps(value))
+        except Exception as exc:  # zenoh.ZError: e.g. an endpoint that is not PROTOCOL/ADDRESS
+            shown = value if not path.endswith("endpoints") else ", ".join(map(str, value))
+            raise ZenohConfigError(f"{path} {shown}: {zenoh_reason(exc) or 'refused by Zenoh'}") from None
     return cfg
 
 
@@ -90,6 +95,9 @@ def zenoh_reason(exc: BaseException) -> str:
     if text.startswith("-->"):  # a JSON5 syntax error: " --> line:column", the line, then "= what was expected"
         what = next((ln[1:].strip() for ln in lines if ln.startswith("=")), "syntax error")
         text = f"at line:column {text[3:].strip()}, {what}"
+    inner = re.search(r'msg: "([^"]*)', text)  # a Json5Err's own message, without its Rust debug dress
+    if inner:
+        text = inner.group(1)
     return text.split(" at /", 1)[0].strip()[:160]
 
 

@@ -4,6 +4,7 @@ and ``python -m agents`` so that every process of a run derives the very same sc
 from __future__ import annotations
 
 import argparse
+import re
 from collections.abc import Callable
 from typing import Any, TypeVar
 
@@ -26,6 +27,16 @@ def _parsed(text: str, parse: Callable[[str], T], expected: str) -> T:
         return parse(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}") from None
+
+
+_ENDPOINT = re.compile(r"[A-Za-z][A-Za-z0-9-]*/[^?#\s]+([?#]\S*)?")
+
+
+def endpoint(text: str) -> str:
+    """An argparse type: a Zenoh endpoint, PROTOCOL/ADDRESS (Zenoh itself checks the rest when it opens it)."""
+    if not _ENDPOINT.fullmatch(text):
+        raise argparse.ArgumentTypeError(f"expected PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447, got {text!r}")
+    return text
 
 
 def positive_float(text: str) -> float:

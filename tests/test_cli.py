@@ -88,3 +88,23 @@ def test_robots_that_would_meet_on_the_path_are_warned_about(tmp_path: Path,
             in capsys.readouterr().err)
     pair = json.loads((out / "summary.json").read_text())["closest_pair"]
     assert pair["robots"] == ["m", "s21"] and pair["margin"] == pytest.approx(0.0118 - 0.2, abs=1e-3)
+
+
+@pytest.mark.parametrize("argv", [["launch", "paper", "--listen", "foo"], ["launch", "paper", "--connect", "tcp 1"],
+                                  ["fault", "--connect", "127.0.0.1:7447", "*:drop=0.1"],
+                                  ["dashboard", "--connect", "localhost"]])
+def test_an_endpoint_without_its_protocol_is_refused_in_one_line(argv: list[str],
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(argv)
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "expected PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447" in line, line
+
+
+def test_zenoh_refusing_a_config_value_is_one_line_naming_it() -> None:
+    from launch.zenoh_config import ZenohConfigError, client_config
+
+    with pytest.raises(ZenohConfigError) as exc:
+        client_config(["tcp/127.0.0.1:7447", "nonsense"])
+    assert str(exc.value).startswith("connect/endpoints tcp/127.0.0.1:7447, nonsense: Endpoints must be of the form")
+    assert "\n" not in str(exc.value) and "Json5Err" not in str(exc.value)
