@@ -54,8 +54,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
                    help="realtime: tick on the wall clock at 1/dt Hz (default); lockstep: as fast as possible, "
                    "deterministic, identical to `swarm sim`")
-    p.add_argument("--speed", type=positive_float, default=1.0, help="realtime only: run X times faster than real time")
-    p.add_argument("--window", type=count, default=LOCKSTEP_WINDOW, metavar="K",
+    p.add_argument("--speed", type=positive_float, help="realtime only: run X times faster than real time")
+    p.add_argument("--window", type=count, metavar="K",
                    help=f"lockstep only: ticks robots may run ahead of the slowest (default {LOCKSTEP_WINDOW}; "
                    "1 = strict barrier; same result, slower)")
     p.add_argument("--out", type=Path, metavar="DIR", help="write trajectory.csv, summary.json, logs and records here")
@@ -368,13 +368,25 @@ def run(args: argparse.Namespace) -> int:
             return 2
     for k in args.kill:
         try:
-            rid, _ = parse_kill(k)
+            rid, at = parse_kill(k)
         except ValueError as exc:
             errors.print(f"swarm: --kill: {escape(str(exc))}")
             return 2
         if rid not in sc.tree.ids or rid in args.skip:
             errors.print(f"swarm: --kill: \"{escape(rid)}\" is not a robot this launcher starts")
             return 2
+        if at >= sc.duration:
+            errors.print(f"swarm: --kill {escape(k)}: the run ends at t = {sc.duration:g} s")
+            return 2
+    # An option that would change nothing is refused: the user meant something by it.
+    wrong_clock = "--speed" if args.clock == "lockstep" and args.speed is not None else \
+        "--window" if args.clock == "realtime" and args.window is not None else None
+    if wrong_clock:
+        other = "realtime" if wrong_clock == "--speed" else "lockstep"
+        errors.print(f"swarm: {wrong_clock} is for --clock {other} (this run's clock is {args.clock})")
+        return 2
+    args.speed = 1.0 if args.speed is None else args.speed
+    args.window = LOCKSTEP_WINDOW if args.window is None else args.window
     if args.zenoh_config is not None:
         try:
             load_config_file(args.zenoh_config)  # every process gets this file: refuse it once, here

@@ -15,7 +15,7 @@ from rich.table import Table
 from launch.out_dir import prepare as prepare_out_dir
 from swarm.collision import closest_pair_warning
 from swarm.options import add_scenario_options, count, scenario_from_args
-from swarm.record import json_text, summarize, write_trajectory
+from swarm.record import RMS_WINDOW, json_text, summarize, write_trajectory
 from swarm.scenario import Scenario
 from swarm.sim import simulate
 
@@ -57,12 +57,13 @@ def add_parser(sub: Any) -> None:
 
 def print_summary(console: Console, summary: dict[str, Any]) -> None:
     table = Table(title=f"{summary['scenario']}: {summary['duration']:g} s, dt {summary['dt']:g} s")
-    for col in ("robot", "parent", "|(e1,e2)| start", "final", "RMS last 20 s", "|e3| final",
+    rms = f"RMS last {min(RMS_WINDOW, summary['duration']):g} s"
+    for col in ("robot", "parent", "|(e1,e2)| start", "final", rms, "|e3| final",
                 "observer RMS", "min dist", "margin"):
         table.add_column(col, justify="right")
 
     def f(v: Any, spec: str = ".2e") -> str:
-        return "-" if v is None else format(v, spec)
+        return "-" if v is None or v != v else format(v, spec)  # (NaN: a robot killed before the end)
 
     for rid, r in summary["robots"].items():
         table.add_row(rid, r["parent"] or "-", f(r["initial_e12"], ".3f"), f(r["final_e12"]), f(r["rms_e12"]),
@@ -72,6 +73,12 @@ def print_summary(console: Console, summary: dict[str, Any]) -> None:
     closest = "-" if summary["min_distance"] is None else f"{summary['min_distance']:.3f} m"
     console.print(f"closest approach {closest} (2 delta = {summary['two_delta']:.3f} m), "
                   f"wall time {summary['wall_time_s']:.2f} s")
+    near = summary.get("closest_approach")
+    if near is not None and near["distance"] < summary["two_delta"]:
+        a, b = near["robots"]
+        error_console().print(f"[yellow]warning:[/] {escape(a)} and {escape(b)} came within {near['distance']:.3g} m "
+                              f"of each other at t = {near['t']:.2f} s, closer than 2 delta "
+                              f"({summary['two_delta']:g} m)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -79,6 +86,10 @@ def run(args: argparse.Namespace) -> int:
     console = wide_console(args.quiet)
     for w in formation_warnings(sc):
         error_console().print(f"[yellow]warning:[/] {escape(w)}")
+    if sc.faults:
+        what = f"{sc.name}'s {len(sc.faults)} [[fault]] table(s) are left out: faults act on the links between " \
+            "robot processes (swarm launch); swarm sim has none"
+        error_console().print(f"[yellow]warning:[/] {escape(what)}")
     out = prepare_out_dir(args.out or Path("runs") / f"{sc.name}-sim")
     with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeRemainingColumn(), console=console, transient=True) as bar:

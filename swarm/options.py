@@ -9,7 +9,7 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 from swarm.formation import TOPOLOGIES
-from swarm.scenario import Scenario, load_scenario, with_generated_formation, with_overrides
+from swarm.scenario import Scenario, ScenarioError, load_scenario, with_generated_formation, with_overrides
 
 T = TypeVar("T")
 
@@ -66,9 +66,9 @@ def port(text: str) -> int:
 def add_scenario_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO", help="a scenario TOML file or a built-in name (paper)")
     p.add_argument("--robots", type=count, metavar="N", help="replace the file's robots by a generated formation of N")
-    p.add_argument("--topology", default="chain", choices=TOPOLOGIES,
+    p.add_argument("--topology", choices=TOPOLOGIES,
                    help="shape of the generated formation (with --robots; default chain)")
-    p.add_argument("--branching", type=count, default=2, help="children per robot for --topology tree (default 2)")
+    p.add_argument("--branching", type=count, help="children per robot for --topology tree (default 2)")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration (s)")
     p.add_argument("--dt", type=float, metavar="S", help="override the scenario's tick (s)")
 
@@ -77,7 +77,8 @@ def scenario_options_argv(args: argparse.Namespace) -> list[str]:
     """The options back as argv, to start another process on the same scenario."""
     out = [str(args.scenario)]
     if args.robots is not None:
-        out += ["--robots", str(args.robots), "--topology", args.topology, "--branching", str(args.branching)]
+        out += ["--robots", str(args.robots), "--topology", args.topology or "chain"]
+        out += ["--branching", str(args.branching)] if args.branching is not None else []
     if args.duration is not None:
         out += ["--duration", repr(args.duration)]
     if args.dt is not None:
@@ -86,9 +87,15 @@ def scenario_options_argv(args: argparse.Namespace) -> list[str]:
 
 
 def scenario_from_args(args: argparse.Namespace) -> Scenario:
+    # An option that would change nothing is refused: the user meant something by it.
+    if args.robots is None and (args.topology is not None or args.branching is not None):
+        given = "--topology" if args.topology is not None else "--branching"
+        raise ScenarioError(f"{given} shapes a generated formation: give --robots N too")
+    if args.branching is not None and args.topology != "tree":
+        raise ScenarioError("--branching is the children per robot of --topology tree")
     sc = load_scenario(args.scenario)
     if args.robots is not None:
-        sc = with_generated_formation(sc, args.topology, args.robots, args.branching)
+        sc = with_generated_formation(sc, args.topology or "chain", args.robots, args.branching or 2)
     changes: dict[str, Any] = {}
     if args.duration is not None:
         changes["duration"] = args.duration

@@ -121,6 +121,20 @@ def _nearest_present(xy: Array) -> Array:
     return out
 
 
+def _closest_approach(rec: Records, nearest: Array) -> dict[str, Any] | None:
+    """The two robots that came closest in the run, when and how close: the tick of the smallest nearest-
+    neighbour distance, and there the robot of it and the other one nearest to it."""
+    if not np.isfinite(nearest).any():
+        return None
+    k, i = np.unravel_index(int(np.nanargmin(nearest)), nearest.shape)
+    xy = rec.values[k, :, 0:2]
+    d = np.hypot(*(xy - xy[i]).T)
+    d[i] = np.inf
+    j = int(np.nanargmin(d))
+    a, b = sorted((int(i), j))
+    return {"robots": [rec.ids[a], rec.ids[b]], "t": float(rec.t[k]), "distance": float(nearest[k, i])}
+
+
 def _closest_pair(sc: Scenario) -> dict[str, Any] | None:
     pair = closest_pair_on_path(sc.reference, sc.tree.ids, sc.tree.total_delay(), sc.duration)
     if pair is None:
@@ -158,6 +172,7 @@ def summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, A
         "dt": sc.dt,
         "robots": robots,
         "min_distance": float(np.nanmin(nearest)) if np.isfinite(nearest).any() else None,
+        "closest_approach": _closest_approach(rec, nearest),
         "two_delta": 2 * sc.delta,
         # Any two robots on the path, not only parent and child: on a closed path robots far apart may meet.
         "closest_pair": _closest_pair(sc),

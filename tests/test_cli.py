@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -108,3 +110,39 @@ def test_zenoh_refusing_a_config_value_is_one_line_naming_it() -> None:
         client_config(["tcp/127.0.0.1:7447", "nonsense"])
     assert str(exc.value).startswith("connect/endpoints tcp/127.0.0.1:7447, nonsense: Endpoints must be of the form")
     assert "\n" not in str(exc.value) and "Json5Err" not in str(exc.value)
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["sim", "paper", "--topology", "star"], "swarm: --topology shapes a generated formation: give --robots N too"),
+    (["sim", "paper", "--robots", "5", "--branching", "3"], "swarm: --branching is the children per robot of "
+                                                            "--topology tree"),
+    (["launch", "paper", "--clock", "lockstep", "--speed", "2"],
+     "swarm: --speed is for --clock realtime (this run's clock is lockstep)"),
+    (["launch", "paper", "--window", "5"], "swarm: --window is for --clock lockstep (this run's clock is realtime)"),
+    (["launch", "paper", "--kill", "s1@80"], "swarm: --kill s1@80: the run ends at t = 80 s"),
+])
+def test_an_option_that_would_change_nothing_is_refused(argv: list[str], message: str, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    assert swarm_main([*argv, "--no-dashboard" if argv[0] == "launch" else "--quiet", "--out", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip() == message
+
+
+def test_sim_says_it_leaves_a_scenarios_faults_out(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    sc = tmp_path / "faulty.toml"
+    sc.write_text('name = "faulty"\nduration = 1.0\n[reference]\ntype = "lissajous"\n[formation]\n'
+                  'topology = "chain"\nrobots = 2\n[[fault]]\nlink = "m->s1"\ndrop = 0.1\n')
+    assert swarm_main(["sim", str(sc), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    assert ("warning: faulty's 1 [[fault]] table(s) are left out: faults act on the links between robot processes "
+            "(swarm launch); swarm sim has none") in capsys.readouterr().err
+
+
+def test_robots_that_came_closer_than_two_delta_are_named_after_the_run(tmp_path: Path,
+                                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    # A generated star: its siblings head for their parent's initial pose until their own delays pass.
+    assert swarm_main(["sim", "paper", "--robots", "5", "--topology", "star", "--duration", "6", "--out",
+                       str(tmp_path), "--quiet"]) == 0
+    err = capsys.readouterr().err
+    assert re.search(r"warning: s2 and s4 came within [\d.e-]+ m of each other at t = 3\.3\d s, closer than 2 delta "
+                     r"\(0\.2 m\)", err), err
+    near = json.loads((tmp_path / "summary.json").read_text())["closest_approach"]
+    assert near["robots"] == ["s2", "s4"] and near["distance"] < 1e-6 and 3.3 <= near["t"] < 3.4
