@@ -15,12 +15,12 @@ from swarm.scenario import ScenarioError, fault_option
 
 
 def main(argv: list[str] | None = None) -> int:
-    from agents.node import main_node
+    from agents.node import FIRST_CLOCK_TIMEOUT, main_node
     from launch.security import add_client_options, client_options_extra
     from launch.zenoh_config import DEFAULT_ENDPOINT, load_config_file
     from swarm.faults import FaultError
     from swarm.messages import LOCKSTEP_WINDOW
-    from swarm.options import OneLineParser, add_scenario_options, count, endpoint, scenario_from_args
+    from swarm.options import OneLineParser, add_scenario_options, count, endpoint, positive_float, scenario_from_args
 
     p = OneLineParser(
         prog="python -m agents",
@@ -46,6 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--connect-timeout", type=float, default=2.0, metavar="S",
                    help="keep trying to reach the router for S seconds before giving up (default 2; the launcher, "
                    "starting many robots at once beside a busy router, gives 60)")
+    p.add_argument("--clock-wait", type=positive_float, default=FIRST_CLOCK_TIMEOUT, metavar="S",
+                   help=f"wait up to S seconds for the swarm's clock (default {FIRST_CLOCK_TIMEOUT:g}; the launcher "
+                   "gives more than its clock waits for the robots, so that the clock names the one missing)")
     add_client_options(p)
     args = p.parse_args(argv)
     try:
@@ -69,7 +72,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     return main_node(sc, args.id, connect=args.connect or [DEFAULT_ENDPOINT], zenoh_config=args.zenoh_config,
                      out=args.out, clock_mode=args.clock, faults=faults, start_pose=start, zenoh_extra=extra,
-                     window=args.window)
+                     window=args.window, clock_wait=args.clock_wait)
 
 
 if __name__ == "__main__":

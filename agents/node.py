@@ -67,8 +67,9 @@ class RobotNode:
     def __init__(self, sc: Scenario, robot_id: str, *, connect: list[str], zenoh_config: Path | None,
                  out: Path | None, clock_mode: str, zenoh_extra: dict[str, Any] | None = None,
                  faults: list[FaultSpec] | None = None, start_pose: list[float] | None = None,
-                 window: int = LOCKSTEP_WINDOW) -> None:
+                 window: int = LOCKSTEP_WINDOW, clock_wait: float = FIRST_CLOCK_TIMEOUT) -> None:
         self.sc = sc
+        self.clock_wait = clock_wait
         self.id = robot_id
         self.spec = sc.robot(robot_id)
         self.clock_mode = clock_mode
@@ -351,14 +352,14 @@ class RobotNode:
         raise Stop
 
     def wait_for_clock(self) -> ClockMessage:
-        deadline = time.monotonic() + FIRST_CLOCK_TIMEOUT
+        deadline = time.monotonic() + self.clock_wait
         while self.clock is None:
             if time.monotonic() > deadline:
                 refused = sum(n for r, n in self.counters.rejected.items() if r.startswith("clock_"))
                 why = (f"; {refused} clock messages refused, e.g. of another --clock mode" if refused
                        else " (is `swarm launch` running for this scenario?)")
                 raise RuntimeError(
-                    f"robot {self.id}: no clock on {clock_key(self.sc.name)} after {FIRST_CLOCK_TIMEOUT:.0f} s{why}"
+                    f"robot {self.id}: no clock on {clock_key(self.sc.name)} after {self.clock_wait:.0f} s{why}"
                 )
             self.sleep(0.02)
         return self.clock

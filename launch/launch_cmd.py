@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shlex
 import shutil
 import signal
 import sys
@@ -104,6 +105,7 @@ class Launch:
         self.children = Children(self.run_dir / "logs")
         shutil.rmtree(self.run_dir / "robots", ignore_errors=True)  # records are appended to: start empty
         self.endpoints: list[str] = args.connect or args.listen or [DEFAULT_ENDPOINT]
+        self.clock_start_timeout = CLOCK_START_TIMEOUT + 0.5 * len(sc.tree.ids)  # s the clock waits for the robots
         self.client_files: dict[str, Path] = {}  # principal -> its login file (--secure)
         self.tls: Any = None  # launch.security.TlsFiles (--tls)
         self.router_extra: Path | None = None
@@ -190,9 +192,17 @@ class Launch:
         # Lockstep must not start before robots started elsewhere have subscribed, or they miss ticks;
         # real time starts with the robots launched here and lets the others join late.
         expected = [r for r in self.sc.tree.ids if self.args.clock == "lockstep" or r not in self.args.skip]
+        waited = [r for r in expected if r in self.args.skip]
+        if waited:
+            ep = self.endpoints[0]
+            wait = f"{self.clock_start_timeout:.0f} s"
+            self.errors.print(f"lockstep waits for {', '.join(waited)} (--skip) up to {wait}: "
+                              f"start {'it' if len(waited) == 1 else 'each'} with `python -m agents "
+                              f"{escape(shlex.join(scenario_options_argv(self.args)))} --id {waited[0]} "
+                              f"--clock lockstep --connect {ep}`")
         argv = ["--swarm", self.sc.name, "--mode", self.args.clock, "--dt", repr(self.sc.dt),
                 "--ticks", str(self.sc.ticks), "--speed", repr(self.args.speed), "--window", str(self.args.window),
-                "--expect", ",".join(expected), "--start-timeout", repr(CLOCK_START_TIMEOUT + 0.5 * len(expected)),
+                "--expect", ",".join(expected), "--start-timeout", repr(self.clock_start_timeout),
                 *self.common("clock")]
         self.clock = self.children.start("clock", "launch.clock", argv)
 
@@ -227,7 +237,8 @@ class Launch:
     def start_robot(self, rid: str, start_pose: str | None = None, log_name: str | None = None) -> Any:
         argv = [*scenario_options_argv(self.args), "--id", rid, "--clock", self.args.clock,
                 "--out", str(self.run_dir / "robots"), "--window", str(self.args.window),
-                "--connect-timeout", repr(ROBOT_CONNECT_TIMEOUT), *self.common(rid)]
+                "--connect-timeout", repr(ROBOT_CONNECT_TIMEOUT), "--clock-wait", repr(self.clock_start_timeout + 30.0),
+                *self.common(rid)]
         for f in self.args.fault:
             argv += ["--fault", f]
         if start_pose:

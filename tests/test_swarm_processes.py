@@ -5,6 +5,8 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
+import shlex
 import signal
 import subprocess
 import sys
@@ -310,8 +312,14 @@ def test_a_record_cut_short_is_not_glued_to_the_next_process_rows(tmp_path: Path
     with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "4",
                            "--clock", "lockstep", "--listen", ep, "--out", str(tmp_path / "launch")),
                  tmp_path / "launch.log") as proc:
-        with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", "4",
-                      "--clock", "lockstep", "--out", str(hand)], tmp_path / "s2.log") as robot:
+        # The launcher says whom lockstep waits for, and how to start it: that very command is run here.
+        note = re.compile(r"lockstep waits for s2 \(--skip\) up to \d+ s: start it with `python (-m agents [^`]*)`")
+        assert wait_for(lambda: note.search((tmp_path / "launch.log").read_text()), 30), (
+            tmp_path / "launch.log").read_text()
+        given = shlex.split(note.search((tmp_path / "launch.log").read_text()).group(1))  # type: ignore[union-attr]
+        assert given == ["-m", "agents", "paper", "--duration", "4.0", "--id", "s2", "--clock", "lockstep",
+                         "--connect", ep]
+        with running([sys.executable, *given, "--out", str(hand)], tmp_path / "s2.log") as robot:
             robot.wait(timeout=60)
             assert robot.returncode == 0, (tmp_path / "s2.log").read_text()
         proc.wait(timeout=30)
