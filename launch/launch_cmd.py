@@ -421,8 +421,11 @@ def run(args: argparse.Namespace) -> int:
         launch.cleanup()
         return 2
 
+    stopped_by: list[int] = []
+
     def on_signal(signum: int, frame: FrameType | None) -> None:
         launch.stop_requested = True
+        stopped_by.append(signum)
 
     # SIGHUP: the terminal closed (or ssh dropped); stop the run as on Ctrl-C, keeping what it recorded.
     stop_signals = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
@@ -445,7 +448,7 @@ def run(args: argparse.Namespace) -> int:
         launch.watch()
         if launch.stop_requested:
             console.print("stopping")
-            code = 130
+            code = 128 + (stopped_by[0] if stopped_by else signal.SIGINT)  # the shell's convention: 130 for Ctrl-C
     except (RuntimeError, ConnectionError) as exc:
         errors.print(f"swarm: {escape(str(exc))}")
         code = 3

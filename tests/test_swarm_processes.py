@@ -123,7 +123,7 @@ def test_a_closed_terminal_or_a_killed_launcher_leaves_no_process(tmp_path: Path
             (k, Path(f"/proc/{k}/cmdline").read_bytes().replace(b"\0", b" ")[:120]) for k in kids if alive(k)]
     assert not port_in_use(port) and not port_in_use(web_port)
     if sig == signal.SIGHUP:
-        assert proc.returncode == 130
+        assert proc.returncode == 128 + signal.SIGHUP  # as a shell reports a process ended by it
         summary = json.loads((out / "summary.json").read_text())
         assert set(summary["robots"]) == {"m", "s1", "s2"}
 
