@@ -233,8 +233,8 @@ def add_dashboard_options(p: argparse.ArgumentParser) -> None:
                    help="the running swarm's scenario (file or built-in name); without it the robots and their "
                    "parents are discovered from the wire")
     p.add_argument("--robots", type=count, metavar="N", help="as given to `swarm launch` (a generated formation)")
-    p.add_argument("--topology", default="chain", choices=TOPOLOGIES, help="as given to `swarm launch`")
-    p.add_argument("--branching", type=count, default=2, help="as given to `swarm launch`")
+    p.add_argument("--topology", choices=TOPOLOGIES, help="as given to `swarm launch`")
+    p.add_argument("--branching", type=count, help="as given to `swarm launch`")
     p.add_argument("--duration", type=float, metavar="S", help="as given to `swarm launch`")
     p.add_argument("--dt", type=float, metavar="S", help="as given to `swarm launch`")
     p.add_argument("--swarm", metavar="NAME", help="the swarm's name (default: the scenario's, else paper)")
