@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import math
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -373,19 +373,29 @@ def _formation(raw: Any, reference: Reference, d: dict[str, float]) -> list[Robo
 
 def link_problem(link: str, tree: Tree) -> str | None:
     """Why a fault's link is not "*" nor a parent->child link of the tree, or None if it is one."""
+    parents = {rid: None if p < 0 else tree.ids[p] for rid, p in zip(tree.ids, tree.parent.tolist(), strict=True)}
+    return parents_link_problem(link, parents)
+
+
+def parents_link_problem(link: str, parents: Mapping[str, str | None], where: str = "the formation",
+                         robot: str = "a robot") -> str | None:
+    """Why a fault's link is not "*" nor a parent->child pair of ``parents`` (each robot's id -> its parent's
+    id, None for the root), or None if it is one. ``where`` names the formation or the running swarm, ``robot``
+    what an id must be (a robot of the formation, a live robot of a swarm)."""
     pair = split_link(link)
     if pair is None:
         return None
     parent, child = pair
     for rid in (child, parent):
-        if rid not in tree.ids:
-            return f'"{link}": "{rid}" is not a robot'
-    p = int(tree.parent[tree.index(child)])
-    if p < 0:
-        return f'"{link}" is not a link of the formation ({child} is the root)'
-    if tree.ids[p] != parent:
-        return f'"{link}" is not a link of the formation ({child}\'s parent is {tree.ids[p]})'
-    return None
+        if rid not in parents:
+            return f'"{link}": "{rid}" is not {robot}'
+    actual = parents[child]
+    if actual == parent:
+        return None
+    why = f"{child} is the root" if actual is None else f"{child}'s parent is {actual}"
+    if parents[parent] == child:  # given the wrong way round
+        why += f"; did you mean {child}->{parent}?"
+    return f'"{link}" is not a link of {where} ({why})'
 
 
 def fault_option(text: str, tree: Tree) -> FaultSpec:

@@ -24,6 +24,7 @@ from swarm.scenario import (
     builtin_names,
     fault_option,
     load_scenario,
+    parents_link_problem,
     with_generated_formation,
     with_overrides,
 )
@@ -345,7 +346,7 @@ def test_a_longer_tick_must_not_exceed_any_delay() -> None:
 @pytest.mark.parametrize(
     ("text", "why"),
     [
-        ("s1->m:drop=0.5", '"s1->m" is not a link of the formation (m is the root)'),
+        ("s1->m:drop=0.5", '"s1->m" is not a link of the formation (m is the root; did you mean m->s1?)'),
         ("m->s9:drop=0.5", '"m->s9": "s9" is not a robot'),
         ("m->s2:drop=0.5", '"m->s2" is not a link of the formation (s2\'s parent is s1)'),
         ("m->s1:drop=5", '"drop=5": must be between 0 and 1, got 5.0'),
@@ -358,6 +359,21 @@ def test_a_fault_option_is_checked_against_the_formation(text: str, why: str) ->
     assert str(exc.value) == f'fault "{text}": {why}'
     assert fault_option("m->s1:drop=0.5", tree).drop == 0.5
     assert fault_option("*:delay=0.1", tree).link == "*"
+
+
+def test_a_link_is_checked_against_the_parents_a_running_swarm_reports() -> None:
+    # s2 has re-attached to m after s1's death; s3 still names its dead parent s1, which is no live robot.
+    parents = {"m": None, "s2": "m", "s3": "s1"}
+    where = {"where": 'the running swarm "paper"', "robot": 'a live robot of swarm "paper"'}
+    assert parents_link_problem("m->s2", parents, **where) is None
+    assert parents_link_problem("*", {}, **where) is None
+    assert parents_link_problem("s1->s2", parents, **where) == '"s1->s2": "s1" is not a live robot of swarm "paper"'
+    assert parents_link_problem("s2->m", parents, **where) == (
+        '"s2->m" is not a link of the running swarm "paper" (m is the root; did you mean m->s2?)')
+    assert parents_link_problem("m->s3", parents, **where) == (
+        '"m->s3" is not a link of the running swarm "paper" (s3\'s parent is s1)')
+    assert parents_link_problem("s3->s2", {"m": None, "s2": "m", "s3": "s2"}) == (
+        '"s3->s2" is not a link of the formation (s2\'s parent is m; did you mean s2->s3?)')
 
 
 # --- one test per kind of mistake ----------------------------------------------------------------------
