@@ -8,11 +8,18 @@ import time
 from pathlib import Path
 from typing import Any
 
+import zenoh
+
 from launch.security import SecurityError, add_client_options, client_options_extra
-from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, client_config, open_session
-from swarm.faults import FaultError, parse_fault
-from swarm.messages import ControlMessage, control_key
+from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, client_config, open_session, undeclare_all
+from swarm.faults import FaultError, parse_fault, split_link
+from swarm.messages import ControlMessage, Rejected, alive_key, control_key, decode_status, robot_of_key, status_key
 from swarm.options import endpoint
+from swarm.scenario import parents_link_problem
+
+ALIVE_TIMEOUT = 1.0  # s the liveliness query may take; it returns as soon as the router has answered
+STATUS_WAIT = 1.5  # s to wait for every live robot's status (each robot sends one every 0.25 s)
+MATCH_WAIT = 0.3  # s between declaring the publisher and the put: the router learns of the robots' subscriptions
 
 
 def add_parser(sub: Any) -> None:
@@ -29,25 +36,71 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--swarm", default="paper", help="the swarm's name (its scenario's name; default paper)")
     p.add_argument("--connect", action="append", type=endpoint, metavar="ENDPOINT",
                    help=f"router (default {DEFAULT_ENDPOINT})")
-    p.add_argument("--zenoh-config", type=Path, metavar="FILE")
+    p.add_argument("--zenoh-config", type=Path, metavar="FILE",
+                   help="a standard Zenoh JSON5 config for the session (TLS, login, ...); --connect still decides "
+                   "the router")
     add_client_options(p)  # --credentials: the operator's file of a `swarm launch --secure` run
     p.set_defaults(run=run)
+
+
+def live_parents(session: zenoh.Session, swarm: str, with_status: bool) -> tuple[set[str], dict[str, str | None]]:
+    """The swarm's live robots (those holding a liveliness token) and, if ``with_status``, each one's current
+    parent as its status messages say (None for the root), waiting up to STATUS_WAIT s for all of them."""
+    sub = session.declare_subscriber(status_key(swarm, "*"), zenoh.handlers.RingChannel(4096)) if with_status else None
+    parents: dict[str, str | None] = {}
+    try:
+        alive = set()
+        for reply in session.liveliness().get(alive_key(swarm, "*"), timeout=ALIVE_TIMEOUT):
+            rid = robot_of_key(str(reply.ok.key_expr)) if reply.ok is not None else None
+            if rid is not None:
+                alive.add(rid)
+        deadline = time.monotonic() + STATUS_WAIT
+        while sub is not None and alive and not alive <= parents.keys() and time.monotonic() < deadline:
+            sample = sub.try_recv()
+            if sample is None:
+                time.sleep(0.02)
+                continue
+            rid = robot_of_key(str(sample.key_expr))
+            msg = decode_status(sample.payload.to_bytes(), rid)
+            if rid in alive and not isinstance(msg, Rejected):
+                parents[rid] = msg.parent
+    finally:
+        undeclare_all([sub] if sub is not None else [])
+    return alive, {r: p for r, p in parents.items() if r in alive}
+
+
+def swarm_problem(session: zenoh.Session, swarm: str, link: str | None, routers: list[str]) -> tuple[str, int] | None:
+    """Why the command cannot go to the running swarm, and its exit code: no robot alive (3), a robot that
+    sends no status (3), or a PARENT->CHILD link that is not one of the swarm's current links (2)."""
+    pair = None if link is None else split_link(link)
+    alive, parents = live_parents(session, swarm, with_status=pair is not None)
+    if not alive:
+        return f'no robot of swarm "{swarm}" is alive at {", ".join(routers)}', 3
+    if pair is None:
+        return None
+    silent = sorted(rid for rid in pair if rid in alive and rid not in parents)
+    if silent:
+        return f'robot {silent[0]} of swarm "{swarm}" is alive but sent no status in {STATUS_WAIT:g} s', 3
+    problem = parents_link_problem(link or "", parents, where=f'the running swarm "{swarm}"',
+                                   robot=f'a live robot of swarm "{swarm}"')
+    return None if problem is None else (problem, 2)
 
 
 def run(args: argparse.Namespace) -> int:
     if args.clear == bool(args.spec):
         print("swarm fault: give either a fault (LINK:ITEMS) or --clear", file=sys.stderr)
         return 2
+    link = None
     if args.spec:
         try:
-            parse_fault(args.spec)
+            link = parse_fault(args.spec).link
         except FaultError as exc:
             print(f"swarm fault: {exc}", file=sys.stderr)
             return 2
+    routers = args.connect or [DEFAULT_ENDPOINT]
     try:
         extra = client_options_extra(args.credentials, args.tls_ca)
-        session = open_session(client_config(args.connect or [DEFAULT_ENDPOINT], args.zenoh_config, extra),
-                               "swarm fault")
+        session = open_session(client_config(routers, args.zenoh_config, extra), "swarm fault")
     except ZenohConfigError as exc:
         print(f"swarm fault: {exc}", file=sys.stderr)
         return 2
@@ -57,7 +110,14 @@ def run(args: argparse.Namespace) -> int:
     try:
         cmd = ControlMessage("clear_faults") if args.clear else ControlMessage("fault", args={"spec": args.spec})
         pub = session.declare_publisher(control_key(args.swarm, cmd.command))
-        time.sleep(0.3)  # let the router learn of the robots' subscriptions before the one put
+        declared = time.monotonic()
+        # Check against the running swarm first: a typo in a link, a robot or the swarm's name is refused
+        # instead of being published to no one.
+        problem = swarm_problem(session, args.swarm, link, routers)
+        if problem is not None:
+            print(f"swarm fault: {problem[0]}", file=sys.stderr)
+            return problem[1]
+        time.sleep(max(0.0, MATCH_WAIT - (time.monotonic() - declared)))
         pub.put(cmd.encode())
         time.sleep(0.1)
         print("cleared every fault" if args.clear else f"applied {args.spec}")
