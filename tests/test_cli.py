@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import re
 import subprocess
@@ -37,6 +38,16 @@ def test_a_bad_option_value_is_refused_by_the_parser(argv: list[str], message: s
     assert exc.value.code == 2
     cmd = "swarm " + argv[0]
     assert capsys.readouterr().err.strip().splitlines() == [f"{cmd}: {message} (see {cmd} --help)"]  # one line
+
+
+def test_every_option_of_swarm_fault_has_a_help_text(capsys: pytest.CaptureFixture[str]) -> None:
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert [a.dest for a in sub.choices["fault"]._actions if not a.help] == []
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args(["fault", "--help"])
+    assert exc.value.code == 0
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--zenoh-config FILE a standard Zenoh JSON5 config" in text, text
 
 
 @pytest.fixture()
