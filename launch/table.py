@@ -16,10 +16,21 @@ from swarm.scenario import Scenario
 
 STATE_STYLE = {"ok": "green", "stale": "yellow", "hold": "yellow", "lost": "red", "stopped": "dim", "paused": "cyan"}
 MAX_ROWS = 40
+GONE = ("lost", "stopped")  # robots no longer in the run: they do not hold the swarm's time back
 
 
 def _f(v: float, spec: str) -> str:
     return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+
+
+def swarm_tick(rows: list[dict[str, Any]]) -> int:
+    """Ticks the run has made: up to the slowest robot still in it. A killed or stopped robot's last tick does
+    not hold it back; when no robot is left in the run, the newest tick any robot reached."""
+    running = [r["tick"] for r in rows if r["tick"] >= 0 and r["state"] not in GONE]
+    if running:
+        return min(running) + 1
+    ticks = [r["tick"] for r in rows if r["tick"] >= 0]
+    return max(ticks) + 1 if ticks else 0
 
 
 def render(sc: Scenario, rows: list[dict[str, Any]], start: float, args: argparse.Namespace) -> Group:
@@ -39,8 +50,7 @@ def render(sc: Scenario, rows: list[dict[str, Any]], start: float, args: argpars
         )
     if len(rows) > MAX_ROWS:
         table.caption = f"{len(rows) - MAX_ROWS} more robots not shown (problems first)"
-    ticks = [r["tick"] for r in rows if r["tick"] >= 0]
-    done = (min(ticks) + 1) if ticks and len(ticks) == len(rows) else 0
+    done = swarm_tick(rows)
     total = sc.ticks
     bar = ProgressBar(total=total, completed=done, width=50)
     line = Text(f" t = {done * sc.dt:6.1f} / {sc.duration:g} s   wall {time.monotonic() - start:5.1f} s")

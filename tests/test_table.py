@@ -1,0 +1,65 @@
+"""The launcher's live table (launch/table.py) as a terminal shows it: the swarm's time in the header."""
+
+from __future__ import annotations
+
+import argparse
+import io
+import random
+import time
+
+from rich.console import Console
+
+from launch import table
+from launch.table import render
+from launch.watch import STALE_AFTER, SwarmWatch
+from swarm.messages import StatusMessage
+from swarm.scenario import Scenario, load_scenario
+
+
+def watched(sc: Scenario, ticks: dict[str, int], states: dict[str, str] | None = None, seed: int = 1) -> SwarmWatch:
+    """A SwarmWatch (without a session) as it stands when every robot has published status at its tick: counters
+    of a real-time run, errors from the start's 8.7 m down to 1e-5 m. states: "stale", "lost" or a robot's own."""
+    rng = random.Random(seed)
+    now = time.monotonic()
+    w = SwarmWatch(session=None, swarm=sc.name)  # type: ignore[arg-type]
+    for r in sc.robots:
+        v = w._view(r.id)
+        v.parent, v.alive, v.ever_alive = r.parent, True, True
+        state = (states or {}).get(r.id, "ok")
+        v.status = StatusMessage(
+            id=r.id, parent=r.parent, state=state if state in ("ok", "hold", "done", "stopped", "paused") else "ok",
+            k=ticks.get(r.id, 2999), t=ticks.get(r.id, 2999) * sc.dt, counters={
+                "ticks": float(ticks.get(r.id, 2999) + 1), "delivered": float(ticks.get(r.id, 2999) - 300),
+                "deadline_misses": float(rng.randrange(0, 40)), "latency_p50_ms": rng.uniform(0.2, 1.6),
+                **({"drop_rate": rng.choice([0.0, 0.0123, 0.3])} if r.parent else {}),
+                "rejected_total": 0.0, "last_e12": 8.7312 * 10.0 ** -rng.uniform(0, 6),
+                "last_e3": 1.2345 * 10.0 ** -rng.uniform(0, 6)})
+        v.status_wall = now - (2 * STALE_AFTER if state == "stale" else 0.1)
+        v.rate_hz = rng.uniform(99.0, 101.0)
+        if state == "lost":
+            v.alive = False
+    return w
+
+
+def shown(sc: Scenario, rows: list[dict], width: int, height: int | None) -> str:
+    """The frame as a terminal of that size shows it (height None: a pipe, which gets the whole table)."""
+    console = Console(width=width, height=height or 25, record=True, force_terminal=height is not None,
+                      color_system="truecolor" if height is not None else None, file=io.StringIO())
+    console.print(render(sc, rows, time.monotonic() - 10.04, argparse.Namespace(clock="realtime")))
+    return console.export_text()
+
+
+def test_the_header_time_is_the_runs_not_a_killed_robots() -> None:
+    """--kill s1@20 in lockstep: s1's last status is of tick 1517, the others ran to the end (tick 7999)."""
+    sc = load_scenario("paper")
+    rows = watched(sc, {"m": 7999, "s1": 1517, "s2": 7999}, {"s1": "lost", "m": "done", "s2": "done"}).snapshot()
+    assert {r["id"]: (r["tick"], r["state"]) for r in rows} == {
+        "m": (7999, "done"), "s1": (1517, "lost"), "s2": (7999, "done")}
+    assert "t =   80.0 / 80 s" in shown(sc, rows, 80, 24)
+    assert table.swarm_tick(rows) == sc.ticks
+    # Mid-run the header follows the robots still running, the slowest of them; a stopped robot is gone too.
+    rows = watched(sc, {"m": 5003, "s1": 1517, "s2": 5000}, {"s1": "stopped"}).snapshot()
+    assert "t =   50.0 / 80 s" in shown(sc, rows, 80, 24)
+    # Every robot killed: the newest time any reached. None started yet: 0.
+    assert table.swarm_tick([{"tick": 1517, "state": "lost"}, {"tick": 2999, "state": "lost"}]) == 3000
+    assert table.swarm_tick([{"tick": -1, "state": "starting"}] * 3) == 0
