@@ -1,13 +1,22 @@
-"""The launcher's live terminal table (rich)."""
+"""The launcher's live terminal table (rich).
+
+The layout is chosen at every refresh from the width rich renders it at (the terminal's, ``console.width``):
+full headers in boxes when they fit, then short headers without boxes (an 80-column terminal), then, narrower
+still, the least important columns left out (the caption says which). Numbers have 3 significant digits and
+short exponents (``1.23e-5``), so that no cell is ever cut to an ellipsis."""
 
 from __future__ import annotations
 
 import argparse
 import math
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
-from rich.console import Group
+from rich import box
+from rich.cells import cell_len
+from rich.console import Console, ConsoleOptions, RenderResult
 from rich.progress_bar import ProgressBar
 from rich.table import Table
 from rich.text import Text
@@ -17,41 +26,161 @@ from swarm.scenario import Scenario
 STATE_STYLE = {"ok": "green", "stale": "yellow", "hold": "yellow", "lost": "red", "stopped": "dim", "paused": "cyan"}
 MAX_ROWS = 40
 GONE = ("lost", "stopped")  # robots no longer in the run: they do not hold the swarm's time back
+BAR_WIDTH = 50
 
 
-def _f(v: float, spec: str) -> str:
-    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
+def num(v: float | None, sig: int = 3) -> str:
+    """v to ``sig`` significant digits, short: 0.0123, 1.23, 123, 1.23e-5, 1.23e4; "-" when there is none."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "-"
+    if math.isinf(v) or v == 0:
+        return format(v, "g")
+    s = format(v, f".{sig - 1}e") if abs(v) < 0.01 else format(v, f".{sig}g")
+    if "e" not in s:
+        return s
+    mantissa, exponent = s.split("e")
+    if "." in mantissa:
+        mantissa = mantissa.rstrip("0").rstrip(".")
+    return f"{mantissa}e{int(exponent)}"
+
+
+def count(v: float | None) -> str:
+    return "-" if v is None or (isinstance(v, float) and math.isnan(v)) else str(int(v))
+
+
+def percent(rate: float | None) -> str:
+    return "-" if rate is None or math.isnan(rate) else num(rate * 100, 2) + "%"
+
+
+@dataclass(frozen=True)
+class Column:
+    key: str
+    header: str  # when there is room
+    short: str  # in a narrow terminal
+    cell: Callable[[dict[str, Any]], str]
+
+
+COLUMNS = (
+    Column("robot", "robot", "id", lambda r: r["id"]),
+    Column("parent", "parent", "par", lambda r: r["parent"] or "-"),
+    Column("tick", "tick", "tick", lambda r: str(r["tick"])),
+    Column("Hz", "Hz", "Hz", lambda r: num(r["rate_hz"])),
+    Column("misses", "misses", "miss", lambda r: count(r["deadline_misses"])),
+    Column("latency", "latency ms", "lat ms", lambda r: num(r["latency_p50_ms"])),
+    Column("drops", "drops", "drop", lambda r: percent(r["drop_rate"])),
+    Column("rejected", "rejected", "rej", lambda r: count(r["rejected"])),
+    Column("e12", "|(e1,e2)|", "|e12|", lambda r: num(r["e12"])),
+    Column("e3", "|e3|", "|e3|", lambda r: num(r["e3"])),
+    Column("state", "state", "state", lambda r: r["state"]),
+)
+# Left out one after the other when even the short headers do not fit, the least telling first: rejected
+# messages are 0 unless something is misconfigured or attacking, a rate or latency that matters shows in the
+# misses, and the parent is the scenario's.
+DROP_ORDER = ("rejected", "Hz", "latency", "parent", "misses", "drops")
+
+
+@dataclass(frozen=True)
+class Layout:
+    short: bool
+    boxed: bool
+    dropped: tuple[str, ...] = ()
+
+
+LAYOUTS = (
+    Layout(short=False, boxed=True),
+    Layout(short=True, boxed=True),
+    *(Layout(short=True, boxed=False, dropped=DROP_ORDER[:i]) for i in range(len(DROP_ORDER) + 1)),
+)
 
 
 def swarm_tick(rows: list[dict[str, Any]]) -> int:
     """Ticks the run has made: up to the slowest robot still in it. A killed or stopped robot's last tick does
     not hold it back; when no robot is left in the run, the newest tick any robot reached."""
-    running = [r["tick"] for r in rows if r["tick"] >= 0 and r["state"] not in GONE]
+    running = [int(r["tick"]) for r in rows if r["tick"] >= 0 and r["state"] not in GONE]
     if running:
         return min(running) + 1
-    ticks = [r["tick"] for r in rows if r["tick"] >= 0]
+    ticks = [int(r["tick"]) for r in rows if r["tick"] >= 0]
     return max(ticks) + 1 if ticks else 0
 
 
-def render(sc: Scenario, rows: list[dict[str, Any]], start: float, args: argparse.Namespace) -> Group:
-    table = Table(title=f"swarm {sc.name} ({args.clock})", expand=False)
-    for col in ("robot", "parent", "tick", "Hz", "misses", "latency ms", "drops", "rejected", "|(e1,e2)|", "|e3|",
-                "state"):
-        table.add_column(col, justify="right")
-    shown = rows if len(rows) <= MAX_ROWS else sorted(rows, key=lambda r: r["state"] == "ok")[:MAX_ROWS]
-    for r in shown:
-        table.add_row(
-            r["id"], r["parent"] or "-", str(r["tick"]), _f(r["rate_hz"], ".1f"), _f(r["deadline_misses"], ".0f"),
-            _f(r["latency_p50_ms"], ".2f"), _f(r["drop_rate"] * 100 if r["drop_rate"] == r["drop_rate"] else
-                                                 float("nan"), ".1f") + ("%" if r["drop_rate"] == r["drop_rate"]
-                                                                          else ""),
-            _f(r["rejected"], ".0f"), _f(r["e12"], ".2e"), _f(r["e3"], ".2e"),
-            Text(r["state"], style=STATE_STYLE.get(r["state"], "")),
-        )
-    if len(rows) > MAX_ROWS:
-        table.caption = f"{len(rows) - MAX_ROWS} more robots not shown (problems first)"
-    done = swarm_tick(rows)
-    total = sc.ticks
-    bar = ProgressBar(total=total, completed=done, width=50)
-    line = Text(f" t = {done * sc.dt:6.1f} / {sc.duration:g} s   wall {time.monotonic() - start:5.1f} s")
-    return Group(table, Group(bar, line))
+class Frame:
+    """One refresh of the live display; lays itself out for the width it gets."""
+
+    def __init__(self, sc: Scenario, rows: list[dict[str, Any]], wall: float, clock: str) -> None:
+        self.sc, self.rows, self.wall = sc, rows, wall
+        self.title = f"swarm {sc.name} ({clock})"
+        self.cells = {id(r): [c.cell(r) for c in COLUMNS] for r in rows}
+
+    def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
+        width = options.max_width
+        shown, hidden = self.split(min(len(self.rows), MAX_ROWS))
+        layout = self.layout(shown, width)
+        yield self.table(shown, layout, self.notes(hidden, layout))
+        yield self.progress(width)
+
+    def split(self, n: int) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+        if n >= len(self.rows):
+            return self.rows, []
+        ordered = sorted(self.rows, key=lambda r: r["state"] == "ok")  # problems first
+        return ordered[:n], ordered[n:]
+
+    def layout(self, shown: list[dict[str, Any]], width: int) -> Layout:
+        """The first layout that fits ``width``, else the narrowest. Counted here: rich's own measurement of
+        every candidate table took a third of a second a frame for 40 rows."""
+        content = [max([cell_len(self.cells[id(r)][i]) for r in shown], default=0) for i in range(len(COLUMNS))]
+        for layout in LAYOUTS:
+            cols = [(c, w) for c, w in zip(COLUMNS, content, strict=True) if c.key not in layout.dropped]
+            inner = sum(max(w, cell_len(c.short if layout.short else c.header)) for c, w in cols)
+            # boxed: a rule and a space either side of every cell; else one space after it and a space between
+            total = inner + (3 * len(cols) + 1 if layout.boxed else 2 * len(cols) - 1)
+            if total <= width:
+                return layout
+        return LAYOUTS[-1]
+
+    @staticmethod
+    def notes(hidden: list[dict[str, Any]], layout: Layout) -> list[str]:
+        notes = []
+        if hidden:
+            notes.append(f"{len(hidden)} more robots not shown (problems first)")
+        if layout.dropped:
+            notes.append("too narrow for: " + ", ".join(c.short for c in COLUMNS if c.key in layout.dropped))
+        return notes
+
+    def table(self, shown: list[dict[str, Any]], layout: Layout, notes: list[str]) -> Table:
+        keep = [i for i, c in enumerate(COLUMNS) if c.key not in layout.dropped]
+        if layout.boxed:
+            table = Table(title=self.title, expand=False)
+        else:  # two spaces between columns, a rule under the headers
+            table = Table(title=self.title, expand=False, box=box.SIMPLE_HEAD, show_edge=False,
+                          padding=(0, 1, 0, 0))
+        for i in keep:
+            table.add_column(COLUMNS[i].short if layout.short else COLUMNS[i].header, justify="right",
+                             overflow="fold")
+        state = [c.key for c in COLUMNS].index("state")
+        for r in shown:
+            cells = self.cells[id(r)]
+            table.add_row(*(Text(cells[i], style=STATE_STYLE.get(r["state"], "")) if i == state else cells[i]
+                            for i in keep))
+        if notes:
+            table.caption = "\n".join(notes)
+        return table
+
+    def progress(self, width: int) -> Table:
+        """The bar, and the swarm's and the wall's time: on one line if it fits, else the bar above."""
+        done = swarm_tick(self.rows)
+        t, duration = done * self.sc.dt, self.sc.duration
+        text = Text(f"t = {t:6.1f} / {duration:g} s   wall {self.wall:5.1f} s")
+        if len(text) > width:
+            text = Text(f"t {t:.1f}/{duration:g} s wall {self.wall:.1f} s")
+        bar_width = min(BAR_WIDTH, width - len(text) - 1)
+        grid = Table.grid(padding=(0, 1, 0, 0))
+        if bar_width >= 10:
+            grid.add_row(ProgressBar(total=self.sc.ticks, completed=done, width=bar_width), text)
+        else:  # a ProgressBar ends no line of its own: in a grid, the text goes below it
+            grid.add_row(ProgressBar(total=self.sc.ticks, completed=done, width=min(BAR_WIDTH, width)))
+            grid.add_row(text)
+        return grid
+
+
+def render(sc: Scenario, rows: list[dict[str, Any]], start: float, args: argparse.Namespace) -> Frame:
+    return Frame(sc, rows, time.monotonic() - start, args.clock)

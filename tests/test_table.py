@@ -1,19 +1,23 @@
-"""The launcher's live table (launch/table.py) as a terminal shows it: the swarm's time in the header."""
+"""The launcher's live table (launch/table.py) as a terminal shows it: every cell whole at 80, 100 and 160
+columns, and the swarm's time in the header."""
 
 from __future__ import annotations
 
 import argparse
 import io
+import math
 import random
+import re
 import time
 
+import pytest
 from rich.console import Console
 
 from launch import table
 from launch.table import render
 from launch.watch import STALE_AFTER, SwarmWatch
 from swarm.messages import StatusMessage
-from swarm.scenario import Scenario, load_scenario
+from swarm.scenario import Scenario, load_scenario, with_generated_formation
 
 
 def watched(sc: Scenario, ticks: dict[str, int], states: dict[str, str] | None = None, seed: int = 1) -> SwarmWatch:
@@ -49,6 +53,41 @@ def shown(sc: Scenario, rows: list[dict], width: int, height: int | None) -> str
     return console.export_text()
 
 
+def robots_seen(text: str, ids: set[str]) -> dict[str, str]:
+    """id -> state, from the table's rows."""
+    seen = {}
+    for line in text.splitlines():
+        cells = line.replace("│", " ").replace("┃", " ").split()
+        if cells and cells[0] in ids:
+            seen[cells[0]] = cells[-1]
+    return seen
+
+
+@pytest.mark.parametrize("n", [3, 100])
+@pytest.mark.parametrize(("width", "height"), [(80, 24), (80, None), (100, 30), (160, 50), (160, None)])
+def test_every_cell_is_whole_and_every_row_has_its_robots_state(n: int, width: int, height: int | None) -> None:
+    paper = load_scenario("paper")
+    sc = paper if n == 3 else with_generated_formation(paper, "tree", n)
+    states = {"s1": "hold"} if n == 3 else {"s7": "stale", "s42": "lost", "s85": "hold", "s86": "hold"}
+    rows = watched(sc, {"s42": 1517} if n == 100 else {}, states).snapshot()
+    text = shown(sc, rows, width, height)
+    lines = text.rstrip("\n").splitlines()
+    assert "…" not in text
+    assert max(len(line) for line in lines) <= width
+    want = {r["id"]: r["state"] for r in rows}
+    seen = robots_seen(text, set(want))
+    assert len(seen) == min(n, 40) and all(want[rid] == state for rid, state in seen.items())
+    table_rows = {cells[0]: cells for cells in (line.replace("│", " ").split() for line in lines) if cells}
+    for r in rows:  # the errors to 3 significant digits, whole, in the robot's own row
+        if r["id"] in table_rows:
+            numbers = [float(c) for c in table_rows[r["id"]] if re.fullmatch(r"-?[\d.]+(e[-+]?\d+)?", c)]
+            assert any(math.isclose(x, r["e12"], rel_tol=5e-3) for x in numbers), (r, table_rows[r["id"]])
+            assert any(math.isclose(x, r["e3"], rel_tol=5e-3) for x in numbers), (r, table_rows[r["id"]])
+    assert re.search(r"t = +30\.0 / 80 s +wall +10\.0 s$", lines[-1].rstrip()), lines[-1]
+    if width >= 110:
+        assert "|(e1,e2)|" in text and "latency ms" in text  # the long headers where there is room
+
+
 def test_the_header_time_is_the_runs_not_a_killed_robots() -> None:
     """--kill s1@20 in lockstep: s1's last status is of tick 1517, the others ran to the end (tick 7999)."""
     sc = load_scenario("paper")
@@ -63,3 +102,10 @@ def test_the_header_time_is_the_runs_not_a_killed_robots() -> None:
     # Every robot killed: the newest time any reached. None started yet: 0.
     assert table.swarm_tick([{"tick": 1517, "state": "lost"}, {"tick": 2999, "state": "lost"}]) == 3000
     assert table.swarm_tick([{"tick": -1, "state": "starting"}] * 3) == 0
+
+
+def test_numbers_have_three_significant_digits_and_short_exponents() -> None:
+    values = (8.7312, 1.2345e-5, 0.0123, 299.6, 999.7, 12345.0, 0.0, -0.000456, math.nan, None)
+    assert [table.num(v) for v in values] == ["8.73", "1.23e-5", "0.0123", "300", "1e3", "1.23e4", "0", "-4.56e-4",
+                                              "-", "-"]
+    assert table.num(0.0123 * 100, 2) == "1.2"
