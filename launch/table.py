@@ -3,14 +3,16 @@
 The layout is chosen at every refresh from the width rich renders it at (the terminal's, ``console.width``):
 full headers in boxes when they fit, then short headers without boxes (an 80-column terminal), then, narrower
 still, the least important columns left out (the caption says which). Numbers have 3 significant digits and
-short exponents (``1.23e-5``), so that no cell is ever cut to an ellipsis."""
+short exponents (``1.23e-5``), so that no cell is ever cut to an ellipsis. In a terminal, the rows shown are
+also capped by its height, so that the progress line stays on screen."""
 
 from __future__ import annotations
 
 import argparse
 import math
+import re
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -25,8 +27,10 @@ from swarm.scenario import Scenario
 
 STATE_STYLE = {"ok": "green", "stale": "yellow", "hold": "yellow", "lost": "red", "stopped": "dim", "paused": "cyan"}
 MAX_ROWS = 40
+MIN_ROWS = 3  # rows kept however short the terminal
 GONE = ("lost", "stopped")  # robots no longer in the run: they do not hold the swarm's time back
 BAR_WIDTH = 50
+MAX_CAPTION_LINES = 3  # the robots not shown are named in at most this many lines, else counted by state
 
 
 def num(v: float | None, sig: int = 3) -> str:
@@ -103,8 +107,34 @@ def swarm_tick(rows: list[dict[str, Any]]) -> int:
     return max(ticks) + 1 if ticks else 0
 
 
+def id_ranges(ids: Iterable[str]) -> str:
+    """"s4 s7 s8 s9 s10" as "s4 s7–s10": runs of 3 or more consecutive numbered ids in one."""
+    out: list[str] = []
+    run: list[tuple[str, str, int]] = []
+
+    def flush() -> None:
+        if len(run) >= 3:
+            out.append(f"{run[0][0]}–{run[-1][0]}")
+        else:
+            out.extend(i for i, _, _ in run)
+        run.clear()
+
+    for rid in ids:
+        m = re.fullmatch(r"(.*?)(\d+)", rid)
+        if m is None:
+            flush()
+            out.append(rid)
+            continue
+        prefix, n = m.group(1), int(m.group(2))
+        if run and (run[-1][1] != prefix or run[-1][2] + 1 != n):
+            flush()
+        run.append((rid, prefix, n))
+    flush()
+    return " ".join(out)
+
+
 class Frame:
-    """One refresh of the live display; lays itself out for the width it gets."""
+    """One refresh of the live display; lays itself out for the width (and a terminal's height) it gets."""
 
     def __init__(self, sc: Scenario, rows: list[dict[str, Any]], wall: float, clock: str) -> None:
         self.sc, self.rows, self.wall = sc, rows, wall
@@ -113,10 +143,22 @@ class Frame:
 
     def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
         width = options.max_width
-        shown, hidden = self.split(min(len(self.rows), MAX_ROWS))
-        layout = self.layout(shown, width)
-        yield self.table(shown, layout, self.notes(hidden, layout))
-        yield self.progress(width)
+        progress = self.progress(width)
+        n = min(len(self.rows), MAX_ROWS)
+        while True:
+            shown, hidden = self.split(n)
+            layout, table_width = self.layout(shown, width)
+            notes = self.notes(console, hidden, layout, table_width)
+            if not console.is_terminal or n <= MIN_ROWS:
+                break
+            # Lines on screen: title, table (rows, header, rules), caption, progress; and the cursor's.
+            lines = (self.wrapped(console, [self.title, *notes], table_width) + n + (4 if layout.boxed else 2)
+                     + len(console.render_lines(progress, options, pad=False)) + 1)
+            if lines <= options.size.height:
+                break
+            n = max(MIN_ROWS, n - (lines - options.size.height))
+        yield self.table(shown, layout, notes)
+        yield progress
 
     def split(self, n: int) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
         if n >= len(self.rows):
@@ -124,27 +166,39 @@ class Frame:
         ordered = sorted(self.rows, key=lambda r: r["state"] == "ok")  # problems first
         return ordered[:n], ordered[n:]
 
-    def layout(self, shown: list[dict[str, Any]], width: int) -> Layout:
-        """The first layout that fits ``width``, else the narrowest. Counted here: rich's own measurement of
-        every candidate table took a third of a second a frame for 40 rows."""
+    def layout(self, shown: list[dict[str, Any]], width: int) -> tuple[Layout, int]:
+        """The first layout that fits ``width`` (else the narrowest), and its width. Counted here: rich's own
+        measurement of every candidate table took a third of a second a frame for 40 rows."""
         content = [max([cell_len(self.cells[id(r)][i]) for r in shown], default=0) for i in range(len(COLUMNS))]
+        fit = LAYOUTS[-1], 0
         for layout in LAYOUTS:
             cols = [(c, w) for c, w in zip(COLUMNS, content, strict=True) if c.key not in layout.dropped]
             inner = sum(max(w, cell_len(c.short if layout.short else c.header)) for c, w in cols)
             # boxed: a rule and a space either side of every cell; else one space after it and a space between
             total = inner + (3 * len(cols) + 1 if layout.boxed else 2 * len(cols) - 1)
+            fit = layout, total
             if total <= width:
-                return layout
-        return LAYOUTS[-1]
+                break
+        return fit[0], min(fit[1], width)
 
-    @staticmethod
-    def notes(hidden: list[dict[str, Any]], layout: Layout) -> list[str]:
+    def notes(self, console: Console, hidden: list[dict[str, Any]], layout: Layout, width: int) -> list[str]:
         notes = []
         if hidden:
-            notes.append(f"{len(hidden)} more robots not shown (problems first)")
+            by_state: dict[str, list[str]] = {}
+            for r in hidden:
+                by_state.setdefault(r["state"], []).append(r["id"])
+            head = f"{len(hidden)} more robots not shown (problems first): "
+            note = head + "; ".join(f"{s} {id_ranges(ids)}" for s, ids in by_state.items())
+            if self.wrapped(console, [note], width) > MAX_CAPTION_LINES:  # too many to name: count them
+                note = head + ", ".join(f"{len(ids)} {s}" for s, ids in by_state.items())
+            notes.append(note)
         if layout.dropped:
             notes.append("too narrow for: " + ", ".join(c.short for c in COLUMNS if c.key in layout.dropped))
         return notes
+
+    @staticmethod
+    def wrapped(console: Console, texts: list[str], width: int) -> int:
+        return sum(len(Text(t).wrap(console, max(1, width))) for t in texts)
 
     def table(self, shown: list[dict[str, Any]], layout: Layout, notes: list[str]) -> Table:
         keep = [i for i, c in enumerate(COLUMNS) if c.key not in layout.dropped]

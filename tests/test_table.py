@@ -1,5 +1,5 @@
 """The launcher's live table (launch/table.py) as a terminal shows it: every cell whole at 80, 100 and 160
-columns, and the swarm's time in the header."""
+columns, every robot accounted for, and the swarm's time in the header."""
 
 from __future__ import annotations
 
@@ -18,6 +18,8 @@ from launch.table import render
 from launch.watch import STALE_AFTER, SwarmWatch
 from swarm.messages import StatusMessage
 from swarm.scenario import Scenario, load_scenario, with_generated_formation
+
+STATES = {"ok", "stale", "hold", "lost", "stopped", "paused", "starting", "done"}
 
 
 def watched(sc: Scenario, ticks: dict[str, int], states: dict[str, str] | None = None, seed: int = 1) -> SwarmWatch:
@@ -53,19 +55,34 @@ def shown(sc: Scenario, rows: list[dict], width: int, height: int | None) -> str
     return console.export_text()
 
 
+def expand(token: str) -> list[str]:
+    """"s41–s44" -> s41 s42 s43 s44; an id stays itself."""
+    m = re.fullmatch(r"(\D*)(\d+)–\1(\d+)", token)
+    return [token] if m is None else [f"{m[1]}{i}" for i in range(int(m[2]), int(m[3]) + 1)]
+
+
 def robots_seen(text: str, ids: set[str]) -> dict[str, str]:
-    """id -> state, from the table's rows."""
+    """id -> state, from the table's rows and from the caption that names the robots not shown."""
     seen = {}
     for line in text.splitlines():
         cells = line.replace("│", " ").replace("┃", " ").split()
         if cells and cells[0] in ids:
             seen[cells[0]] = cells[-1]
+    caption = re.search(r"not shown \(problems first\): (.*?)(?:too narrow|━)", " ".join(text.splitlines()))
+    state = None
+    for token in (caption[1].replace(";", " ").split() if caption else []):
+        if token in STATES:
+            state = token
+            continue
+        for rid in expand(token):
+            assert rid not in seen, f"{rid} both in a row and in the caption"
+            seen[rid] = state
     return seen
 
 
 @pytest.mark.parametrize("n", [3, 100])
 @pytest.mark.parametrize(("width", "height"), [(80, 24), (80, None), (100, 30), (160, 50), (160, None)])
-def test_every_cell_is_whole_and_every_row_has_its_robots_state(n: int, width: int, height: int | None) -> None:
+def test_every_cell_is_whole_and_every_robot_and_state_is_shown(n: int, width: int, height: int | None) -> None:
     paper = load_scenario("paper")
     sc = paper if n == 3 else with_generated_formation(paper, "tree", n)
     states = {"s1": "hold"} if n == 3 else {"s7": "stale", "s42": "lost", "s85": "hold", "s86": "hold"}
@@ -75,8 +92,7 @@ def test_every_cell_is_whole_and_every_row_has_its_robots_state(n: int, width: i
     assert "…" not in text
     assert max(len(line) for line in lines) <= width
     want = {r["id"]: r["state"] for r in rows}
-    seen = robots_seen(text, set(want))
-    assert len(seen) == min(n, 40) and all(want[rid] == state for rid, state in seen.items())
+    assert robots_seen(text, set(want)) == want
     table_rows = {cells[0]: cells for cells in (line.replace("│", " ").split() for line in lines) if cells}
     for r in rows:  # the errors to 3 significant digits, whole, in the robot's own row
         if r["id"] in table_rows:
@@ -84,6 +100,8 @@ def test_every_cell_is_whole_and_every_row_has_its_robots_state(n: int, width: i
             assert any(math.isclose(x, r["e12"], rel_tol=5e-3) for x in numbers), (r, table_rows[r["id"]])
             assert any(math.isclose(x, r["e3"], rel_tol=5e-3) for x in numbers), (r, table_rows[r["id"]])
     assert re.search(r"t = +30\.0 / 80 s +wall +10\.0 s$", lines[-1].rstrip()), lines[-1]
+    if height is not None:  # all of it on the screen, the progress line too
+        assert len(lines) < height
     if width >= 110:
         assert "|(e1,e2)|" in text and "latency ms" in text  # the long headers where there is room
 
@@ -109,3 +127,13 @@ def test_numbers_have_three_significant_digits_and_short_exponents() -> None:
     assert [table.num(v) for v in values] == ["8.73", "1.23e-5", "0.0123", "300", "1e3", "1.23e4", "0", "-4.56e-4",
                                               "-", "-"]
     assert table.num(0.0123 * 100, 2) == "1.2"
+
+
+def test_robots_too_many_to_name_are_counted_and_the_frame_still_fits_the_terminal() -> None:
+    sc = with_generated_formation(load_scenario("paper"), "tree", 300)
+    rows = watched(sc, {}, {f"s{i}": "stale" for i in range(1, 300, 3)}).snapshot()
+    lines = shown(sc, rows, 80, 24).rstrip("\n").splitlines()
+    assert len(lines) < 24 and "…" not in "".join(lines)
+    caption = " ".join(lines)
+    assert re.search(r"\d+ more robots not shown \(problems first\): \d+ stale, \d+ ok", caption), caption
+    assert re.search(r"t = +30\.0 / 80 s", lines[-1])
