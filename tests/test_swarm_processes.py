@@ -364,3 +364,69 @@ def test_a_missing_router_is_one_line_naming_its_endpoint(cmd: list[str]) -> Non
     assert f'cannot reach a Zenoh router at ["{endpoint}"]' in lines[0]
     assert " at /" not in lines[0]  # Zenoh's Rust source location is cut off
     assert res.stdout == ""
+
+
+VARIED = """\
+name = "varied"
+duration = 12.0
+dt = 0.02
+delay = 2.5
+delta = 0.05
+
+[reference]
+type = "circle"
+center = [0.5, -0.2]
+radius = 1.5
+omega = 0.3
+
+[[robot]]
+id = "lead"
+pose = [1.9, -0.1, 1.4]
+gains = [1.7, 1.7, 1.2]
+limits = { v = 0.4, omega = 2.5 }
+noise = { position = 0.002, heading = 0.003, seed = 4 }
+
+[[robot]]
+id = "a"
+parent = "lead"
+pose = [1.2, -1.0, 0.8]
+gains = [1.5, 2.0, 0.35]
+observer = { type = "position" }
+
+[[robot]]
+id = "b"
+parent = "lead"
+delay = 4.0
+kappa = 3.0
+alpha = 0.6
+pose = [0.0, -1.5, 0.2]
+gains = [1.4, 1.8, 0.5]
+observer = { type = "paper", lambda1 = [2.0, 2.5, 3.0], lambda2 = 1.5 }
+noise = { position = 0.001, heading = 0.0, seed = 9 }
+
+[[robot]]
+id = "c"
+parent = "a"
+pose = [-0.5, -1.2, 0.0]
+gains = [1.5, 2.0, 0.35]
+limits = { v = 0.5 }
+"""
+
+
+@pytest.mark.parametrize("window", ["1", "200"])
+def test_lockstep_reproduces_the_simulator_beyond_the_paper(tmp_path: Path, window: str) -> None:
+    """A tree (fan-out 2) on a circle, with limits, noise, both observers, per-robot delay, kappa and alpha, in
+    lockstep with a strict barrier and with the default window: the simulator's numbers to 1e-9."""
+    sc = tmp_path / "varied.toml"
+    sc.write_text(VARIED)
+    out = tmp_path / "launch"
+    res = run_swarm("launch", str(sc), "--clock", "lockstep", "--window", window, "--no-dashboard", "--quiet",
+                    "--out", str(out), "--listen", f"tcp/127.0.0.1:{free_port()}")
+    assert res.returncode == 0, res.stderr
+    a = read_trajectory(out / "trajectory.csv")
+    b = read_trajectory(sim(tmp_path, str(sc)) / "trajectory.csv")
+    assert a.ids == b.ids == ("lead", "a", "b", "c") and np.array_equal(a.t, b.t) and len(a.t) == 600
+    assert np.array_equal(np.isnan(a.values), np.isnan(b.values))
+    assert np.nanmax(np.abs(a.values - b.values)) <= 1e-9
+    assert np.nanmax(np.abs(b.values[:, 0, 3])) <= 0.4 + 1e-12  # the lead's limit (the circle needs 0.45) ...
+    assert np.nanmax(np.abs(b.values[:, 0, 3])) >= 0.4 - 1e-9  # ... bites
