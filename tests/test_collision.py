@@ -58,6 +58,8 @@ def test_smallest_safe_delay_grows_with_the_robot_size() -> None:
     assert Ts == sorted(Ts)  # type: ignore[type-var]
     # The paper's T = 3 s is safe for delta = 0.1 m (0.208 > 0.2), and not much more than needed.
     assert Ts[2] is not None and 2.5 < Ts[2] <= 3.0
+    # The README's figure: 2.89 s on a 10 ms grid of delays (2.885 s on a 1 ms one).
+    assert smallest_safe_delay(PAPER, 0.1, horizon=100.0, step=0.01) == pytest.approx(2.89, abs=1e-9)
     assert smallest_safe_delay(PAPER, 0.1, horizon=100.0, t_max=1.0) is None
 
 

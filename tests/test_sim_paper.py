@@ -124,6 +124,15 @@ def test_collision_margins_are_positive(full: Run, sc: Scenario) -> None:
         assert margin < 0.05
 
 
+def test_the_readmes_figures_of_the_paper_run(full: Run, sc: Scenario) -> None:
+    """What the README states about this run: every follower's |(e1, e2)| falls by more than 1e6, the master's
+    by more than 4000, and no two robots ever come closer than 0.206 m (2 delta = 0.2 m)."""
+    e12 = np.hypot(full.rec.column("e1"), full.rec.column("e2"))
+    falls = e12[0] / e12[-1]
+    assert falls[0] > 4000 and (falls[1:] > 1e6).all(), falls
+    assert 0.2055 <= full.summary["min_distance"] < 0.2065, full.summary["min_distance"]
+
+
 def test_robots_keep_2_delta_apart_once_in_formation(full: Run, sc: Scenario) -> None:
     """The collision condition is about the formation on the path, i.e. after the start's transient."""
     xy = full.rec.values[:, :, 0:2]
