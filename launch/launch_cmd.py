@@ -20,7 +20,7 @@ from launch.out_dir import prepare as prepare_out_dir
 from launch.out_dir import temporary_run_dir
 from launch.processes import Children
 from launch.results import robot_files, write_results
-from launch.sim_cmd import error_console, formation_warnings, wide_console
+from launch.sim_cmd import error_console, formation_warnings, wide_console, write_plots
 from launch.table import render
 from launch.watch import SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
@@ -333,10 +333,7 @@ class Launch:
             return None
         summary, rec = done
         if self.args.plot:
-            from launch.figures import write_figures
-
-            for path in write_figures(self.sc, rec, self.run_dir):
-                self.console.print(f"wrote {path}")
+            write_plots(self.console, self.sc, rec, self.run_dir)
         return summary
 
     def cleanup(self) -> None:

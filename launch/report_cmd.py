@@ -11,7 +11,7 @@ from rich.markup import escape
 
 from launch.out_dir import prepare as prepare_out_dir
 from launch.results import ResultsError, robot_files, write_results
-from launch.sim_cmd import error_console, print_summary, wide_console
+from launch.sim_cmd import error_console, print_summary, wide_console, write_plots
 from swarm.options import add_scenario_options, scenario_from_args
 
 
@@ -55,10 +55,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     summary, rec = done
     if args.plot:
-        from launch.figures import write_figures
-
-        for path in write_figures(sc, rec, out):
-            console.print(f"wrote {path}")
+        write_plots(console, sc, rec, out)
     print_summary(console, summary)
     console.print(f"wrote {out / 'trajectory.csv'} and {out / 'summary.json'}")
     return 0

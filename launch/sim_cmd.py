@@ -15,7 +15,7 @@ from rich.table import Table
 from launch.out_dir import prepare as prepare_out_dir
 from swarm.collision import closest_pair_warning
 from swarm.options import add_scenario_options, count, scenario_from_args
-from swarm.record import RMS_WINDOW, json_text, summarize, write_trajectory
+from swarm.record import RMS_WINDOW, Records, json_text, summarize, write_trajectory
 from swarm.scenario import Scenario
 from swarm.sim import simulate
 
@@ -102,10 +102,15 @@ def run(args: argparse.Namespace) -> int:
     summary = summarize(sc, rec, wall)
     (out / "summary.json").write_text(json_text(summary))
     if args.plot:
-        from launch.figures import write_figures
-
-        for path in write_figures(sc, rec, out):
-            console.print(f"wrote {path}")
+        write_plots(console, sc, rec, out)
     print_summary(console, summary)
     console.print(f"wrote {out / 'trajectory.csv'} and {out / 'summary.json'}")
     return 0
+
+
+def write_plots(console: Console, sc: Scenario, rec: Records, out: Path) -> None:
+    """fig3.png .. fig6.png of a run into ``out`` (``--plot`` of sim, launch and report)."""
+    from launch.figures import write_figures  # matplotlib: only when asked for
+
+    for path in write_figures(sc, rec, out):
+        console.print(f"wrote {path}")
