@@ -107,3 +107,14 @@ def test_re_attached_a_robot_takes_nothing_its_old_parent_left_in_the_shaper(for
     assert {m.id for _, m in link.ctrl.pending} == {"m"}
     assert set(range(100, 110)) <= {k for k, _ in link.ctrl.pending}
     assert link.raw_newest_k == 109
+
+
+def test_a_sample_from_too_far_ahead_or_too_long_ago_is_refused_and_counted() -> None:
+    link, counters = follower()
+    now = 10.0  # the follower's tick time; T = 3 s, so samples older than T + 1 s are of no use
+    link.take([(message(1200), "", 0.0)], now, now)  # t = 12 s: 2 s ahead, more than the 1 s allowed
+    link.take([(message(590), "", 0.0)], now, now)  # t = 5.9 s: 4.1 s old
+    assert counters.rejected == {"future": 1, "too_old": 1} and counters.delivered == 0
+    link.take([(message(1090), "", 0.0)], now, now)  # t = 10.9 s, within the 1 s allowed ahead
+    link.take([(message(610), "", 0.0)], now, now)  # t = 6.1 s, within T + 1 s
+    assert counters.delivered == 2 and sum(counters.rejected.values()) == 2
