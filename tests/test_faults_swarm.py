@@ -323,6 +323,16 @@ def test_bursty_loss_brakes_the_child_with_its_parent_and_nobody_comes_within_2_
     out = launch(work, case, duration=duration)
     res = analyse_run(sc, out, "lockstep", free_reference(sc), case.window)
     check_records(res)
-    assert modes_between(out, "s1", sc.dt, 41.9, 44.3) == {"stale"}  # the long hole is there
-    assert "hold" in modes_between(out, "s2", sc.dt, 41.9, 42.7)  # before s1 stands still (42.82 s)
+    # s1's longest hole, found from its own mode changes rather than from this seed's times: long enough that s1
+    # brakes to a stand; s2 must hold before s1 stands still, and nobody comes within 2 delta.
+    s1 = read_robot(out / "robots", "s1", sc.dt)
+    stale = np.r_[0, (s1.modes(s1.t) == "stale").astype(int), 0]
+    edges = np.flatnonzero(np.diff(stale))
+    spans = [(s1.t[a], s1.t[b - 1]) for a, b in zip(edges[0::2], edges[1::2], strict=True)]
+    start, end = max(spans, key=lambda s: s[1] - s[0])
+    assert end - start > 1.5, spans
+    moved = np.hypot(*np.diff(s1.xy, axis=0).T)
+    still = s1.t[1:][(s1.t[1:] > start) & (s1.t[1:] <= end) & (moved == 0.0)]
+    assert len(still), f"s1 never stood still in its hole {start:.2f}-{end:.2f} s"
+    assert "hold" in modes_between(out, "s2", sc.dt, start, still[0]), (start, still[0])
     assert res.min_distance >= 2 * sc.delta, res.min_distance
