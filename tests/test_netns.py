@@ -335,9 +335,11 @@ def test_network_loss_and_delay_match_the_application_level_fault(net: netns.Net
     assert DELAY * 1e3 <= s1["latency_p50_ms"] <= DELAY * 1e3 + 500, s1
     assert s1["latency_p99_ms"] > s1["latency_p50_ms"] + 50, s1
     assert s2["latency_p50_ms"] < DELAY * 1e3, s2  # s2's link (h2 -> h1 -> h3) has no fault
-    # ... and over TCP nothing is lost: s1 got every sample m sent (but those of m's last second, still on
-    # the way when s1 finished), and had no hole to fill.  The application-level drop lost a fifth.
-    assert s1["received"] >= m["ticks"] - (DELAY + 1.0) / 0.02, (s1, m)
+    # ... and over TCP nothing is lost: s1 had no hole to fill, and got every sample m sent while it ran but
+    # those still on the way when it finished (up to its p99 latency and a second more; TCP sends a dropped frame
+    # again after a round trip, and in one CI run the p99 was 1.28 s).  The application-level drop lost a fifth.
+    in_flight = (s1["latency_p99_ms"] / 1e3 + 1.0) / 0.02
+    assert s1["received"] >= min(m["ticks"], s1["ticks"]) - in_flight, (s1, m)
     assert s1.get("recovered", 0) == 0 and s1["late"] == 0, s1
     assert a_s1["delivered"] < (1 - LOSS / 2) * a_m["ticks"], a_s1
     # The formation converges, under the network fault as under the application-level one, as far as without.
