@@ -430,3 +430,37 @@ def test_lockstep_reproduces_the_simulator_beyond_the_paper(tmp_path: Path, wind
     assert np.nanmax(np.abs(a.values - b.values)) <= 1e-9
     assert np.nanmax(np.abs(b.values[:, 0, 3])) <= 0.4 + 1e-12  # the lead's limit (the circle needs 0.45) ...
     assert np.nanmax(np.abs(b.values[:, 0, 3])) >= 0.4 - 1e-9  # ... bites
+
+
+def test_a_robot_that_keeps_dying_is_restarted_five_times_then_counted_failed(tmp_path: Path) -> None:
+    """restart = true: a dead robot is started again, at most MAX_RESTARTS times; one that keeps dying is a
+    failure, not restarted forever."""
+    from launch.bench_faults import scenario_file
+    from launch.launch_cmd import MAX_RESTARTS
+
+    sc = scenario_file(tmp_path, "stop", restart=True)
+    out = tmp_path / "run"
+    with running(swarm_cmd("launch", str(sc), "--no-dashboard", "--quiet", "--duration", "120", "--out", str(out),
+                           "--listen", f"tcp/127.0.0.1:{free_port()}"), tmp_path / "launch.log") as proc:
+
+        def s2() -> int | None:
+            for pid in descendants_of(proc.pid):
+                with contextlib.suppress(OSError):
+                    if Path(f"/proc/{pid}/comm").read_text().strip() == "robot s2":
+                        return pid
+            return None
+
+        killed: list[int] = []
+        for _ in range(MAX_RESTARTS + 1):  # the first process, then each restart
+            assert wait_for(lambda: s2() not in (None, *killed), 30), (tmp_path / "launch.log").read_text()
+            pid = s2()
+            assert pid is not None
+            os.kill(pid, signal.SIGKILL)
+            killed.append(pid)
+        assert wait_for(lambda: (tmp_path / "launch.log").read_text().count("robot s2 died") == MAX_RESTARTS + 1, 20)
+        time.sleep(2.0)  # a sixth restart would come within this
+        assert s2() is None and proc.poll() is None  # not restarted again; m and s1 run on
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=20)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["restarts"] == {"s2": MAX_RESTARTS} and summary["failed"] == ["s2"], summary
