@@ -37,7 +37,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
                    help="the swarm's clock (must match the launcher's)")
     p.add_argument("--out", type=Path, metavar="DIR",
-                   help="append to DIR/<id>.csv (this robot's record) and write DIR/<id>.json (its counters)")
+                   help="append to DIR/<id>.csv (this robot's record) and write DIR/<id>.json (its counters; "
+                   "an earlier process's found there are kept under earlier_runs)")
     p.add_argument("--fault", action="append", default=[], metavar="LINK:ITEMS",
                    help='inject a fault on this robot\'s parent link, e.g. "m->s1:delay=0.5,drop=0.2" (repeatable)')
     p.add_argument("--start-pose", metavar="X,Y,THETA", help="start here instead of the scenario's pose (a restart)")

@@ -195,10 +195,10 @@ class Launch:
         waited = [r for r in expected if r in self.args.skip]
         if waited:
             ep = self.endpoints[0]
-            wait = f"{self.clock_start_timeout:.0f} s"
+            wait, who = f"{self.clock_start_timeout:.0f} s", waited[0] if len(waited) == 1 else "ID"
             self.errors.print(f"lockstep waits for {', '.join(waited)} (--skip) up to {wait}: "
                               f"start {'it' if len(waited) == 1 else 'each'} with `python -m agents "
-                              f"{escape(shlex.join(scenario_options_argv(self.args)))} --id {waited[0]} "
+                              f"{escape(shlex.join(scenario_options_argv(self.args)))} --id {who} "
                               f"--clock lockstep --connect {ep}`")
         argv = ["--swarm", self.sc.name, "--mode", self.args.clock, "--dt", repr(self.sc.dt),
                 "--ticks", str(self.sc.ticks), "--speed", repr(self.args.speed), "--window", str(self.args.window),
