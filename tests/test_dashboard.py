@@ -552,6 +552,27 @@ def test_the_panel_copes_with_robots_appearing_one_by_one() -> None:
         server.stop()
 
 
+def test_without_a_scenario_a_links_fault_shows_once_the_link_is_seen() -> None:
+    import viser
+
+    from web.panel import Panel
+
+    m = SwarmModel({}, 0.1)  # `swarm dashboard --fault "s1->s2:drop=0.3"`, no SCENARIO: the links come from the wire
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        panel = Panel(server, m, "found", lambda c, a: None, [FaultSpec(link="s1->s2", drop=0.3)])
+        for f, (rid, parent) in enumerate((("m", None), ("s1", "m"), ("s2", "s1"))):
+            m.on_status(rid, status(rid, parent, f), True, True)
+            panel.update(100.0 + f)
+            if f == 1:  # the "*" drop slider moved before s2 was seen
+                panel.faults.set("*", 0.0, 0.0, 0.1)  # type: ignore[union-attr]
+        assert panel.faults is not None and panel.faults.links == ["*", "m->s1", "s1->s2"]
+        assert panel.faults.shown("s1->s2")[2] == 0.3  # its own fault, learnt when the link appeared
+        assert panel.faults.shown("*")[2] == 0.1 and panel.faults.shown("m->s1")[2] == 0.1  # kept; follows "*"
+    finally:
+        server.stop()
+
+
 def test_faults_beyond_the_sliders_ranges_widen_them() -> None:
     import viser
 
@@ -562,7 +583,7 @@ def test_faults_beyond_the_sliders_ranges_widen_them() -> None:
     m = SwarmModel(parents, 0.1)
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
     try:
-        panel = Panel(server, m, "far", lambda c, a: None, initial_link_values(faults, parents))
+        panel = Panel(server, m, "far", lambda c, a: None, faults)
         panel.update(10.0)
         gui = panel.fault_gui
         assert set(gui) == {"link", "delay", "jitter", "drop", "clear", "active"}

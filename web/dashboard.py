@@ -58,7 +58,7 @@ class Dashboard:
         starts = {r.id: r.pose for r in sc.robots} if sc else {}
         self.model = SwarmModel(parents, look.delta if look else 0.1, starts)
         # In the order the robots apply them (agents.node): the scenario's, then the command line's.
-        self.initial_faults = initial_link_values([*(sc.faults if sc else ()), *faults], parents)
+        self.fault_specs = [*(sc.faults if sc else ()), *faults]
         self.reference = look.reference if look else None
         self.duration = look.duration if look else 60.0
         self.labels = labels
@@ -75,6 +75,12 @@ class Dashboard:
         self.frame_seconds = 0.0
 
     # --- Zenoh ---
+
+    @property
+    def initial_faults(self) -> dict[str, tuple[float, ...]]:
+        """The fault sliders' starting values for the links known now (``initial_link_values``)."""
+        values: dict[str, tuple[float, ...]] = initial_link_values(self.fault_specs, self.model.parents())
+        return values
 
     def open(self) -> bool:
         """One attempt to reach the router; once there, subscribe and declare the control publishers."""
@@ -153,7 +159,7 @@ class Dashboard:
         self.server = server
         try:
             self.scene = Scene(server, self.model, self.reference, self.duration, show_labels=self.labels)
-            self.panel = Panel(server, self.model, self.swarm, self.send, self.initial_faults)
+            self.panel = Panel(server, self.model, self.swarm, self.send, self.fault_specs)
             print(f"dashboard ready on http://{self.host}:{server.get_port()}", flush=True)
             period, gui_period = 1.0 / FRAME_HZ, 1.0 / GUI_HZ
             next_frame = next_gui = next_trails = next_open = time.monotonic()
@@ -247,8 +253,8 @@ def add_dashboard_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--fault", action="append", default=[], metavar="LINK:ITEMS",
                    help='as given to `swarm launch` (repeatable), e.g. "*:drop=0.2": the fault sliders start '
                    "from these, applied after the scenario's faults as the robots apply them (a slider moved "
-                   "without them would send their delay, jitter or drop away); without a SCENARIO only \"*\" "
-                   "faults are shown")
+                   "without them would send their delay, jitter or drop away); without a SCENARIO a link's own fault "
+                   "shows once the link is seen")
     p.add_argument("--no-labels", action="store_true", help="do not label the robots in the scene")
     p.add_argument("--stats", type=float, default=0.0, metavar="S",
                    help="print the dashboard's frame rate, frame time and CPU every S seconds")

@@ -5,12 +5,22 @@ from __future__ import annotations
 import html
 import math
 import threading
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from web.model import DEAD_STATES, STATE_STYLE, SwarmModel, depth_colors, fault_spec, hex_color, links_of
+from swarm.faults import FaultSpec
+from web.model import (
+    DEAD_STATES,
+    STATE_STYLE,
+    SwarmModel,
+    depth_colors,
+    fault_spec,
+    hex_color,
+    initial_link_values,
+    links_of,
+)
 from web.viser_fast import assign
 
 SLIDERS = (  # name, label, max, step
@@ -142,7 +152,7 @@ class Panel:
     """Builds the GUI and refreshes its numbers and plots (call ``update`` at ~5 Hz)."""
 
     def __init__(self, server: Any, model: SwarmModel, swarm: str, send: Send,
-                 initial_faults: Mapping[str, tuple[float, ...]] | None = None) -> None:
+                 fault_specs: Sequence[FaultSpec] = ()) -> None:
         import viser
 
         self.server, self.model, self.swarm, self.send = server, model, swarm, send
@@ -166,7 +176,7 @@ class Panel:
         self.links: list[str] = []
         self.faults: FaultControls | None = None
         self.fault_gui: dict[str, Any] = {}
-        self._initial_faults = dict(initial_faults or {})
+        self._fault_specs = list(fault_specs)  # the scenario's and --fault's: each link's values once it is known
         self.fault_folder = gui.add_folder("Link faults")
         self.robots_folder = gui.add_folder("Robots")
         with self.robots_folder:
@@ -195,9 +205,15 @@ class Panel:
         # Built aside and kept only once every widget is there: a failure half-way is retried at the next update
         # instead of leaving the panel without sliders for good.
         old = self.faults
-        faults = FaultControls(links, old.values if old else self._initial_faults, self.send)
-        if old is not None:
-            faults.explicit = {ln for ln in old.explicit if ln in links}
+        # A link seen for the first time (a dashboard without SCENARIO learns them from the wire, a re-attachment
+        # makes one) starts from the faults given for it; the links already shown keep what the sliders set.
+        initial = initial_link_values(self._fault_specs, parents)
+        if old is None:
+            faults = FaultControls(links, initial, self.send)
+        else:
+            new = {ln: v for ln, v in initial.items() if ln not in old.links}
+            faults = FaultControls(links, {**old.values, **new}, self.send)
+            faults.explicit = {ln for ln in old.explicit if ln in links} | set(new)
         for h in self.fault_gui.values():
             h.remove()
         self.fault_gui = {}
