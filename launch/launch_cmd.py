@@ -317,6 +317,8 @@ class Launch:
                 while not self.stop_requested and self.check_children():
                     time.sleep(0.25)
                     live.update(render(self.sc, watch.snapshot(), start, self.args))
+            if not self.console.is_terminal:
+                self.console.line()  # rich ends a terminal's table with a newline, not a pipe's or a file's
         finally:
             for s in kill_subs:
                 s.undeclare()

@@ -74,9 +74,14 @@ def test_generated_chain_of_20_converges(tmp_path: Path) -> None:
     sc.write_text('name = "chain20"\nduration = 100.0\ndt = 0.05\ndelay = 3.0\n[reference]\ntype = "lissajous"\n'
                   '[formation]\ntopology = "chain"\nrobots = 20\n')
     out = tmp_path / "launch"
-    res = run_swarm("launch", str(sc), "--clock", "lockstep", "--no-dashboard", "--quiet", "--out", str(out),
+    res = run_swarm("launch", str(sc), "--clock", "lockstep", "--no-dashboard", "--out", str(out),
                     "--listen", f"tcp/127.0.0.1:{free_port()}")
     assert res.returncode == 0, res.stderr
+    # Piped, the live table (on stderr, with the run's other status) is printed once, at the end, with every robot
+    # done, and its last line (the swarm's time and the wall time) ends before the summary's table begins.
+    assert len(re.findall(r"\bdone\b", res.stderr)) == 20, res.stderr
+    footer = [ln for ln in res.stderr.splitlines() if re.search(r"t = +100\.0 / 100 s", ln)]
+    assert len(footer) == 1 and footer[0].endswith(" s"), res.stderr
     summary = json.loads((out / "summary.json").read_text())
     assert len(summary["robots"]) == 20
     for rid, r in summary["robots"].items():
