@@ -72,15 +72,15 @@ class Inbox:
         return on_sample
 
     def callback_liveliness(self) -> Callable[[Any], None]:
-        """Liveliness samples as (b"", key, "put" | "delete")."""
+        """Liveliness samples as (b"put" | b"delete", key, arrival wall time): a token has no payload of its own."""
         import zenoh
 
         def on_sample(sample: Any) -> None:
             try:
-                kind = "delete" if sample.kind == zenoh.SampleKind.DELETE else "put"
+                kind = b"delete" if sample.kind == zenoh.SampleKind.DELETE else b"put"
                 if len(self.items) >= self.maxlen:
                     self.overflowed += 1
-                self.items.append((b"", str(sample.key_expr), kind))  # type: ignore[arg-type]
+                self.items.append((kind, str(sample.key_expr), time.time()))
                 self.wake.set()
             except Exception:
                 self.errors += 1

@@ -161,9 +161,9 @@ class RobotNode:
     def watch_liveliness(self) -> None:
         """Parent loss: within one lease of the parent's token going, stop or re-attach (on_parent_loss)."""
         changed = False
-        for _payload, key, kind in self.alive_inbox.drain():
+        for kind, key, _arrived in self.alive_inbox.drain():
             rid = key.rsplit("/", 1)[-1]
-            if kind == "delete":
+            if kind == b"delete":
                 self.alive.discard(rid)
             else:
                 self.alive.add(rid)

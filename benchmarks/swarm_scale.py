@@ -118,8 +118,8 @@ def run_figures(counters: dict[str, dict[str, Any]], parent_of: dict[str, str | 
     # summary.json, NaN in a robot's own counters), and a NaN in a sort or a max makes its result depend on
     # where the NaN happened to be.
     followers = [c for r, c in counters.items() if parent_of.get(r)]
-    p50 = sorted(v for c in followers if _finite(v := c.get("latency_p50_ms")))
-    p99 = [v for c in followers if _finite(v := c.get("latency_p99_ms"))]
+    p50 = sorted(float(c["latency_p50_ms"]) for c in followers if _finite(c.get("latency_p50_ms")))
+    p99 = [float(c["latency_p99_ms"]) for c in followers if _finite(c.get("latency_p99_ms"))]
     return {"deadline_miss_rate": (misses + skipped) / max(1, ticks + skipped),
             "delivered_fraction": delivered / max(1, expected), "skipped_ticks": skipped,
             "latency_p50_ms": p50[len(p50) // 2] if p50 else float("nan"),

@@ -41,7 +41,8 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                                                                        "dashboard"), help="leave a part out")
     p.set_defaults(run=run)
     p.add_subparsers(dest="bench", required=False, metavar="BENCHMARK")  # swarm bench faults joins here
-    return p
+    parser: argparse.ArgumentParser = p
+    return parser
 
 
 def _swarm(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
@@ -250,7 +251,7 @@ def run(args: argparse.Namespace) -> int:
                 break
         fig["max_robots_realtime_50hz"] = best
         rows.append(("max_robots_realtime_50hz", str(best), ">= 100", ok(best >= 100)))
-        starts = {r["robots"]: r for r in scale}
+        starts: dict[int, dict[str, Any] | None] = {r["robots"]: r for r in scale}
         if not quick and 100 not in starts:
             # The search stopped below 100: start 100 robots once more, for the start-up figure only.
             stages.begin("start-up of 100 robots")
@@ -260,10 +261,10 @@ def run(args: argparse.Namespace) -> int:
 
             parts.run("startup_s (N=100)", start100)
         for n in (10, 100):
-            r = starts.get(n)
-            if r is not None and r["startup_s"] is not None:
-                fig[f"startup_s_{n}"] = r["startup_s"]
-                rows.append((f"startup_s (N={n})", f"{r['startup_s']:.1f}", "launch to all ticking", ""))
+            start = starts.get(n)
+            if start is not None and start["startup_s"] is not None:
+                fig[f"startup_s_{n}"] = start["startup_s"]
+                rows.append((f"startup_s (N={n})", f"{start['startup_s']:.1f}", "launch to all ticking", ""))
 
     def dashboard() -> None:
         from benchmarks.dashboard_cpu import CHROMIUM

@@ -299,8 +299,8 @@ def analyse_run(sc: Scenario, run_dir: Path, clock: str, free_e12: dict[str, np.
     res.problems = record_problems(runs, ticks, clock, restarted)
     res.problems += [f"{rid} failed" for rid in summary.get("failed", [])]
     start, end = (window[0], window[1]) if window is not None else (None, None)
-    if kill is not None:
-        victim = kill.split("@")[0]
+    victim = kill.split("@")[0] if kill is not None else None
+    if victim is not None:
         died = float(runs[victim].t[-1]) if len(runs[victim].t) else 0.0
         if victim in restarted:
             rows = runs[victim]
@@ -310,7 +310,6 @@ def analyse_run(sc: Scenario, run_dir: Path, clock: str, free_e12: dict[str, np.
     res.min_distance = float(min_distances(runs, ticks, {r.id: (r.pose[0], r.pose[1]) for r in sc.robots}).min())
     t_end = (ticks - 1) * dt
     floor = sc.delta / 2
-    victim = kill.split("@")[0] if kill is not None else None
     for rid in FOLLOWERS:
         r = runs[rid]
         if len(r.t) == 0 or (rid == victim and rid not in restarted):

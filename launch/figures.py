@@ -20,7 +20,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeAlias
 
 import matplotlib as mpl
 import numpy as np
@@ -37,13 +37,19 @@ from swarm.reference import reference_state
 from swarm.scenario import Scenario
 from swarm.types import Array
 
+if TYPE_CHECKING:  # only the type checker reads it
+    from matplotlib.typing import RcKeyType
+
+Index: TypeAlias = np.ndarray[Any, np.dtype[np.integer[Any]]]
+"""Row or robot indices (any integer type numpy gives them)."""
+
 FEW_ROBOTS = 12  # up to this many robots: one colour and one legend entry per robot
 MAX_POINTS = 4000  # points per series after decimation
 MAX_TOTAL_POINTS = 400_000  # points per axes over all robots (many robots: fewer points each)
 SNAPSHOT_TIMES = (0.0, 20.0, 40.0, 60.0)  # s: the robots drawn in fig3 (a), as in the paper
 DPI = 150
 
-STYLE: dict[str, Any] = {
+STYLE: dict[RcKeyType, Any] = {
     "font.family": "serif",
     "mathtext.fontset": "dejavuserif",
     "font.size": 9.0,
@@ -69,7 +75,7 @@ class Palette:
 
     colors: Array  # (N, 4) RGBA
     labels: tuple[str, ...] | None  # per robot, or None when coloured by depth
-    depth: Array  # (N,) depth in the tree
+    depth: Index  # (N,) depth in the tree
     cmap: ListedColormap | None  # by depth only
     many: bool
 
@@ -92,7 +98,7 @@ class Palette:
         cmap = ListedColormap(mpl.colormaps["viridis"](np.linspace(0.0, 0.9, levels)))
         return cls(colors=cmap(depth), labels=None, depth=depth, cmap=cmap, many=True)
 
-    def legend(self, fig: Figure, members: Array | None = None, extra: Sequence[Line2D] = ()) -> None:
+    def legend(self, fig: Figure, members: Index | None = None, extra: Sequence[Line2D] = ()) -> None:
         """One legend above the axes for the robots ``members`` (default all), or a depth colour bar."""
         cols = np.arange(len(self.depth)) if members is None else np.asarray(members, dtype=np.int64)
         if not len(cols):
@@ -130,7 +136,7 @@ def points_per_series(n_robots: int) -> int:
     return max(200, min(MAX_POINTS, MAX_TOTAL_POINTS // max(1, n_robots)))
 
 
-def decimation(n_rows: int, n_robots: int) -> Array:
+def decimation(n_rows: int, n_robots: int) -> Index:
     """Evenly spaced row indices, about ``points_per_series`` of them, first and last kept (for paths)."""
     target = points_per_series(n_robots)
     if n_rows <= target:
@@ -165,7 +171,7 @@ def envelope(t: Array, y: Array, target: int) -> tuple[Array, Array]:
     return t[idx], np.take_along_axis(y, idx, axis=0)
 
 
-def _series(ax: Axes, x: Array, y: Array, pal: Palette, members: Array | None = None, lw: float = 1.0) -> None:
+def _series(ax: Axes, x: Array, y: Array, pal: Palette, members: Index | None = None, lw: float = 1.0) -> None:
     """One line per robot (columns of y, or of x too when x is 2-D); ``members`` selects robots."""
     cols = np.arange(y.shape[1]) if members is None else members
     xs = x if x.ndim == 2 else np.broadcast_to(x[:, None], y.shape)
@@ -188,7 +194,7 @@ def _unit_shapes(n_circle: int = 32) -> tuple[Array, Array]:
     return tri, np.stack((np.cos(a), np.sin(a)), axis=-1)
 
 
-def _draw_robots(ax: Axes, pose: Array, parent: Array, delta: float, pal: Palette) -> None:
+def _draw_robots(ax: Axes, pose: Array, parent: Index, delta: float, pal: Palette) -> None:
     """The formation at one instant: each robot a filled triangle along its heading in its delta circle,
     and (few robots) a dotted link to its parent."""
     child = np.flatnonzero(parent >= 0) if not pal.many else np.zeros(0, dtype=np.int64)
@@ -266,7 +272,7 @@ def fig3(sc: Scenario, rec: Records, pal: Palette) -> Figure:
     t_end = run_end(sc, rec)
     tr = np.linspace(0.0, t_end, max(2, min(MAX_POINTS, math.ceil(t_end / sc.dt) + 1)))
     ref = reference_state(sc.reference, tr)
-    ref_style = {"color": "0.55", "ls": (0, (4, 3)), "lw": 0.9}
+    ref_style: dict[str, Any] = {"color": "0.55", "ls": (0, (4, 3)), "lw": 0.9}
     idx = decimation(len(t), len(rec.ids))
     _series(ax_xy, x[idx], y[idx], pal)
     ax_xy.plot(ref.q[:, 0], ref.q[:, 1], zorder=3, **ref_style)
@@ -326,7 +332,7 @@ def _time_figure(
     pal: Palette,
     panels: Sequence[tuple[str, str, str]],
     caption: str,
-    members: Array | None = None,
+    members: Index | None = None,
     first: int = 0,
     height: float = 6.4,
 ) -> Figure:

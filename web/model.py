@@ -80,7 +80,8 @@ def depths_of(parents: Mapping[str, str | None]) -> dict[str, int]:
     root (depth 0), a cycle (a transient of re-attachment) stops at its first repeat."""
     out: dict[str, int] = {}
     for rid in parents:
-        chain, cur = [], rid
+        chain: list[str] = []
+        cur: str | None = rid
         while cur is not None and cur in parents and cur not in out and cur not in chain:
             chain.append(cur)
             cur = parents[cur]
@@ -249,7 +250,8 @@ class TrailBank:
     def points(self, i: int) -> np.ndarray:
         """(M, 3) robot i's trail, oldest first."""
         pts, valid = self.ordered()
-        return pts[i][valid[i]]
+        out: np.ndarray = pts[i][valid[i]]
+        return out
 
     def segments(self, colors: np.ndarray, fade: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
         """(S, 2, 2) segments of every trail and their (S, 2, 3) colours, fading with age toward white."""
@@ -561,7 +563,7 @@ class SwarmModel:
 
     def rows(self, now: float) -> list[dict[str, object]]:
         """One row per robot: parent, tick rate, sample latency, drop rate, |(e1,e2)|, |e3|, state."""
-        out = []
+        out: list[dict[str, object]] = []
         for rid, tr in self.tracks.items():
             e = tr.msg.e if tr.msg is not None else (math.nan,) * 3
             lat = tr.status.counters.get("latency_p50_ms", math.nan) if tr.status else math.nan

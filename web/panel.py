@@ -311,7 +311,7 @@ class Panel:
                     data=data, series=tuple(series), title=title, scales=scales, axes=axes, legend=legend,
                     cursor={"show": True, "drag": {"x": False, "y": False}}, aspect=PLOT_ASPECT,
                     padding=(14, 12, 0, 2))
-                self.plots[key].which = which  # type: ignore[attr-defined]
+                self.plots[key].which = which
         self.plot_rev = (m.version, m.tree_version)
         self.next_plot = 0.0  # new plots get their data at once
 

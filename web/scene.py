@@ -53,7 +53,7 @@ def ring_mesh(radius: float, width: float, segments: int = 48) -> tuple[np.ndarr
 
 def nice_step(x: float) -> float:
     """The 1-2-5 number nearest above x (grid cells)."""
-    e = 10 ** math.floor(math.log10(max(x, 1e-6)))
+    e = 10.0 ** math.floor(math.log10(max(x, 1e-6)))
     return next(m * e for m in (1, 2, 5, 10) if m * e >= x)
 
 
