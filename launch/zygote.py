@@ -71,6 +71,9 @@ def _robot(robot: Any, req: dict[str, Any], zygote_fds: set[int]) -> int:
     os.close(devnull)
     os.environ.clear()
     os.environ.update(req["env"])
+    # The launcher's environment replaced the one _preload set this in: without it, the robot's first kernel call
+    # (a read across a hole in its parent's history) would import numba and compile, a stall of a second or more.
+    os.environ.setdefault("SWARM_JIT", "0")
     os.chdir(req["cwd"])
     try:
         rc = robot.main(argv)

@@ -89,6 +89,38 @@ def test_generated_chain_of_20_converges(tmp_path: Path) -> None:
         assert r["final_e12"] * 100 < r["initial_e12"], rid
 
 
+def test_a_robot_reads_across_a_hole_without_importing_numba(tmp_path: Path) -> None:
+    """A launched robot runs the laws interpreted, as agents/__main__.py sets it, also after the zygote's fork: a
+    read across a hole (here a blackout of m's samples) calls a kernel, which with numba would import and compile
+    it in the robot, a stall of a second or more (seen as skipped ticks and a child gone stale)."""
+    out = tmp_path / "run"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--duration", "15", "--out", str(out),
+                           "--fault", "m->s1:blackout=2-3", "--listen", f"tcp/127.0.0.1:{free_port()}"),
+                 tmp_path / "launch.log") as proc:
+
+        def s1() -> int | None:
+            for pid in descendants_of(proc.pid):
+                with contextlib.suppress(OSError):
+                    if Path(f"/proc/{pid}/comm").read_text().strip() == "robot s1":
+                        return pid
+            return None
+
+        def s1_time() -> float:
+            with contextlib.suppress(OSError, ValueError, IndexError):
+                return float((out / "robots" / "s1.csv").read_text().splitlines()[-2].split(",")[0])
+            return 0.0
+
+        assert wait_for(lambda: s1_time() > 7.0, 30), (tmp_path / "launch.log").read_text()  # past t - T = 3 s
+        pid = s1()
+        assert pid is not None
+        maps = Path(f"/proc/{pid}/maps").read_text()
+        assert "llvmlite" not in maps and "numba" not in maps, "numba is loaded in robot s1"
+        assert proc.wait(timeout=60) == 0
+    counters = json.loads((out / "robots" / "s1.json").read_text())
+    assert counters["delivered"] < 1500 - 90, counters  # the blackout took m's samples of [2, 3) s
+    assert counters["skipped_ticks"] == 0, counters
+
+
 def test_ctrl_c_stops_every_process_within_two_seconds(tmp_path: Path) -> None:
     port = free_port()
     with running(swarm_cmd("launch", "paper", "--no-dashboard", "--listen", f"tcp/127.0.0.1:{port}"),
