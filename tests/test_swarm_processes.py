@@ -26,6 +26,15 @@ def run_swarm(*args: str, timeout: float = 240) -> subprocess.CompletedProcess[s
     return subprocess.run(swarm_cmd(*args), capture_output=True, text=True, timeout=timeout, env=env(), cwd=ROOT)
 
 
+def robot_pid(launcher: int, rid: str) -> int | None:
+    """The PID of the launcher's robot ``rid`` (named ``robot <id>`` for ps), or None if it has none now."""
+    for pid in descendants_of(launcher):
+        with contextlib.suppress(OSError):
+            if Path(f"/proc/{pid}/comm").read_text().strip() == f"robot {rid}":
+                return pid
+    return None
+
+
 def sim(tmp: Path, *args: str) -> Path:
     out = tmp / "sim"
     res = run_swarm("sim", *args, "--out", str(out), "--quiet")
@@ -98,20 +107,13 @@ def test_a_robot_reads_across_a_hole_without_importing_numba(tmp_path: Path) -> 
                            "--fault", "m->s1:blackout=2-3", "--listen", f"tcp/127.0.0.1:{free_port()}"),
                  tmp_path / "launch.log") as proc:
 
-        def s1() -> int | None:
-            for pid in descendants_of(proc.pid):
-                with contextlib.suppress(OSError):
-                    if Path(f"/proc/{pid}/comm").read_text().strip() == "robot s1":
-                        return pid
-            return None
-
         def s1_time() -> float:
             with contextlib.suppress(OSError, ValueError, IndexError):
                 return float((out / "robots" / "s1.csv").read_text().splitlines()[-2].split(",")[0])
             return 0.0
 
         assert wait_for(lambda: s1_time() > 7.0, 30), (tmp_path / "launch.log").read_text()  # past t - T = 3 s
-        pid = s1()
+        pid = robot_pid(proc.pid, "s1")
         assert pid is not None
         maps = Path(f"/proc/{pid}/maps").read_text()
         assert "llvmlite" not in maps and "numba" not in maps, "numba is loaded in robot s1"
@@ -481,11 +483,7 @@ def test_a_robot_that_keeps_dying_is_restarted_five_times_then_counted_failed(tm
                            "--listen", f"tcp/127.0.0.1:{free_port()}"), tmp_path / "launch.log") as proc:
 
         def s2() -> int | None:
-            for pid in descendants_of(proc.pid):
-                with contextlib.suppress(OSError):
-                    if Path(f"/proc/{pid}/comm").read_text().strip() == "robot s2":
-                        return pid
-            return None
+            return robot_pid(proc.pid, "s2")
 
         killed: list[int] = []
         for _ in range(MAX_RESTARTS + 1):  # the first process, then each restart
