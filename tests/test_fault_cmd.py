@@ -43,7 +43,8 @@ class Swarm:
         e0, d0 = self.followed(rid)
         time.sleep(seconds)
         e1, d1 = self.followed(rid)
-        assert e1 - e0 > 50, (rid, e0, e1)  # the parent ran meanwhile (100 ticks a second)
+        # The parent ran meanwhile (100 ticks a second), counted by statuses ~4 a second: 25 ticks apart either way.
+        assert e1 - e0 > 50 * seconds, (rid, seconds, e0, e1)
         return 1.0 - (d1 - d0) / (e1 - e0)
 
 
@@ -108,7 +109,7 @@ def test_a_fault_on_a_link_is_applied_and_a_clear_removes_it(swarm: Swarm) -> No
     assert (res.returncode, res.stdout, res.stderr) == (0, "applied m->s1:drop=0.5\n", ""), res
     time.sleep(0.3)  # the status in hand may predate the fault
     assert 0.3 < swarm.window_drop("s1", 2.0) < 0.7
-    assert swarm.window_drop("s2", 0.5) < 0.05  # only m -> s1 was named
+    assert swarm.window_drop("s2", 1.0) < 0.05  # only m -> s1 was named
     res = fault(swarm, "--clear")
     assert (res.returncode, res.stdout, res.stderr) == (0, "cleared every fault\n", ""), res
     time.sleep(0.3)
