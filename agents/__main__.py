@@ -6,15 +6,16 @@ import os
 import sys
 from pathlib import Path
 
-# A robot runs the core's laws interpreted (swarm.jit): the same source and the same numbers as the compiled
-# simulator, without numba's import (~0.35 s of CPU and ~60 MB per process, for one robot's few laws a tick).
-# SWARM_JIT=1 in the environment compiles them here too.
-os.environ.setdefault("SWARM_JIT", "0")
-
 from swarm.scenario import ScenarioError, fault_option
 
 
 def main(argv: list[str] | None = None) -> int:
+    # A robot runs the core's laws interpreted (swarm.jit): the same source and the same numbers as the compiled
+    # simulator, without numba's import (~0.35 s of CPU and ~60 MB per process, for one robot's few laws a tick)
+    # and without compiling a kernel on its first read across a hole (a stall of a second or more). Set here, not
+    # at import: the zygote imports this module once and hands each forked robot the launcher's environment.
+    # SWARM_JIT=1 in the environment compiles them here too.
+    os.environ.setdefault("SWARM_JIT", "0")
     from agents.node import FIRST_CLOCK_TIMEOUT, main_node
     from launch.security import add_client_options, client_options_extra
     from launch.zenoh_config import DEFAULT_ENDPOINT, load_config_file

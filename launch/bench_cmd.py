@@ -28,7 +28,7 @@ from swarm.record import json_text
 
 
 def add_parser(sub: Any) -> argparse.ArgumentParser:
-    p = sub.add_parser(
+    p: argparse.ArgumentParser = sub.add_parser(
         "bench",
         help="run the project's benchmarks and print one table",
         description="Run every benchmark (simulator speed beside a per-robot loop, pose latency beside bare Zenoh, "
@@ -41,8 +41,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
                                                                        "dashboard"), help="leave a part out")
     p.set_defaults(run=run)
     p.add_subparsers(dest="bench", required=False, metavar="BENCHMARK")  # swarm bench faults joins here
-    parser: argparse.ArgumentParser = p
-    return parser
+    return p
 
 
 def _swarm(*args: str, timeout: float = 600) -> subprocess.CompletedProcess[str]:
@@ -251,7 +250,7 @@ def run(args: argparse.Namespace) -> int:
                 break
         fig["max_robots_realtime_50hz"] = best
         rows.append(("max_robots_realtime_50hz", str(best), ">= 100", ok(best >= 100)))
-        starts: dict[int, dict[str, Any] | None] = {r["robots"]: r for r in scale}
+        starts = {r["robots"]: r for r in scale}
         if not quick and 100 not in starts:
             # The search stopped below 100: start 100 robots once more, for the start-up figure only.
             stages.begin("start-up of 100 robots")

@@ -42,7 +42,7 @@ SPAWN_TIMEOUT = 30.0  # s for the zygote to answer a spawn (it forks in millisec
 
 def _preload() -> Any:
     """Import what a robot imports (``agents.__main__`` and the modules its ``main`` imports on call)."""
-    os.environ.setdefault("SWARM_JIT", "0")  # as agents/__main__.py sets it: robots run the laws interpreted
+    os.environ.setdefault("SWARM_JIT", "0")  # no import here runs a kernel; should one, interpreted, as a robot
     os.environ["OPENBLAS_NUM_THREADS"] = "1"  # else numpy's import starts a thread, and the zygote must have none
     # zenoh: the module only (no session, no runtime, no thread); the rest: what agents.__main__.main imports
     for name in ("zenoh", "agents.node", "launch.security", "launch.zenoh_config", "swarm.options"):
@@ -71,9 +71,6 @@ def _robot(robot: Any, req: dict[str, Any], zygote_fds: set[int]) -> int:
     os.close(devnull)
     os.environ.clear()
     os.environ.update(req["env"])
-    # The launcher's environment replaced the one _preload set this in: without it, the robot's first kernel call
-    # (a read across a hole in its parent's history) would import numba and compile, a stall of a second or more.
-    os.environ.setdefault("SWARM_JIT", "0")
     os.chdir(req["cwd"])
     try:
         rc = robot.main(argv)
