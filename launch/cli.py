@@ -43,6 +43,3 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, OutDirError) as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("swarm: interrupted", file=sys.stderr)
-        return 130

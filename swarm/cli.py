@@ -31,10 +31,16 @@ def prefer_own_shells() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    prefer_own_shells()
-    from launch.cli import main as run
+    try:
+        prefer_own_shells()
+        # Importing the shells takes a few tenths of a second, before any command installs its own signal
+        # handlers: a Ctrl-C in that window is the user's, not a crash.
+        from launch.cli import main as run
 
-    return int(run(argv))  # launch.* is not followed by mypy (pyproject), so run() is Any to it
+        return int(run(argv))
+    except KeyboardInterrupt:
+        print("swarm: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

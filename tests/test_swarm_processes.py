@@ -142,6 +142,22 @@ def test_ctrl_c_stops_every_process_within_two_seconds(tmp_path: Path) -> None:
     assert "stopping" in (tmp_path / "launch.log").read_text()
 
 
+@pytest.mark.parametrize("after", [0.1, 0.25, 0.4])
+def test_ctrl_c_during_start_up_stops_without_a_traceback(tmp_path: Path, after: float) -> None:
+    """The first few tenths of a second go to importing the shells, before the launcher's handlers exist: a
+    Ctrl-C there is still the user's, answered in one line."""
+    port = free_port()
+    log = tmp_path / "launch.log"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--listen", f"tcp/127.0.0.1:{port}"), log) as proc:
+        time.sleep(after)
+        proc.send_signal(signal.SIGINT)
+        rc = proc.wait(timeout=10)
+    text = log.read_text()
+    assert "Traceback" not in text, text
+    # Before Python's own handler is in place the signal ends the process as it would any program.
+    assert rc in (130, -signal.SIGINT), (rc, text)
+
+
 @pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGKILL])
 def test_a_closed_terminal_or_a_killed_launcher_leaves_no_process(tmp_path: Path, sig: signal.Signals) -> None:
     """SIGHUP (the terminal closed) stops the run as Ctrl-C does and keeps its results; after SIGKILL, which
