@@ -14,7 +14,7 @@ from launch.security import SecurityError, add_client_options, client_options_ex
 from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, client_config, open_session, undeclare_all
 from swarm.faults import FaultError, parse_fault, split_link
 from swarm.messages import ControlMessage, Rejected, alive_key, control_key, decode_status, robot_of_key, status_key
-from swarm.options import endpoint
+from swarm.options import endpoint, swarm_name
 from swarm.scenario import parents_link_problem
 
 ALIVE_TIMEOUT = 1.0  # s the liveliness query may take; it returns as soon as the router has answered
@@ -33,7 +33,8 @@ def add_parser(sub: Any) -> None:
     )
     p.add_argument("spec", nargs="?", metavar="LINK:ITEMS", help='PARENT->CHILD or "*", then items')
     p.add_argument("--clear", action="store_true", help="remove every fault, the scenario's included")
-    p.add_argument("--swarm", default="paper", help="the swarm's name (its scenario's name; default paper)")
+    p.add_argument("--swarm", default="paper", type=swarm_name,
+                   help="the swarm's name (its scenario's name; default paper)")
     p.add_argument("--connect", action="append", type=endpoint, metavar="ENDPOINT",
                    help=f"router (default {DEFAULT_ENDPOINT})")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE",

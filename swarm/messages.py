@@ -14,6 +14,7 @@ Every decoder returns either the message or a ``Rejected`` reason; no input rais
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields, replace
@@ -34,6 +35,19 @@ HISTORY_LEN = 8  # previous samples repeated in each pose message: a loss costs 
 # run sends a ninth of the messages; the child takes it apart into the messages of each tick (``batch_ticks``).
 BATCH_MAX = HISTORY_LEN + 1
 HISTORY_MAX = HISTORY_LEN + BATCH_MAX - 1  # previous samples in a batch: each tick's message keeps its own 8
+
+
+def key_chunk_problem(text: str) -> str | None:
+    """Why ``text`` cannot be one chunk of the swarm's Zenoh keys (a swarm's name, a robot's id), or None: an
+    empty chunk is refused by Zenoh, a wildcard or "/" would reach other swarms' or robots' keys, and a chunk
+    starting with "@" is taken verbatim, so no wildcard would ever match it."""
+    if not text:
+        return "may not be empty (it is part of a Zenoh key)"
+    if any(c in text for c in "/*$#? "):
+        return f'{json.dumps(text)} may not contain "/", "*", "$", "#", "?" or spaces (it is part of a Zenoh key)'
+    if text.startswith("@"):
+        return f'{json.dumps(text)} may not start with "@" (a verbatim Zenoh key chunk)'
+    return None
 
 
 def pose_key(swarm: str, robot: str) -> str:

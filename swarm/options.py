@@ -9,6 +9,7 @@ from collections.abc import Callable
 from typing import Any, TypeVar
 
 from swarm.formation import TOPOLOGIES
+from swarm.messages import key_chunk_problem
 from swarm.scenario import Scenario, ScenarioError, load_scenario, with_generated_formation, with_overrides
 
 T = TypeVar("T")
@@ -61,6 +62,15 @@ def port(text: str) -> int:
     if not 1 <= v <= 65535:
         raise argparse.ArgumentTypeError(f"must be a port from 1 to 65535, got {text}")
     return v
+
+
+def swarm_name(text: str) -> str:
+    """An argparse type: a swarm's name as a scenario file may give it (a wildcard would reach every swarm on
+    the router)."""
+    problem = key_chunk_problem(text)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(problem)
+    return text
 
 
 def add_scenario_options(p: argparse.ArgumentParser) -> None:

@@ -96,6 +96,11 @@ def fault(swarm: Swarm, *args: str) -> subprocess.CompletedProcess[str]:
         (["--swarm", "nosuch", "m->s1:drop=0.3"], 3, 'swarm fault: no robot of swarm "nosuch" is alive at {ep}'),
         (["--swarm", "nosuch", "*:drop=0.3"], 3, 'swarm fault: no robot of swarm "nosuch" is alive at {ep}'),
         (["--swarm", "nosuch", "--clear"], 3, 'swarm fault: no robot of swarm "nosuch" is alive at {ep}'),
+        # A wildcard would reach every swarm on the router, this one included; an empty name is no Zenoh key.
+        (["--swarm", "*", "*:drop=0.3"], 2, 'swarm fault: argument --swarm: "*" may not contain "/", "*", "$", "#", '
+         '"?" or spaces (it is part of a Zenoh key) (see swarm fault --help)'),
+        (["--swarm", "", "--clear"], 2,
+         "swarm fault: argument --swarm: may not be empty (it is part of a Zenoh key) (see swarm fault --help)"),
     ],
 )
 def test_a_mistake_is_refused_in_one_line(swarm: Swarm, args: list[str], code: int, line: str) -> None:

@@ -233,7 +233,7 @@ class Dashboard:
 
 def add_dashboard_options(p: argparse.ArgumentParser) -> None:
     from swarm.formation import TOPOLOGIES
-    from swarm.options import count, endpoint, port
+    from swarm.options import count, endpoint, port, swarm_name
 
     p.add_argument("scenario", nargs="?", metavar="SCENARIO",
                    help="the running swarm's scenario (file or built-in name); without it the robots and their "
@@ -243,7 +243,8 @@ def add_dashboard_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--branching", type=count, help="as given to `swarm launch`")
     p.add_argument("--duration", type=float, metavar="S", help="as given to `swarm launch`")
     p.add_argument("--dt", type=float, metavar="S", help="as given to `swarm launch`")
-    p.add_argument("--swarm", metavar="NAME", help="the swarm's name (default: the scenario's, else paper)")
+    p.add_argument("--swarm", metavar="NAME", type=swarm_name,
+                   help="the swarm's name (default: the scenario's, else paper)")
     p.add_argument("--connect", action="append", type=endpoint, metavar="ENDPOINT",
                    help=f"the swarm's Zenoh router (repeatable; default {DEFAULT_ENDPOINT})")
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a standard Zenoh JSON5 config to start from")
