@@ -116,6 +116,10 @@ class Launch:
         self.kills: dict[str, float] = dict(parse_kill(k) for k in args.kill)  # robot -> swarm time to kill it
         self.killed: dict[str, float] = {}  # robot -> swarm time of its pose that triggered the kill
         self.gone: set[str] = set()  # killed by --kill and not restarted: down, but not a failure
+        self.watch_session: Any = None  # the launcher's own Zenoh session (open_watch)
+        self.swarm_watch: SwarmWatch | None = None
+        self.kill_subs: list[Any] = []
+        self.watch_start = time.monotonic()
 
     def common(self, principal: str | None = None) -> list[str]:
         """Endpoints and config of a child; under --secure/--tls, the login of ``principal`` and the CA."""
@@ -304,26 +308,38 @@ class Launch:
 
         return on_pose
 
-    def watch(self) -> None:
+    def open_watch(self) -> None:
+        """The launcher's own session: the live table's statuses and the --kill triggers. Opened before any
+        robot starts, since a short lockstep run can be over before the dashboard says it is ready."""
         session = open_session(client_config(self.endpoints, self.args.zenoh_config, self.client_extra("clock")),
                                "launcher")
-        watch = SwarmWatch.start(session, self.sc.name, {r.id: r.parent for r in self.sc.robots})
-        kill_subs = [session.declare_subscriber(pose_key(self.sc.name, rid), self.kill_when_due(rid, at))
-                     for rid, at in self.kills.items()]
-        start = time.monotonic()
-        try:
-            with Live(render(self.sc, watch.snapshot(), start, self.args), console=self.console,
-                      refresh_per_second=4, transient=False) as live:
-                while not self.stop_requested and self.check_children():
-                    time.sleep(0.25)
-                    live.update(render(self.sc, watch.snapshot(), start, self.args))
-            if not self.console.is_terminal:
-                self.console.line()  # rich ends a terminal's table with a newline, not a pipe's or a file's
-        finally:
-            for s in kill_subs:
-                s.undeclare()
-            watch.close()
-            session.close()
+        self.watch_session = session
+        self.swarm_watch = SwarmWatch.start(session, self.sc.name, {r.id: r.parent for r in self.sc.robots})
+        self.kill_subs = [session.declare_subscriber(pose_key(self.sc.name, rid), self.kill_when_due(rid, at))
+                          for rid, at in self.kills.items()]
+        self.watch_start = time.monotonic()
+
+    def watch(self) -> None:
+        """The live table until the run ends (every robot done or gone) or a stop is asked for."""
+        watch, start = self.swarm_watch, self.watch_start
+        assert watch is not None, "open_watch first"
+        with Live(render(self.sc, watch.snapshot(), start, self.args), console=self.console,
+                  refresh_per_second=4, transient=False) as live:
+            while not self.stop_requested and self.check_children():
+                time.sleep(0.25)
+                live.update(render(self.sc, watch.snapshot(), start, self.args))
+        if not self.console.is_terminal:
+            self.console.line()  # rich ends a terminal's table with a newline, not a pipe's or a file's
+
+    def close_watch(self) -> None:
+        if self.watch_session is None:
+            return
+        for s in self.kill_subs:
+            s.undeclare()
+        if self.swarm_watch is not None:
+            self.swarm_watch.close()
+        self.watch_session.close()
+        self.watch_session = None
 
     def finish(self, wall: float) -> dict[str, Any] | None:
         if self.args.out is None or not (self.run_dir / "robots").is_dir():
@@ -339,6 +355,7 @@ class Launch:
         return summary
 
     def cleanup(self) -> None:
+        self.close_watch()
         self.children.stop()
         if self.tmp is not None:
             shutil.rmtree(self.tmp, ignore_errors=True)
@@ -433,6 +450,7 @@ def run(args: argparse.Namespace) -> int:
     code = 0
     try:
         launch.start_router()
+        launch.open_watch()
         launch.start_dashboard()
         launch.start_clock()
         launch.start_robots()

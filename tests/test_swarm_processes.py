@@ -98,6 +98,18 @@ def test_generated_chain_of_20_converges(tmp_path: Path) -> None:
         assert r["final_e12"] * 100 < r["initial_e12"], rid
 
 
+def test_the_live_table_of_a_run_over_before_its_dashboard_is_ready_ends_with_every_robot_done(tmp_path: Path) -> None:
+    """The launcher waits for the dashboard to say it serves (a second or two) while the robots already run; a
+    20 s lockstep run of the paper ticks in under one, and its table once read the robots' start ("starting",
+    tick -1, t = 0.0) because the launcher began to listen only after the dashboard's wait."""
+    res = run_swarm("launch", "paper", "--clock", "lockstep", "--duration", "20", "--dashboard-port", str(free_port()),
+                    "--listen", f"tcp/127.0.0.1:{free_port()}")
+    assert res.returncode == 0, res.stderr
+    rows = [ln for ln in res.stderr.splitlines() if re.match(r"^│ +(m|s1|s2) │", ln)]
+    assert len(rows) == 3 and all(" 1999 │" in ln and ln.rstrip(" │").endswith("done") for ln in rows), res.stderr
+    assert re.search(r"t = +20\.0 / 20 s", res.stderr), res.stderr
+
+
 def test_a_robot_reads_across_a_hole_without_importing_numba(tmp_path: Path) -> None:
     """A launched robot runs the laws interpreted, as agents/__main__.py sets it, also after the zygote's fork: a
     read across a hole (here a blackout of m's samples) calls a kernel, which with numba would import and compile
