@@ -79,6 +79,7 @@ class RobotNode:
         self.reject = RejectLog(f"robot {robot_id}", self.counters.rejected)  # counts and logs refusals
         self.clock_guard = ClockGuard(clock_mode, sc.ticks, sc.dt, window)
         self.stopping = False
+        self.stopped_by_clock = False  # the clock said the run is over (its end, or an operator's stop)
         self.state = "starting"
         self.clock: ClockMessage | None = None
         self.parent_inbox, self.ctl_inbox = Inbox(), Inbox()
@@ -229,6 +230,7 @@ class RobotNode:
                     continue
                 self.clock = msg
                 if msg.stop:
+                    self.stopped_by_clock = True
                     raise Stop
                 continue
             cmd = decode_control(payload)
@@ -516,7 +518,11 @@ def main_node(sc: Scenario, robot_id: str, **kw: Any) -> int:
     try:
         node.run()
     except Stop:
-        pass
+        left = node.last_out is None or node.last_out.k < sc.ticks - 1
+        if node.stopped_by_clock and left:
+            at = "before its first tick" if node.last_out is None else f"at t = {node.last_out.k * sc.dt:.2f} s"
+            print(f"robot {robot_id}: the swarm's clock ended the run {at}, before this robot's end at "
+                  f"{sc.duration:g} s", file=sys.stderr)
     except RuntimeError as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 4

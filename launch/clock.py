@@ -113,8 +113,13 @@ class Clock:
                     self.paused_at = None
                     self.publish()
             elif cmd.command == "stop":
-                self.pub.put(ClockMessage(mode=self.mode, epoch=self.epoch, speed=self.speed, stop=True).encode())
+                self.announce_stop()
             self.lock.notify_all()
+
+    def announce_stop(self) -> None:
+        """The run is over for every robot: an operator's stop, or the clock's own end. A robot started by hand
+        with a longer scenario than the launcher's would otherwise tick on alone after the run."""
+        self.pub.put(ClockMessage(mode=self.mode, epoch=self.epoch, speed=self.speed, stop=True).encode())
 
     def publish(self, k: int = -1) -> None:
         self.pub.put(ClockMessage(mode=self.mode, epoch=self.epoch, speed=self.speed, k=k,
@@ -203,6 +208,7 @@ def main(argv: list[str] | None = None) -> int:
         clock = Clock(session, args.swarm, args.mode, args.dt, args.speed, args.ticks,
                       [r for r in args.expect.split(",") if r], args.window)
         clock.run(stop, args.start_timeout)
+        clock.announce_stop()
     except RuntimeError as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 4

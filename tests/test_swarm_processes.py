@@ -348,6 +348,26 @@ def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
     assert e12[-1] < 0.1 * e12[0]
 
 
+def test_a_robot_started_by_hand_with_a_longer_run_stops_when_the_swarm_ends(tmp_path: Path) -> None:
+    """A hand-started robot whose scenario runs 30 s joins a 4 s run: the clock's end stops it too, with a line
+    saying why, instead of it ticking on alone after the router and the clock are gone."""
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "4",
+                           "--listen", ep), tmp_path / "launch.log") as proc:
+        assert wait_for(lambda: port_in_use(port), 20), (tmp_path / "launch.log").read_text()
+        hand = tmp_path / "hand"
+        with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", "30",
+                      "--out", str(hand)], tmp_path / "s2.log") as robot:
+            assert robot.wait(timeout=30) == 0, (tmp_path / "s2.log").read_text()
+        assert proc.wait(timeout=30) == 0, (tmp_path / "launch.log").read_text()
+    log = (tmp_path / "s2.log").read_text()
+    assert re.search(r"robot s2: the swarm's clock ended the run at t = \d+\.\d\d s, before this robot's end at 30 s",
+                     log), log
+    last_t = float((hand / "s2.csv").read_text().splitlines()[-1].split(",")[0])
+    assert 3.9 <= last_t < 8.0, last_t  # the clock ends 2 s after the run's last tick
+
+
 def test_a_launcher_that_starts_no_robot_serves_those_started_elsewhere(tmp_path: Path) -> None:
     """With every robot --skip'ped, the launcher's router and clock stay up until the run's end."""
     port = free_port()
