@@ -35,6 +35,7 @@ from swarm.options import (
     scenario_options_argv,
 )
 from swarm.scenario import Scenario
+from web import DEFAULT_HOST, DEFAULT_PORT
 
 ROUTER_START_TIMEOUT = 10.0
 MAX_RESTARTS = 5  # per robot (restart = true): one that keeps dying is a failure, not restarted forever
@@ -63,9 +64,9 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--plot", action="store_true",
                    help="with --out: also write fig3.png .. fig6.png of the run, as `swarm sim --plot` does")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the web dashboard")
-    p.add_argument("--dashboard-port", type=port, default=8080, metavar="PORT",
-                   help="the dashboard's web port (default 8080)")
-    p.add_argument("--dashboard-host", default="127.0.0.1", metavar="HOST",
+    p.add_argument("--dashboard-port", type=port, metavar="PORT",
+                   help=f"the dashboard's web port (default {DEFAULT_PORT})")
+    p.add_argument("--dashboard-host", metavar="HOST",
                    help="the address the dashboard listens on (default 127.0.0.1: this machine only)")
     p.add_argument("--listen", action="append", type=endpoint, metavar="ENDPOINT",
                    help=f"where the router listens (repeatable; default {DEFAULT_ENDPOINT})")
@@ -412,6 +413,13 @@ def run(args: argparse.Namespace) -> int:
         other = "realtime" if wrong_clock == "--speed" else "lockstep"
         errors.print(f"swarm: {wrong_clock} is for --clock {other} (this run's clock is {args.clock})")
         return 2
+    given = [o for o, v in (("--dashboard-port", args.dashboard_port), ("--dashboard-host", args.dashboard_host))
+             if v is not None]
+    if args.no_dashboard and given:
+        errors.print(f"swarm: {given[0]} is for the dashboard, which --no-dashboard leaves out")
+        return 2
+    args.dashboard_port = DEFAULT_PORT if args.dashboard_port is None else args.dashboard_port
+    args.dashboard_host = DEFAULT_HOST if args.dashboard_host is None else args.dashboard_host
     args.speed = 1.0 if args.speed is None else args.speed
     args.window = LOCKSTEP_WINDOW if args.window is None else args.window
     if args.zenoh_config is not None:

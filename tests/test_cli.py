@@ -131,6 +131,10 @@ def test_zenoh_refusing_a_config_value_is_one_line_naming_it() -> None:
      "swarm: --speed is for --clock realtime (this run's clock is lockstep)"),
     (["launch", "paper", "--window", "5"], "swarm: --window is for --clock lockstep (this run's clock is realtime)"),
     (["launch", "paper", "--kill", "s1@80"], "swarm: --kill s1@80: the run ends at t = 80 s"),
+    (["launch", "paper", "--dashboard-port", "9000"],
+     "swarm: --dashboard-port is for the dashboard, which --no-dashboard leaves out"),
+    (["launch", "paper", "--dashboard-host", "0.0.0.0"],
+     "swarm: --dashboard-host is for the dashboard, which --no-dashboard leaves out"),
 ])
 def test_an_option_that_would_change_nothing_is_refused(argv: list[str], message: str, tmp_path: Path,
                                                         capsys: pytest.CaptureFixture[str]) -> None:

@@ -24,14 +24,13 @@ from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_fil
 from swarm.faults import FaultSpec
 from swarm.messages import CONTROL_COMMANDS, ControlMessage, Rejected, control_key, decode_pose, pose_key
 from swarm.scenario import Scenario
+from web import DEFAULT_HOST, DEFAULT_PORT
 from web.model import SwarmModel, initial_link_values
 
 FRAME_HZ = 20.0
 GUI_HZ = 5.0
 TRAIL_HZ = 2.0  # the full trails (20 s of every robot) are most of the scene's bytes; their newest part is every frame
 RETRY = 1.0  # s between attempts to reach the router
-DEFAULT_PORT = 8080
-DEFAULT_HOST = "127.0.0.1"
 
 
 def port_free(host: str, port: int) -> bool:
