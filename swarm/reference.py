@@ -186,6 +186,21 @@ class Waypoints:
     def period(self) -> float | None:
         return self.period_s
 
+    def segment_reach(self) -> Array:
+        """A bound on |x| and |y| over each segment (row i: from points[i] to the next), overshoot included.
+
+        A cubic Hermite segment of time h from p0 to p1 with end velocities m0, m1 stays within
+        max(|p0|, |p1|) + 4/27 h (|m0| + |m1|) on each axis: its basis h00 + h01 = 1 with both >= 0, and
+        |h10|, |h11| <= 4/27.
+        """
+        pts: Array = self._pts  # type: ignore[attr-defined]
+        knots: Array = self._knots  # type: ignore[attr-defined]
+        m: Array = self._slopes  # type: ignore[attr-defined]
+        nxt = np.roll(np.arange(len(pts)), -1)
+        h = np.diff(knots)[:, None]
+        bound: Array = np.maximum(np.abs(pts), np.abs(pts[nxt])) + 4.0 / 27.0 * h * (np.abs(m) + np.abs(m[nxt]))
+        return bound
+
     def flat_outputs(self, t: Array | float) -> FlatOutputs:
         pts: Array = self._pts  # type: ignore[attr-defined]
         knots: Array = self._knots  # type: ignore[attr-defined]

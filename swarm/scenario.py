@@ -27,7 +27,7 @@ from swarm.formation import (
     generated_ids,
     generated_parents,
 )
-from swarm.messages import MAX_ABS
+from swarm.messages import MAX_ABS, MAX_ID
 from swarm.observer import DEFAULT_GAINS, OBSERVER_KINDS, correction_step_growth
 from swarm.reference import Circle, Lissajous, Reference, Waypoints, reference_state
 
@@ -146,6 +146,43 @@ def _duration(raw: Any, key: str, dt: float) -> float:
     return v
 
 
+def _coordinate(v: float, key: str) -> float:
+    """A pose's or a path's coordinate: within MAX_ABS, as every pose message of the swarm carries its numbers
+    within MAX_ABS (``swarm.messages``); beyond it a child would reject all its parent's poses and wait forever."""
+    if abs(v) > MAX_ABS:
+        raise _fail(key, f"must be within ±{MAX_ABS:g}, the largest coordinate the swarm's messages carry; "
+                         f"got {v:.12g}")
+    return v
+
+
+def _reach(key: str, reach: float, what: str, how: str = "") -> None:
+    """Refuse a path that may reach ``reach`` (``what`` it is, ``how`` it is bounded) beyond MAX_ABS: the root
+    would publish poses on it that every message check refuses."""
+    if reach > MAX_ABS:
+        raise _fail(key, f"{what} = {reach:.12g}{how}, beyond ±{MAX_ABS:g}, the largest coordinate the swarm's "
+                         "messages carry")
+
+
+def _robot_id(raw: Any, key: str) -> str:
+    """A robot's id: a chunk of the swarm's Zenoh keys, a plain trajectory.csv cell, one side of a fault's
+    "PARENT->CHILD" link (``swarm.faults.split_link``) and the id every message carries (at most MAX_ID long)."""
+    rid = _str(raw, key)
+    shown = json.dumps(rid)
+    if any(c in rid for c in '/*$#? ,"\n\r'):
+        raise _fail(key, f'{shown} may not contain "/", "*", "$", "#", "?", spaces (it is a Zenoh key), commas, '
+                         'double quotes or line breaks (it is a trajectory.csv cell)')
+    if rid.startswith("@"):  # Zenoh takes a chunk starting with @ verbatim: no wildcard would ever match it
+        raise _fail(key, f'{shown} may not start with "@" (a verbatim Zenoh key chunk)')
+    # split_link refuses these: the robot's own link name (and any --fault naming it) could not be parsed.
+    if "->" in rid:
+        raise _fail(key, f'{shown} may not contain "->" (it separates PARENT->CHILD in a link\'s name)')
+    if any(c.isspace() for c in rid):
+        raise _fail(key, f"{shown} may not contain whitespace (a link's name has none)")
+    if len(rid) > MAX_ID:
+        raise _fail(key, f"{shown} is {len(rid)} characters long: the swarm's messages carry ids of at most {MAX_ID}")
+    return rid
+
+
 def _int(raw: Any, key: str, lo: int) -> int:
     if isinstance(raw, bool) or not isinstance(raw, int):
         raise _fail(key, f"expected an integer, got {_show(raw)}")
@@ -213,6 +250,12 @@ _FORMATION = {"topology", "robots", "branching", "gains", "observer", "spacing"}
 
 
 def _reference(raw: Any) -> Reference:
+    ref = _path(raw)
+    _check_reach(ref)
+    return ref
+
+
+def _path(raw: Any) -> Reference:
     t = _table(raw, "reference")
     kind = _str(t.get("type"), "reference.type", tuple(_REF))
     _no_unknown(t, _REF[kind], "reference.")
@@ -246,6 +289,36 @@ def _reference(raw: Any) -> Reference:
         raise _fail("reference.points", str(exc)) from None
 
 
+def _check_reach(ref: Reference) -> None:
+    """Refuse a path that may leave |x|, |y| <= MAX_ABS, by a bound from its parameters (exact for a moving
+    lissajous or circle: sin and cos reach +-1)."""
+    if isinstance(ref, Waypoints):
+        _check_waypoints_reach(ref)
+        return
+    assert isinstance(ref, Lissajous | Circle), ref
+    for i, axis in enumerate("xy"):
+        c = _coordinate(ref.center[i], f"reference.center[{i}]")
+        if isinstance(ref, Lissajous):
+            _reach(f"reference.amplitude[{i}]", abs(c) + abs(ref.amplitude[i]),
+                   f"the path may reach |{axis}| = |center[{i}]| + |amplitude[{i}]|")
+        else:
+            _reach("reference.radius", abs(c) + ref.radius, f"the path may reach |{axis}| = |center[{i}]| + radius")
+
+
+def _check_waypoints_reach(ref: Waypoints) -> None:
+    """Every point within MAX_ABS, and the spline between them too (by ``Waypoints.segment_reach``)."""
+    for i, p in enumerate(ref.points):
+        for j, v in enumerate(p):
+            _coordinate(v, f"reference.points[{i}][{j}]")
+    n = len(ref.points)
+    for i, row in enumerate(ref.segment_reach()):
+        for a, axis in enumerate("xy"):
+            _reach("reference.points", float(row[a]),
+                   f"between points[{i}] and points[{(i + 1) % n}] the spline may reach |{axis}|",
+                   f" (a bound: the larger |{axis}| of the two plus 4/27 of the segment's time times the sum of "
+                   f"|d{axis}/dt| at its ends)")
+
+
 def _observer(raw: Any, key: str) -> ObserverSpec:
     t = _table(raw, key)
     _no_unknown(t, {"type", "lambda1", "lambda2", "initial_error"}, f"{key}.")
@@ -264,16 +337,11 @@ def _robot(raw: Any, i: int, d: dict[str, float]) -> RobotSpec:
     key = f"robot[{i}]"
     t = _table(raw, key)
     _no_unknown(t, _ROBOT, f"{key}.")
-    rid = _str(t.get("id"), f"{key}.id")
-    if any(c in rid for c in '/*$#? ,"\n\r'):
-        raise _fail(f"{key}.id", f'{json.dumps(rid)} may not contain "/", "*", "$", "#", "?", spaces (it is a Zenoh '
-                    'key), commas, double quotes or line breaks (it is a trajectory.csv cell)')
-    if rid.startswith("@"):  # Zenoh takes a chunk starting with @ verbatim: no wildcard would ever match it
-        raise _fail(f"{key}.id", f'{json.dumps(rid)} may not start with "@" (a verbatim Zenoh key chunk)')
+    rid = _robot_id(t.get("id"), f"{key}.id")
     parent = _str(t["parent"], f"{key}.parent") if "parent" in t else None
     if "pose" not in t:
         raise _fail(f"{key}.pose", "missing: every robot needs its initial [x, y, theta]")
-    pose = _vector(t["pose"], f"{key}.pose", 3)
+    pose = tuple(_coordinate(v, f"{key}.pose[{j}]") for j, v in enumerate(_vector(t["pose"], f"{key}.pose", 3)))
     gains = _vector(t["gains"], f"{key}.gains", 3, lo=0.0, lo_open=True) if "gains" in t else DEFAULT_GAINS_K
     limits = _table(t.get("limits", {}), f"{key}.limits")
     _no_unknown(limits, {"v", "omega"}, f"{key}.limits.")
@@ -357,7 +425,7 @@ def _formation(raw: Any, reference: Reference, d: dict[str, float]) -> list[Robo
     gains = _vector(t["gains"], "formation.gains", 3, lo=0.0, lo_open=True) if "gains" in t else DEFAULT_GAINS_K
     spacing = _number(t.get("spacing", 3.0 * d["delta"]), "formation.spacing", lo=0.0, lo_open=True)
     obs = _observer(t["observer"], "formation.observer") if "observer" in t else ObserverSpec()
-    return generated_robots(
+    robots = generated_robots(
         reference,
         topology,
         n,
@@ -369,6 +437,21 @@ def _formation(raw: Any, reference: Reference, d: dict[str, float]) -> list[Robo
         gains=(gains[0], gains[1], gains[2]),
         observer=obs,
     )
+    problem = _generated_pose_problem(robots)
+    if problem is not None:
+        raise _fail("formation", problem)
+    return robots
+
+
+def _generated_pose_problem(robots: Sequence[RobotSpec]) -> str | None:
+    """Why a generated robot would start beyond MAX_ABS (they line up behind the path's start, one spacing
+    apart), or None: its pose messages would all be refused, as those of a [[robot]] pose beyond it."""
+    for r in robots:
+        x, y = r.pose[0], r.pose[1]
+        if max(abs(x), abs(y)) > MAX_ABS:
+            return (f"robot {r.id} would start at ({x:.12g}, {y:.12g}), beyond ±{MAX_ABS:g}, the largest coordinate "
+                    "the swarm's messages carry")
+    return None
 
 
 def link_problem(link: str, tree: Tree) -> str | None:
@@ -579,6 +662,9 @@ def with_generated_formation(sc: Scenario, topology: str, n: int, branching: int
         spacing=3 * sc.delta,
         branching=branching,
     )
+    problem = _generated_pose_problem(robots)
+    if problem is not None:
+        raise ScenarioError(f"--robots: {problem}")
     base = {k: getattr(sc, k) for k in ("name", "duration", "dt", "delay", "alpha", "kappa", "delta")}
     # Only the "*" faults survive: the generated robots are not the file's.
     faults = tuple(f for f in sc.faults if f.link == "*")

@@ -619,3 +619,116 @@ def test_id_not_a_csv_cell(tmp_path: Path, rid: str) -> None:
     msg = error_of(tmp_path, doc(robots=robots))
     assert_names_key(msg, "robot[0].id")
     assert "trajectory.csv cell" in msg
+
+
+@pytest.mark.parametrize("rid", ["s->1", "->s", "s->"])
+def test_id_not_one_side_of_a_link(tmp_path: Path, rid: str) -> None:
+    # swarm launch names the robot's link "m->s->1", which swarm.faults.split_link cannot take apart.
+    robots = [ROBOTS[0], f'id = "{rid}"\nparent = "m"\npose = [-1, 0, 0]']
+    msg = error_of(tmp_path, doc(robots=robots))
+    assert msg == f'robot[1].id: "{rid}" may not contain "->" (it separates PARENT->CHILD in a link\'s name)'
+
+
+@pytest.mark.parametrize("rid", ["a\\tb", "a\\u00a0b"])
+def test_id_without_whitespace(tmp_path: Path, rid: str) -> None:
+    # Not only spaces: split_link refuses a link with any whitespace in it.
+    msg = error_of(tmp_path, doc(robots=[f'id = "{rid}"\npose = [0, 0, 0]']))
+    assert_names_key(msg, "robot[0].id")
+    assert msg.endswith("may not contain whitespace (a link's name has none)")
+
+
+def test_id_no_longer_than_a_message_carries(tmp_path: Path) -> None:
+    from swarm.messages import MAX_ID
+
+    assert load_text(tmp_path, doc(robots=[f'id = "{"m" * MAX_ID}"\npose = [0, 0, 0]'])).tree.ids == ("m" * MAX_ID,)
+    msg = error_of(tmp_path, doc(robots=[f'id = "{"m" * (MAX_ID + 1)}"\npose = [0, 0, 0]']))
+    assert_names_key(msg, "robot[0].id")
+    assert f"is {MAX_ID + 1} characters long: the swarm's messages carry ids of at most {MAX_ID}" in msg
+
+
+def test_ids_that_are_fine_in_a_link_still_load(tmp_path: Path) -> None:
+    # A "-", a ">" or an "@" inside an id is fine: a link "a-->>b" splits at its first "->" as "a-" and ">b", and
+    # --kill ID@T splits at its last "@".
+    robots = ['id = "a-"\npose = [0, 0, 0]', 'id = ">b"\nparent = "a-"\npose = [-1, 0, 0]',
+              'id = "c@1"\nparent = ">b"\npose = [-2, 0, 0]']
+    sc = load_text(tmp_path, doc(robots=robots))
+    assert sc.tree.ids == ("a-", ">b", "c@1")
+    assert fault_option("a-->>b:drop=0.1", sc.tree).link == "a-->>b"
+
+
+BEYOND = "the largest coordinate the swarm's messages carry"
+EDGE = 999_999.0  # within MAX_ABS (1e6) of swarm.messages, by 1 m
+
+
+def with_pose(i: int, pose: str) -> list[str]:
+    """The default three robots, robot i at another pose."""
+    out = list(ROBOTS)
+    out[i] = out[i].split("\npose = ")[0] + f"\npose = {pose}"
+    return out
+
+
+@pytest.mark.parametrize(
+    ("text", "key", "why"),
+    [
+        # A follower's messages are refused by its child, the root's by its own: the swarm deadlocks.
+        (doc(robots=with_pose(0, "[2000001, 0, 0]")), "robot[0].pose[0]", f"must be within ±1e+06, {BEYOND}; "
+                                                                          "got 2000001"),
+        (doc(robots=with_pose(1, "[0, -1.5e6, 0]")), "robot[1].pose[1]", "got -1500000"),
+        (doc(robots=with_pose(2, "[0, 0, 2e6]")), "robot[2].pose[2]", "got 2000000"),  # theta is in the pose too
+        (doc(ref='type = "circle"\ncenter = [2000000, 0]'), "reference.center[0]",
+         f"must be within ±1e+06, {BEYOND}; got 2000000"),
+        (doc(ref=f'type = "circle"\ncenter = [0, {-EDGE}]\nradius = 1.5'), "reference.radius",
+         f"the path may reach |y| = |center[1]| + radius = 1000000.5, beyond ±1e+06, {BEYOND}"),
+        (doc(ref=f'type = "lissajous"\ncenter = [{EDGE}, 0]\namplitude = [-2, 1]'), "reference.amplitude[0]",
+         f"the path may reach |x| = |center[0]| + |amplitude[0]| = 1000001, beyond ±1e+06, {BEYOND}"),
+        (doc(ref='type = "lissajous"\ncenter = [0, -3e6]'), "reference.center[1]", "got -3000000"),
+        (doc(ref='type = "waypoints"\npoints = [[0, 0], [1e7, 0], [0, 1]]'), "reference.points[1][0]",
+         "got 10000000"),
+    ],
+)
+def test_coordinates_beyond_what_messages_carry_are_refused(tmp_path: Path, text: str, key: str, why: str) -> None:
+    msg = error_of(tmp_path, text)
+    assert_names_key(msg, key)
+    assert why in msg
+
+
+def test_coordinates_up_to_what_messages_carry_load(tmp_path: Path) -> None:
+    robots = [ROBOTS[0].replace("[0, 0, 0]", "[1e6, -1e6, 0]"), *ROBOTS[1:]]
+    sc = load_text(tmp_path, doc(ref=f'type = "circle"\ncenter = [{EDGE}, 0]\nradius = 1', robots=robots))
+    assert sc.robots[0].pose == (1e6, -1e6, 0.0) and sc.reference == Circle(center=(EDGE, 0.0), radius=1.0)
+    sc = load_text(tmp_path, doc(ref=f'type = "lissajous"\ncenter = [{-EDGE}, {EDGE}]'))
+    assert sc.reference == Lissajous(center=(-EDGE, EDGE))
+
+
+def test_a_spline_between_waypoints_is_bounded_by_what_messages_carry(tmp_path: Path) -> None:
+    """Waypoints all within MAX_ABS can still have a spline that overshoots it; the loader's bound is sound: a path
+    it accepts stays within MAX_ABS everywhere, and this shape, shifted towards the edge, is refused before it
+    leaves."""
+    shape = np.array([[0.0, 0.0], [0.0, 10.0], [-10.0, 10.0], [-10.0, 0.0]])  # its spline bulges 1.875 m past x = 0
+    loads: dict[float, bool] = {}
+    for shift in np.arange(-30.0, 0.25, 0.5):  # up to the rightmost points on x = 1e6
+        pts = [(float(x), float(y)) for x, y in shape + np.array([1e6 + shift, 0.0])]
+        text = doc(ref='type = "waypoints"\npoints = [' + ", ".join(f"[{x!r}, {y!r}]" for x, y in pts) + "]")
+        reach = float(np.abs(reference_state(Waypoints(points=tuple(pts)), np.linspace(0.0, 60.0, 60_001)).q).max())
+        try:
+            load_text(tmp_path, text)
+        except ScenarioError as exc:
+            assert "reference.points: between points[" in str(exc) and "the spline may reach |x|" in str(exc)
+            loads[float(shift)] = False
+        else:
+            assert reach <= 1e6, shift
+            loads[float(shift)] = True
+    # Far inside it loads, and 2.5 m from the edge still (the bound is 2.22 m past the points, the bulge 1.875 m);
+    # with points on the edge, within MAX_ABS themselves, the spline leaves it and the path is refused.
+    assert loads[-30.0] and loads[-2.5] and not loads[0.0]
+    assert reach > 1e6
+
+
+def test_a_generated_formation_beyond_what_messages_carry_is_refused(tmp_path: Path) -> None:
+    # The robots line up behind the path's start, one spacing apart: here past x = 1e6 though the circle is not.
+    ref = 'type = "circle"\ncenter = [999999.5, 0]\nradius = 0.4'
+    msg = error_of(tmp_path, doc(ref=ref, robots=[], extra='[formation]\ntopology = "chain"\nrobots = 3'))
+    assert msg == f"formation: robot m would start at (1000000.05, -0.3), beyond ±1e+06, {BEYOND}"
+    sc = load_text(tmp_path, doc(ref=ref, robots=with_pose(0, "[999999.5, 0, 0]")[:1]))
+    with pytest.raises(ScenarioError, match=r"^--robots: robot m would start at \(1000000\.05, -0\.3\)"):
+        with_generated_formation(sc, "chain", 3)
