@@ -2,11 +2,26 @@
 
 from __future__ import annotations
 
+import argparse
+import math
 import os
 import sys
 from pathlib import Path
 
+from swarm.messages import MAX_ABS
 from swarm.scenario import ScenarioError, fault_option
+
+
+def start_pose(text: str) -> tuple[float, float, float]:
+    """An argparse type: a restart's X,Y,THETA, refused at once if it is not three finite numbers within MAX_ABS (a
+    NaN would leave the record's pose cells empty, a number beyond MAX_ABS every pose message refused)."""
+    try:
+        x, y, theta = (float(v) for v in text.split(","))
+    except ValueError:  # not a number, or not three of them
+        x = y = theta = math.nan
+    if not all(math.isfinite(v) and abs(v) <= MAX_ABS for v in (x, y, theta)):
+        raise argparse.ArgumentTypeError(f"expected three finite numbers x,y,theta within ±{MAX_ABS:g}, got {text!r}")
+    return (x, y, theta)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -17,6 +32,8 @@ def main(argv: list[str] | None = None) -> int:
     # SWARM_JIT=1 in the environment compiles them here too.
     os.environ.setdefault("SWARM_JIT", "0")
     from agents.node import FIRST_CLOCK_TIMEOUT, main_node
+    from launch.out_dir import OutDirError
+    from launch.out_dir import prepare as prepare_out_dir
     from launch.security import add_client_options, client_options_extra
     from launch.zenoh_config import DEFAULT_ENDPOINT, load_config_file
     from swarm.faults import FaultError
@@ -42,7 +59,8 @@ def main(argv: list[str] | None = None) -> int:
                    "an earlier process's found there are kept under earlier_runs)")
     p.add_argument("--fault", action="append", default=[], metavar="LINK:ITEMS",
                    help='inject a fault on this robot\'s parent link, e.g. "m->s1:delay=0.5,drop=0.2" (repeatable)')
-    p.add_argument("--start-pose", metavar="X,Y,THETA", help="start here instead of the scenario's pose (a restart)")
+    p.add_argument("--start-pose", type=start_pose, metavar="X,Y,THETA",
+                   help="start here instead of the scenario's pose (a restart)")
     p.add_argument("--window", type=count, default=LOCKSTEP_WINDOW, metavar="K",
                    help="lockstep: the clock's --window (at most K ticks past its last one per clock message)")
     p.add_argument("--connect-timeout", type=float, default=2.0, metavar="S",
@@ -58,20 +76,20 @@ def main(argv: list[str] | None = None) -> int:
         if args.id not in sc.tree.ids:
             raise ScenarioError(f"--id: \"{args.id}\" is not a robot of {sc.name} ({', '.join(sc.tree.ids)})")
         faults = [fault_option(f, sc.tree) for f in args.fault]
-        start = None
-        if args.start_pose:
-            start = [float(v) for v in args.start_pose.split(",")]
-            if len(start) != 3:
-                raise ValueError("--start-pose: expected X,Y,THETA")
         if args.zenoh_config is not None:
             load_config_file(args.zenoh_config)
         if not args.connect_timeout > 0:
             raise ValueError(f"--connect-timeout: expected a positive number of seconds, got {args.connect_timeout:g}")
         extra = {**client_options_extra(args.credentials, args.tls_ca),
                  "connect/timeout_ms": round(args.connect_timeout * 1000)}
-    except (ScenarioError, FaultError, ValueError) as exc:
+        if args.out is not None:
+            # Made (or refused in one line) before the robot joins the swarm; nothing removed: a restarted robot
+            # appends to its own record there.
+            prepare_out_dir(args.out, stale=())
+    except (ScenarioError, FaultError, ValueError, OutDirError) as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 2
+    start = None if args.start_pose is None else list(args.start_pose)
     return main_node(sc, args.id, connect=args.connect or [DEFAULT_ENDPOINT], zenoh_config=args.zenoh_config,
                      out=args.out, clock_mode=args.clock, faults=faults, start_pose=start, zenoh_extra=extra,
                      window=args.window, clock_wait=args.clock_wait)
