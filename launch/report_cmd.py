@@ -45,14 +45,18 @@ def run(args: argparse.Namespace) -> int:
     if len(missing) == len(files.records):
         errors.print(f"swarm: no record of any robot of {sc.name} in {', '.join(map(str, args.folders))}")
         return 2
-    if missing:
-        they = "it has" if len(missing) == 1 else "they have"
-        errors.print(f"[yellow]warning:[/] no record of {', '.join(missing)}: {they} no rows in trajectory.csv")
     out = prepare_out_dir(args.out or Path("runs") / f"{sc.name}-report")
-    done = write_results(sc, files, out, None)
+    try:
+        done = write_results(sc, files, out, None)
+    except ResultsError as exc:  # another run's records (another dt, a shorter duration): nothing written
+        errors.print(f"swarm: {escape(str(exc))}")
+        return 2
     if done is None:
         errors.print(f"swarm: the records in {', '.join(map(str, args.folders))} hold no tick")
         return 2
+    if missing:  # after the records are known to be this scenario's: an error says all there is to say
+        they = "it has" if len(missing) == 1 else "they have"
+        errors.print(f"[yellow]warning:[/] no record of {', '.join(missing)}: {they} no rows in trajectory.csv")
     summary, rec = done
     if args.plot:
         write_plots(console, sc, rec, out)

@@ -10,18 +10,36 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from swarm.record import Records, json_text, merge_robot_files, summarize, write_rows
+from rich.markup import escape
+
+from launch.sim_cmd import error_console
+from swarm.record import (
+    RecordError,
+    Records,
+    Warn,
+    json_text,
+    merge_robot_files,
+    recorded_extent,
+    summarize,
+    write_rows,
+)
 from swarm.scenario import Scenario
 
 
-class ResultsError(Exception):
-    """The records given cannot be joined; the message is one line naming the file or folder."""
+class ResultsError(ValueError):
+    """The records given cannot be joined; the message is one line naming the file or folder.  A ValueError, as
+    the launcher's end of run takes a record it cannot join to be."""
 
 
 @dataclass(frozen=True)
 class RobotFiles:
     records: dict[str, Path]  # robot -> its <id>.csv (which may not exist: it never ran)
     counters: dict[str, Path]  # robot -> its <id>.json
+
+
+def print_warning(text: str) -> None:
+    """One warning line on stderr, as every command writes them."""
+    error_console().print(f"[yellow]warning:[/] {escape(text)}")
 
 
 def robot_files(sc: Scenario, folders: Sequence[Path]) -> RobotFiles:
@@ -41,29 +59,42 @@ def robot_files(sc: Scenario, folders: Sequence[Path]) -> RobotFiles:
     return RobotFiles(records, counters)
 
 
-def read_counters(path: Path) -> dict[str, Any] | None:
-    """A robot's counters, None if it wrote none; a file cut short by a kill is kept as its text."""
+def read_counters(path: Path, warn: Warn = print_warning) -> dict[str, Any] | None:
+    """A robot's counters, None if it wrote none.  A file cut short by a kill (or otherwise not a JSON object) is
+    kept as its text, and said: its figures are missing from the summary."""
     if not path.exists():
         return None
-    text = path.read_text()
+    data = path.read_bytes()
     try:
-        got = json.loads(text)
+        got = json.loads(data.decode("utf-8"))
+    except UnicodeDecodeError:
+        warn(f"{path}: not UTF-8: kept in summary.json as \"unreadable\" text")
+        return {"unreadable": data.decode("utf-8", errors="replace")}
     except ValueError:
-        return {"unreadable": text}
-    return got if isinstance(got, dict) else {"unreadable": text}
+        got = None
+    if not isinstance(got, dict):
+        warn(f"{path}: not a JSON object (cut short?): kept in summary.json as \"unreadable\" text")
+        return {"unreadable": data.decode("utf-8")}
+    return got
 
 
 def write_results(sc: Scenario, files: RobotFiles, out: Path, wall: float | None,
-                  extra: dict[str, Any] | None = None) -> tuple[dict[str, Any], Records] | None:
+                  extra: dict[str, Any] | None = None,
+                  warn: Warn = print_warning) -> tuple[dict[str, Any], Records] | None:
     """Write ``out/trajectory.csv`` and ``out/summary.json``; None (and nothing written) if no robot recorded a
-    tick. ``wall`` is the run's wall time (None: not known here, the robots' first to last tick is used)."""
+    tick. ``wall`` is the run's wall time (None: not known here, the robots' first to last tick is used).
+    Raises ResultsError, before writing anything, for a record that is not of this scenario's ticks; bad lines
+    and counters are left out with a ``warn`` each."""
     if not any(p.exists() for p in files.records.values()):
         return None
-    rec, rows = merge_robot_files(files.records, sc.tree.ids, sc.dt)
+    try:
+        rec, rows = merge_robot_files(files.records, sc.tree.ids, sc.dt, sc.ticks, warn)
+    except RecordError as exc:
+        raise ResultsError(str(exc)) from exc
     if len(rec.t) == 0:
         return None
     write_rows(out / "trajectory.csv", rows)
-    counters = {rid: c for rid, p in files.counters.items() if (c := read_counters(p)) is not None}
+    counters = {rid: c for rid, p in files.counters.items() if (c := read_counters(p, warn)) is not None}
     firsts = [c["first_tick_wall"] for c in counters.values() if c.get("first_tick_wall") is not None]
     lasts = [c["last_tick_wall"] for c in counters.values() if c.get("last_tick_wall") is not None]
     # From the end of the first robot's first tick to the end of the last robot's last: the run without
@@ -71,6 +102,8 @@ def write_results(sc: Scenario, files: RobotFiles, out: Path, wall: float | None
     ticking = max(lasts) - min(firsts) if firsts and lasts else None
     if wall is None:
         wall = float("nan") if ticking is None else ticking
-    summary = summarize(sc, rec, wall, extra={"ticking_wall_s": ticking, "counters": counters, **(extra or {})})
+    # "duration" stays the planned one, as swarm sim writes it; the extent says how much of it was recorded.
+    summary = summarize(sc, rec, wall, extra={**recorded_extent(sc, rec), "ticking_wall_s": ticking,
+                                              "counters": counters, **(extra or {})})
     (out / "summary.json").write_text(json_text(summary))
     return summary, rec

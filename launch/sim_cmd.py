@@ -55,9 +55,25 @@ def add_parser(sub: Any) -> None:
     p.set_defaults(run=run)
 
 
+def summary_title(summary: dict[str, Any]) -> str:
+    """The summary table's title: the run's length, or where it stopped (a launch's summary says whether it ran
+    to the end; a sim's always did)."""
+    length = f"{summary['duration']:g} s"
+    if not summary.get("complete", True):
+        length = f"stopped at {summary['recorded_until']:g} of {length}"
+    return f"{summary['scenario']}: {length}, dt {summary['dt']:g} s"
+
+
+def rms_label(summary: dict[str, Any]) -> str:
+    """The RMS column's header: the span it covers, all of the records when they hold less than RMS_WINDOW."""
+    span = summary.get("rms_window_s", min(RMS_WINDOW, summary["duration"]))
+    whole = summary.get("complete", True) or span >= RMS_WINDOW
+    return f"RMS last {span:g} s" if whole else f"RMS all {span:g} s"
+
+
 def print_summary(console: Console, summary: dict[str, Any]) -> None:
-    table = Table(title=f"{summary['scenario']}: {summary['duration']:g} s, dt {summary['dt']:g} s")
-    rms = f"RMS last {min(RMS_WINDOW, summary['duration']):g} s"
+    table = Table(title=summary_title(summary))
+    rms = rms_label(summary)
     for col in ("robot", "parent", "|(e1,e2)| start", "final", rms, "|e3| final",
                 "observer RMS", "min dist", "margin"):
         table.add_column(col, justify="right")

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import io
+import itertools
 import json
 import math
 import numbers
@@ -183,48 +184,132 @@ def summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, A
     return out
 
 
-def merge_robot_records(files: dict[str, Path], ids: tuple[str, ...], dt: float) -> Records:
+def recorded_extent(sc: Scenario, rec: Records) -> dict[str, Any]:
+    """How much of the planned run the records hold, for the summary of a launched run (which Ctrl-C or a
+    failure may stop early; ``swarm sim`` always runs to the end): ``recorded_until``, the end of the last
+    recorded tick (t + dt: its input holds until then; ``duration`` for a whole run), ``complete``, and
+    ``rms_window_s``, the span the RMS figures cover (the last RMS_WINDOW s of the records, or all of them)."""
+    last = round(float(rec.t[-1]) / sc.dt)
+    until = (last + 1) * sc.dt  # k dt, as every tick time is: a whole run's reads exactly its duration
+    return {"recorded_until": until, "complete": last + 1 >= sc.ticks,
+            "rms_window_s": min(RMS_WINDOW, until - float(rec.t[0]))}
+
+
+class RecordError(ValueError):
+    """A robot's record that cannot be joined into the run of the scenario given (its times are off the
+    scenario's tick grid or run past its end: another scenario's or another dt's record); the message is one
+    line naming the file."""
+
+
+# Of dt: how far a recorded time may be from its tick's k dt.  Every robot writes repr(k * dt), which reads back
+# exactly; this only leaves room for a recorder that prints fewer digits.
+GRID_TOLERANCE = 1e-6
+
+Warn = Callable[[str], None]
+
+
+def merge_robot_records(files: dict[str, Path], ids: tuple[str, ...], dt: float, ticks: int | None = None,
+                        warn: Warn | None = None) -> Records:
     """Join each robot's own record (rows of ``trajectory.csv`` without header) into one ``Records``.
 
     Ticks that a robot did not run (it joined late or skipped) stay NaN for that robot.
     """
-    return merge_robot_files(files, ids, dt)[0]
+    return merge_robot_files(files, ids, dt, ticks, warn)[0]
 
 
-def merge_robot_files(files: dict[str, Path], ids: tuple[str, ...], dt: float) -> tuple[Records, list[str]]:
+def merge_robot_files(files: dict[str, Path], ids: tuple[str, ...], dt: float, ticks: int | None = None,
+                      warn: Warn | None = None) -> tuple[Records, list[str]]:
     """``merge_robot_records``, and the rows of the merged ``trajectory.csv`` in its order (ticks in time order,
     robots in scenario order, no row for a tick a robot did not run): each robot wrote its rows with
     ``row_text``, as ``write_trajectory`` does, so they are taken as they are instead of formatted again.
-    A line without its newline (cut short by a crash) or of another robot is left out."""
+
+    A last line without its newline (cut short by a crash) is left out quietly; any other line that is not a row
+    of that robot's (not UTF-8, garbled, another robot's) is left out with one ``warn`` per file.  Raises
+    ``RecordError`` for a time off the grid of ``dt`` or at or past tick ``ticks`` (None: not checked): such a
+    record is another run's, and placing its rows on this grid would merge or drop ticks."""
     per_robot: dict[str, dict[int, tuple[list[float], str]]] = {}
     times: dict[int, float] = {}
     for rid, path in files.items():
-        rows: dict[int, tuple[list[float], str]] = {}
-        if path.exists():
-            for line in path.read_text().splitlines(keepends=True):
-                row = line.rstrip("\n").split(",")
-                if not line.endswith("\n") or len(row) != len(COLUMNS) or row[1] != rid:
-                    continue
-                try:
-                    t = float(row[0])
-                    numbers = [float(c) if c else np.nan for c in row[2:]]
-                except ValueError:  # a line garbled by a crash (a disk filling up): the others still count
-                    continue
-                k = round(t / dt)
-                times[k] = t
-                rows[k] = (numbers, line)
-        per_robot[rid] = rows
-    ticks = sorted(times)
-    values = np.full((len(ticks), len(ids), len(FIELDS)), np.nan)
-    index = {k: r for r, k in enumerate(ticks)}
+        rows = _read_robot_record(path, rid, dt, ticks, warn) if path.exists() else {}
+        times.update((k, t) for k, (t, _, _) in rows.items())
+        per_robot[rid] = {k: (vals, line) for k, (_, vals, line) in rows.items()}
+    ticks_seen = sorted(times)
+    values = np.full((len(ticks_seen), len(ids), len(FIELDS)), np.nan)
+    index = {k: r for r, k in enumerate(ticks_seen)}
     lines: list[tuple[int, int, str]] = []
     for i, rid in enumerate(ids):
         for k, (vals, line) in per_robot.get(rid, {}).items():
             values[index[k], i] = vals
             lines.append((index[k], i, line))
     lines.sort(key=lambda x: (x[0], x[1]))
-    rec = Records(t=np.array([times[k] for k in ticks]), values=values, ids=ids)
+    rec = Records(t=np.array([times[k] for k in ticks_seen]), values=values, ids=ids)
     return rec, [line for _, _, line in lines]
+
+
+def _read_robot_record(path: Path, rid: str, dt: float, ticks: int | None,
+                       warn: Warn | None) -> dict[int, tuple[float, list[float], str]]:
+    """One robot's record by tick: (t, values, the line as written).  Read as bytes and decoded line by line, so
+    that one line of bad bytes costs that line, not the file."""
+    *complete, _partial = path.read_bytes().split(b"\n")  # the last: b"" or a line cut short, left out
+    rows: dict[int, tuple[float, list[float], str]] = {}
+    bad: list[tuple[int, str]] = []  # (line number from 1, why)
+    for number, raw in enumerate(complete, start=1):
+        parsed = _parse_line(raw, rid)
+        if isinstance(parsed, str):
+            bad.append((number, parsed))
+            continue
+        t, vals, line = parsed
+        rows[_tick_of(path, t, line[:line.index(",")], dt, ticks)] = (t, vals, line)
+    _check_spacing(path, sorted(rows), dt, warn)
+    if bad and warn is not None:
+        first, why = bad[0]
+        warn(f"{path}: skipped {len(bad)} of {len(complete)} lines (first: line {first}, {why}); the rest is used")
+    return rows
+
+
+def _parse_line(raw: bytes, rid: str) -> tuple[float, list[float], str] | str:
+    """(t, values, the line with its newline) of one complete line of ``rid``'s record, or why it is not one."""
+    try:
+        line = raw.decode("utf-8").removesuffix("\r") + "\n"  # a record copied through Windows: \r\n
+    except UnicodeDecodeError:
+        return "not UTF-8"
+    row = line.rstrip("\n").split(",")
+    if len(row) != len(COLUMNS):
+        return f"{len(row)} fields instead of {len(COLUMNS)}"
+    if row[1] != rid:
+        return f"a row of robot {row[1]!r}, not of {rid}"
+    try:
+        t = float(row[0])
+        vals = [float(c) if c else np.nan for c in row[2:]]
+    except ValueError:  # a line garbled by a crash (a disk filling up): the others still count
+        return "not a number"
+    if not math.isfinite(t):
+        return "not a time"
+    return t, vals, line
+
+
+def _check_spacing(path: Path, ks: list[int], dt: float, warn: Warn | None) -> None:
+    """Warn if the gaps between a robot's recorded ticks are all multiples of some m >= 2: most likely a record of
+    a run with m times this dt (its times are on this grid too), though a robot too slow for its clock that ran
+    only every m-th tick writes one as well, so the record is still used."""
+    if len(ks) < 3 or warn is None:
+        return
+    step = math.gcd(*(b - a for a, b in itertools.pairwise(ks)))
+    if step >= 2:
+        warn(f"{path}: times are {step * dt:g} s apart, one tick in {step} of the scenario's dt = {dt:g} s: "
+             "a record of a run with another dt?")
+
+
+def _tick_of(path: Path, t: float, text: str, dt: float, ticks: int | None) -> int:
+    """The tick k of a recorded time t = k dt; RecordError if t is not one of the scenario's ticks."""
+    k = round(t / dt)
+    if abs(t - k * dt) > GRID_TOLERANCE * dt:
+        raise RecordError(f"{path}: times are not on the scenario's tick grid of dt = {dt:g} s (t = {text})")
+    if k < 0:
+        raise RecordError(f"{path}: times start before the run's t = 0 (t = {text})")
+    if ticks is not None and k >= ticks:
+        raise RecordError(f"{path}: times run past the scenario's duration of {ticks * dt:g} s (t = {text})")
+    return k
 
 
 def write_rows(path: Path, rows: list[str]) -> None:

@@ -8,8 +8,20 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
 
-from swarm.record import COLUMNS, json_text, merge_robot_files, read_trajectory, row_text, write_rows
+from launch.sim_cmd import rms_label, summary_title
+from swarm.record import (
+    COLUMNS,
+    RecordError,
+    json_text,
+    merge_robot_files,
+    read_trajectory,
+    recorded_extent,
+    row_text,
+    write_rows,
+)
+from swarm.scenario import load_scenario
 
 DT = 0.01
 IDS = ("m", "s1", "s2")
@@ -69,3 +81,111 @@ def test_a_summary_is_strict_json() -> None:
 
     assert json.loads(json_text(fig, default=float), parse_constant=refuse) == {
         "a": None, "b": [1.5, None, None, 2.0], "c": {"d": None}, "n": 3, "flag": True, "s": "text", "none": None}
+
+
+def test_times_off_the_scenarios_grid_are_refused_naming_the_file(tmp_path: Path) -> None:
+    """Records of dt = 0.01 read as dt = 0.02: t = 0.01 would take tick 0's place (and 0.03 tick 2's), losing rows."""
+    files = robot_files(tmp_path, {})
+    with pytest.raises(RecordError) as err:
+        merge_robot_files(files, IDS, 0.02)
+    assert str(err.value) == f"{files['m']}: times are not on the scenario's tick grid of dt = 0.02 s (t = 0.01)"
+
+
+def test_times_past_the_scenarios_end_are_refused(tmp_path: Path) -> None:
+    files = robot_files(tmp_path, {})
+    with pytest.raises(RecordError) as err:
+        merge_robot_files(files, IDS, DT, ticks=10)
+    assert str(err.value) == f"{files['m']}: times run past the scenario's duration of 0.1 s (t = 0.1)"
+    assert len(merge_robot_files(files, IDS, DT, ticks=20)[1]) == 3 * 20  # the run's own duration: all of it
+
+
+def test_a_record_of_a_coarser_dt_is_warned_about(tmp_path: Path) -> None:
+    """Every time of a dt = 0.01 record is on a 0.005 grid too, but only every other tick has a row: said, and
+    still used (a robot too slow for a realtime clock may run only every other tick)."""
+    files = robot_files(tmp_path, {})
+    said: list[str] = []
+    rows = merge_robot_files(files, IDS, DT / 2, warn=said.append)[1]
+    assert len(rows) == 3 * 20
+    assert [w for w in said if w.startswith(f"{files['m']}: ")] == [
+        f"{files['m']}: times are 0.01 s apart, one tick in 2 of the scenario's dt = 0.005 s: "
+        "a record of a run with another dt?"]
+
+
+def test_a_robot_that_skipped_ticks_is_not_taken_for_another_dt(tmp_path: Path) -> None:
+    files = {"m": tmp_path / "m.csv"}
+    files["m"].write_text("".join(row_text(k * DT, "m", values("m", k)) for k in (0, 2, 3, 6)))
+    rec, rows = merge_robot_files(files, ("m",), DT, ticks=20)
+    assert len(rows) == 4 and rec.t.tolist() == [0.0, 0.02, 0.03, 0.06]
+
+
+def test_times_written_with_fewer_digits_are_on_the_grid(tmp_path: Path) -> None:
+    """7 * 0.01 is 0.07000000000000001: a recorder that prints 0.07 is on tick 7 all the same."""
+    files = {"m": tmp_path / "m.csv"}
+    files["m"].write_text("".join(row_text(k * DT, "m", values("m", k)).replace(repr(k * DT), f"{k * DT:.6f}", 1)
+                                  for k in range(10)))
+    rec = merge_robot_files(files, ("m",), DT, ticks=10)[0]
+    assert len(rec.t) == 10 and rec.values[7, 0, 0] == values("m", 7)[0]
+
+
+def test_bad_lines_are_left_out_with_one_warning_per_file(tmp_path: Path) -> None:
+    """Bytes that are not UTF-8, a garbled line, a number that is not one and another robot's row: each costs its
+    line, said once for the file with the first one's number; the rest of the record still counts."""
+    files = robot_files(tmp_path, {})
+    m = files["m"].read_bytes().splitlines(keepends=True)
+    m[4] = m[4].replace(b",m,", b",m,abc", 1)
+    s1_row = row_text(20 * DT, "s1", values("s1", 20)).encode()
+    files["m"].write_bytes(b"".join(m) + b"\xff\xfe\n" + b"garbage,line\n" + s1_row)
+    warnings: list[str] = []
+    rec, rows = merge_robot_files(files, IDS, DT, ticks=30, warn=warnings.append)
+    assert warnings == [f"{files['m']}: skipped 4 of 23 lines (first: line 5, not a number); the rest is used"]
+    assert len(rows) == 3 * 20 - 1 and len(rec.t) == 20
+    assert np.isnan(rec.values[4, 0]).all()
+    np.testing.assert_array_equal(rec.values[5, 0], values("m", 5))
+
+
+def test_a_record_cut_short_by_a_dying_robot_is_used_quietly(tmp_path: Path) -> None:
+    """Its last line without a newline is the one being written when the process died: left out, no warning."""
+    files = robot_files(tmp_path, {})
+    with files["s2"].open("a") as f:
+        f.write(row_text(20 * DT, "s2", values("s2", 20))[:30])
+    warnings: list[str] = []
+    rec, rows = merge_robot_files(files, IDS, DT, ticks=30, warn=warnings.append)
+    assert warnings == [] and len(rows) == 3 * 20 and len(rec.t) == 20
+
+
+def test_the_extent_says_how_much_of_the_run_was_recorded(tmp_path: Path) -> None:
+    sc = load_scenario("paper")  # 80 s
+    files = {"m": tmp_path / "m.csv"}
+    files["m"].write_text("".join(row_text(k * sc.dt, "m", values("m", k)) for k in range(320)))
+    part = recorded_extent(sc, merge_robot_files(files, ("m",), sc.dt, sc.ticks)[0])
+    assert part == {"recorded_until": 3.2, "complete": False, "rms_window_s": 3.2}
+    files["m"].write_text("".join(row_text(k * sc.dt, "m", values("m", k)) for k in range(sc.ticks - 3, sc.ticks)))
+    whole = recorded_extent(sc, merge_robot_files(files, ("m",), sc.dt, sc.ticks)[0])
+    assert whole == {"recorded_until": 80.0, "complete": True, "rms_window_s": pytest.approx(0.03)}
+
+
+@pytest.mark.parametrize(("extent", "title", "rms"), [
+    ({}, "paper: 80 s, dt 0.01 s", "RMS last 20 s"),  # swarm sim's summary: as before
+    ({"recorded_until": 80.0, "complete": True, "rms_window_s": 20.0}, "paper: 80 s, dt 0.01 s", "RMS last 20 s"),
+    ({"recorded_until": 3.2, "complete": False, "rms_window_s": 3.2}, "paper: stopped at 3.2 of 80 s, dt 0.01 s",
+     "RMS all 3.2 s"),
+    ({"recorded_until": 25.0, "complete": False, "rms_window_s": 20.0},
+     "paper: stopped at 25 of 80 s, dt 0.01 s", "RMS last 20 s"),
+])
+def test_the_tables_title_and_rms_column_say_what_was_recorded(extent: dict[str, object], title: str,
+                                                               rms: str) -> None:
+    summary = {"scenario": "paper", "duration": 80.0, "dt": 0.01, **extent}
+    assert (summary_title(summary), rms_label(summary)) == (title, rms)
+
+
+def test_a_short_sims_rms_column_is_labelled_as_before() -> None:
+    assert rms_label({"scenario": "paper", "duration": 5.0, "dt": 0.01}) == "RMS last 5 s"
+
+
+def test_a_record_with_windows_line_ends_reads_as_before(tmp_path: Path) -> None:
+    files = robot_files(tmp_path, {})
+    files["s1"].write_bytes(files["s1"].read_bytes().replace(b"\n", b"\r\n"))
+    warnings: list[str] = []
+    rec, rows = merge_robot_files(files, IDS, DT, ticks=20, warn=warnings.append)
+    assert warnings == [] and len(rows) == 3 * 20 and not any("\r" in r for r in rows)
+    np.testing.assert_array_equal(rec.values[3, 1], values("s1", 3))

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import re
 import subprocess
 from pathlib import Path
@@ -80,3 +81,99 @@ def test_a_folder_without_records_is_named(tmp_path: Path, capsys: pytest.Captur
 def test_launch_plot_needs_an_out_folder(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["launch", "paper", "--plot", "--no-dashboard"]) == 2
     assert capsys.readouterr().err.strip() == "swarm: --plot writes the figures into --out DIR: give one"
+
+
+CIRC = """name = "circ"
+duration = 20.0
+dt = 0.05
+
+[reference]
+type = "lissajous"
+amplitude = [1.0, 1.0]
+frequency = [0.2, 0.1]
+phase = [0.0, 0.0]
+center = [0.0, 0.0]
+
+[[robot]]
+id = "m"
+pose = [0.3, -0.4, 0.0]
+
+[[robot]]
+id = "a"
+parent = "m"
+pose = [-0.6, -0.8, 0.3]
+"""
+
+
+@pytest.mark.parametrize(("options", "wrong"), [
+    (["--duration", "20", "--dt", "0.02"], "times are not on the scenario's tick grid of dt = 0.02 s (t = 0.01)"),
+    (["--duration", "2"], "times run past the scenario's duration of 2 s (t = 2.0)"),
+])
+def test_a_dt_or_duration_the_records_do_not_have_is_refused(sim_run: Path, tmp_path: Path, options: list[str],
+                                                             wrong: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """Placed on another grid, records lose or merge ticks (dt 0.02: t = 0.01 took t = 0's place); cut at another
+    duration, they would be summarized as a run they are not."""
+    robot_records(sim_run / "trajectory.csv", {rid: tmp_path / "run" for rid in ("m", "s1", "s2")})
+    out = tmp_path / "report"
+    assert main(["report", "paper", *options, str(tmp_path / "run"), "--out", str(out), "--quiet"]) == 2
+    assert capsys.readouterr().err.strip() == f"swarm: {tmp_path / 'run' / 'm.csv'}: {wrong}"
+    assert not (out / "trajectory.csv").exists() and not (out / "summary.json").exists()
+
+
+def test_another_scenarios_records_are_refused(sim_run: Path, tmp_path: Path,
+                                               capsys: pytest.CaptureFixture[str]) -> None:
+    robot_records(sim_run / "trajectory.csv", {rid: tmp_path / "run" for rid in ("m", "s1", "s2")})
+    (tmp_path / "circ.toml").write_text(CIRC)
+    assert main(["report", str(tmp_path / "circ.toml"), str(tmp_path / "run"), "--out", str(tmp_path / "r")]) == 2
+    assert capsys.readouterr().err.strip() == \
+        f"swarm: {tmp_path / 'run' / 'm.csv'}: times are not on the scenario's tick grid of dt = 0.05 s (t = 0.01)"
+
+
+def test_bad_record_and_counters_files_are_warned_about_and_the_rest_used(sim_run: Path, tmp_path: Path,
+                                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    run = tmp_path / "run"
+    robot_records(sim_run / "trajectory.csv", {rid: run for rid in ("m", "s1", "s2")})
+    m = (run / "m.csv").read_bytes()
+    (run / "m.csv").write_bytes(m + b"\xff\xfe\n" + b"garbage,line\n")
+    s1 = (run / "s1.csv").read_text().splitlines(keepends=True)
+    s1[9] = s1[9].replace(",s1,", ",s1,abc", 1)
+    (run / "s1.csv").write_text("".join(s1) + m.decode().splitlines(keepends=True)[0])  # and one of m's rows
+    (run / "s2.json").write_text('{"ticks": 20')  # cut short
+    out = tmp_path / "report"
+    assert main(["report", "paper", "--duration", "20", str(run), "--out", str(out), "--quiet"]) == 0
+    assert capsys.readouterr().err.splitlines() == [
+        f"warning: {run / 'm.csv'}: skipped 2 of 2002 lines (first: line 2001, not UTF-8); the rest is used",
+        f"warning: {run / 's1.csv'}: skipped 2 of 2001 lines (first: line 10, not a number); the rest is used",
+        f"warning: {run / 's2.json'}: not a JSON object (cut short?): kept in summary.json as \"unreadable\" text",
+    ]
+    rows = (out / "trajectory.csv").read_text().splitlines()[1:]
+    assert len(rows) == 3 * 2000 - 1 and not any(r.startswith("0.09,s1,") for r in rows)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["counters"]["s2"] == {"unreadable": '{"ticks": 20'} and summary["counters"]["m"]["ticks"] == 2001
+
+
+def test_records_that_end_before_the_duration_are_summarized_as_a_run_stopped_there(
+        sim_run: Path, tmp_path: Path) -> None:
+    """As after Ctrl-C at t = 3.2 of a 30 s run: "duration" stays the planned one, the extent says where the
+    records end, and the RMS figures cover all of the 3.2 s (the last 20 s of fewer)."""
+    run = tmp_path / "run"
+    robot_records(sim_run / "trajectory.csv", {rid: run for rid in ("m", "s1", "s2")})
+    for rid in ("m", "s1", "s2"):
+        lines = (run / f"{rid}.csv").read_text().splitlines(keepends=True)
+        (run / f"{rid}.csv").write_text("".join(lines[:320]))  # t = 0 .. 3.19
+    assert main(["report", "paper", "--duration", "30", str(run), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    got = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert (got["duration"], got["recorded_until"], got["complete"], got["rms_window_s"]) == (30.0, 3.2, False, 3.2)
+    s2_rows = [ln.split(",") for ln in (run / "s2.csv").read_text().splitlines()]
+    e12 = [math.hypot(float(r[7]), float(r[8])) for r in s2_rows]
+    assert got["robots"]["s2"]["rms_e12"] == pytest.approx(math.sqrt(sum(e * e for e in e12) / len(e12)))
+
+
+def test_a_whole_runs_summary_says_it_is_complete_and_a_sims_is_unchanged(sim_run: Path, tmp_path: Path) -> None:
+    robot_records(sim_run / "trajectory.csv", {rid: tmp_path / "run" for rid in ("m", "s1", "s2")})
+    assert main(["report", "paper", "--duration", "20", str(tmp_path / "run"), "--out", str(tmp_path / "r"),
+                 "--quiet"]) == 0
+    got, sim = (json.loads((d / "summary.json").read_text()) for d in (tmp_path / "r", sim_run))
+    assert (got["duration"], got["recorded_until"], got["complete"], got["rms_window_s"]) == (20.0, 20.0, True, 20.0)
+    assert got["robots"] == sim["robots"]
+    assert not {"recorded_until", "complete", "rms_window_s"} & set(sim)  # swarm sim always runs to the end
