@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 from swarm.messages import MAX_ABS
-from swarm.scenario import ScenarioError, fault_option
+from swarm.scenario import ScenarioError, fault_option, robot_fault_problem
 
 
 def start_pose(text: str) -> tuple[float, float, float]:
@@ -61,8 +61,9 @@ def main(argv: list[str] | None = None) -> int:
                    help='inject a fault on this robot\'s parent link, e.g. "m->s1:delay=0.5,drop=0.2" (repeatable)')
     p.add_argument("--start-pose", type=start_pose, metavar="X,Y,THETA",
                    help="start here instead of the scenario's pose (a restart)")
-    p.add_argument("--window", type=count, default=LOCKSTEP_WINDOW, metavar="K",
-                   help="lockstep: the clock's --window (at most K ticks past its last one per clock message)")
+    p.add_argument("--window", type=count, metavar="K",
+                   help="lockstep: the clock's --window (at most K ticks past its last one per clock message; "
+                   f"default {LOCKSTEP_WINDOW})")
     p.add_argument("--connect-timeout", type=float, default=2.0, metavar="S",
                    help="keep trying to reach the router for S seconds before giving up (default 2; the launcher, "
                    "starting many robots at once beside a busy router, gives 60)")
@@ -76,6 +77,12 @@ def main(argv: list[str] | None = None) -> int:
         if args.id not in sc.tree.ids:
             raise ScenarioError(f"--id: \"{args.id}\" is not a robot of {sc.name} ({', '.join(sc.tree.ids)})")
         faults = [fault_option(f, sc.tree) for f in args.fault]
+        for text, spec in zip(args.fault, faults, strict=True):
+            problem = robot_fault_problem(spec, sc.tree, args.id)
+            if problem is not None:
+                raise FaultError(f'fault "{text}": {problem}')
+        if args.window is not None and args.clock != "lockstep":
+            raise ValueError(f"--window is for --clock lockstep (this robot's clock is {args.clock})")
         if args.zenoh_config is not None:
             load_config_file(args.zenoh_config)
         if not args.connect_timeout > 0:
@@ -92,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     start = None if args.start_pose is None else list(args.start_pose)
     return main_node(sc, args.id, connect=args.connect or [DEFAULT_ENDPOINT], zenoh_config=args.zenoh_config,
                      out=args.out, clock_mode=args.clock, faults=faults, start_pose=start, zenoh_extra=extra,
-                     window=args.window, clock_wait=args.clock_wait)
+                     window=LOCKSTEP_WINDOW if args.window is None else args.window, clock_wait=args.clock_wait)
 
 
 if __name__ == "__main__":

@@ -24,6 +24,7 @@ from launch.sim_cmd import error_console, formation_warnings, wide_console, writ
 from launch.table import render
 from launch.watch import SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
+from swarm.faults import parse_fault
 from swarm.messages import LOCKSTEP_WINDOW, Rejected, decode_pose, pose_key
 from swarm.options import (
     add_scenario_options,
@@ -34,7 +35,7 @@ from swarm.options import (
     scenario_from_args,
     scenario_options_argv,
 )
-from swarm.scenario import Scenario
+from swarm.scenario import Scenario, robot_fault_problem
 from web import DEFAULT_HOST, DEFAULT_PORT
 
 ROUTER_START_TIMEOUT = 10.0
@@ -241,11 +242,15 @@ class Launch:
 
     def start_robot(self, rid: str, start_pose: str | None = None, log_name: str | None = None) -> Any:
         argv = [*scenario_options_argv(self.args), "--id", rid, "--clock", self.args.clock,
-                "--out", str(self.run_dir / "robots"), "--window", str(self.args.window),
+                "--out", str(self.run_dir / "robots"),
                 "--connect-timeout", repr(ROBOT_CONNECT_TIMEOUT), "--clock-wait", repr(self.clock_start_timeout + 30.0),
                 *self.common(rid)]
-        for f in self.args.fault:
-            argv += ["--fault", f]
+        if self.args.clock == "lockstep":
+            argv += ["--window", str(self.args.window)]
+        is_root = self.sc.tree.parent[self.sc.tree.ids.index(rid)] < 0
+        for f in self.args.fault:  # each robot shapes its own parent link: it is given the faults of that link
+            if not is_root and robot_fault_problem(parse_fault(f), self.sc.tree, rid) is None:
+                argv += ["--fault", f]
         if start_pose:
             argv += [f"--start-pose={start_pose}"]  # one word: a pose may start with "-"
         return self.children.start(log_name or rid, "agents", argv)

@@ -57,3 +57,26 @@ def test_a_start_pose_that_is_not_three_finite_numbers_is_refused(pose: str) -> 
 def test_a_start_pose_of_three_numbers_is_taken() -> None:
     res = robot("--start-pose=-0.5,1e3,0.3")  # one word, as the launcher writes it: a pose may start with "-"
     assert res.returncode == 3 and "cannot reach a Zenoh router" in res.stderr, res
+
+
+@pytest.mark.parametrize(("options", "message"), [
+    (["--window", "5"], "swarm: --window is for --clock lockstep (this robot's clock is realtime)"),
+    (["--fault", "s1->s2:drop=0.5"], 'swarm: fault "s1->s2:drop=0.5": robot s1 faults its own parent link only, '
+                                     "m->s1"),
+])
+def test_an_option_this_robot_would_ignore_is_refused(options: list[str], message: str) -> None:
+    assert refusal(robot(*options)) == message
+
+
+def test_the_root_refuses_a_fault_on_a_link_it_does_not_shape() -> None:
+    argv = [sys.executable, "-m", "agents", "paper", "--id", "m", "--connect", f"tcp/127.0.0.1:{free_port()}",
+            "--connect-timeout", "1", "--fault", "m->s1:drop=0.5"]
+    res = subprocess.run(argv, capture_output=True, text=True, timeout=60, env=env(), cwd=ROOT)
+    assert refusal(res) == 'swarm: fault "m->s1:drop=0.5": robot m is the root: it has no parent link to fault'
+
+
+@pytest.mark.parametrize("options", [["--fault", "m->s1:drop=0.5"], ["--fault", "*:delay=0.1"],
+                                     ["--clock", "lockstep", "--window", "5"]])
+def test_an_option_this_robot_uses_is_taken(options: list[str]) -> None:
+    res = robot(*options)
+    assert res.returncode == 3 and "cannot reach a Zenoh router" in res.stderr, res
