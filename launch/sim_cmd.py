@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -17,7 +18,7 @@ from swarm.collision import closest_pair_warning
 from swarm.options import add_scenario_options, count, scenario_from_args
 from swarm.record import RMS_WINDOW, Records, json_text, summarize, write_trajectory
 from swarm.scenario import Scenario
-from swarm.sim import simulate
+from swarm.sim import memory_needed, recorded_ticks, simulate
 
 
 def wide_console(quiet: bool) -> Console:
@@ -107,21 +108,62 @@ def run(args: argparse.Namespace) -> int:
             "robot processes (swarm launch); swarm sim has none"
         error_console().print(f"[yellow]warning:[/] {escape(what)}")
     out = prepare_out_dir(args.out or Path("runs") / f"{sc.name}-sim")
-    with Progress(TextColumn("simulating"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+    problem = room_problem(sc, max(1, args.record_every), out)
+    if problem is not None:
+        error_console().print(f"swarm: {escape(problem)}")
+        return 2
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeRemainingColumn(), console=console, transient=True) as bar:
-        task = bar.add_task("sim", total=sc.ticks)
+        task = bar.add_task("simulating", total=sc.ticks)
         t0 = time.perf_counter()
         rec = simulate(sc, record_every=max(1, args.record_every),
                        progress=lambda done, total: bar.update(task, completed=done))
         wall = time.perf_counter() - t0
-    write_trajectory(out / "trajectory.csv", rec)
-    summary = summarize(sc, rec, wall)
+        # A large formation's records take longer to write than to simulate: the bar goes on for them.
+        bar.update(task, description="summarizing", completed=0, total=None)
+        summary = summarize(sc, rec, wall)
+        bar.update(task, description=f"writing {out / 'trajectory.csv'}", completed=0, total=len(rec.t))
+        write_trajectory(out / "trajectory.csv", rec,
+                         progress=lambda done, total: bar.update(task, completed=done))
     (out / "summary.json").write_text(json_text(summary))
     if args.plot:
         write_plots(console, sc, rec, out)
     print_summary(console, summary)
     console.print(f"wrote {out / 'trajectory.csv'} and {out / 'summary.json'}")
     return 0
+
+
+# trajectory.csv's bytes per row, measured on the paper's path (231 for a chain of 1000): 11 numbers in repr.
+ROW_BYTES = 240
+
+
+def available_memory() -> int | None:
+    """Bytes of memory the kernel can give without swapping (MemAvailable), None where it does not say."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def room_problem(sc: Scenario, record_every: int, out: Path) -> str | None:
+    """Why this machine cannot hold or store the run, before it starts (or None): a run that outgrows the
+    memory is killed by the kernel without a word, one that fills the disk fails after minutes of work."""
+    ticks = recorded_ticks(sc.ticks, record_every)
+    what = f"{ticks} recorded ticks x {len(sc.robots)} robots"
+    fix = "record fewer ticks (--record-every K), shorten --duration, raise --dt or use fewer --robots"
+    need, free = memory_needed(sc, record_every), available_memory()
+    if free is not None and need > free:
+        return f"this run needs about {need / 2**30:.3g} GiB of memory ({what}), more than the " \
+               f"{free / 2**30:.3g} GiB available: {fix}"
+    disk = ticks * len(sc.robots) * ROW_BYTES
+    room = shutil.disk_usage(out).free
+    if disk > room:
+        return f"--out {out}: trajectory.csv would take about {disk / 1e9:.3g} GB ({what}), more than the " \
+               f"{room / 1e9:.3g} GB free there: {fix}"
+    return None
 
 
 def write_plots(console: Console, sc: Scenario, rec: Records, out: Path) -> None:

@@ -41,6 +41,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("swarm: interrupted", file=sys.stderr)
         return 130
+    except MemoryError:  # what the commands' own estimates (swarm sim's) did not foresee
+        print("swarm: out of memory: try a smaller run (fewer robots or recorded ticks)", file=sys.stderr)
+        return 1
 
 
 if __name__ == "__main__":

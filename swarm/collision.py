@@ -116,7 +116,7 @@ def nearest_distances(xy: Array) -> Array:
     n = len(xy)
     if n < 2:
         return np.full(n, np.inf)
-    if n <= 512:
+    if n <= 64:  # measured here: all pairs are faster up to ~64 robots, the tree beyond (6 ms vs 0.3 at 512)
         d = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
         np.fill_diagonal(d, np.inf)
         return np.asarray(d.min(axis=1), dtype=np.float64)

@@ -23,6 +23,11 @@ class TreeError(ValueError):
         self.field = field
 
 
+# The most robots a generated formation may have: a million robots' specs take about 1 GiB and 30 s to build; a
+# hundred million would exhaust this kind of machine before the first tick.
+MAX_GENERATED = 1_000_000
+
+
 @dataclass(frozen=True)
 class Tree:
     """A validated formation: robot ids, parent index per robot (-1 for the root), in file order."""

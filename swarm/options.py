@@ -8,7 +8,7 @@ import re
 from collections.abc import Callable
 from typing import Any, TypeVar
 
-from swarm.formation import TOPOLOGIES
+from swarm.formation import MAX_GENERATED, TOPOLOGIES
 from swarm.messages import key_chunk_problem
 from swarm.scenario import Scenario, ScenarioError, load_scenario, with_generated_formation, with_overrides
 
@@ -56,6 +56,14 @@ def count(text: str) -> int:
     return v
 
 
+def robot_count(text: str) -> int:
+    """An argparse type: a generated formation's size, 1 to MAX_GENERATED."""
+    v = count(text)
+    if v > MAX_GENERATED:
+        raise argparse.ArgumentTypeError(f"must be at most {MAX_GENERATED}, got {text}")
+    return v
+
+
 def port(text: str) -> int:
     """An argparse type: a TCP port, 1 to 65535."""
     v = _parsed(text, int, "a port number")
@@ -75,7 +83,8 @@ def swarm_name(text: str) -> str:
 
 def add_scenario_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", metavar="SCENARIO", help="a scenario TOML file or a built-in name (paper)")
-    p.add_argument("--robots", type=count, metavar="N", help="replace the file's robots by a generated formation of N")
+    p.add_argument("--robots", type=robot_count, metavar="N",
+                   help=f"replace the file's robots by a generated formation of N (at most {MAX_GENERATED})")
     p.add_argument("--topology", choices=TOPOLOGIES,
                    help="shape of the generated formation (with --robots; default chain)")
     p.add_argument("--branching", type=count, help="children per robot for --topology tree (default 2)")

@@ -68,18 +68,27 @@ def row_text(t: float, robot: str, values: Iterable[float]) -> str:
     return f"{format_value(t)},{robot},{','.join(cells)}\n"
 
 
-def write_trajectory(path: Path, rec: Records) -> None:
-    """One row per robot per recorded tick, ticks in time order, robots in scenario order."""
+def write_trajectory(path: Path, rec: Records, progress: Callable[[int, int], None] | None = None) -> None:
+    """One row per robot per recorded tick, ticks in time order, robots in scenario order.
+
+    ``progress(ticks written, ticks)`` is called as the file grows: at ~12 µs a row (repr of 11 floats), a
+    large formation's file takes minutes.
+    """
     with path.open("w", newline="") as f:
         f.write(",".join(COLUMNS) + "\n")
         buf = io.StringIO()
-        for t, tick in zip(rec.t.tolist(), rec.values.tolist(), strict=True):  # Python floats: 3x faster rows
-            for rid, values in zip(rec.ids, tick, strict=True):
+        total = len(rec.t)
+        for k, t in enumerate(rec.t.tolist()):
+            for rid, values in zip(rec.ids, rec.values[k].tolist(), strict=True):  # Python floats: 3x faster rows
                 buf.write(row_text(t, rid, values))
             if buf.tell() > 1 << 20:
                 f.write(buf.getvalue())
                 buf = io.StringIO()
+                if progress is not None:
+                    progress(k + 1, total)
         f.write(buf.getvalue())
+    if progress is not None:
+        progress(total, total)
 
 
 def read_trajectory(path: Path) -> Records:

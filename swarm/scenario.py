@@ -19,6 +19,7 @@ import numpy as np
 
 from swarm.faults import FaultError, FaultSpec, fault_from_table, link_name, parse_fault, split_link
 from swarm.formation import (
+    MAX_GENERATED,
     TOPOLOGIES,
     Tree,
     TreeError,
@@ -183,11 +184,13 @@ def _robot_id(raw: Any, key: str) -> str:
     return rid
 
 
-def _int(raw: Any, key: str, lo: int) -> int:
+def _int(raw: Any, key: str, lo: int, hi: int | None = None) -> int:
     if isinstance(raw, bool) or not isinstance(raw, int):
         raise _fail(key, f"expected an integer, got {_show(raw)}")
     if raw < lo:
         raise _fail(key, f"must be >= {lo}, got {raw}")
+    if hi is not None and raw > hi:
+        raise _fail(key, f"must be <= {hi}, got {raw}")
     return raw
 
 
@@ -420,7 +423,7 @@ def _formation(raw: Any, reference: Reference, d: dict[str, float]) -> list[Robo
     t = _table(raw, "formation")
     _no_unknown(t, _FORMATION, "formation.")
     topology = _str(t.get("topology"), "formation.topology", TOPOLOGIES)
-    n = _int(t.get("robots"), "formation.robots", 1)
+    n = _int(t.get("robots"), "formation.robots", 1, MAX_GENERATED)
     branching = _int(t.get("branching", 2), "formation.branching", 1)
     gains = _vector(t["gains"], "formation.gains", 3, lo=0.0, lo_open=True) if "gains" in t else DEFAULT_GAINS_K
     spacing = _number(t.get("spacing", 3.0 * d["delta"]), "formation.spacing", lo=0.0, lo_open=True)

@@ -151,6 +151,27 @@ def _run_ticks(
             rec_t[k // record_every] = t
 
 
+def recorded_ticks(ticks: int, record_every: int) -> int:
+    """How many of ``ticks`` ticks a run records when it records every ``record_every``-th (0: none)."""
+    return 0 if record_every <= 0 else (ticks + record_every - 1) // record_every
+
+
+def ring_capacity(max_delay: float, dt: float) -> int:
+    """Samples each follower's delay ring holds: its delay's ticks and room to interpolate across it."""
+    return math.ceil(max_delay / dt) + 3
+
+
+def memory_needed(sc: Scenario, record_every: int) -> int:
+    """Bytes a run and its summary hold at their peak: the tick times, the followers' delay rings and twice the
+    records (the summary's derived columns and the file's rows of one tick beside them; measured 1.3 GiB for
+    the 0.7 GiB of records of 1000 robots over the paper's 80 s)."""
+    n = len(sc.robots)
+    followers = int(np.count_nonzero(sc.tree.parent >= 0))
+    max_delay = max((r.delay for r in sc.robots if r.parent is not None), default=0.0)
+    records = recorded_ticks(sc.ticks, record_every) * n * (len(FIELDS) + 1) * 8
+    return (sc.ticks + 1) * 8 + ring_capacity(max_delay, sc.dt) * followers * 6 * 8 + 2 * records
+
+
 def simulate(sc: Scenario, record_every: int = 1, progress: Progress | None = None) -> Records:
     """Run the scenario for ``sc.ticks`` ticks; record every ``record_every``-th tick (0: record nothing).
 
@@ -171,7 +192,7 @@ def simulate(sc: Scenario, record_every: int = 1, progress: Progress | None = No
     # One query time t - T for every follower (generated formations): one index search per tick.
     uniform = nf > 0 and bool(np.all(delay_f == delay_f[0]))
     poses = float_rows((r.pose for r in robots), n, 3)
-    capacity = math.ceil(max_delay / dt) + 3
+    capacity = ring_capacity(max_delay, dt)
     ring = np.zeros((capacity * nf, 6))
     initial = np.ascontiguousarray(resting_sample(poses[parent[follow]]).reshape(nf, 6))
     vector_ref = type(sc.reference) in _VECTOR_REFERENCES
@@ -186,7 +207,7 @@ def simulate(sc: Scenario, record_every: int = 1, progress: Progress | None = No
     q_meas, u, cs = np.zeros((2, n, 3)), np.zeros((2, n, 2)), np.zeros((2, n, 2))
     hints = np.full(nf, -1, dtype=np.int64)
     too_old = np.zeros(nf, dtype=np.int64)
-    n_rec = 0 if record_every <= 0 else (ticks + record_every - 1) // record_every
+    n_rec = recorded_ticks(ticks, record_every)
     rec_t = np.empty(n_rec)
     rec = np.full((n_rec, n, len(FIELDS)), np.nan)
     g = params.gains

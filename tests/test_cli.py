@@ -161,3 +161,52 @@ def test_robots_that_came_closer_than_two_delta_are_named_after_the_run(tmp_path
                      r"\(0\.2 m\)", err), err
     near = json.loads((tmp_path / "summary.json").read_text())["closest_approach"]
     assert near["robots"] == ["s2", "s4"] and near["distance"] < 1e-6 and 3.3 <= near["t"] < 3.4
+
+
+def test_a_sim_too_large_for_the_memory_is_refused_before_it_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    import launch.sim_cmd
+
+    monkeypatch.setattr(launch.sim_cmd, "available_memory", lambda: 2**30)
+    assert swarm_main(["sim", "paper", "--robots", "1000", "--out", str(tmp_path / "a"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("swarm: this run needs about 1.") and "(8000 recorded ticks x 1000 robots), more than " \
+        "the 1 GiB available: record fewer ticks (--record-every K)" in err, err
+    assert not (tmp_path / "a" / "trajectory.csv").exists()
+    # a tenth of the ticks fits
+    assert launch.sim_cmd.room_problem(launch.sim_cmd.scenario_from_args(
+        build_parser().parse_args(["sim", "paper", "--robots", "1000"])), 10, tmp_path) is None
+
+
+def test_a_sim_whose_file_would_not_fit_on_the_disk_is_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                               capsys: pytest.CaptureFixture[str]) -> None:
+    import shutil
+
+    import launch.sim_cmd
+
+    real = shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(launch.sim_cmd.shutil, "disk_usage", lambda p: real._replace(free=10**6))
+    assert swarm_main(["sim", "paper", "--out", str(tmp_path / "a"), "--quiet"]) == 2
+    assert capsys.readouterr().err.strip() == (
+        f"swarm: --out {tmp_path / 'a'}: trajectory.csv would take about 0.00576 GB (8000 recorded ticks x 3 robots), "
+        "more than the 0.001 GB free there: record fewer ticks (--record-every K), shorten --duration, raise --dt or "
+        "use fewer --robots")
+
+
+def test_running_out_of_memory_is_one_line(monkeypatch: pytest.MonkeyPatch,
+                                           capsys: pytest.CaptureFixture[str]) -> None:
+    import launch.cli
+    from swarm.cli import main as script_main
+
+    def exhausted(argv: list[str] | None) -> int:
+        raise MemoryError
+
+    monkeypatch.setattr(launch.cli, "main", exhausted)
+    assert script_main(["sim", "paper"]) == 1
+    assert capsys.readouterr().err == "swarm: out of memory: try a smaller run (fewer robots or recorded ticks)\n"
+
+
+def test_a_generated_formation_larger_than_the_machine_takes_is_refused(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["sim", "paper", "--robots", "1000001"])
+    assert "argument --robots: must be at most 1000000, got 1000001" in capsys.readouterr().err

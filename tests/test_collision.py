@@ -71,7 +71,7 @@ def test_nearest_distances_small() -> None:
     np.testing.assert_array_equal(nearest_distances(np.zeros((2, 2))), [0.0, 0.0])
 
 
-@pytest.mark.parametrize("n", [512, 513, 1500])
+@pytest.mark.parametrize("n", [64, 65, 300, 1500])
 def test_nearest_distances_large_matches_brute_force(n: int) -> None:
     rng = np.random.default_rng(n)
     xy = rng.uniform(-20, 20, size=(n, 2))

@@ -189,3 +189,19 @@ def test_a_record_with_windows_line_ends_reads_as_before(tmp_path: Path) -> None
     rec, rows = merge_robot_files(files, IDS, DT, ticks=20, warn=warnings.append)
     assert warnings == [] and len(rows) == 3 * 20 and not any("\r" in r for r in rows)
     np.testing.assert_array_equal(rec.values[3, 1], values("s1", 3))
+
+
+def test_writing_a_trajectory_reports_its_progress_and_ends_at_every_tick(tmp_path: Path) -> None:
+    from swarm.record import Records, write_trajectory
+
+    rng = np.random.default_rng(1)
+    rec = Records(t=np.arange(3000) * 0.01, values=rng.normal(size=(3000, 50, 11)),
+                  ids=tuple(f"r{i}" for i in range(50)))
+    calls: list[tuple[int, int]] = []
+    write_trajectory(tmp_path / "t.csv", rec, progress=lambda done, total: calls.append((done, total)))
+    assert len(calls) > 2 and calls[-1] == (3000, 3000)  # ~40 MB: a call per MiB written, then the last
+    assert [d for d, _ in calls] == sorted(d for d, _ in calls)
+    write_trajectory(tmp_path / "u.csv", rec)
+    assert (tmp_path / "t.csv").read_bytes() == (tmp_path / "u.csv").read_bytes()
+    lines = (tmp_path / "t.csv").read_text().splitlines()
+    assert len(lines) == 1 + 3000 * 50 and lines[1].startswith("0.0,r0,")

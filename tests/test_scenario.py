@@ -440,6 +440,8 @@ def test_wrong_type(tmp_path: Path, text: str, key: str) -> None:
         (doc(robots=with_robot(0, "noise = { heading = -0.1 }")), "robot[0].noise.heading", "must be >= 0"),
         (doc(robots=with_robot(0, "noise = { seed = -1 }")), "robot[0].noise.seed", "must be >= 0"),
         (doc(robots=[], extra='[formation]\ntopology = "chain"\nrobots = 0'), "formation.robots", ">= 1"),
+        (doc(robots=[], extra='[formation]\ntopology = "chain"\nrobots = 1000001'), "formation.robots",
+         "<= 1000000"),
         (doc(robots=[], extra='[formation]\ntopology = "tree"\nrobots = 3\nbranching = 0'), "formation.branching", ""),
         (doc(robots=[], extra='[formation]\ntopology = "chain"\nrobots = 3\nspacing = 0'), "formation.spacing", "> 0"),
         (
