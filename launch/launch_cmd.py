@@ -20,7 +20,7 @@ from launch.out_dir import prepare as prepare_out_dir
 from launch.out_dir import temporary_run_dir
 from launch.processes import Children
 from launch.results import robot_files, write_results
-from launch.sim_cmd import error_console, formation_warnings, wide_console, write_plots
+from launch.sim_cmd import available_memory, error_console, formation_warnings, wide_console, write_plots
 from launch.table import render
 from launch.watch import SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
@@ -367,6 +367,20 @@ class Launch:
             shutil.rmtree(self.tmp, ignore_errors=True)
 
 
+# A robot process's proportional set size, measured by `swarm bench` (11.2 MiB at 25 robots; forked from one
+# zygote, the robots share the interpreter's and the libraries' pages).
+ROBOT_PSS = 12 * 2**20
+
+
+def robots_memory_problem(n: int) -> str | None:
+    """Why this machine cannot hold ``n`` robot processes (or None): past its memory the kernel kills them."""
+    need, free = n * ROBOT_PSS, available_memory()
+    if free is None or need <= free:
+        return None
+    return (f"{n} robot processes need about {need / 2**30:.3g} GiB (~{ROBOT_PSS / 2**20:g} MiB each), more than the "
+            f"{free / 2**30:.3g} GiB available: use fewer --robots, or --skip some and start them on other hosts")
+
+
 def parse_kill(text: str) -> tuple[str, float]:
     """("ID", T) of a --kill ID@T; raises ValueError with a one-line message."""
     rid, sep, when = text.rpartition("@")
@@ -439,6 +453,10 @@ def run(args: argparse.Namespace) -> int:
     if args.connect and args.listen:
         errors.print("swarm: --listen is where the router this launcher starts listens, --connect joins a router "
                      "instead: give one or the other")
+        return 2
+    problem = robots_memory_problem(sum(rid not in args.skip for rid in sc.tree.ids))
+    if problem is not None:
+        errors.print(f"swarm: {escape(problem)}")
         return 2
     launch = Launch(args, sc, console, errors)
     from launch.security import SecurityError

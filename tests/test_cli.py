@@ -210,3 +210,15 @@ def test_a_generated_formation_larger_than_the_machine_takes_is_refused(capsys: 
     with pytest.raises(SystemExit):
         build_parser().parse_args(["sim", "paper", "--robots", "1000001"])
     assert "argument --robots: must be at most 1000000, got 1000001" in capsys.readouterr().err
+
+
+def test_more_robot_processes_than_the_memory_holds_are_refused(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    import launch.launch_cmd
+
+    monkeypatch.setattr(launch.launch_cmd, "available_memory", lambda: 2**30)
+    assert swarm_main(["launch", "paper", "--robots", "100", "--no-dashboard", "--out", str(tmp_path / "a")]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        "swarm: 100 robot processes need about 1.17 GiB (~12 MiB each), more than the 1 GiB available: use fewer "
+        "--robots, or --skip some and start them on other hosts")
+    assert launch.launch_cmd.robots_memory_problem(85) is None  # those started elsewhere (--skip) do not count
