@@ -79,8 +79,9 @@ COLUMNS = (
 )
 # Left out one after the other when even the short headers do not fit, the least telling first: rejected
 # messages are 0 unless something is misconfigured or attacking, a rate or latency that matters shows in the
-# misses, and the parent is the scenario's.
-DROP_ORDER = ("rejected", "Hz", "latency", "parent", "misses", "drops")
+# misses, and the parent is the scenario's; in a very narrow terminal the progress bar stands for the ticks, and
+# |(e1,e2)| and the state are what is left.
+DROP_ORDER = ("rejected", "Hz", "latency", "parent", "misses", "drops", "tick", "e3")
 
 
 @dataclass(frozen=True)

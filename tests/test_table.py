@@ -137,3 +137,19 @@ def test_robots_too_many_to_name_are_counted_and_the_frame_still_fits_the_termin
     caption = " ".join(lines)
     assert re.search(r"\d+ more robots not shown \(problems first\): \d+ stale, \d+ ok", caption), caption
     assert re.search(r"t = +30\.0 / 80 s", lines[-1])
+
+
+@pytest.mark.parametrize("width", [20, 24, 30, 34, 40])
+def test_a_very_narrow_terminal_gets_fewer_columns_not_broken_numbers(width: int) -> None:
+    sc = load_scenario("paper")
+    rows = watched(sc, {}, {"s1": "hold"}).snapshot()
+    lines = shown(sc, rows, width, 24).rstrip("\n").splitlines()
+    assert max(len(line) for line in lines) <= width
+    table_rows = {cells[0]: cells for cells in (line.split() for line in lines) if cells and cells[0] in sc.tree.ids}
+    assert set(table_rows) == set(sc.tree.ids)  # one line per robot: nothing folded onto a second line
+    for r in rows:
+        cells = table_rows[r["id"]]
+        assert cells[-1] == r["state"]
+        assert any(re.fullmatch(r"[\d.]+(e-?\d+)?", c) and math.isclose(float(c), r["e12"], rel_tol=5e-3)
+                   for c in cells), (width, cells)
+    assert sum(line.split()[0] in sc.tree.ids for line in lines if line.split()) == 3
