@@ -66,7 +66,11 @@ def closest_pair_on_path(
         g %= n
         size = n
     else:
-        g = np.minimum(g, n)  # robots further behind than the horizon sit at its end: never met within it
+        # A robot a horizon or more behind the root never reaches the path within it: no pair of the path.
+        on_path = np.flatnonzero(g < n)
+        if len(on_path) < 2:
+            return None
+        ids, g = [ids[i] for i in on_path], g[on_path]
         size = 2 * n + 1
     occupied = np.bincount(g, minlength=size).astype(np.float64)
     counts = np.rint(np.fft.irfft(np.abs(np.fft.rfft(occupied, size)) ** 2, size))  # pairs at each shift

@@ -126,3 +126,14 @@ def test_the_closest_pair_is_warned_about_only_within_two_delta() -> None:
     text = closest_pair_warning(PAPER, ids, delays, delta=0.11, horizon=80.0)
     assert text == ("robots m and s1 come within 0.208 m of each other on the path (2 delta = 0.22 m): their total "
                     "delays behind the root differ by 3 s (the path's period is 62.83 s)")
+
+
+def test_robots_behind_the_horizon_of_an_open_path_make_no_pair() -> None:
+    """On a path that never closes, robots 6 and 9 s behind the root never reach it in a 5 s run: they are no
+    pair at 0 m (they were once put at the horizon's end together)."""
+    aperiodic = Lissajous(amplitude=(1.0, 1.0), frequency=(0.2, 0.1414213562))
+    assert aperiodic.period is None
+    delays = np.array([0.0, 3.0, 6.0, 9.0])
+    pair = closest_pair_on_path(aperiodic, ["m", "s1", "s2", "s3"], delays, horizon=5.0)
+    assert pair is not None and pair[:2] == ("m", "s1") and pair[2] > 0.1
+    assert closest_pair_on_path(aperiodic, ["m", "s1", "s2"], np.array([0.0, 6.0, 9.0]), horizon=5.0) is None
