@@ -70,7 +70,7 @@ def closest_pair_on_path(
         on_path = np.flatnonzero(g < n)
         if len(on_path) < 2:
             return None
-        ids, g = [ids[i] for i in on_path], g[on_path]
+        ids, g = [ids[i] for i in on_path.tolist()], g[on_path]
         size = 2 * n + 1
     occupied = np.bincount(g, minlength=size).astype(np.float64)
     counts = np.rint(np.fft.irfft(np.abs(np.fft.rfft(occupied, size)) ** 2, size))  # pairs at each shift
