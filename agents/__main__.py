@@ -38,7 +38,15 @@ def main(argv: list[str] | None = None) -> int:
     from launch.zenoh_config import DEFAULT_ENDPOINT, load_config_file
     from swarm.faults import FaultError
     from swarm.messages import LOCKSTEP_WINDOW
-    from swarm.options import OneLineParser, add_scenario_options, count, endpoint, positive_float, scenario_from_args
+    from swarm.options import (
+        OneLineParser,
+        add_scenario_options,
+        count,
+        endpoint,
+        out_folder,
+        positive_float,
+        scenario_from_args,
+    )
 
     p = OneLineParser(
         prog="python -m agents",
@@ -54,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a standard Zenoh JSON5 config to start from")
     p.add_argument("--clock", choices=("realtime", "lockstep"), default="realtime",
                    help="the swarm's clock (must match the launcher's)")
-    p.add_argument("--out", type=Path, metavar="DIR",
+    p.add_argument("--out", type=out_folder, metavar="DIR",
                    help="append to DIR/<id>.csv (this robot's record) and write DIR/<id>.json (its counters; "
                    "an earlier process's found there are kept under earlier_runs)")
     p.add_argument("--fault", action="append", default=[], metavar="LINK:ITEMS",

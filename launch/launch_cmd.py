@@ -30,6 +30,7 @@ from swarm.options import (
     add_scenario_options,
     count,
     endpoint,
+    out_folder,
     port,
     positive_float,
     scenario_from_args,
@@ -61,7 +62,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--window", type=count, metavar="K",
                    help=f"lockstep only: ticks robots may run ahead of the slowest (default {LOCKSTEP_WINDOW}; "
                    "1 = strict barrier; same result, slower)")
-    p.add_argument("--out", type=Path, metavar="DIR", help="write trajectory.csv, summary.json, logs and records here")
+    p.add_argument("--out", type=out_folder, metavar="DIR",
+                   help="write trajectory.csv, summary.json, logs and records here")
     p.add_argument("--plot", action="store_true",
                    help="with --out: also write fig3.png .. fig6.png of the run, as `swarm sim --plot` does")
     p.add_argument("--no-dashboard", action="store_true", help="do not start the web dashboard")

@@ -8,7 +8,9 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
-RESULTS = ("trajectory.csv", "summary.json")
+# What a run writes into its --out folder (the figures with --plot): all of an earlier run's go before a new run
+# starts, so that the folder never mixes two runs.
+RESULTS = ("trajectory.csv", "summary.json", "fig3.png", "fig4.png", "fig5.png", "fig6.png")
 
 
 class OutDirError(Exception):
@@ -17,7 +19,7 @@ class OutDirError(Exception):
 
 def prepare(path: Path, stale: Sequence[str] = RESULTS) -> Path:
     """Make the folder and remove the results of an earlier run in it (a failed run must not leave the last
-    run's trajectory.csv and summary.json looking like its own)."""
+    run's trajectory.csv, summary.json or figures looking like its own)."""
     try:
         path.mkdir(parents=True, exist_ok=True)
         if not os.access(path, os.W_OK | os.X_OK):

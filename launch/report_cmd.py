@@ -12,7 +12,7 @@ from rich.markup import escape
 from launch.out_dir import prepare as prepare_out_dir
 from launch.results import ResultsError, robot_files, write_results
 from launch.sim_cmd import error_console, print_summary, wide_console, write_plots
-from swarm.options import add_scenario_options, scenario_from_args
+from swarm.options import add_scenario_options, out_folder, scenario_from_args
 
 
 def add_parser(sub: Any) -> None:
@@ -27,7 +27,7 @@ def add_parser(sub: Any) -> None:
     add_scenario_options(p)
     p.add_argument("folders", nargs="+", type=Path, metavar="FOLDER",
                    help="a folder of robots' records, or a launch's --out DIR (its robots/ is read)")
-    p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: runs/<scenario>-report)")
+    p.add_argument("--out", type=out_folder, metavar="DIR", help="output folder (default: runs/<scenario>-report)")
     p.add_argument("--plot", action="store_true", help="also write fig3.png .. fig6.png")
     p.add_argument("--quiet", action="store_true", help="no table")
     p.set_defaults(run=run)

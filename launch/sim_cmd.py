@@ -15,7 +15,7 @@ from rich.table import Table
 
 from launch.out_dir import prepare as prepare_out_dir
 from swarm.collision import closest_pair_warning
-from swarm.options import add_scenario_options, count, scenario_from_args
+from swarm.options import add_scenario_options, count, out_folder, scenario_from_args
 from swarm.record import RMS_WINDOW, Records, json_text, summarize, write_trajectory
 from swarm.scenario import Scenario
 from swarm.sim import memory_needed, recorded_ticks, simulate
@@ -49,7 +49,7 @@ def add_parser(sub: Any) -> None:
         "as the paper's Figures 3 to 6.",
     )
     add_scenario_options(p)
-    p.add_argument("--out", type=Path, metavar="DIR", help="output folder (default: runs/<scenario>-sim)")
+    p.add_argument("--out", type=out_folder, metavar="DIR", help="output folder (default: runs/<scenario>-sim)")
     p.add_argument("--plot", action="store_true", help="also write fig3.png .. fig6.png")
     p.add_argument("--record-every", type=count, default=1, metavar="K", help="record every K-th tick (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or table")
@@ -107,11 +107,12 @@ def run(args: argparse.Namespace) -> int:
         what = f"{sc.name}'s {len(sc.faults)} [[fault]] table(s) are left out: faults act on the links between " \
             "robot processes (swarm launch); swarm sim has none"
         error_console().print(f"[yellow]warning:[/] {escape(what)}")
-    out = prepare_out_dir(args.out or Path("runs") / f"{sc.name}-sim")
-    problem = room_problem(sc, max(1, args.record_every), out)
-    if problem is not None:
+    out_path = args.out or Path("runs") / f"{sc.name}-sim"
+    problem = room_problem(sc, max(1, args.record_every), out_path)
+    if problem is not None:  # before the folder is touched: the last run's results stay
         error_console().print(f"swarm: {escape(problem)}")
         return 2
+    out = prepare_out_dir(out_path)
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                   TimeRemainingColumn(), console=console, transient=True) as bar:
         task = bar.add_task("simulating", total=sc.ticks)
@@ -152,17 +153,24 @@ def room_problem(sc: Scenario, record_every: int, out: Path) -> str | None:
     """Why this machine cannot hold or store the run, before it starts (or None): a run that outgrows the
     memory is killed by the kernel without a word, one that fills the disk fails after minutes of work."""
     ticks = recorded_ticks(sc.ticks, record_every)
-    what = f"{ticks} recorded ticks x {len(sc.robots)} robots"
-    fix = "record fewer ticks (--record-every K), shorten --duration, raise --dt or use fewer --robots"
+    records = f"{ticks} recorded ticks x {len(sc.robots)} robots"
+    fewer = "record fewer ticks (--record-every K), shorten --duration, raise --dt or use fewer --robots"
     need, free = memory_needed(sc, record_every), available_memory()
-    if free is not None and need > free:
-        return f"this run needs about {need / 2**30:.3g} GiB of memory ({what}), more than the " \
+    if free is not None and need.total > free:
+        if need.histories > need.records:
+            max_delay = max(r.delay for r in sc.robots if r.parent is not None)
+            what = f"the followers' delay histories, {max_delay:g} s / dt = {max_delay / sc.dt:.3g} samples each"
+            fix = "raise --dt, or shorten the scenario's delay"
+        else:
+            what, fix = records, fewer
+        return f"this run needs about {need.total / 2**30:.3g} GiB of memory ({what}), more than the " \
                f"{free / 2**30:.3g} GiB available: {fix}"
     disk = ticks * len(sc.robots) * ROW_BYTES
-    room = shutil.disk_usage(out).free
+    existing = next(p for p in (out.absolute(), *out.absolute().parents) if p.exists())
+    room = shutil.disk_usage(existing).free
     if disk > room:
-        return f"--out {out}: trajectory.csv would take about {disk / 1e9:.3g} GB ({what}), more than the " \
-               f"{room / 1e9:.3g} GB free there: {fix}"
+        return f"--out {out}: trajectory.csv would take about {disk / 1e9:.3g} GB ({records}), more than the " \
+               f"{room / 1e9:.3g} GB free there: {fewer}"
     return None
 
 

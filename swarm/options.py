@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import re
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any, TypeVar
 
 from swarm.formation import MAX_GENERATED, TOPOLOGIES
@@ -62,6 +63,14 @@ def robot_count(text: str) -> int:
     if v > MAX_GENERATED:
         raise argparse.ArgumentTypeError(f"must be at most {MAX_GENERATED}, got {text}")
     return v
+
+
+def out_folder(text: str) -> Path:
+    """An argparse type: an --out folder; "" is refused (it would be the current folder, whose files of the
+    results' names a run replaces)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("expected a folder, got an empty name (give . for the current folder)")
+    return Path(text)
 
 
 def port(text: str) -> int:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -161,15 +162,27 @@ def ring_capacity(max_delay: float, dt: float) -> int:
     return math.ceil(max_delay / dt) + 3
 
 
-def memory_needed(sc: Scenario, record_every: int) -> int:
-    """Bytes a run and its summary hold at their peak: the tick times, the followers' delay rings and twice the
-    records (the summary's derived columns and the file's rows of one tick beside them; measured 1.3 GiB for
-    the 0.7 GiB of records of 1000 robots over the paper's 80 s)."""
+@dataclass(frozen=True)
+class MemoryNeed:
+    """Bytes a run and its summary hold at their peak, by what holds them."""
+
+    records: int  # twice the records: the summary's derived columns and the file's rows of one tick beside them
+    histories: int  # the followers' delay rings: delay / dt samples each
+    times: int  # the tick times
+
+    @property
+    def total(self) -> int:
+        return self.records + self.histories + self.times
+
+
+def memory_needed(sc: Scenario, record_every: int) -> MemoryNeed:
+    """What a run holds at its peak (measured 1.3 GiB for the 0.7 GiB of records of 1000 robots over the paper's
+    80 s: about twice the records)."""
     n = len(sc.robots)
     followers = int(np.count_nonzero(sc.tree.parent >= 0))
     max_delay = max((r.delay for r in sc.robots if r.parent is not None), default=0.0)
-    records = recorded_ticks(sc.ticks, record_every) * n * (len(FIELDS) + 1) * 8
-    return (sc.ticks + 1) * 8 + ring_capacity(max_delay, sc.dt) * followers * 6 * 8 + 2 * records
+    return MemoryNeed(records=2 * recorded_ticks(sc.ticks, record_every) * n * (len(FIELDS) + 1) * 8,
+                      histories=ring_capacity(max_delay, sc.dt) * followers * 6 * 8, times=(sc.ticks + 1) * 8)
 
 
 def simulate(sc: Scenario, record_every: int = 1, progress: Progress | None = None) -> Records:

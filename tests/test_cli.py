@@ -222,3 +222,36 @@ def test_more_robot_processes_than_the_memory_holds_are_refused(tmp_path: Path, 
         "swarm: 100 robot processes need about 1.17 GiB (~12 MiB each), more than the 1 GiB available: use fewer "
         "--robots, or --skip some and start them on other hosts")
     assert launch.launch_cmd.robots_memory_problem(85) is None  # those started elsewhere (--skip) do not count
+
+
+def test_a_run_too_large_for_its_delay_histories_names_them(tmp_path: Path,
+                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    """At dt = 1e-9 the paper's 3 s delay is 3e9 samples a follower, whatever is recorded; the earlier run's
+    results in the folder stay, as the run is refused before the folder is touched."""
+    out = tmp_path / "a"
+    assert swarm_main(["sim", "paper", "--duration", "1", "--out", str(out), "--quiet"]) == 0
+    before = (out / "summary.json").read_text()
+    assert swarm_main(["sim", "paper", "--duration", "1e-6", "--dt", "1e-9", "--record-every", "1000",
+                       "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert re.fullmatch(r"swarm: this run needs about \d+ GiB of memory \(the followers' delay histories, 3 s / dt = "
+                        r"3e\+09 samples each\), more than the [\d.]+ GiB available: raise --dt, or shorten the "
+                        r"scenario's delay", err), err
+    assert (out / "summary.json").read_text() == before
+
+
+def test_an_empty_out_is_refused_rather_than_taken_for_the_current_folder(capsys: pytest.CaptureFixture[str]) -> None:
+    for cmd in (["sim", "paper"], ["launch", "paper"], ["report", "paper", "."]):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args([*cmd, "--out", ""])
+        assert "argument --out: expected a folder, got an empty name (give . for the current folder)" in \
+            capsys.readouterr().err
+
+
+def test_a_new_run_removes_the_earlier_runs_figures(tmp_path: Path) -> None:
+    out = tmp_path / "a"
+    out.mkdir()
+    for name in ("fig3.png", "fig6.png", "notes.txt"):
+        (out / name).write_text("earlier")
+    assert swarm_main(["sim", "paper", "--duration", "1", "--out", str(out), "--quiet"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "summary.json", "trajectory.csv"]
