@@ -5,6 +5,7 @@ its run and by ``swarm report`` for records collected afterwards (from several h
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -78,6 +79,17 @@ def read_counters(path: Path, warn: Warn = print_warning) -> dict[str, Any] | No
     return got
 
 
+def wall_time(counters: dict[str, Any], key: str, rid: str, warn: Warn) -> float | None:
+    """A robot's ``first_tick_wall``/``last_tick_wall``, None if it has none or (said) one that is not a time."""
+    v = counters.get(key)
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+        warn(f"robot {rid}'s counters: {key} is {json.dumps(v)}, not a time: left out of the run's wall time")
+        return None
+    return float(v)
+
+
 def write_results(sc: Scenario, files: RobotFiles, out: Path, wall: float | None,
                   extra: dict[str, Any] | None = None,
                   warn: Warn = print_warning) -> tuple[dict[str, Any], Records] | None:
@@ -95,8 +107,8 @@ def write_results(sc: Scenario, files: RobotFiles, out: Path, wall: float | None
         return None
     write_rows(out / "trajectory.csv", rows)
     counters = {rid: c for rid, p in files.counters.items() if (c := read_counters(p, warn)) is not None}
-    firsts = [c["first_tick_wall"] for c in counters.values() if c.get("first_tick_wall") is not None]
-    lasts = [c["last_tick_wall"] for c in counters.values() if c.get("last_tick_wall") is not None]
+    firsts = [v for rid, c in counters.items() if (v := wall_time(c, "first_tick_wall", rid, warn)) is not None]
+    lasts = [v for rid, c in counters.items() if (v := wall_time(c, "last_tick_wall", rid, warn)) is not None]
     # From the end of the first robot's first tick to the end of the last robot's last: the run without
     # the start-up (wall_time_s has it).
     ticking = max(lasts) - min(firsts) if firsts and lasts else None

@@ -177,3 +177,20 @@ def test_a_whole_runs_summary_says_it_is_complete_and_a_sims_is_unchanged(sim_ru
     assert (got["duration"], got["recorded_until"], got["complete"], got["rms_window_s"]) == (20.0, 20.0, True, 20.0)
     assert got["robots"] == sim["robots"]
     assert not {"recorded_until", "complete", "rms_window_s"} & set(sim)  # swarm sim always runs to the end
+
+
+def test_counters_whose_wall_times_are_not_times_are_warned_about(sim_run: Path, tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    run = tmp_path / "run"
+    robot_records(sim_run / "trajectory.csv", {rid: run for rid in ("m", "s1", "s2")})
+    (run / "m.json").write_text('{"first_tick_wall": "x", "last_tick_wall": 3}')
+    (run / "s1.json").write_text('{"first_tick_wall": [1], "last_tick_wall": 12.5}')
+    (run / "s2.json").write_text('{"first_tick_wall": 2, "last_tick_wall": 10}')
+    out = tmp_path / "report"
+    assert main(["report", "paper", "--duration", "20", str(run), "--out", str(out), "--quiet"]) == 0
+    assert capsys.readouterr().err.splitlines() == [
+        "warning: robot m's counters: first_tick_wall is \"x\", not a time: left out of the run's wall time",
+        "warning: robot s1's counters: first_tick_wall is [1], not a time: left out of the run's wall time",
+    ]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ticking_wall_s"] == 12.5 - 2
