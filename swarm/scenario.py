@@ -6,6 +6,7 @@ the file and the key at fault, e.g. ``robot[2].parent: "s9" is not a robot``.
 
 from __future__ import annotations
 
+import datetime
 import json
 import math
 import tomllib
@@ -36,7 +37,18 @@ DEFAULT_GAINS_K = (1.5, 2.0, 0.5)
 
 
 class ScenarioError(ValueError):
-    """A scenario that cannot be run; the message is one line naming the key at fault."""
+    """A scenario that cannot be run; the message is one line naming the key at fault.  A line break or other
+    control character that the file put in a key or a value is shown escaped (\\n), so it stays one line."""
+
+    def __init__(self, message: str) -> None:
+        super().__init__(one_line(message))
+
+
+def one_line(text: str) -> str:
+    """``text`` with its control characters escaped as Python writes them in a string (\\n, \\t, \\x1b)."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 @dataclass(frozen=True)
@@ -195,10 +207,12 @@ def _int(raw: Any, key: str, lo: int, hi: int | None = None) -> int:
 
 
 def _str(raw: Any, key: str, choices: tuple[str, ...] | None = None) -> str:
+    if raw is None:
+        raise _fail(key, "missing: expected a non-empty string")
     if not isinstance(raw, str) or not raw:
         raise _fail(key, f"expected a non-empty string, got {_show(raw)}")
     if choices is not None and raw not in choices:
-        raise _fail(key, f'"{raw}" is not one of {", ".join(choices)}')
+        raise _fail(key, f'{_show(raw)} is not one of {", ".join(choices)}')
     return raw
 
 
@@ -230,12 +244,19 @@ def _no_unknown(table: dict[str, Any], allowed: set[str], prefix: str) -> None:
 
 
 def _show(raw: Any) -> str:
+    """A value as the file wrote it (TOML's true/false, quoted strings), or what it is."""
     if isinstance(raw, str):
-        return f'"{raw}"'
+        return json.dumps(raw, ensure_ascii=False)
+    if isinstance(raw, bool):
+        return "true" if raw else "false"
     if isinstance(raw, dict):
         return "a table"
     if isinstance(raw, list):
         return f"a list of {len(raw)}"
+    if raw is None:
+        return "nothing"
+    if isinstance(raw, datetime.date | datetime.time):
+        return f"a date or time ({raw.isoformat()})"
     return repr(raw)
 
 

@@ -734,3 +734,19 @@ def test_a_generated_formation_beyond_what_messages_carry_is_refused(tmp_path: P
     sc = load_text(tmp_path, doc(ref=ref, robots=with_pose(0, "[999999.5, 0, 0]")[:1]))
     with pytest.raises(ScenarioError, match=r"^--robots: robot m would start at \(1000000\.05, -0\.3\)"):
         with_generated_formation(sc, "chain", 3)
+
+
+@pytest.mark.parametrize(("text", "message"), [
+    (doc(ref='type = "foo\\nbar"'), 'reference.type: "foo\\nbar" is not one of lissajous, circle, waypoints'),
+    (doc(robots=[ROBOTS[0], 'id = "s1"\nparent = "m\\nq"\npose = [-1, 0, 0]']), None),
+    (doc(top='"foo\\nbar" = 1'), "foo\\nbar: unknown key"),
+    (doc(top="dt = true"), "dt: expected a number, got true"),
+    (doc(top="duration = 1979-05-27"), "duration: expected a number, got a date or time (1979-05-27)"),
+    (doc(robots=[ROBOTS[0], 'parent = "m"\npose = [-1, 0, 0]']), "robot[1].id: missing: expected a non-empty string"),
+])
+def test_a_value_is_shown_as_the_file_wrote_it_on_one_line(tmp_path: Path, text: str, message: str | None) -> None:
+    got = error_of(tmp_path, text)  # one line, whatever control characters the file's strings hold
+    if message is not None:
+        assert got.startswith(message), got
+    else:
+        assert "m\\nq" in got, got
