@@ -80,6 +80,7 @@ class RobotNode:
         self.clock_guard = ClockGuard(clock_mode, sc.ticks, sc.dt, window)
         self.stopping = False
         self.stopped_by_clock = False  # the clock said the run is over (its end, or an operator's stop)
+        self.end_tick: int | None = None  # real time: the swarm's run ends at this tick (the clock's end)
         self.state = "starting"
         self.clock: ClockMessage | None = None
         self.parent_inbox, self.ctl_inbox = Inbox(), Inbox()
@@ -230,6 +231,11 @@ class RobotNode:
                     continue
                 self.clock = msg
                 if msg.stop:
+                    if msg.k >= 0 and self.clock_mode == "realtime" and (
+                            self.last_out is None or self.last_out.k < msg.k - 1):
+                        # The swarm's end tick, told ahead of it: this robot runs its ticks up to it.
+                        self.end_tick = msg.k
+                        continue
                     self.stopped_by_clock = True
                     raise Stop
                 continue
@@ -433,6 +439,9 @@ class RobotNode:
             if self.stopping:  # checked here too: a robot behind schedule never sleeps, where it is checked
                 raise Stop
             self.handle_control()
+            if self.end_tick is not None and k >= self.end_tick:
+                self.stopped_by_clock = True
+                raise Stop
             clock = self.clock
             t = k * dt
             if clock.paused_at is not None and t >= clock.paused_at - 1e-9:

@@ -41,6 +41,7 @@ from swarm.messages import (
 from swarm.options import count, positive_float
 
 REPUBLISH = 0.5  # s between repeats of the realtime clock message
+END_NOTICE = 1.0  # wall s before the real-time run's end from which the clock announces its end tick
 NOBODY_LEFT = 5.0  # s without a living robot after which a lockstep clock ends (they all died before the end)
 START_LEAD = 0.3  # s between announcing the epoch and tick 0
 
@@ -116,10 +117,11 @@ class Clock:
                 self.announce_stop()
             self.lock.notify_all()
 
-    def announce_stop(self) -> None:
-        """The run is over for every robot: an operator's stop, or the clock's own end. A robot started by hand
-        with a longer scenario than the launcher's would otherwise tick on alone after the run."""
-        self.pub.put(ClockMessage(mode=self.mode, epoch=self.epoch, speed=self.speed, stop=True).encode())
+    def announce_stop(self, end: int = -1) -> None:
+        """The run is over for every robot: an operator's stop (``end`` -1: now), or the clock's own end (``end``
+        its tick count: a robot behind runs its ticks up to it). A robot started by hand with a longer scenario
+        than the launcher's would otherwise tick on alone after the run."""
+        self.pub.put(ClockMessage(mode=self.mode, epoch=self.epoch, speed=self.speed, k=end, stop=True).encode())
 
     def publish(self, k: int = -1) -> None:
         self.pub.put(ClockMessage(mode=self.mode, epoch=self.epoch, speed=self.speed, k=k,
@@ -140,13 +142,16 @@ class Clock:
         self.wait_for_robots(stop, start_timeout)
         if self.mode == "realtime":
             self.epoch = time.time() + START_LEAD
-            end_wall = None
             while not stop.is_set():
                 with self.lock:
+                    end_wall = self.epoch + self.ticks * self.dt / self.speed  # moved on by every resume
+                    running = self.paused_at is None
                     self.publish()
-                    if self.paused_at is None:
-                        end_wall = self.epoch + self.ticks * self.dt / self.speed
-                if end_wall is not None and time.time() > end_wall + 2.0:
+                    if running and time.time() > end_wall - END_NOTICE:
+                        # Told ahead, a robot with a longer --duration stops after the swarm's last tick, whatever
+                        # this message's delay (repeated, for robots that join meanwhile).
+                        self.announce_stop(self.ticks)
+                if running and time.time() > end_wall + 2.0:
                     return
                 stop.wait(REPUBLISH)
             return
@@ -208,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
         clock = Clock(session, args.swarm, args.mode, args.dt, args.speed, args.ticks,
                       [r for r in args.expect.split(",") if r], args.window)
         clock.run(stop, args.start_timeout)
-        clock.announce_stop()
+        clock.announce_stop(-1 if stop.is_set() else args.ticks)  # stopped (SIGTERM, a stop command), or the end
     except RuntimeError as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 4

@@ -115,6 +115,7 @@ class Launch:
         self.router_extra: Path | None = None
         self.stop_requested = False
         self.robots: dict[str, Any] = {}
+        self.clock: Any = None
         self.failed: list[str] = []
         self.restarts: dict[str, int] = {}
         self.kills: dict[str, float] = dict(parse_kill(k) for k in args.kill)  # robot -> swarm time to kill it
@@ -364,6 +365,10 @@ class Launch:
 
     def cleanup(self) -> None:
         self.close_watch()
+        if self.clock is not None:
+            # First, while the router still runs: on SIGTERM the clock announces the run's end, which stops the
+            # robots started by hand elsewhere too (killed with the router, its announcement went nowhere).
+            self.children.stop([self.clock], budget=3.0)
         self.children.stop()
         if self.tmp is not None:
             shutil.rmtree(self.tmp, ignore_errors=True)

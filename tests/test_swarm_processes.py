@@ -362,10 +362,34 @@ def test_a_robot_started_by_hand_with_a_longer_run_stops_when_the_swarm_ends(tmp
             assert robot.wait(timeout=30) == 0, (tmp_path / "s2.log").read_text()
         assert proc.wait(timeout=30) == 0, (tmp_path / "launch.log").read_text()
     log = (tmp_path / "s2.log").read_text()
-    assert re.search(r"robot s2: the swarm's clock ended the run at t = \d+\.\d\d s, before this robot's end at 30 s",
-                     log), log
+    assert "robot s2: the swarm's clock ended the run at t = 3.99 s, before this robot's end at 30 s" in log, log
     last_t = float((hand / "s2.csv").read_text().splitlines()[-1].split(",")[0])
-    assert 3.9 <= last_t < 8.0, last_t  # the clock ends 2 s after the run's last tick
+    assert last_t == 3.99  # the swarm's last tick: the clock announces its end then (it exits 2 s later)
+
+
+@pytest.mark.parametrize("clock", ["realtime", "lockstep"])
+def test_ctrl_c_of_the_launcher_stops_a_robot_started_by_hand(tmp_path: Path, clock: str) -> None:
+    """Stopped, the launcher's clock announces the run's end before the router goes: a robot started by hand
+    stops too (it ticked on alone in real time, and waited for ticks for ever in lockstep)."""
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "300",
+                           "--clock", clock, "--listen", ep), tmp_path / "launch.log") as proc:
+        assert wait_for(lambda: port_in_use(port), 20), (tmp_path / "launch.log").read_text()
+        hand = tmp_path / "hand"
+        with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", "300",
+                      "--clock", clock, "--out", str(hand)], tmp_path / "s2.log") as robot:
+
+            def rows() -> int:
+                with contextlib.suppress(OSError):
+                    return len((hand / "s2.csv").read_text().splitlines())
+                return 0
+
+            assert wait_for(lambda: rows() > 100, 60), (tmp_path / "s2.log").read_text()
+            proc.send_signal(signal.SIGINT)
+            assert proc.wait(timeout=30) == 130, (tmp_path / "launch.log").read_text()
+            assert robot.wait(timeout=15) == 0, (tmp_path / "s2.log").read_text()
+    assert "robot s2: the swarm's clock ended the run at t = " in (tmp_path / "s2.log").read_text()
 
 
 def test_a_launcher_that_starts_no_robot_serves_those_started_elsewhere(tmp_path: Path) -> None:
