@@ -571,3 +571,33 @@ def test_a_robot_that_keeps_dying_is_restarted_five_times_then_counted_failed(tm
         proc.wait(timeout=20)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["restarts"] == {"s2": MAX_RESTARTS} and summary["failed"] == ["s2"], summary
+
+
+def test_a_pause_longer_than_the_rest_of_the_run_does_not_end_it(tmp_path: Path) -> None:
+    """Paused at ~1.5 s of a 3 s run for 4 s, then resumed: every tick is still run (the clock's end moves on
+    with the pause; it once kept the end time of before the pause and quit during it)."""
+    import zenoh
+
+    from launch.zenoh_config import client_config
+    from swarm.messages import ControlMessage, control_key
+
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    out = tmp_path / "launch"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--duration", "3", "--listen", ep,
+                           "--out", str(out)), tmp_path / "launch.log") as proc:
+        assert wait_for(lambda: port_in_use(port), 20)
+        session = zenoh.open(client_config([ep]))
+        try:
+            assert wait_for(lambda: (out / "robots" / "s2.csv").exists(), 30)
+            time.sleep(1.5)
+            session.put(control_key("paper", "pause"), ControlMessage("pause", sender="test").encode())
+            time.sleep(4.0)
+            assert proc.poll() is None, (tmp_path / "launch.log").read_text()
+            session.put(control_key("paper", "resume"), ControlMessage("resume", sender="test").encode())
+        finally:
+            session.close()
+        assert proc.wait(timeout=30) == 0, (tmp_path / "launch.log").read_text()
+    for rid in ("m", "s1", "s2"):
+        last = float((out / "robots" / f"{rid}.csv").read_text().splitlines()[-1].split(",")[0])
+        assert last == 2.99, (rid, last)
