@@ -37,6 +37,7 @@ from swarm.options import (
     scenario_options_argv,
 )
 from swarm.scenario import Scenario, robot_fault_problem
+from swarm.tick import tick_time
 from web import DEFAULT_HOST, DEFAULT_PORT
 
 ROUTER_START_TIMEOUT = 10.0
@@ -429,8 +430,9 @@ def run(args: argparse.Namespace) -> int:
         if rid not in sc.tree.ids or rid in args.skip:
             errors.print(f"swarm: --kill: \"{escape(rid)}\" is not a robot this launcher starts")
             return 2
-        if at >= sc.duration:
-            errors.print(f"swarm: --kill {escape(k)}: the run ends at t = {sc.duration:g} s")
+        last = float(tick_time(sc.ticks - 1, sc.dt))
+        if at > last + 1e-9:  # a kill lands on a tick: none is left to land on
+            errors.print(f"swarm: --kill {escape(k)}: the run's last tick is at t = {last:.12g} s")
             return 2
     # An option that would change nothing is refused: the user meant something by it.
     wrong_clock = "--speed" if args.clock == "lockstep" and args.speed is not None else \

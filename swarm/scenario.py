@@ -518,12 +518,12 @@ def fault_option(text: str, tree: Tree) -> FaultSpec:
 def robot_fault_problem(spec: FaultSpec, tree: Tree, robot_id: str) -> str | None:
     """Why robot ``robot_id`` cannot apply a fault of its command line, or None: a robot shapes only its own
     parent link (its children shape theirs), so a fault on another link would change nothing, silently."""
-    if spec.link == "*":
-        return None
     i = tree.ids.index(robot_id)
     p = int(tree.parent[i])
     if p < 0:
         return f"robot {robot_id} is the root: it has no parent link to fault"
+    if spec.link == "*":
+        return None
     own = link_name(tree.ids[p], robot_id)
     if spec.link != own:
         return f"robot {robot_id} faults its own parent link only, {own}"

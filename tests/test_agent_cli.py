@@ -73,6 +73,8 @@ def test_the_root_refuses_a_fault_on_a_link_it_does_not_shape() -> None:
             "--connect-timeout", "1", "--fault", "m->s1:drop=0.5"]
     res = subprocess.run(argv, capture_output=True, text=True, timeout=60, env=env(), cwd=ROOT)
     assert refusal(res) == 'swarm: fault "m->s1:drop=0.5": robot m is the root: it has no parent link to fault'
+    res = subprocess.run([*argv[:-1], "*:drop=0.1"], capture_output=True, text=True, timeout=60, env=env(), cwd=ROOT)
+    assert refusal(res) == 'swarm: fault "*:drop=0.1": robot m is the root: it has no parent link to fault'
 
 
 @pytest.mark.parametrize("options", [["--fault", "m->s1:drop=0.5"], ["--fault", "*:delay=0.1"],
