@@ -78,6 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--clock-wait", type=positive_float, default=FIRST_CLOCK_TIMEOUT, metavar="S",
                    help=f"wait up to S seconds for the swarm's clock (default {FIRST_CLOCK_TIMEOUT:g}; the launcher "
                    "gives more than its clock waits for the robots, so that the clock names the one missing)")
+    p.add_argument("--crash-at", type=float, metavar="T",
+                   help="crash (SIGKILL itself) right after the tick of swarm time T, its pose sent: what `swarm "
+                   "launch --kill ID@T` gives the robot, so that the kill lands on that tick in lockstep too")
     add_client_options(p)
     args = p.parse_args(argv)
     try:
@@ -89,6 +92,13 @@ def main(argv: list[str] | None = None) -> int:
             problem = robot_fault_problem(spec, sc.tree, args.id)
             if problem is not None:
                 raise FaultError(f'fault "{text}": {problem}')
+        crash_at = None
+        if args.crash_at is not None:
+            finite = math.isfinite(args.crash_at)
+            crash_at = math.ceil(args.crash_at / sc.dt - 1e-9) if finite else -1  # the first tick of time >= T
+            if not 0 <= crash_at < sc.ticks:
+                raise ValueError(f"--crash-at {args.crash_at:g}: expected a swarm time from 0 to the run's last "
+                                 f"tick, {(sc.ticks - 1) * sc.dt:.12g} s")
         if args.window is not None and args.clock != "lockstep":
             raise ValueError(f"--window is for --clock lockstep (this robot's clock is {args.clock})")
         if args.zenoh_config is not None:
@@ -107,7 +117,8 @@ def main(argv: list[str] | None = None) -> int:
     start = None if args.start_pose is None else list(args.start_pose)
     return main_node(sc, args.id, connect=args.connect or [DEFAULT_ENDPOINT], zenoh_config=args.zenoh_config,
                      out=args.out, clock_mode=args.clock, faults=faults, start_pose=start, zenoh_extra=extra,
-                     window=LOCKSTEP_WINDOW if args.window is None else args.window, clock_wait=args.clock_wait)
+                     window=LOCKSTEP_WINDOW if args.window is None else args.window, clock_wait=args.clock_wait,
+                     crash_at=crash_at)
 
 
 if __name__ == "__main__":

@@ -56,6 +56,7 @@ FUTURE_TOLERANCE = 1.0  # s of swarm time a sample may be ahead of this robot
 ROBOT_LEASE_MS = 1000  # a hung robot's liveliness token disappears after about this long
 MAX_EVENTS = 10_000  # mode changes kept for the robot's .json
 PARENT_GONE_GRACE = 0.05  # s of wall time to wait for a vanished parent's last samples
+CRASH_GRACE = 0.2  # s a robot crashing at --crash-at waits, its last pose sent, before it kills itself
 PARENT_ABSENT_GRACE = 2.0  # s of wall time a restarted robot ticks before it takes an absent parent as lost
 
 
@@ -67,8 +68,10 @@ class RobotNode:
     def __init__(self, sc: Scenario, robot_id: str, *, connect: list[str], zenoh_config: Path | None,
                  out: Path | None, clock_mode: str, zenoh_extra: dict[str, Any] | None = None,
                  faults: list[FaultSpec] | None = None, start_pose: list[float] | None = None,
-                 window: int = LOCKSTEP_WINDOW, clock_wait: float = FIRST_CLOCK_TIMEOUT) -> None:
+                 window: int = LOCKSTEP_WINDOW, clock_wait: float = FIRST_CLOCK_TIMEOUT,
+                 crash_at: int | None = None) -> None:
         self.sc = sc
+        self.crash_at = crash_at  # the tick after which this process crashes (swarm launch --kill)
         self.clock_wait = clock_wait
         self.id = robot_id
         self.spec = sc.robot(robot_id)
@@ -90,6 +93,7 @@ class RobotNode:
         self.link = ParentLink(self.ctrl, self.counters, self.reject, sc.dt, future)
         self.configure_shaper()
         self.lost_at_k = -1  # the link's raw_newest_k when the parent was lost
+        self.loss_at_tick: int | None = None  # lockstep: the tick from which a parent's loss acts
         self.alive: set[str] = set()
         self.ever_alive: set[str] = set()
         self.out = out
@@ -192,14 +196,22 @@ class RobotNode:
                 return
             self.lost_at_k = self.link.raw_newest_k
             self.link.new_span(forget=False)
-            if self.sc.policy.on_parent_loss == "reattach":
-                self.reattach()
-            else:
-                self.ctrl.halted = True
+            if self.clock_mode == "lockstep" and self.next_k <= self.lost_at_k + 1:
+                # Tick k reads the parent's sample k - 1: its last samples still serve the ticks that need them,
+                # and the loss acts from the first that needs one it never sent, whenever the wall clock told.
+                self.loss_at_tick = self.lost_at_k + 2
+                return
+            self.on_parent_loss()
         elif self.ctrl.halted and parent in self.alive and self.link.raw_newest_k > self.lost_at_k:
             # The parent is back (restarted): go on once it has published again, so that its state (it may
             # stand still) is known before this robot moves.
             self.ctrl.halted = False
+
+    def on_parent_loss(self) -> None:
+        if self.sc.policy.on_parent_loss == "reattach":
+            self.reattach()
+        else:
+            self.ctrl.halted = True
 
     def reattach(self) -> None:
         tree = self.sc.tree
@@ -288,6 +300,9 @@ class RobotNode:
     def run_tick(self, k: int) -> None:
         self.next_k = k
         t = float(tick_time(k, self.sc.dt))
+        if self.loss_at_tick is not None and k >= self.loss_at_tick:
+            self.loss_at_tick = None
+            self.on_parent_loss()
         self.watch_liveliness()
         self.take_parent_samples(t)
         out, dup, late = self.ctrl.step(k)
@@ -407,8 +422,19 @@ class RobotNode:
             if self.spec.parent is not None and k > 0:
                 self.wait_parent_tick(k - 1)
             self.run_tick(k)
+            self.crash_if_due(k)
             self.publish_status()
             k += 1
+
+    def crash_if_due(self, k: int) -> None:
+        """--crash-at: die by SIGKILL right after tick k, its pose sent (the launcher's kill, which lands as it
+        sees that pose, usually comes first).  Killed from outside alone, a lockstep robot ran up to a window
+        of ticks further before the kill landed, a different number each run."""
+        if self.crash_at is None or k < self.crash_at:
+            return
+        self.publish_pose()
+        time.sleep(CRASH_GRACE)  # for Zenoh to send it
+        os.kill(os.getpid(), signal.SIGKILL)
 
     def wait_parent_tick(self, needed: int) -> None:
         """Lockstep: the tick-k semantics needs the parent's sample k-1 (the sim has it by construction)."""
@@ -420,8 +446,8 @@ class RobotNode:
                 return
             self.publish_pose()  # this robot's children may wait for the ticks it holds
             self.watch_liveliness()
-            if self.ctrl.halted or self.ctrl.parent_id != parent:
-                return  # the parent is gone (stop) or replaced (reattach): its tick will not come
+            if self.ctrl.halted or self.ctrl.parent_id != parent or self.loss_at_tick is not None:
+                return  # the parent is gone (stop, or soon) or replaced (reattach): its tick will not come
             if time.monotonic() > deadline:
                 self.counters.lockstep_timeouts += 1
                 return
@@ -463,6 +489,7 @@ class RobotNode:
                 self.counters.skipped_ticks += max(0, k_now - k)
                 k = max(k, k_now)
             self.run_tick(k)
+            self.crash_if_due(k)
             if time.time() > due + period:
                 self.counters.deadline_misses += 1
             self.publish_status()

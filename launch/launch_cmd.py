@@ -257,6 +257,8 @@ class Launch:
                 argv += ["--fault", f]
         if start_pose:
             argv += [f"--start-pose={start_pose}"]  # one word: a pose may start with "-"
+        if log_name is None and rid in self.kills:  # its first start: a restart is not killed again
+            argv += ["--crash-at", repr(self.kills[rid])]
         return self.children.start(log_name or rid, "agents", argv)
 
     def restart(self, rid: str) -> None:

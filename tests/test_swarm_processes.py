@@ -601,3 +601,19 @@ def test_a_pause_longer_than_the_rest_of_the_run_does_not_end_it(tmp_path: Path)
     for rid in ("m", "s1", "s2"):
         last = float((out / "robots" / f"{rid}.csv").read_text().splitlines()[-1].split(",")[0])
         assert last == 2.99, (rid, last)
+
+
+def test_a_lockstep_kill_lands_on_its_tick_and_the_run_repeats_to_the_bit(tmp_path: Path) -> None:
+    """--kill s1@2 in lockstep: s1's record ends at t = 2.00 exactly (killed from outside it ran up to a window of
+    ticks further), and s2 stops two ticks later (its tick k reads s1's k - 1), so two runs are the same."""
+    runs = []
+    for i in range(2):
+        out = tmp_path / f"run{i}"
+        res = run_swarm("launch", "paper", "--clock", "lockstep", "--duration", "4", "--kill", "s1@2", "--no-dashboard",
+                        "--quiet", "--out", str(out), "--listen", f"tcp/127.0.0.1:{free_port()}")
+        assert res.returncode == 0, res.stderr
+        assert json.loads((out / "summary.json").read_text())["killed"] == {"s1": 2.0}
+        assert (out / "robots" / "s1.csv").read_text().splitlines()[-1].startswith("2.0,s1,")
+        assert json.loads((out / "robots" / "s2.json").read_text())["events"][0] == [pytest.approx(2.02), "lost"]
+        runs.append((out / "trajectory.csv").read_bytes())
+    assert runs[0] == runs[1]
