@@ -32,7 +32,7 @@ class RobotView:
         if self.status is not None and self.status.state in ("done", "stopped"):
             return self.status.state
         if self.ever_alive and not self.alive:
-            return "lost"
+            return "dead"  # its token went without a word ("lost" is a live robot's whose parent went)
         if self.status is None:
             return "starting"
         if self.status.state in ("stopped", "paused", "stale", "lost"):

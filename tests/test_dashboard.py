@@ -302,8 +302,8 @@ def test_rates_keep_one_pose_sample_per_rate_step_and_restart_with_the_robot() -
     (True, True, "hold", 0.1, "hold"),  # braking behind a parent that brakes or stands
     (True, True, "hold", 3.0, "stale"),  # and silent since
     (True, True, "paused", 3.0, "paused"),
-    (False, True, "ok", 0.1, "lost"),  # its token went away
-    (False, False, None, 5.0, "lost"),  # never seen alive and silent
+    (False, True, "ok", 0.1, "dead"),  # its token went away
+    (False, False, None, 5.0, "dead"),  # never seen alive and silent
     (False, True, "done", 2.0, "done"),
     (False, True, "done", 0.1, "done"),  # its token went just after its last word
     (True, True, "done", 0.1, "ok"),  # restarted: the old word is stale

@@ -19,12 +19,12 @@ from launch.watch import STALE_AFTER, SwarmWatch
 from swarm.messages import StatusMessage
 from swarm.scenario import Scenario, load_scenario, with_generated_formation
 
-STATES = {"ok", "stale", "hold", "lost", "stopped", "paused", "starting", "done"}
+STATES = {"ok", "stale", "hold", "lost", "dead", "stopped", "paused", "starting", "done"}
 
 
 def watched(sc: Scenario, ticks: dict[str, int], states: dict[str, str] | None = None, seed: int = 1) -> SwarmWatch:
     """A SwarmWatch (without a session) as it stands when every robot has published status at its tick: counters
-    of a real-time run, errors from the start's 8.7 m down to 1e-5 m. states: "stale", "lost" or a robot's own."""
+    of a real-time run, errors from the start's 8.7 m down to 1e-5 m. states: "stale", "dead" (its token gone) or a robot's own."""
     rng = random.Random(seed)
     now = time.monotonic()
     w = SwarmWatch(session=None, swarm=sc.name)  # type: ignore[arg-type]
@@ -42,7 +42,7 @@ def watched(sc: Scenario, ticks: dict[str, int], states: dict[str, str] | None =
                 "last_e3": 1.2345 * 10.0 ** -rng.uniform(0, 6)})
         v.status_wall = now - (2 * STALE_AFTER if state == "stale" else 0.1)
         v.rate_hz = rng.uniform(99.0, 101.0)
-        if state == "lost":
+        if state == "dead":
             v.alive = False
     return w
 
@@ -85,7 +85,7 @@ def robots_seen(text: str, ids: set[str]) -> dict[str, str]:
 def test_every_cell_is_whole_and_every_robot_and_state_is_shown(n: int, width: int, height: int | None) -> None:
     paper = load_scenario("paper")
     sc = paper if n == 3 else with_generated_formation(paper, "tree", n)
-    states = {"s1": "hold"} if n == 3 else {"s7": "stale", "s42": "lost", "s85": "hold", "s86": "hold"}
+    states = {"s1": "hold"} if n == 3 else {"s7": "stale", "s42": "dead", "s85": "hold", "s86": "hold"}
     rows = watched(sc, {"s42": 1517} if n == 100 else {}, states).snapshot()
     text = shown(sc, rows, width, height)
     lines = text.rstrip("\n").splitlines()
@@ -109,16 +109,16 @@ def test_every_cell_is_whole_and_every_robot_and_state_is_shown(n: int, width: i
 def test_the_header_time_is_the_runs_not_a_killed_robots() -> None:
     """--kill s1@20 in lockstep: s1's last status is of tick 1517, the others ran to the end (tick 7999)."""
     sc = load_scenario("paper")
-    rows = watched(sc, {"m": 7999, "s1": 1517, "s2": 7999}, {"s1": "lost", "m": "done", "s2": "done"}).snapshot()
+    rows = watched(sc, {"m": 7999, "s1": 1517, "s2": 7999}, {"s1": "dead", "m": "done", "s2": "done"}).snapshot()
     assert {r["id"]: (r["tick"], r["state"]) for r in rows} == {
-        "m": (7999, "done"), "s1": (1517, "lost"), "s2": (7999, "done")}
+        "m": (7999, "done"), "s1": (1517, "dead"), "s2": (7999, "done")}
     assert "t =   80.0 / 80 s" in shown(sc, rows, 80, 24)
     assert table.swarm_tick(rows) == sc.ticks
     # Mid-run the header follows the robots still running, the slowest of them; a stopped robot is gone too.
     rows = watched(sc, {"m": 5003, "s1": 1517, "s2": 5000}, {"s1": "stopped"}).snapshot()
     assert "t =   50.0 / 80 s" in shown(sc, rows, 80, 24)
     # Every robot killed: the newest time any reached. None started yet: 0.
-    assert table.swarm_tick([{"tick": 1517, "state": "lost"}, {"tick": 2999, "state": "lost"}]) == 3000
+    assert table.swarm_tick([{"tick": 1517, "state": "dead"}, {"tick": 2999, "state": "dead"}]) == 3000
     assert table.swarm_tick([{"tick": -1, "state": "starting"}] * 3) == 0
 
 

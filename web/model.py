@@ -32,9 +32,9 @@ RED = (225, 45, 45)
 DEPTH_ANCHORS = np.array(
     [(222, 80, 10), (30, 95, 210), (0, 145, 150), (60, 155, 35), (135, 60, 195)], dtype=np.float64
 )
-STATE_STYLE = {"ok": "#2f9e44", "hold": "#b08800", "stale": "#e8890c", "paused": "#1c7ed6", "lost": "#c92a2a",
+STATE_STYLE = {"ok": "#2f9e44", "hold": "#b08800", "stale": "#e8890c", "paused": "#1c7ed6", "dead": "#c92a2a",
                "stopped": "#868e96", "done": "#868e96", "waiting": "#adb5bd"}
-DEAD_STATES = ("lost", "stopped", "done", "waiting")  # drawn grey
+DEAD_STATES = ("dead", "stopped", "done", "waiting")  # drawn grey
 FINISHED = ("done", "stopped")  # what a robot says as it leaves: the end of its run, or a stop
 
 
@@ -302,10 +302,10 @@ def drop_rate(delivered_per_s: float, parent_ticks_per_s: float) -> float:
 
 
 def robot_state(*, alive: bool, ever_alive: bool, status_state: str | None, sample_age: float | None) -> str:
-    """ok / hold / stale / paused / lost / done / stopped / waiting, from liveliness and the newest pose
+    """ok / hold / stale / paused / dead / done / stopped / waiting, from liveliness and the newest pose
     sample's age.
 
-    lost: its liveliness token went away (or it was never seen alive and its samples stopped) without a word;
+    dead: its liveliness token went away (or it was never seen alive and its samples stopped) without a word;
     done / stopped: it said so before leaving (its run ended / it was stopped); paused: the swarm's clock holds
     it; stale: alive, but no pose for STALE_AFTER s, or it brakes because its parent's samples stopped;
     hold: it brakes (or stands) because its parent brakes or stands, its own link whole (as the terminal's
@@ -314,7 +314,7 @@ def robot_state(*, alive: bool, ever_alive: bool, status_state: str | None, samp
     if status_state in FINISHED and (not alive or not fresh):
         return status_state  # (alive with fresh samples after it said so: restarted, its new status is due)
     if not alive and (ever_alive or (sample_age is not None and not fresh)):
-        return "lost"
+        return "dead"
     if not alive and sample_age is None:
         return "waiting"
     if status_state == "paused":
