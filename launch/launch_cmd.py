@@ -514,12 +514,14 @@ def run(args: argparse.Namespace) -> int:
     finally:
         launch.children.stop(list(launch.robots.values()))
         wall = time.perf_counter() - t0
+        wrote_nothing_said = False
         try:
             summary = launch.finish(wall)
         except (OSError, ValueError) as exc:  # a full disk, a record cut short: the robots' files stay
             errors.print(f"swarm: --out {args.out}: cannot write the run's results ({escape(str(exc))}); the "
                          f"robots' own records are in {launch.run_dir / 'robots'}")
             summary, code = None, code or 1
+            wrote_nothing_said = True
         finally:
             launch.cleanup()
             for sig, handler in old.items():
@@ -527,6 +529,12 @@ def run(args: argparse.Namespace) -> int:
     if summary is not None:
         print_summary(console, summary)
         console.print(f"wrote {args.out / 'trajectory.csv'} and {args.out / 'summary.json'}")
+    elif args.out is not None and not wrote_nothing_said:
+        # Said even under --quiet: the folder the user asked for holds no results.
+        why = "it starts none: --skip" if len(set(args.skip)) == len(sc.tree.ids) else "none ran one"
+        errors.print(f"[yellow]warning:[/] no trajectory.csv or summary.json in --out {escape(str(args.out))}: no "
+                     f"robot of this launcher recorded a tick ({why}); the logs are in "
+                     f"{escape(str(args.out / 'logs'))}")
     if launch.failed and code == 0:
         code = 1
     return code

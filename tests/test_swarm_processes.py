@@ -617,3 +617,14 @@ def test_a_lockstep_kill_lands_on_its_tick_and_the_run_repeats_to_the_bit(tmp_pa
         assert json.loads((out / "robots" / "s2.json").read_text())["events"][0] == [pytest.approx(2.02), "lost"]
         runs.append((out / "trajectory.csv").read_bytes())
     assert runs[0] == runs[1]
+
+
+def test_a_run_that_recorded_nothing_into_its_out_says_so(tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    skip = [a for rid in ("m", "s1", "s2") for a in ("--skip", rid)]
+    res = run_swarm("launch", "paper", "--no-dashboard", "--quiet", *skip, "--duration", "1", "--out", str(out),
+                    "--listen", f"tcp/127.0.0.1:{free_port()}")
+    assert res.returncode == 0, res.stderr
+    assert res.stderr.strip().splitlines()[-1] == (
+        f"warning: no trajectory.csv or summary.json in --out {out}: no robot of this launcher recorded a tick (it "
+        f"starts none: --skip); the logs are in {out / 'logs'}")

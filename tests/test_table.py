@@ -24,7 +24,8 @@ STATES = {"ok", "stale", "hold", "lost", "dead", "stopped", "paused", "starting"
 
 def watched(sc: Scenario, ticks: dict[str, int], states: dict[str, str] | None = None, seed: int = 1) -> SwarmWatch:
     """A SwarmWatch (without a session) as it stands when every robot has published status at its tick: counters
-    of a real-time run, errors from the start's 8.7 m down to 1e-5 m. states: "stale", "dead" (its token gone) or a robot's own."""
+    of a real-time run, errors from the start's 8.7 m down to 1e-5 m. states: "stale", "dead" (its token gone) or
+    a robot's own."""
     rng = random.Random(seed)
     now = time.monotonic()
     w = SwarmWatch(session=None, swarm=sc.name)  # type: ignore[arg-type]
