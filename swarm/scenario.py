@@ -29,7 +29,7 @@ from swarm.formation import (
     generated_ids,
     generated_parents,
 )
-from swarm.messages import MAX_ABS, MAX_ID
+from swarm.messages import MAX_ABS, MAX_ID, key_chunk_problem
 from swarm.observer import DEFAULT_GAINS, OBSERVER_KINDS, correction_step_growth
 from swarm.reference import Circle, Lissajous, Reference, Waypoints, reference_state
 
@@ -577,12 +577,11 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
         "kappa": _number(data.get("kappa", 5.0), "kappa", lo=0.0, lo_open=True),
         "delta": _number(data.get("delta", 0.1), "delta", lo=0.0, lo_open=True),
     }
-    if any(c in base["name"] for c in "/*$#? "):  # the same characters as a robot id: both are Zenoh key chunks
-        raise _fail(
-            "name", f'"{base["name"]}" may not contain "/", "*", "$", "#", "?" or spaces (it is part of a Zenoh key)'
-        )
-    if base["name"].startswith("@"):
-        raise _fail("name", f'"{base["name"]}" may not start with "@" (a verbatim Zenoh key chunk)')
+    name_problem = key_chunk_problem(base["name"])
+    if name_problem is not None:
+        # Without a name key the file's name is the scenario's: say so, or the key at fault is nowhere in the file.
+        where = "" if "name" in data else " (from the file's name: give the scenario a name = \"...\" key)"
+        raise _fail("name", name_problem + where)
     if "reference" not in data:
         raise _fail("reference", "missing: the root needs a reference path ([reference] with a type)")
     reference = _reference(data["reference"])
@@ -627,7 +626,7 @@ def builtin_names() -> list[str]:
 def load_scenario(spec: str | Path) -> Scenario:
     """Load a scenario from a TOML path or a built-in name (``paper``); errors are prefixed with the file."""
     path = Path(spec)
-    if path.suffix != ".toml" and not path.exists() and str(spec) in builtin_names():
+    if path.suffix != ".toml" and not path.is_file() and str(spec) in builtin_names():  # a folder "paper" is none
         text = resources.files("swarm.scenarios").joinpath(f"{spec}.toml").read_text()
         source = f"{spec} (built-in)"
     else:

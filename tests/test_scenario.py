@@ -750,3 +750,17 @@ def test_a_value_is_shown_as_the_file_wrote_it_on_one_line(tmp_path: Path, text:
         assert got.startswith(message), got
     else:
         assert "m\\nq" in got, got
+
+
+def test_a_name_taken_from_the_files_name_says_where_it_came_from(tmp_path: Path) -> None:
+    got = error_of(tmp_path, doc(), name="my run.toml")
+    assert got == ('name: "my run" may not contain "/", "*", "$", "#", "?" or spaces (it is part of a Zenoh key) '
+                   '(from the file\'s name: give the scenario a name = "..." key)')
+    assert load_text(tmp_path, 'name = "myrun"\n' + doc(), name="my run.toml").name == "myrun"
+
+
+def test_a_folder_named_like_a_built_in_does_not_hide_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    (tmp_path / "paper").mkdir()  # e.g. swarm sim paper --out paper
+    monkeypatch.chdir(tmp_path)
+    sc = load_scenario("paper")
+    assert sc.name == "paper" and sc.tree.ids == ("m", "s1", "s2")
