@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import shutil
 import time
 from pathlib import Path
@@ -17,7 +18,7 @@ from launch.out_dir import prepare as prepare_out_dir
 from swarm.collision import closest_pair_warning
 from swarm.options import add_scenario_options, count, out_folder, scenario_from_args
 from swarm.record import RMS_WINDOW, Records, json_text, summarize, write_trajectory
-from swarm.scenario import Scenario
+from swarm.scenario import FailurePolicy, Scenario
 from swarm.sim import memory_needed, recorded_ticks, simulate
 
 
@@ -106,6 +107,12 @@ def run(args: argparse.Namespace) -> int:
     if sc.faults:
         what = f"{sc.name}'s {len(sc.faults)} [[fault]] table(s) are left out: faults act on the links between " \
             "robot processes (swarm launch); swarm sim has none"
+        error_console().print(f"[yellow]warning:[/] {escape(what)}")
+    given = [f.name for f in dataclasses.fields(FailurePolicy)
+             if getattr(sc.policy, f.name) != getattr(FailurePolicy(), f.name)]
+    if given:
+        what = f"{sc.name}'s {', '.join(given)} are left out: they say what a robot does when its parent's samples " \
+            "stop or it dies, which happens between robot processes (swarm launch); in swarm sim neither does"
         error_console().print(f"[yellow]warning:[/] {escape(what)}")
     out_path = args.out or Path("runs") / f"{sc.name}-sim"
     problem = room_problem(sc, max(1, args.record_every), out_path)

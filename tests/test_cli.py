@@ -256,3 +256,15 @@ def test_a_new_run_removes_the_earlier_runs_figures(tmp_path: Path) -> None:
         (out / name).write_text("earlier")
     assert swarm_main(["sim", "paper", "--duration", "1", "--out", str(out), "--quiet"]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "summary.json", "trajectory.csv"]
+
+
+def test_sim_says_it_leaves_the_failure_policy_out(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    sc = tmp_path / "policy.toml"
+    sc.write_text('name = "policy"\nduration = 1.0\nbrake_time = 5.0\nrestart = true\n[reference]\ntype = "lissajous"\n'
+                  '[formation]\ntopology = "chain"\nrobots = 2\n')
+    assert swarm_main(["sim", str(sc), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    assert ("warning: policy's brake_time, restart are left out: they say what a robot does when its parent's "
+            "samples stop or it dies, which happens between robot processes (swarm launch); in swarm sim neither "
+            "does") in capsys.readouterr().err
+    assert swarm_main(["sim", "paper", "--duration", "1", "--out", str(tmp_path / "p"), "--quiet"]) == 0
+    assert "left out" not in capsys.readouterr().err
