@@ -63,7 +63,9 @@ def summary_title(summary: dict[str, Any]) -> str:
     length = f"{summary['duration']:g} s"
     if not summary.get("complete", True):
         length = f"stopped at {summary['recorded_until']:g} of {length}"
-    return f"{summary['scenario']}: {length}, dt {summary['dt']:g} s"
+    every = summary.get("record_every", 1)
+    sampled = f", one tick in {every} recorded (and the last)" if every > 1 else ""
+    return f"{summary['scenario']}: {length}, dt {summary['dt']:g} s{sampled}"
 
 
 def rms_label(summary: dict[str, Any]) -> str:
@@ -129,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
         wall = time.perf_counter() - t0
         # A large formation's records take longer to write than to simulate: the bar goes on for them.
         bar.update(task, description="summarizing", completed=0, total=None)
-        summary = summarize(sc, rec, wall)
+        every = max(1, args.record_every)
+        summary = summarize(sc, rec, wall, extra={"record_every": every} if every > 1 else None)
         bar.update(task, description=f"writing {out / 'trajectory.csv'}", completed=0, total=len(rec.t))
         write_trajectory(out / "trajectory.csv", rec,
                          progress=lambda done, total: bar.update(task, completed=done))

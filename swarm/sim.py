@@ -50,7 +50,7 @@ def _run_ticks(
     kind: IntArray, lam1: Array, lam2: Array, initial_error: Array, h_max: Array, q_hat: Array, aux: Array,
     q_tilde: Array, t_last: Array, cs_last: Array, u_last: Array,
     ring: Array, initial: Array, hints: IntArray, too_old: IntArray,
-    rec_t: Array, rec: Array, record_every: int,
+    rec_t: Array, rec: Array, record_every: int, last_tick: int,
 ) -> None:
     """Ticks k0..k1-1 of the run, steps 1-7 of swarm.tick for every robot.
 
@@ -74,7 +74,9 @@ def _run_ticks(
             hint = i_all
         slot_prev = (k - 1) % cap if nf > 0 else 0
         slots_all = (i_all % cap, (i_all + 1) % cap) if nf > 0 else (0, 0)
-        recording = record_every > 0 and k % record_every == 0
+        # Every record_every-th tick and the run's last (its final state, whatever record_every is)
+        recording = record_every > 0 and (k % record_every == 0 or k == last_tick)
+        row = k // record_every if recording and k % record_every == 0 else rec.shape[0] - 1
         for i in prange(n):
             # 1. measured pose
             nr = noise_row[i]
@@ -133,7 +135,6 @@ def _run_ticks(
             u[cur, i, 0], u[cur, i, 1] = nu, om
             # 5. record
             if recording:
-                row = k // record_every
                 for a in range(3):
                     rec[row, i, a] = q_meas[cur, i, a]
                 rec[row, i, 3], rec[row, i, 4] = nu, om
@@ -149,12 +150,14 @@ def _run_ticks(
                 d0, d1, d2 = arc(c_true, s_true, nu, om, dt)
             q_true[i, 0], q_true[i, 1], q_true[i, 2] = q_true[i, 0] + d0, q_true[i, 1] + d1, q_true[i, 2] + d2
         if recording:
-            rec_t[k // record_every] = t
+            rec_t[row] = t
 
 
 def recorded_ticks(ticks: int, record_every: int) -> int:
-    """How many of ``ticks`` ticks a run records when it records every ``record_every``-th (0: none)."""
-    return 0 if record_every <= 0 else (ticks + record_every - 1) // record_every
+    """How many of ``ticks`` ticks a run records when it records every ``record_every``-th and the last (0: none)."""
+    if record_every <= 0 or ticks <= 0:
+        return 0
+    return (ticks + record_every - 1) // record_every + (1 if (ticks - 1) % record_every else 0)
 
 
 def ring_capacity(max_delay: float, dt: float) -> int:
@@ -243,7 +246,7 @@ def simulate(sc: Scenario, record_every: int = 1, progress: Progress | None = No
         run(k0, k1, dt, times, parent, fidx, *const, delay_f, uniform, q_true, q_meas, u, cs, noise_row, scales, z,
             np.ascontiguousarray(ref, dtype=np.float64), b.kind, b.lam1, b.lam2, b.initial_error, b.h_max, b.q_hat,
             b.aux, b.q_tilde, b.t_last, b.cs_last, b.u_last, ring, initial, hints, too_old, rec_t, rec,
-            record_every)
+            record_every, ticks - 1)
         if too_old.any():
             raise ValueError("GridHistory read beyond its capacity")
         if progress is not None:

@@ -209,10 +209,15 @@ def test_obs_cells_are_empty_for_the_root_only(full: Run) -> None:
 
 def test_record_every_10_thins_the_rows_by_10(full: Run, thinned: Run) -> None:
     assert thinned.lines[0] == full.lines[0]
-    assert len(thinned.lines) - 1 == (len(full.lines) - 1) // 10 == TICKS // 10 * len(IDS)
-    # The same run, recorded at ticks 0, 10, 20, ...: the very same rows.
+    assert len(thinned.lines) - 1 == (TICKS // 10 + 1) * len(IDS)
+    # The same run, recorded at ticks 0, 10, 20, ... and its last: the very same rows.
     n = len(IDS)
     body = full.lines[1:]
-    expect = [line for k in range(0, TICKS, 10) for line in body[k * n : (k + 1) * n]]
+    kept = [*range(0, TICKS, 10), TICKS - 1]
+    expect = [line for k in kept for line in body[k * n : (k + 1) * n]]
     assert thinned.lines[1:] == expect
-    assert np.array_equal(thinned.rec.t, tick_time(np.arange(0, TICKS, 10), 0.01))
+    assert np.array_equal(thinned.rec.t, tick_time(np.array(kept), 0.01))
+    # so the summary's final figures are the run's, and it says what it was made of
+    for rid in IDS:
+        assert thinned.summary["robots"][rid]["final_e12"] == full.summary["robots"][rid]["final_e12"]
+    assert thinned.summary["record_every"] == 10 and "record_every" not in full.summary
