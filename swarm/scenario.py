@@ -95,6 +95,16 @@ PARENT_LOSS_POLICIES = ("stop", "reattach")
 
 
 @dataclass(frozen=True)
+class FormationSettings:
+    """A [formation] table's settings for the robots it generates, which --robots N keeps (its own size and
+    topology aside); a file of [[robot]] tables has none, and --robots takes the defaults."""
+
+    gains: tuple[float, float, float] = DEFAULT_GAINS_K
+    spacing: float | None = None  # m between generated starts; None: 3 delta
+    observer: ObserverSpec = ObserverSpec()
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     duration: float
@@ -110,6 +120,7 @@ class Scenario:
     warnings: tuple[str, ...] = field(default=())
     faults: tuple[FaultSpec, ...] = ()  # [[fault]] tables, in file order (swarm.faults)
     policy: FailurePolicy = FailurePolicy()
+    formation: FormationSettings = FormationSettings()
 
     @property
     def ticks(self) -> int:
@@ -440,31 +451,38 @@ def generated_robots(
     return robots
 
 
-def _formation(raw: Any, reference: Reference, d: dict[str, float]) -> list[RobotSpec]:
+def _formation(raw: Any, reference: Reference, d: dict[str, float]) -> tuple[list[RobotSpec], FormationSettings]:
     t = _table(raw, "formation")
     _no_unknown(t, _FORMATION, "formation.")
     topology = _str(t.get("topology"), "formation.topology", TOPOLOGIES)
     n = _int(t.get("robots"), "formation.robots", 1, MAX_GENERATED)
     branching = _int(t.get("branching", 2), "formation.branching", 1)
     gains = _vector(t["gains"], "formation.gains", 3, lo=0.0, lo_open=True) if "gains" in t else DEFAULT_GAINS_K
-    spacing = _number(t.get("spacing", 3.0 * d["delta"]), "formation.spacing", lo=0.0, lo_open=True)
+    spacing = _number(t["spacing"], "formation.spacing", lo=0.0, lo_open=True) if "spacing" in t else None
     obs = _observer(t["observer"], "formation.observer") if "observer" in t else ObserverSpec()
-    robots = generated_robots(
+    settings = FormationSettings(gains=(gains[0], gains[1], gains[2]), spacing=spacing, observer=obs)
+    robots = _generated(reference, topology, n, branching, d, settings)
+    problem = _generated_pose_problem(robots)
+    if problem is not None:
+        raise _fail("formation", problem)
+    return robots, settings
+
+
+def _generated(reference: Reference, topology: str, n: int, branching: int, d: Mapping[str, Any],
+               settings: FormationSettings) -> list[RobotSpec]:
+    """The robots of a generated formation (a [formation] table, or --robots N) with ``settings``."""
+    return generated_robots(
         reference,
         topology,
         n,
         delay=d["delay"],
         kappa=d["kappa"],
         alpha=d["alpha"],
-        spacing=spacing,
+        spacing=3.0 * d["delta"] if settings.spacing is None else settings.spacing,
         branching=branching,
-        gains=(gains[0], gains[1], gains[2]),
-        observer=obs,
+        gains=settings.gains,
+        observer=settings.observer,
     )
-    problem = _generated_pose_problem(robots)
-    if problem is not None:
-        raise _fail("formation", problem)
-    return robots
 
 
 def _generated_pose_problem(robots: Sequence[RobotSpec]) -> str | None:
@@ -587,6 +605,7 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
     reference = _reference(data["reference"])
     if ("robot" in data) == ("formation" in data):
         raise _fail("robot", "give either [[robot]] entries or one [formation] table, not both or neither")
+    settings = FormationSettings()
     if "robot" in data:
         raw_robots = data["robot"]
         if not isinstance(raw_robots, list) or not raw_robots:
@@ -597,11 +616,11 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
             i, why = problem
             raise _fail(f"robot[{i}].observer", why)
     else:
-        robots = _formation(data["formation"], reference, base)
+        robots, settings = _formation(data["formation"], reference, base)
         problem = observer_step_problem(robots, dt)
         if problem is not None:
             raise _fail("formation.observer", problem[1])
-    sc = _assemble(base, robots, reference, source)
+    sc = replace(_assemble(base, robots, reference, source), formation=settings)
     if "fault" in data:
         sc = replace(sc, faults=_faults(data["fault"], sc.tree))
     return replace(sc, policy=_policy(data))
@@ -690,23 +709,15 @@ def with_generated_formation(sc: Scenario, topology: str, n: int, branching: int
         raise ScenarioError(f"--robots: must be >= 1, got {n}")
     if branching < 1:
         raise ScenarioError(f"--branching: must be >= 1, got {branching}")
-    robots = generated_robots(
-        sc.reference,
-        topology,
-        n,
-        delay=sc.delay,
-        kappa=sc.kappa,
-        alpha=sc.alpha,
-        spacing=3 * sc.delta,
-        branching=branching,
-    )
+    base = {k: getattr(sc, k) for k in ("name", "duration", "dt", "delay", "alpha", "kappa", "delta")}
+    robots = _generated(sc.reference, topology, n, branching, base, sc.formation)
     problem = _generated_pose_problem(robots)
     if problem is not None:
         raise ScenarioError(f"--robots: {problem}")
-    base = {k: getattr(sc, k) for k in ("name", "duration", "dt", "delay", "alpha", "kappa", "delta")}
     # Only the "*" faults survive: the generated robots are not the file's.
     faults = tuple(f for f in sc.faults if f.link == "*")
-    return replace(_assemble(base, robots, sc.reference, sc.source), faults=faults, policy=sc.policy)
+    return replace(_assemble(base, robots, sc.reference, sc.source), faults=faults, policy=sc.policy,
+                   formation=sc.formation)
 
 
 def with_overrides(sc: Scenario, **changes: Any) -> Scenario:

@@ -764,3 +764,20 @@ def test_a_folder_named_like_a_built_in_does_not_hide_it(tmp_path: Path, monkeyp
     monkeypatch.chdir(tmp_path)
     sc = load_scenario("paper")
     assert sc.name == "paper" and sc.tree.ids == ("m", "s1", "s2")
+
+
+def test_robots_n_keeps_the_formation_tables_gains_spacing_and_observer(tmp_path: Path) -> None:
+    """--robots N --topology T of a file with a [formation] table generates its robots with the table's gains,
+    spacing and observer: with the table's own N and topology, the very same robots."""
+    sc = load_text(tmp_path, 'delay = 2.0\n[reference]\ntype = "circle"\nradius = 2.0\n[formation]\ntopology = "star"\n'
+                   'robots = 4\ngains = [3.0, 3.0, 3.0]\nspacing = 0.5\nobserver = { type = "position", lambda1 = 5.0, '
+                   'lambda2 = 10.0, initial_error = [0.1, 0.1, 0.1] }\n')
+    again = with_generated_formation(sc, "star", 4)
+    assert again.robots == sc.robots
+    bigger = with_generated_formation(sc, "chain", 6)
+    assert all(r.gains == (3.0, 3.0, 3.0) and r.observer == sc.robots[1].observer for r in bigger.robots[1:])
+    # (one spacing back and one across: spacing * sqrt(2) from its parent)
+    assert math.dist(bigger.robots[1].pose[:2], bigger.robots[0].pose[:2]) == pytest.approx(0.5 * math.sqrt(2))
+    # a file of [[robot]] tables has no such settings: the defaults
+    paper = with_generated_formation(load_scenario("paper"), "chain", 3)
+    assert paper.robots[1].gains == DEFAULT_GAINS_K and paper.robots[1].observer == ObserverSpec()
