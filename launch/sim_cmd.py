@@ -93,6 +93,10 @@ def print_summary(console: Console, summary: dict[str, Any]) -> None:
     closest = "-" if summary["min_distance"] is None else f"{summary['min_distance']:.3f} m"
     console.print(f"closest approach {closest} (2 delta = {summary['two_delta']:.3f} m), "
                   f"wall time {summary['wall_time_s']:.2f} s")
+    for rid, t in summary.get("diverged", {}).items():
+        error_console().print(f"[yellow]warning:[/] robot {escape(rid)}'s state became infinite or NaN at t = {t:.2f} "
+                              "s: its gains, limits or initial errors are beyond what the law handles; the figures "
+                              "after it are of its finite ticks only")
     near = summary.get("closest_approach")
     if near is not None and near["distance"] < summary["two_delta"]:
         a, b = near["robots"]

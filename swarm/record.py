@@ -121,6 +121,22 @@ def _rms(x: Array) -> float:
     return float(np.sqrt(np.mean(x * x))) if x.size else float("nan")
 
 
+def diverged(rec: Records) -> dict[str, float]:
+    """Robot -> the first recorded time at which its own state (pose, input or tracking error) became infinite
+    or NaN while it was recorded: numbers beyond what the law handles (absurd gains or initial errors).  A
+    robot's missing ticks (not joined yet, or dead) have no row and do not count."""
+    own = rec.values[:, :, :8]  # x, y, theta, v, omega, e1, e2, e3: the observer's columns are NaN by design
+    # (A row all NaN is a tick the robot has no row for, as merged records read: a robot whose every number went
+    # NaN at once is not told from one, but divergence passes through infinities first.)
+    bad: Array = np.asarray(~np.isfinite(own).all(axis=2) & ~np.isnan(own).all(axis=2))
+    out = {}
+    for i, rid in enumerate(rec.ids):
+        rows = np.flatnonzero(bad[:, i])
+        if rows.size:
+            out[rid] = float(rec.t[rows[0]])
+    return out
+
+
 def _nearest_present(xy: Array) -> Array:
     """Nearest-neighbour distances among the robots recorded at a tick; NaN for a robot not recorded there
     (it had not joined yet, or was dead)."""
@@ -155,6 +171,11 @@ def _closest_pair(sc: Scenario) -> dict[str, Any] | None:
 def summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, Any] | None = None) -> dict[str, Any]:
     """Per robot: final and RMS (last 20 s) |(e1, e2)| and |e3|, the observer's RMS error, the minimum
     distance to any other robot, and the collision condition's margin for its own delay."""
+    with np.errstate(all="ignore"):  # a diverged robot's infinities are in "diverged", not numpy's warnings
+        return _summarize(sc, rec, wall_time_s, extra)
+
+
+def _summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, Any] | None) -> dict[str, Any]:
     e12 = np.hypot(rec.column("e1"), rec.column("e2"))
     e3 = np.abs(rec.column("e3"))
     obs = np.sqrt(rec.column("obs_x") ** 2 + rec.column("obs_y") ** 2 + rec.column("obs_theta") ** 2)
@@ -186,6 +207,7 @@ def summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, A
         "two_delta": 2 * sc.delta,
         # Any two robots on the path, not only parent and child: on a closed path robots far apart may meet.
         "closest_pair": _closest_pair(sc),
+        "diverged": diverged(rec),
         "wall_time_s": wall_time_s,
     }
     if extra:
