@@ -75,6 +75,11 @@ def rms_label(summary: dict[str, Any]) -> str:
     return f"RMS last {span:g} s" if whole else f"RMS all {span:g} s"
 
 
+def wall_text(wall: float | None) -> str:
+    """A run's wall time, or "not known" (records without their counters, joined by swarm report)."""
+    return "not known" if wall is None or wall != wall else f"{wall:.2f} s"
+
+
 def print_summary(console: Console, summary: dict[str, Any]) -> None:
     table = Table(title=summary_title(summary))
     rms = rms_label(summary)
@@ -92,7 +97,7 @@ def print_summary(console: Console, summary: dict[str, Any]) -> None:
     console.print(table)
     closest = "-" if summary["min_distance"] is None else f"{summary['min_distance']:.3f} m"
     console.print(f"closest approach {closest} (2 delta = {summary['two_delta']:.3f} m), "
-                  f"wall time {summary['wall_time_s']:.2f} s")
+                  f"wall time {wall_text(summary['wall_time_s'])}")
     for rid, t in summary.get("diverged", {}).items():
         error_console().print(f"[yellow]warning:[/] robot {escape(rid)}'s state became infinite or NaN at t = {t:.2f} "
                               "s: its gains, limits or initial errors are beyond what the law handles; the figures "

@@ -205,3 +205,9 @@ def test_writing_a_trajectory_reports_its_progress_and_ends_at_every_tick(tmp_pa
     assert (tmp_path / "t.csv").read_bytes() == (tmp_path / "u.csv").read_bytes()
     lines = (tmp_path / "t.csv").read_text().splitlines()
     assert len(lines) == 1 + 3000 * 50 and lines[1].startswith("0.0,r0,")
+
+
+def test_a_wall_time_not_known_is_said_so() -> None:
+    from launch.sim_cmd import wall_text
+
+    assert (wall_text(float("nan")), wall_text(None), wall_text(1.234)) == ("not known", "not known", "1.23 s")
