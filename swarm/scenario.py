@@ -690,6 +690,11 @@ def observer_step_problem(robots: Sequence[RobotSpec], dt: float) -> tuple[int, 
         if o is None:
             continue
         growth = correction_step_growth(o.type, o.lambda1, o.lambda2, dt)
+        if growth >= 1.0 and dt * max(*o.lambda1, *o.lambda2) < 1e-12:
+            # 1 - dt lambda rounds to 1: the error would never shrink, in floating point
+            return i, (f"dt = {dt:g} s is too short for robot {r.id}'s {o.type} observer (lambda1 "
+                       f"{_gains_text(o.lambda1)}, lambda2 {_gains_text(o.lambda2)}): a tick's correction is below "
+                       "a float's precision, so its error would never shrink; lengthen dt")
         if growth >= 1.0:
             return i, (f"dt = {dt:g} s is too long for robot {r.id}'s {o.type} observer (lambda1 "
                        f"{_gains_text(o.lambda1)}, lambda2 {_gains_text(o.lambda2)}): each tick would multiply its "

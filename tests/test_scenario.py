@@ -781,3 +781,10 @@ def test_robots_n_keeps_the_formation_tables_gains_spacing_and_observer(tmp_path
     # a file of [[robot]] tables has no such settings: the defaults
     paper = with_generated_formation(load_scenario("paper"), "chain", 3)
     assert paper.robots[1].gains == DEFAULT_GAINS_K and paper.robots[1].observer == ObserverSpec()
+
+
+def test_a_tick_too_short_for_an_observer_says_short() -> None:
+    with pytest.raises(ScenarioError) as exc:
+        with_overrides(load_scenario("paper"), dt=1e-300)
+    assert "dt = 1e-300 s is too short for robot s1's paper observer" in str(exc.value)
+    assert "lengthen dt" in str(exc.value)
