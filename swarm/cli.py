@@ -8,6 +8,7 @@ site-packages; so before importing the shells this puts the folder that holds *t
 
 from __future__ import annotations
 
+import signal
 import sys
 from pathlib import Path
 
@@ -31,12 +32,20 @@ def prefer_own_shells() -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Importing the shells takes a few tenths of a second (more on a fresh checkout, compiling them), before any
+    # command installs its own signal handlers.  A Ctrl-C there is the user's: it is held until the imports are
+    # done, since raised inside a library's import it can come out as that library's ImportError traceback
+    # (numpy's, seen here) or leave its half-started threads behind.
+    held: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: held.append(signum))
     try:
         prefer_own_shells()
-        # Importing the shells takes a few tenths of a second, before any command installs its own signal
-        # handlers: a Ctrl-C in that window is the user's, not a crash.
         from launch.cli import main as run
-
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    try:
+        if held:
+            raise KeyboardInterrupt
         return int(run(argv))
     except KeyboardInterrupt:
         print("swarm: interrupted", file=sys.stderr)

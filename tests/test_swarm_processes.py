@@ -155,15 +155,27 @@ def test_ctrl_c_stops_every_process_within_two_seconds(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("after", [0.1, 0.25, 0.4])
-def test_ctrl_c_during_start_up_stops_without_a_traceback(tmp_path: Path, after: float) -> None:
+def test_ctrl_c_during_start_up_stops_without_a_traceback(tmp_path: Path, after: float,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
     """The first few tenths of a second go to importing the shells, before the launcher's handlers exist: a
-    Ctrl-C there is still the user's, answered in one line."""
+    Ctrl-C there is still the user's, answered in one line.  ``after`` counts from the end of the interpreter's
+    own start (timed here, under this machine's load), which is Python's, not the project's: a Ctrl-C while
+    Python imports its site module ends any Python program with a traceback."""
+    t0 = time.monotonic()
+    subprocess.run([sys.executable, "-c", "import swarm.cli"], env=env(), cwd=ROOT, check=True)
+    interpreter = time.monotonic() - t0
+    monkeypatch.setenv("PYTHONFAULTHANDLER", "1")  # SIGABRT on a hang below dumps every thread's stack to the log
     port = free_port()
     log = tmp_path / "launch.log"
     with running(swarm_cmd("launch", "paper", "--no-dashboard", "--listen", f"tcp/127.0.0.1:{port}"), log) as proc:
-        time.sleep(after)
+        time.sleep(interpreter + after)
         proc.send_signal(signal.SIGINT)
-        rc = proc.wait(timeout=10)
+        try:
+            rc = proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.send_signal(signal.SIGABRT)
+            proc.wait(timeout=10)
+            pytest.fail(f"still running 10 s after the Ctrl-C; its stacks:\n{log.read_text()}")
     text = log.read_text()
     assert "Traceback" not in text, text
     # Before Python's own handler is in place the signal ends the process as it would any program.
