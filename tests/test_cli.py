@@ -143,13 +143,21 @@ def test_an_option_that_would_change_nothing_is_refused(argv: list[str], message
     assert capsys.readouterr().err.strip() == message
 
 
-def test_sim_says_it_leaves_a_scenarios_faults_out(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    sc = tmp_path / "faulty.toml"
-    sc.write_text('name = "faulty"\nduration = 1.0\n[reference]\ntype = "lissajous"\n[formation]\n'
-                  'topology = "chain"\nrobots = 2\n[[fault]]\nlink = "m->s1"\ndrop = 0.1\n')
-    assert swarm_main(["sim", str(sc), "--out", str(tmp_path / "out"), "--quiet"]) == 0
-    assert ("warning: faulty's 1 [[fault]] table(s) are left out: faults act on the links between robot processes "
-            "(swarm launch); swarm sim has none") in capsys.readouterr().err
+@pytest.mark.parametrize(("extra", "warning"), [
+    ('[[fault]]\nlink = "m->s1"\ndrop = 0.1\n', "warning: left's 1 [[fault]] table(s) are left out: faults act on the "
+     "links between robot processes (swarm launch); swarm sim has none"),
+    ("", "warning: left's brake_time, restart are left out: they say what a robot does when its parent's samples "
+     "stop or it dies, which happens between robot processes (swarm launch); in swarm sim neither does"),
+])
+def test_sim_says_what_of_a_scenario_it_leaves_out(tmp_path: Path, extra: str, warning: str,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    policy = "" if extra else "brake_time = 5.0\nrestart = true\n"
+    (tmp_path / "left.toml").write_text(f'name = "left"\nduration = 1.0\n{policy}[reference]\ntype = "lissajous"\n'
+                                        f'[formation]\ntopology = "chain"\nrobots = 2\n{extra}')
+    assert swarm_main(["sim", str(tmp_path / "left.toml"), "--out", str(tmp_path / "out"), "--quiet"]) == 0
+    assert capsys.readouterr().err.strip() == warning
+    assert swarm_main(["sim", "paper", "--duration", "1", "--out", str(tmp_path / "p"), "--quiet"]) == 0
+    assert "left out" not in capsys.readouterr().err
 
 
 def test_robots_that_came_closer_than_two_delta_are_named_after_the_run(tmp_path: Path,
@@ -256,18 +264,6 @@ def test_a_new_run_removes_the_earlier_runs_figures(tmp_path: Path) -> None:
         (out / name).write_text("earlier")
     assert swarm_main(["sim", "paper", "--duration", "1", "--out", str(out), "--quiet"]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "summary.json", "trajectory.csv"]
-
-
-def test_sim_says_it_leaves_the_failure_policy_out(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    sc = tmp_path / "policy.toml"
-    sc.write_text('name = "policy"\nduration = 1.0\nbrake_time = 5.0\nrestart = true\n[reference]\ntype = "lissajous"\n'
-                  '[formation]\ntopology = "chain"\nrobots = 2\n')
-    assert swarm_main(["sim", str(sc), "--out", str(tmp_path / "out"), "--quiet"]) == 0
-    assert ("warning: policy's brake_time, restart are left out: they say what a robot does when its parent's "
-            "samples stop or it dies, which happens between robot processes (swarm launch); in swarm sim neither "
-            "does") in capsys.readouterr().err
-    assert swarm_main(["sim", "paper", "--duration", "1", "--out", str(tmp_path / "p"), "--quiet"]) == 0
-    assert "left out" not in capsys.readouterr().err
 
 
 def test_a_robot_whose_numbers_diverge_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
