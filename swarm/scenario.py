@@ -238,6 +238,8 @@ def _gain3(raw: Any, key: str) -> tuple[float, float, float]:
     if isinstance(raw, list):
         v = _vector(raw, key, 3, lo=0.0, lo_open=True)
         return (v[0], v[1], v[2])
+    if isinstance(raw, bool) or not isinstance(raw, int | float):
+        raise _fail(key, f"expected a number or a list of 3 numbers [x, y, theta], got {_show(raw)}")
     s = _number(raw, key, lo=0.0, lo_open=True)
     return (s, s, s)
 

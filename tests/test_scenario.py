@@ -788,3 +788,8 @@ def test_a_tick_too_short_for_an_observer_says_short() -> None:
         with_overrides(load_scenario("paper"), dt=1e-300)
     assert "dt = 1e-300 s is too short for robot s1's paper observer" in str(exc.value)
     assert "lengthen dt" in str(exc.value)
+
+
+def test_an_observer_gain_of_the_wrong_type_names_both_forms(tmp_path: Path) -> None:
+    got = error_of(tmp_path, doc(robots=with_robot(1, 'observer = { lambda2 = "1" }')))
+    assert got == 'robot[1].observer.lambda2: expected a number or a list of 3 numbers [x, y, theta], got "1"'
