@@ -44,9 +44,9 @@ def print_warning(text: str) -> None:
 
 
 def robot_files(sc: Scenario, folders: Sequence[Path]) -> RobotFiles:
-    """Each robot's files in ``folders``: a folder that holds ``robots/`` (a launch's --out DIR) stands for it.
-    A robot whose record is in two of the folders is refused (which one is the run's?)."""
-    dirs = [f / "robots" if (f / "robots").is_dir() else f for f in folders]
+    """Each robot's files in ``folders``: a folder that holds ``robots/`` with records in it (a launch's --out
+    DIR) stands for it.  A robot whose record is in two of the folders is refused (which one is the run's?)."""
+    dirs = [f / "robots" if any((f / "robots").glob("*.csv")) else f for f in folders]
     for f, d in zip(folders, dirs, strict=True):
         if not d.is_dir():
             raise ResultsError(f"{f}: not a folder")

@@ -56,6 +56,13 @@ def test_a_launchs_out_folder_stands_for_its_robots_folder(sim_run: Path, tmp_pa
     assert rows and {r.split(",")[1] for r in rows} == {"m", "s1"}
 
 
+def test_records_beside_an_empty_robots_folder_are_read(sim_run: Path, tmp_path: Path) -> None:
+    robot_records(sim_run / "trajectory.csv", {rid: tmp_path / "run" for rid in ("m", "s1", "s2")})
+    (tmp_path / "run" / "robots").mkdir()  # e.g. a launch's that never started a robot
+    assert main(["report", "paper", str(tmp_path / "run"), "--out", str(tmp_path / "report"), "--quiet"]) == 0
+    assert (tmp_path / "report" / "trajectory.csv").read_bytes() == (sim_run / "trajectory.csv").read_bytes()
+
+
 def test_a_robot_recorded_in_two_folders_is_refused(sim_run: Path, tmp_path: Path,
                                                      capsys: pytest.CaptureFixture[str]) -> None:
     robot_records(sim_run / "trajectory.csv", {"m": tmp_path / "a", "s1": tmp_path / "a"})
