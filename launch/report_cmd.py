@@ -7,6 +7,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from rich.markup import escape
 
 from launch.out_dir import prepare as prepare_out_dir
@@ -54,10 +55,13 @@ def run(args: argparse.Namespace) -> int:
     if done is None:
         errors.print(f"swarm: the records in {', '.join(map(str, args.folders))} hold no tick")
         return 2
-    if missing:  # after the records are known to be this scenario's: an error says all there is to say
-        they = "it has" if len(missing) == 1 else "they have"
-        errors.print(f"[yellow]warning:[/] no record of {', '.join(missing)}: {they} no rows in trajectory.csv")
     summary, rec = done
+    # After the records are known to be this scenario's (an error says all there is to say): robots without a
+    # file, and those whose file held no row of theirs.
+    rowless = [rid for i, rid in enumerate(rec.ids) if not np.isfinite(rec.values[:, i, 0]).any()]
+    if rowless:
+        they = "it has" if len(rowless) == 1 else "they have"
+        errors.print(f"[yellow]warning:[/] no record of {', '.join(rowless)}: {they} no rows in trajectory.csv")
     if args.plot:
         write_plots(console, sc, rec, out)
     print_summary(console, summary)

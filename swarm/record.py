@@ -294,7 +294,8 @@ def _read_robot_record(path: Path, rid: str, dt: float, ticks: int | None,
     _check_spacing(path, sorted(rows), dt, warn)
     if bad and warn is not None:
         first, why = bad[0]
-        warn(f"{path}: skipped {len(bad)} of {len(complete)} lines (first: line {first}, {why}); the rest is used")
+        rest = "the rest is used" if len(bad) < len(complete) else "none is left"
+        warn(f"{path}: skipped {len(bad)} of {len(complete)} lines (first: line {first}, {why}); {rest}")
     return rows
 
 

@@ -201,3 +201,15 @@ def test_counters_whose_wall_times_are_not_times_are_warned_about(sim_run: Path,
     ]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["ticking_wall_s"] == 12.5 - 2
+
+
+def test_a_robot_whose_file_holds_none_of_its_rows_is_named_as_without_record(
+        sim_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run = tmp_path / "run"
+    robot_records(sim_run / "trajectory.csv", {rid: run for rid in ("m", "s1", "s2")})
+    (run / "s2.csv").write_text((run / "s1.csv").read_text())  # a copy gone wrong
+    assert main(["report", "paper", str(run), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err[-1] == "warning: no record of s2: it has no rows in trajectory.csv", err
+    assert err[0] == (f"warning: {run / 's2.csv'}: skipped 2000 of 2000 lines (first: line 1, a row of robot 's1', "
+                      "not of s2); none is left"), err
