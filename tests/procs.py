@@ -77,6 +77,13 @@ def swarm_cmd(*args: str) -> list[str]:
     return [sys.executable, "-c", "import sys; from swarm.cli import main; sys.exit(main())", *args]
 
 
+def _as_from_a_terminal() -> None:
+    """In the child before it runs: Ctrl-C (SIGINT) at its default, as a command typed in a terminal has it.  A
+    test run started in the background by a non-interactive shell (`.ci/run &`) inherits SIGINT ignored, and so
+    would every process it starts: Python then leaves it ignored, and a test's Ctrl-C would go unheard."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @contextlib.contextmanager
 def running(cmd: list[str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
     """Start cmd; on exit stop it and every child it started, whatever happened."""
@@ -85,7 +92,7 @@ def running(cmd: list[str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
     # longer a descendant): the cleanup finds them all by it.
     mark = f"{os.getpid()}-{next(_RUNS)}"
     proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                            env={**env(), RUN_MARK: mark}, cwd=ROOT)
+                            env={**env(), RUN_MARK: mark}, cwd=ROOT, preexec_fn=_as_from_a_terminal)
     try:
         yield proc
     finally:
