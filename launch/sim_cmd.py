@@ -18,7 +18,7 @@ from launch.out_dir import prepare as prepare_out_dir
 from swarm.collision import closest_pair_warning
 from swarm.options import add_scenario_options, count, out_folder, scenario_from_args
 from swarm.record import RMS_WINDOW, Records, json_text, summarize, write_trajectory
-from swarm.scenario import FailurePolicy, Scenario
+from swarm.scenario import FailurePolicy, Scenario, reference_stops
 from swarm.sim import memory_needed, recorded_ticks, simulate
 
 
@@ -29,10 +29,12 @@ def wide_console(quiet: bool) -> Console:
 
 
 def formation_warnings(sc: Scenario) -> list[str]:
-    """The scenario's own warnings, and robots that would meet on the path (which takes the path's samples: here,
-    once per run, not in every robot process that loads the scenario)."""
+    """The scenario's own warnings, a reference that stops, and robots that would meet on the path: these two
+    take the path's samples over the run as given (after --duration, --dt), once per run, not in every robot
+    process that loads the scenario."""
+    slow = reference_stops(sc.reference, sc.duration, sc.dt)
     pair = closest_pair_warning(sc.reference, sc.tree.ids, sc.tree.total_delay(), sc.delta, sc.duration)
-    return [*sc.warnings, *([pair] if pair else [])]
+    return [*sc.warnings, *(w for w in (slow, pair) if w)]
 
 
 def error_console() -> Console:

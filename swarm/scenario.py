@@ -578,9 +578,6 @@ def _assemble(base: dict[str, Any], robots: list[RobotSpec], reference: Referenc
         f"robots {a} and {b} have the same total delay behind the root: they converge onto the same point"
         for a, b in tree.equal_total_delays()
     )
-    slow = reference_stops(reference, base["duration"])
-    if slow is not None:
-        warnings += (slow,)
     return Scenario(reference=reference, robots=tuple(robots), tree=tree, source=source, warnings=warnings, **base)
 
 
@@ -672,11 +669,13 @@ def load_scenario(spec: str | Path) -> Scenario:
         raise ScenarioError(f"{source}: {exc}") from None
 
 
-def reference_stops(reference: Reference, duration: float, samples: int = 10_001) -> str | None:
+def reference_stops(reference: Reference, duration: float, dt: float, samples: int = 10_001,
+                    most: int = 200_001) -> str | None:
     """A warning if the reference's speed nu_r (5) falls to about 0 within the run (or its first period): the
-    law's convergence (Theorem 1) needs a moving reference, and where it stands its heading is undefined."""
+    law's convergence (Theorem 1) needs a moving reference, and where it stands its heading is undefined.
+    Sampled at least once a tick, the robots' view of it, in ``samples`` to ``most`` points."""
     span = min(duration, reference.period or duration)
-    t = np.linspace(0.0, span, samples)
+    t = np.linspace(0.0, span, min(max(samples, int(span / dt) + 1), most))
     nu = reference_state(reference, t).nu
     i = int(np.argmin(nu))
     if nu[i] > 1e-3 * max(float(nu.max()), 1e-12):

@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from launch.sim_cmd import formation_warnings
 from swarm.faults import FaultError
 from swarm.formation import generated_parents
 from swarm.observer import DEFAULT_GAINS
@@ -309,11 +310,19 @@ def test_overrides_and_generated_formation() -> None:
     ],
 )
 def test_a_reference_that_stops_is_warned_about(tmp_path: Path, ref: str, stops: bool) -> None:
-    warnings = load_text(tmp_path, doc(ref=ref)).warnings
+    warnings = formation_warnings(load_text(tmp_path, doc(ref=ref)))
     slow = [w for w in warnings if w.startswith("reference: its speed falls to")]
     assert bool(slow) is stops, warnings
     if stops:
         assert "the tracking law needs a moving reference (Theorem 1)" in slow[0]
+
+
+def test_a_reference_is_warned_about_only_if_it_stops_within_the_run_as_given(tmp_path: Path) -> None:
+    """x = sin(0.2 t) alone stands at t = 2.5 pi = 7.85 s: a run cut to 5 s by --duration never gets there."""
+    sc = load_text(tmp_path, doc(top="duration = 20.0", ref='type = "lissajous"\namplitude = [1.0, 0.0]'))
+    slow = [w for w in formation_warnings(sc) if w.startswith("reference: its speed falls to")]
+    assert len(slow) == 1 and " at t = 7.85 s: " in slow[0], slow
+    assert not any(w.startswith("reference:") for w in formation_warnings(with_overrides(sc, duration=5.0)))
 
 
 def test_a_closing_point_is_named_as_such(tmp_path: Path) -> None:
