@@ -251,9 +251,8 @@ class Launch:
                 *self.common(rid)]
         if self.args.clock == "lockstep":
             argv += ["--window", str(self.args.window)]
-        is_root = self.sc.tree.parent[self.sc.tree.ids.index(rid)] < 0
         for f in self.args.fault:  # each robot shapes its own parent link: it is given the faults of that link
-            if not is_root and robot_fault_problem(parse_fault(f), self.sc.tree, rid) is None:
+            if robot_fault_problem(parse_fault(f), self.sc.tree, rid) is None:  # (the root, none)
                 argv += ["--fault", f]
         if start_pose:
             argv += [f"--start-pose={start_pose}"]  # one word: a pose may start with "-"

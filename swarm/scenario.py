@@ -195,8 +195,9 @@ def _robot_id(raw: Any, key: str) -> str:
     if any(c in rid for c in '/*$#? ,"\n\r'):
         raise _fail(key, f'{shown} may not contain "/", "*", "$", "#", "?", spaces (it is a Zenoh key), commas, '
                          'double quotes or line breaks (it is a trajectory.csv cell)')
-    if rid.startswith("@"):  # Zenoh takes a chunk starting with @ verbatim: no wildcard would ever match it
-        raise _fail(key, f'{shown} may not start with "@" (a verbatim Zenoh key chunk)')
+    zenoh_problem = key_chunk_problem(rid)  # a swarm name's rules: of them, only the leading "@" is left here
+    if zenoh_problem is not None:
+        raise _fail(key, zenoh_problem)
     # split_link refuses these: the robot's own link name (and any --fault naming it) could not be parsed.
     if "->" in rid:
         raise _fail(key, f'{shown} may not contain "->" (it separates PARENT->CHILD in a link\'s name)')
