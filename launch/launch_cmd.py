@@ -17,7 +17,7 @@ from rich.live import Live
 from rich.markup import escape
 
 from launch.out_dir import prepare as prepare_out_dir
-from launch.out_dir import temporary_run_dir
+from launch.out_dir import staged_results, temporary_run_dir
 from launch.processes import Children
 from launch.results import robot_files, write_results
 from launch.sim_cmd import available_memory, error_console, formation_warnings, wide_console, write_plots
@@ -355,15 +355,17 @@ class Launch:
     def finish(self, wall: float) -> dict[str, Any] | None:
         if self.args.out is None or not (self.run_dir / "robots").is_dir():
             return None  # no --out, or no robot of its own ever started
-        done = write_results(self.sc, robot_files(self.sc, [self.run_dir / "robots"]), self.run_dir, wall,
-                             extra={"clock": self.args.clock, "failed": self.failed, "killed": self.killed,
-                                    "restarts": self.restarts})
+        with staged_results(self.run_dir) as stage:  # a second Ctrl-C while writing leaves no file cut short
+            done = write_results(self.sc, robot_files(self.sc, [self.run_dir / "robots"]), stage, wall,
+                                 extra={"clock": self.args.clock, "failed": self.failed, "killed": self.killed,
+                                        "restarts": self.restarts})
+            if done is not None and self.args.plot:
+                figures = write_plots(self.sc, done[1], stage)
         if done is None:
             return None
-        summary, rec = done
         if self.args.plot:
-            write_plots(self.console, self.sc, rec, self.run_dir)
-        return summary
+            self.console.print("\n".join(f"wrote {self.run_dir / name}" for name in figures))
+        return done[0]
 
     def cleanup(self) -> None:
         self.close_watch()

@@ -1,11 +1,13 @@
-"""The run folder of ``--out DIR``: made (or refused) before any work, so a bad one costs nothing."""
+"""The run folder of ``--out DIR``: made (or refused) before any work, so a bad one costs nothing; and the
+staging of results that replace an earlier run's only once they are whole."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import shutil
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 
 # What a run writes into its --out folder (the figures with --plot): all of an earlier run's go before a new run
@@ -32,7 +34,8 @@ def prepare(path: Path, stale: Sequence[str] = RESULTS) -> Path:
     return path
 
 
-OWNER_FILE = ".launcher"  # in a temporary run folder: "PID START" of the launcher that made it
+OWNER_FILE = ".launcher"  # in a temporary run folder or a staging one: "PID START" of the process that made it
+STAGING_PREFIX = ".swarm-writing-"
 
 
 def _start_time(pid: int) -> str | None:
@@ -45,11 +48,14 @@ def _start_time(pid: int) -> str | None:
     return stat.rpartition(")")[2].split()[19]
 
 
-def temporary_run_dir(name: str) -> Path:
-    """A new run folder in the temporary directory (``swarm launch`` without --out), marked as this process's,
-    after removing the ones whose launcher was killed before it could (they may hold a secure run's logins)."""
+def _mark_as_mine(folder: Path) -> None:
+    (folder / OWNER_FILE).write_text(f"{os.getpid()} {_start_time(os.getpid())}\n")
+
+
+def _remove_abandoned(folders: Iterable[Path]) -> None:
+    """Remove the marked folders whose maker is gone (killed before it could remove them itself)."""
     abandoned = []
-    for d in Path(tempfile.gettempdir()).glob("swarm-*"):
+    for d in folders:
         try:
             pid, start = (d / OWNER_FILE).read_text().split()
             if d.is_dir() and d.stat().st_uid == os.getuid() and _start_time(int(pid)) != start:
@@ -58,6 +64,37 @@ def temporary_run_dir(name: str) -> Path:
             continue  # not one of these folders, or not ours
     for d in abandoned:
         shutil.rmtree(d, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def staged_results(out: Path, results: Sequence[str] = RESULTS) -> Iterator[Path]:
+    """A new folder inside ``out`` to write a run's results into. When the block ends normally, what was written
+    replaces the earlier run's results (all of them go, so the folder never mixes two runs); on an error or Ctrl-C the
+    staging folder goes and the earlier results stay as they were, so a run that fails or is stopped half-way
+    loses nothing and leaves no file cut short."""
+    _remove_abandoned(out.glob(f"{STAGING_PREFIX}*"))
+    try:
+        stage = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
+        _mark_as_mine(stage)
+    except OSError as exc:
+        raise OutDirError(f"--out {out}: {exc.strerror or exc}") from None
+    try:
+        yield stage
+        written = [name for name in results if (stage / name).exists()]
+        if written:  # a run that wrote nothing (no tick to write) replaces nothing
+            for name in results:
+                if name not in written:
+                    (out / name).unlink(missing_ok=True)
+            for name in written:
+                os.replace(stage / name, out / name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+def temporary_run_dir(name: str) -> Path:
+    """A new run folder in the temporary directory (``swarm launch`` without --out), marked as this process's,
+    after removing the ones whose launcher was killed before it could (they may hold a secure run's logins)."""
+    _remove_abandoned(Path(tempfile.gettempdir()).glob("swarm-*"))
     path = Path(tempfile.mkdtemp(prefix=f"swarm-{name}-"))
-    (path / OWNER_FILE).write_text(f"{os.getpid()} {_start_time(os.getpid())}\n")
+    _mark_as_mine(path)
     return path

@@ -11,6 +11,7 @@ import numpy as np
 from rich.markup import escape
 
 from launch.out_dir import prepare as prepare_out_dir
+from launch.out_dir import staged_results
 from launch.results import ResultsError, robot_files, write_results
 from launch.sim_cmd import error_console, print_summary, wide_console, write_plots
 from swarm.options import add_scenario_options, out_folder, scenario_from_args
@@ -46,9 +47,12 @@ def run(args: argparse.Namespace) -> int:
     if len(missing) == len(files.records):
         errors.print(f"swarm: no record of any robot of {sc.name} in {', '.join(map(str, args.folders))}")
         return 2
-    out = prepare_out_dir(args.out or Path("runs") / f"{sc.name}-report")
+    out = prepare_out_dir(args.out or Path("runs") / f"{sc.name}-report", stale=())
     try:
-        done = write_results(sc, files, out, None)
+        with staged_results(out) as stage:
+            done = write_results(sc, files, stage, None)
+            if done is not None and args.plot:
+                figures = write_plots(sc, done[1], stage)
     except ResultsError as exc:  # another run's records (another dt, a shorter duration): nothing written
         errors.print(f"swarm: {escape(str(exc))}")
         return 2
@@ -63,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
         they = "it has" if len(rowless) == 1 else "they have"
         errors.print(f"[yellow]warning:[/] no record of {', '.join(rowless)}: {they} no rows in trajectory.csv")
     if args.plot:
-        write_plots(console, sc, rec, out)
+        console.print("\n".join(f"wrote {out / name}" for name in figures))
     print_summary(console, summary)
     console.print(f"wrote {out / 'trajectory.csv'} and {out / 'summary.json'}")
     return 0

@@ -9,12 +9,14 @@ import time
 from pathlib import Path
 from typing import Any
 
+from rich import box
 from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
 from launch.out_dir import prepare as prepare_out_dir
+from launch.out_dir import staged_results
 from swarm.collision import closest_pair_warning
 from swarm.options import add_scenario_options, count, out_folder, scenario_from_args
 from swarm.record import RMS_WINDOW, Records, json_text, summarize, write_trajectory
@@ -83,19 +85,25 @@ def wall_text(wall: float | None) -> str:
 
 
 def print_summary(console: Console, summary: dict[str, Any]) -> None:
-    table = Table(title=summary_title(summary))
-    rms = rms_label(summary)
-    for col in ("robot", "parent", "|(e1,e2)| start", "final", rms, "|e3| final",
-                "observer RMS", "min dist", "margin"):
-        table.add_column(col, justify="right")
-
     def f(v: Any, spec: str = ".2e") -> str:
         return "-" if v is None or v != v else format(v, spec)  # (NaN: a robot killed before the end)
 
-    for rid, r in summary["robots"].items():
-        table.add_row(rid, r["parent"] or "-", f(r["initial_e12"], ".3f"), f(r["final_e12"]), f(r["rms_e12"]),
-                      f(r["final_e3"]), f(r["observer_rms"]), f(r["min_distance"], ".3f"),
-                      f(r["collision_margin"], "+.3f"))
+    rows = [(rid, r["parent"] or "-", f(r["initial_e12"], ".3f"), f(r["final_e12"]), f(r["rms_e12"]),
+             f(r["final_e3"]), f(r["observer_rms"]), f(r["min_distance"], ".3f"), f(r["collision_margin"], "+.3f"))
+            for rid, r in summary["robots"].items()]
+    rms = rms_label(summary).split()
+    headers = ("robot", "parent", "|(e1,e2)|\nstart", "\nfinal", f"{' '.join(rms[:2])}\n{' '.join(rms[2:])}",
+               "|e3|\nfinal", "observer\nRMS", "min\ndist", "margin")
+    # A number cut to "1.79e…" says nothing: a terminal too narrow for the borders gets the table without them.
+    widths = [max(len(line) for line in (*h.split("\n"), *col)) for h, col in
+              zip(headers, zip(*rows, strict=False), strict=False)] or [len(h) for h in headers]
+    framed = sum(widths) + 3 * len(headers) + 1 <= console.width
+    table = Table(title=summary_title(summary)) if framed else \
+        Table(title=summary_title(summary), box=box.SIMPLE_HEAD, show_edge=False, padding=(0, 1, 0, 0))
+    for col in headers:
+        table.add_column(col, justify="right", no_wrap=True)
+    for row in rows:
+        table.add_row(*row)
     console.print(table)
     closest = "-" if summary["min_distance"] is None else f"{summary['min_distance']:.3f} m"
     console.print(f"closest approach {closest} (2 delta = {summary['two_delta']:.3f} m), "
@@ -132,9 +140,10 @@ def run(args: argparse.Namespace) -> int:
     if problem is not None:  # before the folder is touched: the last run's results stay
         error_console().print(f"swarm: {escape(problem)}")
         return 2
-    out = prepare_out_dir(out_path)
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeRemainingColumn(), console=console, transient=True) as bar:
+    out = prepare_out_dir(out_path, stale=())
+    with staged_results(out) as stage, \
+            Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                     TimeRemainingColumn(), console=console, transient=True) as bar:
         task = bar.add_task("simulating", total=sc.ticks)
         t0 = time.perf_counter()
         rec = simulate(sc, record_every=max(1, args.record_every),
@@ -145,11 +154,14 @@ def run(args: argparse.Namespace) -> int:
         every = max(1, args.record_every)
         summary = summarize(sc, rec, wall, extra={"record_every": every} if every > 1 else None)
         bar.update(task, description=f"writing {out / 'trajectory.csv'}", completed=0, total=len(rec.t))
-        write_trajectory(out / "trajectory.csv", rec,
+        write_trajectory(stage / "trajectory.csv", rec,
                          progress=lambda done, total: bar.update(task, completed=done))
-    (out / "summary.json").write_text(json_text(summary))
+        (stage / "summary.json").write_text(json_text(summary))
+        if args.plot:
+            bar.update(task, description="plotting", completed=0, total=None)
+            figures = write_plots(sc, rec, stage)
     if args.plot:
-        write_plots(console, sc, rec, out)
+        console.print("\n".join(f"wrote {out / name}" for name in figures))
     print_summary(console, summary)
     console.print(f"wrote {out / 'trajectory.csv'} and {out / 'summary.json'}")
     return 0
@@ -195,9 +207,8 @@ def room_problem(sc: Scenario, record_every: int, out: Path) -> str | None:
     return None
 
 
-def write_plots(console: Console, sc: Scenario, rec: Records, out: Path) -> None:
-    """fig3.png .. fig6.png of a run into ``out`` (``--plot`` of sim, launch and report)."""
+def write_plots(sc: Scenario, rec: Records, folder: Path) -> list[str]:
+    """fig3.png .. fig6.png of a run into ``folder`` (``--plot`` of sim, launch and report); their names."""
     from launch.figures import write_figures  # matplotlib: only when asked for
 
-    for path in write_figures(sc, rec, out):
-        console.print(f"wrote {path}")
+    return [path.name for path in write_figures(sc, rec, folder)]

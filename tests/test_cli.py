@@ -266,6 +266,43 @@ def test_a_new_run_removes_the_earlier_runs_figures(tmp_path: Path) -> None:
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt", "summary.json", "trajectory.csv"]
 
 
+def test_a_sim_stopped_half_way_leaves_the_earlier_results_whole(tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    """Ctrl-C while simulating or writing: the new files were being written aside, so the folder holds the last
+    run's, untouched, and no file cut short."""
+    import launch.sim_cmd
+
+    out = tmp_path / "a"
+    assert swarm_main(["sim", "paper", "--duration", "1", "--out", str(out), "--quiet"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+
+    def stopped(path: Path, *args: object, **kwargs: object) -> None:
+        path.write_text("t,robot\n0.0,m")  # half a file
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(launch.sim_cmd, "write_trajectory", stopped)
+    with pytest.raises(KeyboardInterrupt):
+        swarm_main(["sim", "paper", "--duration", "2", "--out", str(out), "--quiet"])
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(before) == ["summary.json", "trajectory.csv"]
+
+
+def test_the_summary_table_keeps_its_numbers_whole_in_80_columns(tmp_path: Path) -> None:
+    from rich.console import Console
+
+    from launch.sim_cmd import print_summary
+
+    assert swarm_main(["sim", "paper", "--duration", "5", "--out", str(tmp_path), "--quiet"]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    numbers = [format(summary["robots"]["s2"][key], ".2e") for key in ("final_e12", "rms_e12", "final_e3")]
+    for width, framed in ((80, False), (120, True)):
+        console = Console(width=width, record=True)
+        print_summary(console, summary)
+        text = console.export_text()
+        assert "…" not in text and all(n in text for n in numbers) and ("┃" in text) == framed, text
+        assert max(len(line) for line in text.splitlines()) <= width
+
+
 def test_a_robot_whose_numbers_diverge_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     sc = tmp_path / "g.toml"
     sc.write_text('name = "g"\nduration = 1.0\n[reference]\ntype = "lissajous"\n[[robot]]\nid = "m"\n'

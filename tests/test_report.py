@@ -127,6 +127,19 @@ def test_a_dt_or_duration_the_records_do_not_have_is_refused(sim_run: Path, tmp_
     assert not (out / "trajectory.csv").exists() and not (out / "summary.json").exists()
 
 
+def test_a_refused_report_leaves_the_earlier_results_in_its_folder(sim_run: Path, tmp_path: Path) -> None:
+    """The records are checked against the scenario only as they are joined: the earlier report's files (or a
+    launch's own, when --out is its folder) stay until the new ones are whole."""
+    robot_records(sim_run / "trajectory.csv", {rid: tmp_path / "run" for rid in ("m", "s1", "s2")})
+    out = tmp_path / "report"
+    assert main(["report", "paper", "--duration", "20", str(tmp_path / "run"), "--out", str(out), "--quiet",
+                 "--plot"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    assert main(["report", "paper", "--duration", "2", str(tmp_path / "run"), "--out", str(out), "--quiet"]) == 2
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(before) == ["fig3.png", "fig4.png", "fig5.png", "fig6.png", "summary.json", "trajectory.csv"]
+
+
 def test_another_scenarios_records_are_refused(sim_run: Path, tmp_path: Path,
                                                capsys: pytest.CaptureFixture[str]) -> None:
     robot_records(sim_run / "trajectory.csv", {rid: tmp_path / "run" for rid in ("m", "s1", "s2")})

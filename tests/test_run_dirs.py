@@ -42,3 +42,33 @@ def test_the_folders_of_killed_launchers_go_and_nothing_else(tmpdir_here: Path) 
     newest = out_dir.temporary_run_dir("chain")
     assert not killed.exists() and not reused.exists()
     assert live.exists() and newest.exists() and (foreign / "keep.txt").read_text() == "mine"
+
+
+def test_staged_results_replace_the_earlier_ones_only_when_whole(tmp_path: Path) -> None:
+    for name in ("trajectory.csv", "summary.json", "fig3.png", "notes.txt"):
+        (tmp_path / name).write_text("earlier")
+    with pytest.raises(RuntimeError), out_dir.staged_results(tmp_path) as stage:
+        (stage / "trajectory.csv").write_text("half")
+        raise RuntimeError("failed half-way")
+    with out_dir.staged_results(tmp_path):
+        pass  # a run that wrote nothing
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {
+        "trajectory.csv": "earlier", "summary.json": "earlier", "fig3.png": "earlier", "notes.txt": "earlier"}
+    with out_dir.staged_results(tmp_path) as stage:
+        for name in ("trajectory.csv", "summary.json"):
+            (stage / name).write_text("new")
+    # the earlier run's figure goes with its other files; what is not a result stays
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {
+        "trajectory.csv": "new", "summary.json": "new", "notes.txt": "earlier"}
+
+
+def test_a_staging_folder_left_by_a_killed_run_goes_with_the_next_run(tmp_path: Path) -> None:
+    dead = subprocess.Popen(["true"])
+    dead.wait()
+    left = tmp_path / f"{out_dir.STAGING_PREFIX}killed"
+    left.mkdir()
+    (left / "trajectory.csv").write_text("half")
+    (left / out_dir.OWNER_FILE).write_text(f"{dead.pid} 12345\n")
+    with out_dir.staged_results(tmp_path) as stage, out_dir.staged_results(tmp_path) as beside:
+        assert stage.exists()  # another run's, still going: kept
+    assert not left.exists() and not stage.exists() and not beside.exists()
