@@ -15,6 +15,7 @@ from launch.out_dir import staged_results
 from launch.results import ResultsError, robot_files, write_results
 from launch.sim_cmd import error_console, print_summary, wide_console, write_plots
 from swarm.options import add_scenario_options, out_folder, scenario_from_args
+from swarm.record import record_gaps
 
 
 def add_parser(sub: Any) -> None:
@@ -66,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
     if rowless:
         they = "it has" if len(rowless) == 1 else "they have"
         errors.print(f"[yellow]warning:[/] no record of {', '.join(rowless)}: {they} no rows in trajectory.csv")
+    for gap in record_gaps(rec).values():
+        errors.print(f"[yellow]warning:[/] {escape(gap)}: a robot that joined late or died, or a file cut short")
     if args.plot:
         console.print("\n".join(f"wrote {out / name}" for name in figures))
     print_summary(console, summary)

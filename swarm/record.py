@@ -226,6 +226,26 @@ def recorded_extent(sc: Scenario, rec: Records) -> dict[str, Any]:
             "rms_window_s": min(RMS_WINDOW, until - float(rec.t[0]))}
 
 
+def record_gaps(rec: Records) -> dict[str, str]:
+    """Per robot that has rows but not at every tick of the joined records, the ticks it lacks, in words: a robot
+    that joined late or died before the others, or a record file cut short or missing lines. Robots without any
+    row, and those that diverged (their rows turn to NaN), are said elsewhere."""
+    out = {}
+    gone = diverged(rec)
+    for i, rid in enumerate(rec.ids):
+        here = ~np.isnan(rec.values[:, i, :]).all(axis=1)
+        if here.all() or not here.any() or rid in gone:
+            continue
+        edges = np.flatnonzero(np.diff(np.concatenate(([1], here.astype(np.int8), [1]))))  # gap i: [2i, 2i+1)
+        start, stop = int(edges[0]), int(edges[1])
+        span = f"t = {rec.t[start]:g} s to the end" if stop == len(rec.t) else f"t = {rec.t[start]:g} s" \
+            if stop == start + 1 else f"t = {rec.t[start]:g} to {rec.t[stop - 1]:g} s"
+        more = len(edges) // 2 - 1
+        others = f", and {more} more gap{'s' if more > 1 else ''}" if more else ""
+        out[rid] = f"{rid}'s record lacks {int((~here).sum())} of the {len(rec.t)} recorded ticks ({span}{others})"
+    return out
+
+
 class RecordError(ValueError):
     """A robot's record that cannot be joined into the run of the scenario given (its times are off the
     scenario's tick grid or run past its end: another scenario's or another dt's record); the message is one

@@ -165,6 +165,8 @@ def test_bad_record_and_counters_files_are_warned_about_and_the_rest_used(sim_ru
         f"warning: {run / 'm.csv'}: skipped 2 of 2002 lines (first: line 2001, not UTF-8); the rest is used",
         f"warning: {run / 's1.csv'}: skipped 2 of 2001 lines (first: line 10, not a number); the rest is used",
         f"warning: {run / 's2.json'}: not a JSON object (cut short?): kept in summary.json as \"unreadable\" text",
+        "warning: s1's record lacks 1 of the 2000 recorded ticks (t = 0.09 s): a robot that joined late or died, "
+        "or a file cut short",
     ]
     rows = (out / "trajectory.csv").read_text().splitlines()[1:]
     assert len(rows) == 3 * 2000 - 1 and not any(r.startswith("0.09,s1,") for r in rows)
@@ -226,3 +228,22 @@ def test_a_robot_whose_file_holds_none_of_its_rows_is_named_as_without_record(
     assert err[-1] == "warning: no record of s2: it has no rows in trajectory.csv", err
     assert err[0] == (f"warning: {run / 's2.csv'}: skipped 2000 of 2000 lines (first: line 1, a row of robot 's1', "
                       "not of s2); none is left"), err
+
+
+def test_a_record_cut_short_or_with_lines_lost_is_named(sim_run: Path, tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """The others' records run to the end: s1's file cut at t = 6.39 s, s2's missing t = 10.00 .. 11.99 s and
+    15.00 s; the run is still joined, and its summary's figures for them are those of their ticks."""
+    run = tmp_path / "run"
+    robot_records(sim_run / "trajectory.csv", {rid: run for rid in ("m", "s1", "s2")})
+    s1 = (run / "s1.csv").read_text().splitlines(keepends=True)
+    (run / "s1.csv").write_text("".join(s1[:640]))
+    s2 = (run / "s2.csv").read_text().splitlines(keepends=True)
+    (run / "s2.csv").write_text("".join(s2[:1000] + s2[1200:1500] + s2[1501:]))
+    assert main(["report", "paper", "--duration", "20", str(run), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    assert capsys.readouterr().err.splitlines() == [
+        "warning: s1's record lacks 1360 of the 2000 recorded ticks (t = 6.4 s to the end): a robot that joined "
+        "late or died, or a file cut short",
+        "warning: s2's record lacks 201 of the 2000 recorded ticks (t = 10 to 11.99 s, and 1 more gap): a robot "
+        "that joined late or died, or a file cut short",
+    ]
