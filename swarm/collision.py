@@ -48,7 +48,8 @@ def closest_pair_on_path(
 ) -> tuple[str, str, float] | None:
     """Of every two robots, the pair that comes closest once both track, and how close: robots whose total delays
     behind the root differ by D are |p(t) - p(t - D)| apart (Fig. 2 for any two robots, not only parent and
-    child).  On a closed path D counts modulo the period, so robots far apart in the formation may meet.
+    child).  On a closed path D counts modulo the period, so robots far apart in the formation may meet.  A robot
+    ``horizon`` or more behind the root never reaches the path within it and is in no pair.
 
     Delays are taken to the path's grid ``step`` (the separation to within step/2 of the path's speed); the
     pairs' grid shifts come from one autocorrelation of where the robots sit on the grid, so the cost grows
@@ -61,16 +62,19 @@ def closest_pair_on_path(
     grid = span / n
     f = ref.flat_outputs(np.arange(n, dtype=np.float64) * grid)
     xy = np.stack((f.x, f.y), axis=1)
-    g = np.rint(np.asarray(total_delays, dtype=np.float64) / grid).astype(np.int64)
+    delays = np.asarray(total_delays, dtype=np.float64)
+    # A robot a horizon or more behind the root never reaches the path within it, whatever its shape: no pair of
+    # the path.
+    ticks = max(2, int(np.ceil(horizon / step)))
+    on_path = np.flatnonzero(np.rint(delays / (horizon / ticks)) < ticks)
+    if len(on_path) < 2:
+        return None
+    ids = [ids[i] for i in on_path.tolist()]
+    g = np.rint(delays[on_path] / grid).astype(np.int64)
     if period is not None:
         g %= n
         size = n
     else:
-        # A robot a horizon or more behind the root never reaches the path within it: no pair of the path.
-        on_path = np.flatnonzero(g < n)
-        if len(on_path) < 2:
-            return None
-        ids, g = [ids[i] for i in on_path.tolist()], g[on_path]
         size = 2 * n + 1
     occupied = np.bincount(g, minlength=size).astype(np.float64)
     counts = np.rint(np.fft.irfft(np.abs(np.fft.rfft(occupied, size)) ** 2, size))  # pairs at each shift

@@ -96,7 +96,8 @@ def test_robots_that_would_meet_on_the_path_are_warned_about(tmp_path: Path,
     import json
 
     out = tmp_path / "run"
-    assert swarm_main(["sim", "paper", "--robots", "25", "--duration", "2", "--quiet", "--out", str(out)]) == 0
+    assert swarm_main(["sim", "paper", "--robots", "25", "--duration", "64", "--dt", "0.05", "--quiet",
+                       "--out", str(out)]) == 0
     assert ("warning: robots m and s21 come within 0.012 m of each other on the path (2 delta = 0.2 m)"
             in capsys.readouterr().err)
     pair = json.loads((out / "summary.json").read_text())["closest_pair"]

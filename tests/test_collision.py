@@ -137,3 +137,15 @@ def test_robots_behind_the_horizon_of_an_open_path_make_no_pair() -> None:
     pair = closest_pair_on_path(aperiodic, ["m", "s1", "s2", "s3"], delays, horizon=5.0)
     assert pair is not None and pair[:2] == ("m", "s1") and pair[2] > 0.1
     assert closest_pair_on_path(aperiodic, ["m", "s1", "s2"], np.array([0.0, 6.0, 9.0]), horizon=5.0) is None
+
+
+def test_robots_behind_the_horizon_of_a_closed_path_make_no_pair() -> None:
+    """m and s21 of a 25-robot chain, 63 s apart, nearly meet on the paper's path (period 62.83 s), but not in a
+    60 s run, which s21 (and every robot 60 s or more behind the root) spends away from the path."""
+    delays = np.array([3.0 * i for i in range(25)])
+    ids = ["m", *(f"s{i}" for i in range(1, 25))]
+    whole = closest_pair_on_path(PAPER, ids, delays, horizon=100.0)
+    assert whole is not None and whole[:2] == ("m", "s21")
+    short = closest_pair_on_path(PAPER, ids, delays, horizon=60.0)
+    assert short is not None and short[:2] != ("m", "s21") and "s20" not in short[:2] and short[2] > whole[2]
+    assert short == closest_pair_on_path(PAPER, ids[:20], delays[:20], horizon=60.0)
