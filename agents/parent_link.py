@@ -7,6 +7,7 @@ fault-free link) and offered to the controller with any lost predecessors it rep
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Iterable
 from operator import itemgetter
 from typing import Any
@@ -38,6 +39,10 @@ class ParentLink:
         self.span_first_k = self.span_newest_k = -1
         self.span_delivered = 0
         self.spans_expected = self.spans_delivered = 0  # the earlier spans
+        # Ticks taken from a later message's repeated samples whose own message has not arrived (yet): one that
+        # arrives late (jitter, reordering) did reach the controller, and is no duplicate.
+        self.recovered_ks: set[int] = set()
+        self.recovered_order: deque[int] = deque()  # the same, in the order they were recovered (mostly by tick)
 
     def take(self, items: Iterable[tuple[bytes, str, float]], now_t: float, shaper_now: float) -> None:
         """The (payload, key, arrival wall time) items that arrived; ``now_t`` is this robot's tick time,
@@ -94,10 +99,13 @@ class ParentLink:
         if msg.id != self.ctrl.parent_id:
             return  # held by the shaper for a parent this robot no longer follows
         self.counters.delivered += 1  # every message handed to the controller, as the dashboard's rates count them
-        if not self.ctrl.offer(msg):
-            self.counters.duplicates += 1
-        else:  # a tick's first copy: for the drop rate, a copy the shaper duplicated is not a sample more
+        if self.ctrl.offer(msg):  # a tick's first copy: for the drop rate, a copy the shaper duplicated is not one
             self.span_delivered += 1
+        elif msg.k in self.recovered_ks:  # its sample came first in a later message's history
+            self.recovered_ks.discard(msg.k)
+            self.span_delivered += 1
+        else:
+            self.counters.duplicates += 1
         # The repeated previous samples fill the holes that lost messages left; usually none is missing (one set
         # difference tells), and only the missing ones are built.
         c = self.ctrl
@@ -107,6 +115,12 @@ class ParentLink:
         for old in history_samples(msg, lambda k: k > floor and not c.knows(k)):
             self.ctrl.offer(old)
             self.counters.recovered += 1
+            self.recovered_ks.add(old.k)
+            self.recovered_order.append(old.k)
+        # A message older than the freshness check's max_age is refused before it gets here: forget those ticks.
+        oldest = msg.k - int((float(c.params.delay[0]) + 1.0) / self.dt) - 1
+        while self.recovered_order and self.recovered_order[0] < oldest:
+            self.recovered_ks.discard(self.recovered_order.popleft())
 
     def new_span(self, forget: bool) -> None:
         """The parent was lost (its ticks while it was away were never sent, so are not drops); with ``forget``,
@@ -119,6 +133,8 @@ class ParentLink:
         if forget:
             self.raw_newest_k = -1
             self.shaper = None
+            self.recovered_ks.clear()
+            self.recovered_order.clear()
 
     def ticks_followed(self) -> tuple[int, int]:
         """The parent's ticks over the spans it was followed, and how many of them reached the controller.

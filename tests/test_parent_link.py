@@ -79,6 +79,17 @@ def test_a_duplicated_message_is_not_counted_as_delivered_twice() -> None:
     assert counters.delivered == 200 + counters.duplicates and link.drop_rate() == 0.0  # ... no more samples
 
 
+def test_a_message_that_arrives_after_the_next_one_is_no_drop_and_no_duplicate() -> None:
+    """Jitter or reordering: tick 10's sample is taken from 11's repeated ones first, then 10's own message comes."""
+    link, counters = follower()
+    order = [k for j in range(0, 200, 2) for k in (j + 1, j)]  # every pair swapped
+    order.remove(151)
+    order.remove(150)  # 150 and 151 never arrive (recovered from 153's)
+    feed(link, order)
+    assert counters.recovered == 100 + 1 and counters.duplicates == 0
+    assert link.ticks_followed() == (200, 198) and link.drop_rate() == pytest.approx(2 / 200)
+
+
 def test_the_drop_rate_leaves_out_the_ticks_a_lost_parent_never_sent() -> None:
     link, _ = follower()
     assert link.drop_rate() is None
