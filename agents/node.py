@@ -21,6 +21,7 @@ from agents.counters import RobotCounters, save_counters
 from agents.guard import ClockGuard, RejectLog
 from agents.link import Inbox
 from agents.parent_link import ParentLink
+from launch.alive import AlreadyRunning, still_alive
 from launch.zenoh_config import client_config, open_session
 from swarm.body import SimulatedUnicycle
 from swarm.delay_buffer import ReadKind
@@ -99,6 +100,19 @@ class RobotNode:
         self.out = out
         self.record = None
         self.write_error: str | None = None  # why close() could not write this robot's files, if it could not
+        self.restarted = start_pose is not None
+        self.mode = "ok"
+        self.events: list[tuple[float, str]] = []  # (swarm time, new mode or "reattached to ID"), in the .json
+        extra = {"transport/link/tx/lease": ROBOT_LEASE_MS, **(zenoh_extra or {})}
+        self.session = open_session(client_config(connect, zenoh_config, extra), f"robot {robot_id}")
+        name = sc.name
+        # Two processes of one robot would both publish its poses: its child would follow a mix of the two.  A
+        # restart waits for its dead predecessor's token to go.
+        wait = 2.5 * ROBOT_LEASE_MS / 1000 if self.restarted else 0.0
+        if still_alive(self.session, name, robot_id, wait):
+            self.session.close()  # before its token or any pose: the running one's child never sees this one
+            raise AlreadyRunning(f"robot {robot_id} of swarm {name} is already running at {', '.join(connect)} "
+                                 "(its liveliness token is up): stop it first, or start another --id")
         if out is not None:
             out.mkdir(parents=True, exist_ok=True)
             # Appended to: a restarted robot continues its own record.  Line-buffered: one write per tick, so
@@ -107,12 +121,6 @@ class RobotNode:
             self.record = path.open("a", buffering=1)
             if path.stat().st_size and not _ends_with_newline(path):
                 self.record.write("\n")  # the last process's line cut short (a disk that filled up): not this one's
-        self.restarted = start_pose is not None
-        self.mode = "ok"
-        self.events: list[tuple[float, str]] = []  # (swarm time, new mode or "reattached to ID"), in the .json
-        extra = {"transport/link/tx/lease": ROBOT_LEASE_MS, **(zenoh_extra or {})}
-        self.session = open_session(client_config(connect, zenoh_config, extra), f"robot {robot_id}")
-        name = sc.name
         self.pub_pose = self.session.declare_publisher(pose_key(name, robot_id))
         self.pub_status = self.session.declare_publisher(status_key(name, robot_id))
         # Lockstep: poses go out in batches of up to half a window of ticks (at most BATCH_MAX), and each batch is
@@ -550,6 +558,9 @@ def main_node(sc: Scenario, robot_id: str, **kw: Any) -> int:
     except ConnectionError as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 3
+    except AlreadyRunning as exc:
+        print(f"swarm: {exc}", file=sys.stderr)
+        return 2
     holder.append(node)
     try:
         node.run()

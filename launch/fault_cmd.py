@@ -10,14 +10,14 @@ from typing import Any
 
 import zenoh
 
+from launch.alive import alive_robots
 from launch.security import SecurityError, add_client_options, client_options_extra
 from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, client_config, open_session, undeclare_all
 from swarm.faults import FaultError, parse_fault, split_link
-from swarm.messages import ControlMessage, Rejected, alive_key, control_key, decode_status, robot_of_key, status_key
+from swarm.messages import ControlMessage, Rejected, control_key, decode_status, robot_of_key, status_key
 from swarm.options import endpoint, swarm_name
 from swarm.scenario import parents_link_problem
 
-ALIVE_TIMEOUT = 1.0  # s the liveliness query may take; it returns as soon as the router has answered
 STATUS_WAIT = 1.5  # s to wait for every live robot's status (each robot sends one every 0.25 s)
 MATCH_WAIT = 0.3  # s between declaring the publisher and the put: the router learns of the robots' subscriptions
 
@@ -50,11 +50,7 @@ def live_parents(session: zenoh.Session, swarm: str, with_status: bool) -> tuple
     sub = session.declare_subscriber(status_key(swarm, "*"), zenoh.handlers.RingChannel(4096)) if with_status else None
     parents: dict[str, str | None] = {}
     try:
-        alive = set()
-        for reply in session.liveliness().get(alive_key(swarm, "*"), timeout=ALIVE_TIMEOUT):
-            rid = robot_of_key(str(reply.ok.key_expr)) if reply.ok is not None else None
-            if rid is not None:
-                alive.add(rid)
+        alive = alive_robots(session, swarm)
         deadline = time.monotonic() + STATUS_WAIT
         while sub is not None and alive and not alive <= parents.keys() and time.monotonic() < deadline:
             sample = sub.try_recv()

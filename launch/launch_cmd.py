@@ -16,6 +16,7 @@ from rich.console import Console
 from rich.live import Live
 from rich.markup import escape
 
+from launch.alive import AlreadyRunning, alive_robots
 from launch.out_dir import prepare as prepare_out_dir
 from launch.out_dir import staged_results, temporary_run_dir
 from launch.processes import Children
@@ -325,6 +326,11 @@ class Launch:
         session = open_session(client_config(self.endpoints, self.args.zenoh_config, self.client_extra("clock")),
                                "launcher")
         self.watch_session = session
+        running = sorted(alive_robots(session, self.sc.name) - set(self.args.skip)) if self.args.connect else []
+        if running:  # a second launch of a swarm on its router: two clocks, two processes of each robot
+            raise AlreadyRunning(f"swarm {self.sc.name} already runs at {', '.join(self.endpoints)}: "
+                                 f"{', '.join(running)} {'is' if len(running) == 1 else 'are'} alive; stop that run "
+                                 "first, or give this one another name (the scenario's name)")
         self.swarm_watch = SwarmWatch.start(session, self.sc.name, {r.id: r.parent for r in self.sc.robots})
         self.kill_subs = [session.declare_subscriber(pose_key(self.sc.name, rid), self.kill_when_due(rid, at))
                           for rid, at in self.kills.items()]
@@ -491,6 +497,7 @@ def run(args: argparse.Namespace) -> int:
     old = {sig: signal.signal(sig, on_signal) for sig in stop_signals}
     t0 = time.perf_counter()
     code = 0
+    refused = False  # before any robot started: nothing to say of --out
     try:
         launch.start_router()
         launch.open_watch()
@@ -509,6 +516,10 @@ def run(args: argparse.Namespace) -> int:
         if launch.stop_requested:
             console.print("stopping")
             code = 128 + (stopped_by[0] if stopped_by else signal.SIGINT)  # the shell's convention: 130 for Ctrl-C
+    except AlreadyRunning as exc:
+        errors.print(f"swarm: {escape(str(exc))}")
+        code = 2
+        refused = True
     except (RuntimeError, ConnectionError) as exc:
         errors.print(f"swarm: {escape(str(exc))}")
         code = 3
@@ -530,7 +541,7 @@ def run(args: argparse.Namespace) -> int:
     if summary is not None:
         print_summary(console, summary)
         console.print(f"wrote {args.out / 'trajectory.csv'} and {args.out / 'summary.json'}")
-    elif args.out is not None and not wrote_nothing_said:
+    elif args.out is not None and not wrote_nothing_said and not refused:
         # Said even under --quiet: the folder the user asked for holds no results.
         why = "it starts none: --skip" if len(set(args.skip)) == len(sc.tree.ids) else "none ran one"
         errors.print(f"[yellow]warning:[/] no trajectory.csv or summary.json in --out {escape(str(args.out))}: no "

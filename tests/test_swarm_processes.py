@@ -640,3 +640,32 @@ def test_a_run_that_recorded_nothing_into_its_out_says_so(tmp_path: Path) -> Non
     assert res.stderr.strip().splitlines()[-1] == (
         f"warning: no trajectory.csv or summary.json in --out {out}: no robot of this launcher recorded a tick (it "
         f"starts none: --skip); the logs are in {out / 'logs'}")
+
+
+def test_a_second_launch_or_process_of_a_running_robot_is_refused(tmp_path: Path) -> None:
+    """Two clocks, or two processes publishing s1's poses, would wreck the running swarm (its child follows a mix
+    of both): each is refused in one line, before it publishes anything, and the run goes on."""
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--duration", "30", "--listen", ep,
+                           "--out", str(tmp_path / "first")), tmp_path / "first.log") as first:
+        s2 = tmp_path / "first" / "robots" / "s2.csv"
+        assert wait_for(lambda: s2.exists() and s2.stat().st_size > 0, 30), (tmp_path / "first.log").read_text()
+        again = run_swarm("launch", "paper", "--no-dashboard", "--quiet", "--duration", "5", "--connect", ep,
+                          "--out", str(tmp_path / "second"), timeout=60)
+        assert again.returncode == 2, again.stderr
+        assert again.stderr.strip().splitlines() == [
+            f"swarm: swarm paper already runs at {ep}: m, s1, s2 are alive; stop that run first, or give this one "
+            "another name (the scenario's name)"]
+        hand = subprocess.run([sys.executable, "-m", "agents", "paper", "--id", "s1", "--connect", ep, "--out",
+                               str(tmp_path / "hand")], capture_output=True, text=True, timeout=60, env=env(),
+                              cwd=ROOT)
+        assert hand.returncode == 2, hand.stderr
+        assert hand.stderr.strip().splitlines() == [
+            f"swarm: robot s1 of swarm paper is already running at {ep} (its liveliness token is up): stop it "
+            "first, or start another --id"]
+        assert not (tmp_path / "hand" / "s1.csv").exists()
+        rows = len(s2.read_text().splitlines())
+        assert wait_for(lambda: len(s2.read_text().splitlines()) > rows + 50, 10) and first.poll() is None
+    counters = json.loads((tmp_path / "first" / "robots" / "s2.json").read_text())
+    assert counters["duplicates"] == 0 and not counters["rejected"], counters

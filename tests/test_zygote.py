@@ -42,9 +42,9 @@ def zygote(tmp_path: Path) -> Iterator[Zygote]:
                     os.kill(pid, signal.SIGKILL)
 
 
-def waiting_robot(z: Zygote, ep: str, log: Path) -> ForkedProcess:
+def waiting_robot(z: Zygote, ep: str, log: Path, rid: str = "s1") -> ForkedProcess:
     """A robot connected to the router and waiting for a swarm clock that does not come (for a minute)."""
-    robot = z.spawn(["paper", "--id", "s1", "--connect", ep], log, child_env())
+    robot = z.spawn(["paper", "--id", rid, "--connect", ep], log, child_env())
     assert wait_for(lambda: robot.poll() is not None or "rx-0" in thread_names(robot.pid), 20)  # a link to it
     assert robot.poll() is None, log.read_text()
     return robot
@@ -83,7 +83,7 @@ def test_signals_reach_the_robot_and_it_is_named_for_ps(zygote: Zygote, router: 
 
 
 def test_closing_the_zygote_stops_its_robots(zygote: Zygote, router: str, tmp_path: Path) -> None:
-    robots = [waiting_robot(zygote, router, tmp_path / f"r{i}.log") for i in range(2)]
+    robots = [waiting_robot(zygote, router, tmp_path / f"{rid}.log", rid) for rid in ("s1", "s2")]
     t0 = time.monotonic()
     zygote.close()
     assert time.monotonic() - t0 < 5
