@@ -86,7 +86,8 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--kill", action="append", default=[], metavar="ID@T",
                    help="kill robot ID with SIGKILL once it has published its pose of swarm time T s (a crash, "
                    "to test parent loss and restart; repeatable)")
-    p.add_argument("--quiet", action="store_true", help="no live table")
+    p.add_argument("--quiet", action="store_true",
+                   help="no live table and no summary table at the end (warnings and errors are still shown)")
     p.add_argument("--secure", action="store_true",
                    help="one login per process and the router's access rules (docs/security.md); the credentials "
                    "go under DIR/secrets and DIR/hosts (--out DIR) or a temporary folder removed at the end")
@@ -271,7 +272,8 @@ class Launch:
                 pose = ",".join(lines[-1].split(",")[2:5])
         self.restarts[rid] = self.restarts.get(rid, 0) + 1
         self.robots[rid] = self.start_robot(rid, pose, f"{rid}.restart{self.restarts[rid]}")  # keeps the old log
-        self.console.print(f"restarted robot {rid} from {pose or 'its initial pose'}")
+        where = "its initial pose" if pose is None else ", ".join(f"{float(v):.3f}" for v in pose.split(","))
+        self.console.print(f"restarted robot {rid} from {where}")
 
     def check_children(self) -> bool:
         """Report robots that died; True while any robot is still running."""
@@ -505,7 +507,8 @@ def run(args: argparse.Namespace) -> int:
         launch.start_clock()
         launch.start_robots()
         launch.show_dashboard()
-        console.print(f"swarm {sc.name}: {len(launch.robots)} robots, clock {args.clock}, "
+        n = len(launch.robots)
+        console.print(f"swarm {sc.name}: {n} robot{'' if n == 1 else 's'}, clock {args.clock}, "
                       f"router {', '.join(launch.endpoints)}; Ctrl-C stops")
         if "operator" in launch.client_files:
             op = launch.client_files["operator"]

@@ -112,7 +112,7 @@ def open_session(cfg: zenoh.Config, what: str) -> zenoh.Session:
             eps = "?"
         raise ConnectionError(
             f"{what}: cannot reach a Zenoh router at {eps} ({zenoh_reason(exc)}); "
-            "is `swarm launch` running, or pass --connect/--zenoh-config"
+            "is a router (`swarm launch`, `python -m launch.router`) listening there? --connect names another"
         ) from None
 
 
