@@ -517,7 +517,7 @@ class RobotNode:
             if self.record is not None:
                 self.record.close()
             if self.out is not None:
-                counters = {**self.counters.as_dict(), "events": self.events,
+                counters = {**self.counters.as_dict(), "events": self.events, "parent": self.ctrl.parent_id,
                             "first_tick_wall": self.first_tick_wall, "last_tick_wall": self.last_tick_wall}
                 save_counters(self.out / f"{self.id}.json", counters)
         except OSError as exc:

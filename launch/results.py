@@ -117,5 +117,11 @@ def write_results(sc: Scenario, files: RobotFiles, out: Path, wall: float | None
     # "duration" stays the planned one, as swarm sim writes it; the extent says how much of it was recorded.
     summary = summarize(sc, rec, wall, extra={**recorded_extent(sc, rec), "ticking_wall_s": ticking,
                                               "counters": counters, **(extra or {})})
+    for rid, c in counters.items():
+        # The parent it followed at the end (after a re-attach, another than the scenario's), as the live table
+        # showed it; the scenario's is kept beside it.
+        final, given = c.get("parent", "?"), summary["robots"].get(rid, {}).get("parent", "?")
+        if final != given and given != "?" and (final is None or final in summary["robots"]):
+            summary["robots"][rid] = {**summary["robots"][rid], "parent": final, "scenario_parent": given}
     (out / "summary.json").write_text(json_text(summary))
     return summary, rec

@@ -247,3 +247,16 @@ def test_a_record_cut_short_or_with_lines_lost_is_named(sim_run: Path, tmp_path:
         "warning: s2's record lacks 201 of the 2000 recorded ticks (t = 10 to 11.99 s, and 1 more gap): a robot "
         "that joined late or died, or a file cut short",
     ]
+
+
+def test_a_robot_that_re_attached_is_summarized_with_the_parent_it_followed_at_the_end(
+        sim_run: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    robot_records(sim_run / "trajectory.csv", {rid: run for rid in ("m", "s1", "s2")})
+    (run / "s2.json").write_text(json.dumps({"ticks": 2000, "parent": "m", "events": [[5.02, "reattached to m"]]}))
+    (run / "s1.json").write_text(json.dumps({"ticks": 2000, "parent": "nosuch"}))  # not a robot: left as it was
+    assert main(["report", "paper", "--duration", "20", str(run), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    robots = json.loads((tmp_path / "r" / "summary.json").read_text())["robots"]
+    assert (robots["s2"]["parent"], robots["s2"]["scenario_parent"]) == ("m", "s1")
+    assert robots["s1"]["parent"] == "m" and "scenario_parent" not in robots["s1"]
+    assert robots["m"]["parent"] is None and "scenario_parent" not in robots["m"]
