@@ -82,6 +82,7 @@ class RobotNode:
         self.counters = RobotCounters()
         self.reject = RejectLog(f"robot {robot_id}", self.counters.rejected)  # counts and logs refusals
         self.clock_guard = ClockGuard(clock_mode, sc.ticks, sc.dt, window)
+        self.window = window
         self.stopping = False
         self.stopped_by_clock = False  # the clock said the run is over (its end, or an operator's stop)
         self.end_tick: int | None = None  # real time: the swarm's run ends at this tick (the clock's end)
@@ -233,6 +234,11 @@ class RobotNode:
                 self.event(float(tick_time(self.next_k, self.sc.dt)), f"reattached to {aid}")
                 self.subscribe_parent()
                 self.link.new_span(forget=True)
+                if self.clock_mode == "lockstep":
+                    # The new parent may have sent up to a window of ticks past this one before the subscription
+                    # (the clock lets no robot run further ahead of this one): taking only the later ones, which
+                    # arrive whenever they are sent, makes the run after the re-attach repeat to the bit too.
+                    self.link.taken_after_k = self.next_k + self.window
                 self.configure_shaper()
                 return
             delay += float(tree.delay[anc])
@@ -448,6 +454,8 @@ class RobotNode:
         """Lockstep: the tick-k semantics needs the parent's sample k-1 (the sim has it by construction)."""
         deadline = time.monotonic() + LOCKSTEP_PARENT_WAIT
         parent = self.ctrl.parent_id
+        if needed <= self.link.taken_after_k:
+            return  # re-attached: a tick of the new parent's that is not taken (see reattach)
         while True:
             self.take_parent_samples(float(tick_time(needed + 1, self.sc.dt)))
             if self.link.raw_newest_k >= needed:

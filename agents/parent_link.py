@@ -34,6 +34,9 @@ class ParentLink:
         self.shaper: LinkShaper[Any] | None = None
         self.lockstep = False
         self.raw_newest_k = -1  # newest parent tick received, before the fault shaper
+        # Lockstep, re-attached: the new parent's ticks up to here are not taken, as some of them were sent before
+        # this robot subscribed and which did arrive depends on the moment (-1: every tick is taken).
+        self.taken_after_k = -1
         # The drop rate's spans: the parent's ticks from the first to the newest received since the link began
         # (or since the parent was last lost, re-attached or reset), and how many of them reached the controller.
         self.span_first_k = self.span_newest_k = -1
@@ -76,6 +79,8 @@ class ParentLink:
 
     def take_sample(self, msg: PoseMessage, now_t: float, shaper_now: float, arrived: float, newest: bool) -> None:
         """One tick's parent message: check it, count it, and pass it on (through the shaper on a faulty link)."""
+        if msg.k <= self.taken_after_k:
+            return
         bad = tick_mismatch(msg, self.dt) or check_freshness(
             msg, now_t, None, max_age=float(self.ctrl.params.delay[0]) + 1.0, future=self.future)
         if bad is not None:
@@ -111,7 +116,7 @@ class ParentLink:
         c = self.ctrl
         if not msg.h or not c.unknown(map(itemgetter(0), msg.h)):
             return
-        floor = self.history_floor()
+        floor = max(self.history_floor(), self.taken_after_k)
         for old in history_samples(msg, lambda k: k > floor and not c.knows(k)):
             self.ctrl.offer(old)
             self.counters.recovered += 1
@@ -131,7 +136,7 @@ class ParentLink:
         self.span_first_k = self.span_newest_k = -1
         self.span_delivered = 0
         if forget:
-            self.raw_newest_k = -1
+            self.raw_newest_k = self.taken_after_k = -1
             self.shaper = None
             self.recovered_ks.clear()
             self.recovered_order.clear()

@@ -615,18 +615,24 @@ def test_a_pause_longer_than_the_rest_of_the_run_does_not_end_it(tmp_path: Path)
         assert last == 2.99, (rid, last)
 
 
-def test_a_lockstep_kill_lands_on_its_tick_and_the_run_repeats_to_the_bit(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("policy", "event"), [("stop", "lost"), ("reattach", "reattached to m")])
+def test_a_lockstep_kill_lands_on_its_tick_and_the_run_repeats_to_the_bit(tmp_path: Path, policy: str,
+                                                                          event: str) -> None:
     """--kill s1@2 in lockstep: s1's record ends at t = 2.00 exactly (killed from outside it ran up to a window of
-    ticks further), and s2 stops two ticks later (its tick k reads s1's k - 1), so two runs are the same."""
+    ticks further), and s2 stops or re-attaches two ticks later (its tick k reads s1's k - 1), so two runs are the
+    same; after a re-attach too, since s2 takes only the ticks m sends after it subscribed."""
+    scenario = tmp_path / "kill.toml"
+    text = (ROOT / "swarm" / "scenarios" / "paper.toml").read_text()
+    scenario.write_text(text.replace('name = "paper"', f'name = "paper"\non_parent_loss = "{policy}"', 1))
     runs = []
     for i in range(2):
         out = tmp_path / f"run{i}"
-        res = run_swarm("launch", "paper", "--clock", "lockstep", "--duration", "4", "--kill", "s1@2", "--no-dashboard",
-                        "--quiet", "--out", str(out), "--listen", f"tcp/127.0.0.1:{free_port()}")
+        res = run_swarm("launch", str(scenario), "--clock", "lockstep", "--duration", "8", "--kill", "s1@2",
+                        "--no-dashboard", "--quiet", "--out", str(out), "--listen", f"tcp/127.0.0.1:{free_port()}")
         assert res.returncode == 0, res.stderr
         assert json.loads((out / "summary.json").read_text())["killed"] == {"s1": 2.0}
         assert (out / "robots" / "s1.csv").read_text().splitlines()[-1].startswith("2.0,s1,")
-        assert json.loads((out / "robots" / "s2.json").read_text())["events"][0] == [pytest.approx(2.02), "lost"]
+        assert json.loads((out / "robots" / "s2.json").read_text())["events"][0] == [pytest.approx(2.02), event]
         runs.append((out / "trajectory.csv").read_bytes())
     assert runs[0] == runs[1]
 
