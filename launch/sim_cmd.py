@@ -135,12 +135,13 @@ def run(args: argparse.Namespace) -> int:
         what = f"{sc.name}'s {', '.join(given)} are left out: they say what a robot does when its parent's samples " \
             "stop or it dies, which happens between robot processes (swarm launch); in swarm sim neither does"
         error_console().print(f"[yellow]warning:[/] {escape(what)}")
-    out_path = args.out or Path("runs") / f"{sc.name}-sim"
-    problem = room_problem(sc, max(1, args.record_every), out_path)
-    if problem is not None:  # before the folder is touched: the last run's results stay
+    # The folder made (or refused) first, so that one that cannot be made is named as such; nothing in it goes
+    # before the new results are whole (staged_results).
+    out = prepare_out_dir(args.out or Path("runs") / f"{sc.name}-sim", stale=())
+    problem = room_problem(sc, max(1, args.record_every), out)
+    if problem is not None:
         error_console().print(f"swarm: {escape(problem)}")
         return 2
-    out = prepare_out_dir(out_path, stale=())
     with staged_results(out) as stage, \
             Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
                      TimeRemainingColumn(), console=console, transient=True) as bar:

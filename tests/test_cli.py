@@ -316,3 +316,18 @@ def test_a_robot_whose_numbers_diverge_is_named(tmp_path: Path, capsys: pytest.C
     assert json.loads((tmp_path / "o" / "summary.json").read_text())["diverged"] == {"s1": 0.01}
     assert swarm_main(["sim", "paper", "--duration", "1", "--out", str(tmp_path / "p"), "--quiet"]) == 0
     assert json.loads((tmp_path / "p" / "summary.json").read_text())["diverged"] == {}
+
+
+def test_an_out_folder_that_cannot_be_made_is_named_before_the_disk_is_measured(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    """The disk was measured first, at the nearest folder that exists: under /proc, "more than the 0 GB free
+    there" (as here, where the disk is made to have no room)."""
+    import shutil
+
+    import launch.sim_cmd
+
+    real = shutil.disk_usage(tmp_path)
+    monkeypatch.setattr(launch.sim_cmd.shutil, "disk_usage", lambda p: real._replace(free=0))
+    (tmp_path / "a-file").write_text("")
+    assert swarm_main(["sim", "paper", "--duration", "1", "--out", str(tmp_path / "a-file" / "run"), "--quiet"]) == 2
+    assert capsys.readouterr().err.strip() == f"swarm: --out {tmp_path / 'a-file' / 'run'}: Not a directory"
