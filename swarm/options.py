@@ -32,12 +32,16 @@ def _parsed(text: str, parse: Callable[[str], T], expected: str) -> T:
 
 
 _ENDPOINT = re.compile(r"[A-Za-z][A-Za-z0-9-]*/[^?#\s]+([?#]\S*)?")
+_PORT = re.compile(r"^(?:tcp|udp|tls|quic|ws)/.*:(\d+)(?:[?#]|$)")  # the port of an IP endpoint
 
 
 def endpoint(text: str) -> str:
     """An argparse type: a Zenoh endpoint, PROTOCOL/ADDRESS (Zenoh itself checks the rest when it opens it)."""
     if not _ENDPOINT.fullmatch(text):
         raise argparse.ArgumentTypeError(f"expected PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447, got {text!r}")
+    port = _PORT.search(text)
+    if port is not None and not 0 <= int(port.group(1)) <= 65535:
+        raise argparse.ArgumentTypeError(f"must have a port from 0 to 65535, got {text!r}")
     return text
 
 

@@ -29,6 +29,10 @@ from tests.procs import ROOT, env
          "argument --branching: must be >= 1, got 0"),
         (["sim", "paper", "--record-every", "0"], "argument --record-every: must be >= 1, got 0"),
         (["dashboard", "--port", "0"], "argument --port: must be a port from 1 to 65535, got 0"),
+        (["launch", "paper", "--listen", "tcp/127.0.0.1:99999"],
+         "argument --listen: must have a port from 0 to 65535, got 'tcp/127.0.0.1:99999'"),
+        (["fault", "--connect", "tcp/[::1]:70000", "*:drop=0.1"],
+         "argument --connect: must have a port from 0 to 65535, got 'tcp/[::1]:70000'"),
     ],
 )
 def test_a_bad_option_value_is_refused_by_the_parser(argv: list[str], message: str,
