@@ -22,6 +22,7 @@ class RobotCounters:
     delivered: int = 0
     reattached: int = 0
     recovered: int = 0
+    past_samples: int = 0  # a new parent's samples taken from its past on a re-attach
     late: int = 0
     duplicates: int = 0
     rejected: Counter[str] = field(default_factory=Counter)
@@ -60,6 +61,7 @@ class RobotCounters:
             "delivered": self.delivered,
             "reattached": self.reattached,
             "recovered": self.recovered,
+            "past_samples": self.past_samples,
             "late": self.late,
             "duplicates": self.duplicates,
             "rejected": dict(self.rejected),

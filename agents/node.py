@@ -15,6 +15,7 @@ from types import FrameType
 from typing import Any
 
 import numpy as np
+import zenoh
 
 from agents.controller import RobotController, TickOutput
 from agents.counters import RobotCounters, save_counters
@@ -41,6 +42,8 @@ from swarm.messages import (
     decode_clock,
     decode_control,
     lockstep_report_every,
+    past_batches,
+    past_key,
     pose_key,
     progress_key,
     status_key,
@@ -58,6 +61,7 @@ ROBOT_LEASE_MS = 1000  # a hung robot's liveliness token disappears after about 
 MAX_EVENTS = 10_000  # mode changes kept for the robot's .json
 PARENT_GONE_GRACE = 0.05  # s of wall time to wait for a vanished parent's last samples
 CRASH_GRACE = 0.2  # s a robot crashing at --crash-at waits, its last pose sent, before it kills itself
+PAST_TIMEOUT = 2.0  # s a re-attached robot waits for its new parent's past (it answers within milliseconds)
 PARENT_ABSENT_GRACE = 2.0  # s of wall time a restarted robot ticks before it takes an absent parent as lost
 
 
@@ -82,7 +86,6 @@ class RobotNode:
         self.counters = RobotCounters()
         self.reject = RejectLog(f"robot {robot_id}", self.counters.rejected)  # counts and logs refusals
         self.clock_guard = ClockGuard(clock_mode, sc.ticks, sc.dt, window)
-        self.window = window
         self.stopping = False
         self.stopped_by_clock = False  # the clock said the run is over (its end, or an operator's stop)
         self.end_tick: int | None = None  # real time: the swarm's run ends at this tick (the clock's end)
@@ -130,7 +133,7 @@ class RobotNode:
         self.unpublished = 0  # ticks run but not yet published (lockstep batches)
         self.pub_progress = self.session.declare_publisher(progress_key(name, robot_id))
         self.clock_key = clock_key(name)
-        self.subs = [
+        self.subs: list[Any] = [
             self.session.declare_subscriber(clock_key(name), self.ctl_inbox.callback()),
             self.session.declare_subscriber(control_key(name, "**"), self.ctl_inbox.callback()),
         ]
@@ -139,6 +142,14 @@ class RobotNode:
         self.alive_inbox = Inbox()
         self.subs.append(self.session.liveliness().declare_subscriber(
             alive_key(name, "*"), self.alive_inbox.callback_liveliness(), history=True))
+        # Its past for a grandchild that re-attaches to it (its parent died): as far back as the grandchild reads,
+        # and a second (or, in lockstep, a window of ticks, which this robot may be ahead) more.
+        reach = sc.tree.grandchild_delay(sc.tree.index(robot_id)) if sc.policy.on_parent_loss == "reattach" else 0.0
+        ahead = window if clock_mode == "lockstep" else math.ceil(1.0 / sc.dt)
+        self.past: deque[tuple[float, ...]] = deque(
+            maxlen=math.ceil(reach / sc.dt) + HISTORY_LEN + ahead + 1 if reach > 0 else 0)
+        if reach > 0:
+            self.subs.append(self.session.declare_queryable(past_key(name, robot_id), self.answer_past_query))
         # Declared last: whoever sees the token may rely on the subscriptions above being in place.
         self.token = self.session.liveliness().declare_token(alive_key(name, robot_id))
         self.last_status = 0.0
@@ -234,15 +245,34 @@ class RobotNode:
                 self.event(float(tick_time(self.next_k, self.sc.dt)), f"reattached to {aid}")
                 self.subscribe_parent()
                 self.link.new_span(forget=True)
-                if self.clock_mode == "lockstep":
-                    # The new parent may have sent up to a window of ticks past this one before the subscription
-                    # (the clock lets no robot run further ahead of this one): taking only the later ones, which
-                    # arrive whenever they are sent, makes the run after the re-attach repeat to the bit too.
-                    self.link.taken_after_k = self.next_k + self.window
                 self.configure_shaper()
+                self.take_new_parents_past(aid, delay)
                 return
             delay += float(tree.delay[anc])
         self.ctrl.halted = True
+
+    def take_new_parents_past(self, parent: str, delay: float) -> None:
+        """Re-attached to ``parent``, subscribed already: its samples from a little more than ``delay`` back, which
+        it sent before this robot subscribed, from its past (a query; it keeps them for its grandchildren). The
+        child then follows it at once instead of braking until that much of its path has arrived; and in
+        lockstep what it takes is the same whenever the parent had sent it, so the run repeats to the bit."""
+        k_from = max(0, self.next_k - math.ceil(delay / self.sc.dt - 1e-9) - HISTORY_LEN)
+        self.link.taken_from_k = k_from
+        # Every reply is a batch of the same key: Zenoh's default consolidation would keep only the last one.
+        replies = self.session.get(f"{past_key(self.sc.name, parent)}?from={k_from}", timeout=PAST_TIMEOUT,
+                                   consolidation=zenoh.ConsolidationMode.NONE)
+        payloads = [r.ok.payload.to_bytes() for r in replies if r.ok is not None]
+        self.link.take_past(payloads, float(tick_time(self.next_k, self.sc.dt)), self.swarm_now())
+
+    def answer_past_query(self, query: Any) -> None:
+        """A re-attached grandchild's query of this robot's past (``?from=K``): its kept samples from tick K on."""
+        try:
+            k_from = int(query.parameters.get("from") or 0)
+        except (TypeError, ValueError):
+            k_from = 0
+        entries = [e for e in list(self.past) if e[0] >= k_from]  # list(): one step under the GIL
+        for msg in past_batches(self.id, entries, time.time()):
+            query.reply(query.key_expr, msg.encode())
 
     # --- inputs ---------------------------------------------------------------------------------------
 
@@ -329,7 +359,10 @@ class RobotNode:
         self.counters.last_e12, self.counters.last_e3 = e12, abs(out.xi[2])
         if self.record is not None:
             self.record.write(row_text(out.t, self.id, out.row()))
-        self.history.appendleft((k, out.t, *out.q, *out.u, 0.0 if out.mode == "ok" else 1.0))
+        entry = (k, out.t, *out.q, *out.u, 0.0 if out.mode == "ok" else 1.0)
+        self.history.appendleft(entry)
+        if self.past.maxlen:
+            self.past.append(entry)
         self.last_out = out
         self.last_tick_wall = time.time()
         if self.first_tick_wall is None:
@@ -454,8 +487,6 @@ class RobotNode:
         """Lockstep: the tick-k semantics needs the parent's sample k-1 (the sim has it by construction)."""
         deadline = time.monotonic() + LOCKSTEP_PARENT_WAIT
         parent = self.ctrl.parent_id
-        if needed <= self.link.taken_after_k:
-            return  # re-attached: a tick of the new parent's that is not taken (see reattach)
         while True:
             self.take_parent_samples(float(tick_time(needed + 1, self.sc.dt)))
             if self.link.raw_newest_k >= needed:

@@ -34,9 +34,9 @@ class ParentLink:
         self.shaper: LinkShaper[Any] | None = None
         self.lockstep = False
         self.raw_newest_k = -1  # newest parent tick received, before the fault shaper
-        # Lockstep, re-attached: the new parent's ticks up to here are not taken, as some of them were sent before
-        # this robot subscribed and which did arrive depends on the moment (-1: every tick is taken).
-        self.taken_after_k = -1
+        # Re-attached: the new parent's ticks from here on are taken, those it sent before this robot subscribed
+        # from its past (``take_past``); older ones are not, so that what is taken does not depend on the moment.
+        self.taken_from_k = 0
         # The drop rate's spans: the parent's ticks from the first to the newest received since the link began
         # (or since the parent was last lost, re-attached or reset), and how many of them reached the controller.
         self.span_first_k = self.span_newest_k = -1
@@ -67,6 +67,18 @@ class ParentLink:
             for msg in self.shaper.due(now_t if self.lockstep else shaper_now):
                 self.deliver(msg)
 
+    def take_past(self, payloads: Iterable[bytes], now_t: float, shaper_now: float) -> None:
+        """The new parent's past (replies to a query of its ``past_key``): batches, each checked, taken apart and
+        passed on as its ticks' messages are."""
+        for payload in payloads:
+            batch = decode_pose(payload, key_robot=self.ctrl.parent_id)
+            if isinstance(batch, Rejected):
+                self.reject(batch.reason, batch.detail)
+                continue
+            for msg in batch_ticks(batch):
+                self.counters.past_samples += 1
+                self.take_sample(msg, now_t, shaper_now, 0.0, newest=False)
+
     def misses_before(self, k: int) -> bool:
         """Whether a tick that a message of tick ``k`` repeats, and that ``deliver`` would take from it, is unknown
         here: the HISTORY_LEN ticks before k, above the floor ``deliver`` uses."""
@@ -79,7 +91,7 @@ class ParentLink:
 
     def take_sample(self, msg: PoseMessage, now_t: float, shaper_now: float, arrived: float, newest: bool) -> None:
         """One tick's parent message: check it, count it, and pass it on (through the shaper on a faulty link)."""
-        if msg.k <= self.taken_after_k:
+        if msg.k < self.taken_from_k:
             return
         bad = tick_mismatch(msg, self.dt) or check_freshness(
             msg, now_t, None, max_age=float(self.ctrl.params.delay[0]) + 1.0, future=self.future)
@@ -116,7 +128,7 @@ class ParentLink:
         c = self.ctrl
         if not msg.h or not c.unknown(map(itemgetter(0), msg.h)):
             return
-        floor = max(self.history_floor(), self.taken_after_k)
+        floor = max(self.history_floor(), self.taken_from_k - 1)
         for old in history_samples(msg, lambda k: k > floor and not c.knows(k)):
             self.ctrl.offer(old)
             self.counters.recovered += 1
@@ -136,7 +148,8 @@ class ParentLink:
         self.span_first_k = self.span_newest_k = -1
         self.span_delivered = 0
         if forget:
-            self.raw_newest_k = self.taken_after_k = -1
+            self.raw_newest_k = -1
+            self.taken_from_k = 0
             self.shaper = None
             self.recovered_ks.clear()
             self.recovered_order.clear()

@@ -5,10 +5,11 @@ Three layers, each optional, all enforced by the router (clients cannot bypass t
 * **Login** (``--secure``): every process logs in with its own user name and a random password
   (``transport/auth/usrpwd``).  A client without a valid login cannot connect at all.
 * **Access control** (``--secure``): the router drops, silently, every message a principal is not allowed
-  to send.  A robot may publish only under ``swarm/<swarm>/robot/<id>/**`` and hold only the liveliness token
-  ``swarm/<swarm>/alive/<id>``; only the operator and the dashboard may publish ``swarm/<swarm>/control/**``;
-  only the clock (the launcher) may publish ``swarm/<swarm>/clock``; every logged-in principal may subscribe to
-  ``swarm/<swarm>/**`` and query liveliness.  Nothing outside ``swarm/<swarm>/**`` is routed.
+  to send.  A robot may publish (and answer queries) only under ``swarm/<swarm>/robot/<id>/**`` and hold only
+  the liveliness token ``swarm/<swarm>/alive/<id>``; only the operator and the dashboard may publish
+  ``swarm/<swarm>/control/**``; only the clock (the launcher) may publish ``swarm/<swarm>/clock``; every
+  logged-in principal may subscribe to ``swarm/<swarm>/**``, query it (a robot's past) and query liveliness.
+  Nothing outside ``swarm/<swarm>/**`` is routed.
 * **TLS** (``--tls``): the router listens on ``tls/<host>:<port>`` with a certificate signed by a CA of the run
   (or the user's own certificate, key and CA); clients trust only that CA.  Passwords then never cross the
   network in clear.
@@ -278,7 +279,7 @@ def access_control(swarm: str, robots: Iterable[str]) -> dict[str, Any]:
         _rule(
             "read",
             ["ingress", "egress"],
-            ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"],
+            ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query", "query"],
             [f"{root}/**"],
         ),
         _rule("deliver", ["egress"], ["put", "delete", "liveliness_token", "reply"], [f"{root}/**"]),
@@ -296,7 +297,9 @@ def access_control(swarm: str, robots: Iterable[str]) -> dict[str, Any]:
         {"rules": ["clock"], "subjects": ["clock"]},
     ]
     for r in robots:
-        rules.append(_rule(f"own:{r}", ["ingress"], ["put", "delete"], [f"{root}/robot/{r}/**"]))
+        # Its poses, status and progress, and the answers to a grandchild's query of its past.
+        rules.append(_rule(f"own:{r}", ["ingress"], ["put", "delete", "declare_queryable", "reply"],
+                           [f"{root}/robot/{r}/**"]))
         rules.append(_rule(f"alive:{r}", ["ingress"], ["liveliness_token"], [f"{root}/alive/{r}"]))
         subjects.append({"id": f"robot:{r}", "usernames": [r]})
         policies.append({"rules": [f"own:{r}", f"alive:{r}"], "subjects": [f"robot:{r}"]})

@@ -86,6 +86,12 @@ class Tree:
         order = np.argsort(tot, kind="stable")
         return [(self.ids[a], self.ids[b]) for a, b in itertools.pairwise(order) if abs(tot[a] - tot[b]) <= tol]
 
+    def grandchild_delay(self, i: int) -> float:
+        """The longest delay of a grandchild behind robot i (0 if it has none): how far into i's past a grandchild
+        re-attached to i after the death of its parent reads."""
+        return max((float(self.delay[c] + self.delay[g]) for c in self._children[i] for g in self._children[c]),
+                   default=0.0)
+
     def ancestors(self, i: int) -> list[int]:
         """Parent, grandparent, ... up to the root."""
         out = []

@@ -5,6 +5,8 @@ Keys (``<swarm>`` is the scenario's name):
 * ``swarm/<swarm>/robot/<id>/pose``   one ``PoseMessage`` per tick of robot <id> (lockstep: per batch of ticks)
 * ``swarm/<swarm>/robot/<id>/status`` a ``StatusMessage`` a few times a second (counters, state)
 * ``swarm/<swarm>/robot/<id>/tick``   lockstep only: a ``ProgressMessage`` every half clock window of ticks
+* ``swarm/<swarm>/robot/<id>/past``   a queryable: the robot's recent samples (``?from=K``: from tick K on), as
+  lockstep batches of ``PoseMessage`` (``past_batches``), for a grandchild that re-attaches to it
 * ``swarm/<swarm>/alive/<id>``        the robot's liveliness token
 * ``swarm/<swarm>/clock``             ``ClockMessage``: the shared epoch (real time) or the tick to run (lockstep)
 * ``swarm/<swarm>/control/<command>`` ``ControlMessage`` from an operator or the dashboard
@@ -64,6 +66,10 @@ def alive_key(swarm: str, robot: str) -> str:
 
 def progress_key(swarm: str, robot: str) -> str:
     return f"swarm/{swarm}/robot/{robot}/tick"
+
+
+def past_key(swarm: str, robot: str) -> str:
+    return f"swarm/{swarm}/robot/{robot}/past"
 
 
 LOCKSTEP_WINDOW = 200  # default lockstep window, ticks: wide enough that each robot sends full batches (BATCH_MAX)
@@ -513,6 +519,21 @@ def batch_ticks(msg: PoseMessage) -> list[PoseMessage]:
         for h in (msg.h[i - 1],)
     ]
     out.append(replace(msg, h=msg.h[:HISTORY_LEN], n=1))
+    return out
+
+
+def past_batches(robot: str, entries: list[tuple[float, ...]], wall: float) -> list[PoseMessage]:
+    """A robot's recorded samples, oldest first, each (k, t, x, y, theta, v, omega, b) as in ``h``, as the lockstep
+    batches (up to BATCH_MAX ticks each) that ``batch_ticks`` takes apart into the same samples; e, g and o are
+    not kept, so they are zeros and None."""
+    zero = (0.0, 0.0, 0.0)
+    out = []
+    for i in range(0, len(entries), BATCH_MAX):
+        chunk = entries[i:i + BATCH_MAX]
+        last = chunk[-1]
+        out.append(PoseMessage(id=robot, k=int(last[0]), t=last[1], w=wall, q=(last[2], last[3], last[4]),
+                               u=(last[5], last[6]), e=zero, g=zero, h=tuple(reversed(chunk[:-1])),
+                               braking=last[7] == 1.0, n=len(chunk)))
     return out
 
 

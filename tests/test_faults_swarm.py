@@ -144,10 +144,11 @@ def test_killed_middle_robot_is_detected_and_its_child_reattaches_behind_the_gra
     assert counters["events"][0][1] == "reattached to m"
     assert counters["ticks"] == paper.ticks
     r2 = read_robot(out / "robots", "s2", paper.dt)
-    # No history of m from T_s1 + T_s2 back: it brakes until that much of m's path has arrived, then converges.
-    assert modes_between(out, "s2", paper.dt, s1.t[-1] + 0.1, s1.t[-1] + 2 * T - 0.2) == {"stale"}
-    assert r2.e12[-1] < 0.05, r2.e12[-1]
-    assert np.sqrt(np.mean(r2.e12[-100:] ** 2)) < 0.05
+    # m's path from T_s1 + T_s2 back comes from m's past (a query): s2 follows m at once, never braking.
+    assert counters["past_samples"] >= 2 * T / paper.dt, counters
+    assert modes_between(out, "s2", paper.dt, s1.t[-1] + 0.1, DURATION) == {"ok"}
+    assert r2.e12[-1] < 1e-3, r2.e12[-1]
+    assert np.sqrt(np.mean(r2.e12[-100:] ** 2)) < 1e-3
 
 
 @pytest.mark.slow

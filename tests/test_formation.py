@@ -52,6 +52,8 @@ def test_any_fan_out_and_any_file_order() -> None:
     assert all(d >= 0 for d in np.diff(t.depth()[order]))
     wide = build_tree(["m", *[f"s{i}" for i in range(50)]], [None, *["m"] * 50], [0.0, *range(1, 51)])
     assert len(wide.children(0)) == 50
+    # How far back a grandchild re-attached to a robot reads: root -> a (1) -> e (5) is the longest.
+    assert [t.grandchild_delay(i) for i in range(6)] == [0.0, 6.0, 0.0, 0.0, 0.0, 0.0]
 
 
 def test_duplicate_id() -> None:

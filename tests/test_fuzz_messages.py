@@ -503,6 +503,18 @@ def test_a_batch_is_the_messages_of_its_ticks(k: int, n: int, first: int) -> Non
     assert ticks[-1].n == 1 and ticks[-1].g == decoded.g
 
 
+@pytest.mark.parametrize("count", [1, 8, 9, 10, 40])
+def test_a_robots_past_travels_as_batches_of_its_samples(count: int) -> None:
+    """What a re-attached grandchild takes from its new parent's past: the samples as the parent recorded them."""
+    entries = [_sample(k) for k in range(100, 100 + count)]
+    got = []
+    for batch in msg.past_batches("s1", entries, 1.0):
+        decoded = check("pose@key", batch.encode())
+        assert isinstance(decoded, PoseMessage) and decoded.n <= msg.BATCH_MAX
+        got += [(t.k, t.t, *t.q, *t.u, 1.0 if t.braking else 0.0) for t in msg.batch_ticks(decoded)]
+    assert got == [tuple(float(v) if i else int(v) for i, v in enumerate(e)) for e in entries]
+
+
 def test_a_message_without_n_publishes_one_tick() -> None:
     obj = fields_of(_tick_message(20))
     del obj["n"]

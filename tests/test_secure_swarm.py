@@ -285,3 +285,25 @@ def test_secure_options_are_checked(tmp_path: Path) -> None:
     m = re.search(r"operator's credentials: (\S+)", res.stderr)
     assert m, res.stderr
     assert not Path(m.group(1)).exists() and not Path(m.group(1)).parent.parent.exists()
+
+
+def test_a_secured_re_attach_takes_the_new_parents_past(tmp_path: Path) -> None:
+    """s1 is killed; s2 re-attaches to m and takes m's past through the router's access control (m may answer
+    queries under its own keys, s2 may query): as without --secure, it follows m at once, to the bit."""
+    scenario = tmp_path / "reattach.toml"
+    text = (ROOT / "swarm" / "scenarios" / "paper.toml").read_text()
+    scenario.write_text(text.replace('name = "paper"', 'name = "paper"\non_parent_loss = "reattach"', 1))
+    runs = []
+    for secure in (["--secure"], []):
+        out = tmp_path / f"run{len(runs)}"
+        res = subprocess.run(swarm_cmd("launch", str(scenario), "--no-dashboard", "--quiet", *secure, "--clock",
+                                       "lockstep", "--duration", "6", "--kill", "s1@2", "--out", str(out),
+                                       "--listen", f"tcp/127.0.0.1:{free_port()}",
+                                       "--zenoh-config", str(no_shm_config(tmp_path))),
+                             capture_output=True, text=True, timeout=120, env=env(), cwd=ROOT)
+        assert res.returncode == 0, res.stderr
+        counters = json.loads((out / "robots" / "s2.json").read_text())
+        assert counters["events"] == [[pytest.approx(2.02), "reattached to m"]], counters["events"]
+        assert counters["past_samples"] >= 200 and not counters["rejected"], counters
+        runs.append((out / "trajectory.csv").read_bytes())
+    assert runs[0] == runs[1]
