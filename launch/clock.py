@@ -23,7 +23,7 @@ from pathlib import Path
 import zenoh
 
 from launch.parent_death import stop_on_signals
-from launch.security import SecurityError, add_client_options, client_options_extra
+from launch.security import CLOCK, SecurityError, add_client_options, client_options_extra
 from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, client_config, open_session, undeclare_all
 from swarm.messages import (
     LOCKSTEP_WINDOW,
@@ -203,7 +203,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     stop_on_signals(stop)
     try:
-        extra = client_options_extra(args.credentials, args.tls_ca)
+        extra = client_options_extra(args.credentials, args.tls_ca, principals=[CLOCK])
         session = open_session(client_config(args.connect or [DEFAULT_ENDPOINT], args.zenoh_config, extra), "clock")
     except (ConnectionError, SecurityError, ZenohConfigError) as exc:
         print(f"swarm: {exc}", file=sys.stderr)

@@ -11,7 +11,7 @@ from typing import Any
 import zenoh
 
 from launch.alive import alive_robots
-from launch.security import SecurityError, add_client_options, client_options_extra
+from launch.security import DASHBOARD, OPERATOR, SecurityError, add_client_options, client_options_extra
 from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, client_config, open_session, undeclare_all
 from swarm.faults import FaultError, parse_fault, split_link
 from swarm.messages import ControlMessage, Rejected, control_key, decode_status, robot_of_key, status_key
@@ -96,7 +96,7 @@ def run(args: argparse.Namespace) -> int:
             return 2
     routers = args.connect or [DEFAULT_ENDPOINT]
     try:
-        extra = client_options_extra(args.credentials, args.tls_ca)
+        extra = client_options_extra(args.credentials, args.tls_ca, principals=[OPERATOR, DASHBOARD])
         session = open_session(client_config(routers, args.zenoh_config, extra), "swarm fault")
     except ZenohConfigError as exc:
         print(f"swarm fault: {exc}", file=sys.stderr)

@@ -163,8 +163,9 @@ class Launch:
         if not (a.secure or a.tls or a.tls_cert or a.tls_key or a.tls_ca):
             return
         if a.connect:
-            raise sec.SecurityError("--secure/--tls secure the router this launcher starts; to join another "
-                                    "router, give your login and CA with --zenoh-config")
+            raise sec.SecurityError("--secure/--tls secure the router this launcher starts; a secured router "
+                                    "started elsewhere admits each process under its own login: start that "
+                                    "swarm's robots by hand, each with its --credentials (docs/security.md)")
         if (a.tls_cert or a.tls_key or a.tls_ca) and not a.tls:
             raise sec.SecurityError("--tls-cert, --tls-key and --tls-ca go with --tls")
         router_extra: dict[str, Any] = {}
@@ -208,10 +209,16 @@ class Launch:
         if waited:
             ep = self.endpoints[0]
             wait, who = f"{self.clock_start_timeout:.0f} s", waited[0] if len(waited) == 1 else "ID"
+            login = ""  # a secured run's login (and CA) file, without which the robot cannot connect
+            if self.client_files:
+                login = f" --credentials {self.client_files[who]}" if who in self.client_files else \
+                    f" --credentials {self.run_dir / 'hosts'}/ID.json5"
+            elif self.tls is not None:
+                login = f" --tls-ca {self.tls.ca_certificate}"
             self.errors.print(f"lockstep waits for {', '.join(waited)} (--skip) up to {wait}: "
                               f"start {'it' if len(waited) == 1 else 'each'} with `python -m agents "
                               f"{escape(shlex.join(scenario_options_argv(self.args)))} --id {who} "
-                              f"--clock lockstep --connect {ep}`")
+                              f"--clock lockstep --connect {ep}{escape(login)}`")
         argv = ["--swarm", self.sc.name, "--mode", self.args.clock, "--dt", repr(self.sc.dt),
                 "--ticks", str(self.sc.ticks), "--speed", repr(self.args.speed), "--window", str(self.args.window),
                 "--expect", ",".join(expected), "--start-timeout", repr(self.clock_start_timeout),

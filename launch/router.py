@@ -27,7 +27,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--zenoh-config", type=Path, metavar="FILE", help="a standard Zenoh JSON5 config to start from")
     p.add_argument("--extra", type=Path, metavar="FILE", help="JSON file of config values to set (path -> value)")
     args = p.parse_args(argv)
-    extra = json.loads(args.extra.read_text()) if args.extra else None
+    extra = None
+    if args.extra is not None:
+        try:
+            extra = json.loads(args.extra.read_text())
+        except OSError as exc:
+            print(f"router: --extra {args.extra}: {exc.strerror or exc}", file=sys.stderr)
+            return 2
+        except ValueError as exc:  # not JSON (or not UTF-8)
+            print(f"router: --extra {args.extra}: not a JSON file ({str(exc).splitlines()[0][:120]})",
+                  file=sys.stderr)
+            return 2
+        if not isinstance(extra, dict):
+            print(f"router: --extra {args.extra}: expected a JSON object of config path -> value", file=sys.stderr)
+            return 2
     listen = args.listen or [DEFAULT_ENDPOINT]
     done = threading.Event()
     stop_on_signals(done)

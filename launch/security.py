@@ -208,13 +208,23 @@ def add_client_options(p: Any) -> None:
                    help="trust this CA certificate (PEM) when connecting to a tls/... router")
 
 
-def client_options_extra(credentials: Path | None, tls_ca: Path | None) -> dict[str, Any]:
-    """The ``extra=`` values of ``--credentials`` and ``--tls-ca`` (empty when neither is given)."""
+def client_options_extra(credentials: Path | None, tls_ca: Path | None,
+                         principals: Sequence[str] = ()) -> dict[str, Any]:
+    """The ``extra=`` values of ``--credentials`` and ``--tls-ca`` (empty when neither is given). A login not
+    among ``principals`` (when given) is refused: the router would drop, silently, everything sent under it."""
     out: dict[str, Any] = {}
     if credentials is not None:
         out.update(client_extra_from_file(credentials))
+        user = out["transport/auth/usrpwd/user"]
+        if principals and user not in principals:
+            whose = " or ".join(f'"{p}"' for p in principals)
+            raise SecurityError(f'--credentials {credentials}: the login of "{user}", not of {whose}: the router '
+                                "would drop everything this process sends")
     if tls_ca is not None:
         TlsFiles.from_paths(tls_ca)  # readable PEM, or a clear error
+        # It replaces the CA a hosts/ file carries: Zenoh refuses a config with both keys.
+        for name in ("root_ca_certificate", "root_ca_certificate_base64"):
+            out.pop(f"transport/link/tls/{name}", None)
         out.update(client_tls_extra(tls_ca))
     return out
 

@@ -21,6 +21,7 @@ import contextlib
 import json
 import re
 import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -307,3 +308,39 @@ def test_a_secured_re_attach_takes_the_new_parents_past(tmp_path: Path) -> None:
         assert counters["past_samples"] >= 200 and not counters["rejected"], counters
         runs.append((out / "trajectory.csv").read_bytes())
     assert runs[0] == runs[1]
+
+
+def test_a_secured_lockstep_runs_hint_for_a_skipped_robot_is_a_command_that_joins_it(tmp_path: Path) -> None:
+    """The hint names the robot's own login file: without it the robot could not even connect."""
+    import shlex
+
+    cmd, out, ep = start_launch(tmp_path, "--tls", "--skip", "s2", "--duration", "3", "--clock", "lockstep")
+    log = tmp_path / "launch.log"
+    with running(cmd, log) as proc:
+        note = re.compile(r"lockstep waits for s2 \(--skip\) up to \d+ s: start it with `python (-m agents [^`]*)`")
+        assert wait_for(lambda: note.search(log.read_text()), 60), log.read_text()
+        given = shlex.split(note.search(log.read_text()).group(1))  # type: ignore[union-attr]
+        assert given[-4:] == ["--connect", ep, "--credentials", str(out / "hosts" / "s2.json5")], given
+        with running([sys.executable, *given, "--zenoh-config", str(no_shm_config(tmp_path)), "--out",
+                      str(tmp_path / "hand")], tmp_path / "s2.log") as robot:
+            assert robot.wait(timeout=60) == 0, (tmp_path / "s2.log").read_text()
+        assert proc.wait(timeout=30) == 0, log.read_text()
+    assert len((tmp_path / "hand" / "s2.csv").read_text().splitlines()) == 300
+
+
+def test_a_login_that_is_not_the_commands_own_is_refused(tmp_path: Path) -> None:
+    """The router would drop, silently, all that such a process sends: a robot with another robot's login, swarm
+    fault with a robot's."""
+    from launch.security import SecurityError, client_options_extra, make_credentials, write_client_file
+
+    creds = make_credentials(tmp_path, "paper", ["m", "s1"])
+    s1 = write_client_file(creds, "s1", tmp_path / "hosts" / "s1.json5")
+    assert client_options_extra(s1, None, principals=["s1"])["transport/auth/usrpwd/user"] == "s1"
+    with pytest.raises(SecurityError, match=r'the login of "s1", not of "operator" or "dashboard"'):
+        client_options_extra(s1, None, principals=["operator", "dashboard"])
+    res = subprocess.run([sys.executable, "-m", "agents", "paper", "--id", "m", "--credentials", str(s1),
+                          "--connect", f"tcp/127.0.0.1:{free_port()}"], capture_output=True, text=True, timeout=60,
+                         env=env(), cwd=ROOT)
+    assert res.returncode == 2 and res.stderr.strip() == (
+        f'swarm: --credentials {s1}: the login of "s1", not of "m": the router would drop everything this process '
+        "sends"), res.stderr

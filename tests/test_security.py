@@ -530,3 +530,17 @@ def test_tls_certificate_must_name_the_host(run_dir: Path, clients: Clients, cre
         assert clients.refused(r.endpoint, {**sec.client_tls_extra(wrong), **login(creds, "s1")})
     finally:
         r.stop()
+
+
+def test_tls_ca_replaces_the_ca_a_hosts_file_carries(tmp_path: Path) -> None:
+    """Zenoh refuses a config with both the inline CA of a hosts/ file and --tls-ca's: the latter wins."""
+    from launch.security import client_options_extra, make_credentials, make_tls, write_client_file
+
+    tls = make_tls(tmp_path)
+    creds = make_credentials(tmp_path, "paper", ["s1"])
+    hosts = write_client_file(creds, "s1", tmp_path / "hosts" / "s1.json5", tls=tls)
+    assert "transport/link/tls/root_ca_certificate_base64" in client_options_extra(hosts, None)
+    both = client_options_extra(hosts, tls.ca_certificate)
+    assert both["transport/link/tls/root_ca_certificate"] == str(tls.ca_certificate)
+    assert "transport/link/tls/root_ca_certificate_base64" not in both
+    assert both["transport/auth/usrpwd/user"] == "s1"

@@ -291,7 +291,8 @@ def dashboard_from_args(args: argparse.Namespace) -> Dashboard:
     security = _security()
     extra = None
     if security is not None and (getattr(args, "credentials", None) or getattr(args, "tls_ca", None)):
-        extra = security.client_options_extra(args.credentials, args.tls_ca)
+        extra = security.client_options_extra(args.credentials, args.tls_ca,
+                                              principals=[security.DASHBOARD, security.OPERATOR])
     return Dashboard(swarm, sc, connect=args.connect or [DEFAULT_ENDPOINT], zenoh_config=args.zenoh_config,
                      host=args.host, port=args.port, reference_sc=reference_sc, labels=not args.no_labels,
                      zenoh_extra=extra, stats_every=args.stats, faults=faults)
