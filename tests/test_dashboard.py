@@ -573,6 +573,39 @@ def test_without_a_scenario_a_links_fault_shows_once_the_link_is_seen() -> None:
         server.stop()
 
 
+def test_faults_set_and_cleared_by_another_sender_show_on_the_sliders_and_survive_a_slider_move() -> None:
+    """`swarm fault "m->s1:drop=0.4"` while the dashboard runs: its sliders read it, and moving the delay slider
+    afterwards sends that drop along instead of 0; `swarm fault --clear` zeroes them."""
+    import viser
+
+    from web.panel import Panel
+
+    sent: list[tuple[str, dict[str, object]]] = []
+    m = SwarmModel({"m": None, "s1": "m", "s2": "s1"}, 0.1)
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        panel = Panel(server, m, "paper", lambda c, a: sent.append((c, a)))
+        panel.update(10.0)
+        gui = panel.fault_gui
+        gui["link"].value = "m->s1"
+        panel.observe_command("fault", {"spec": "m->s1:drop=0.4"})
+        panel.observe_command("fault", {"spec": "*:delay=4.5"})  # beyond the delay slider's range
+        # As the robots merge them: m->s1's own drop, and the "*" delay, which its spec did not give
+        assert (gui["delay"].value, gui["drop"].value) == (4.5, 0.4)
+        assert gui["delay"].max >= 4.5 and not sent  # nothing sent for what others did
+        assert "drop 40%" in gui["active"].content and "delay 4.50 s" in gui["active"].content
+        # a link without a fault of its own follows "*"
+        assert panel.faults.shown("s1->s2") == (4.5, 0.0, 0.0)  # type: ignore[union-attr]
+        spec = panel.faults.set("m->s1", 0.05, 0.0, float(gui["drop"].value))  # type: ignore[union-attr]
+        assert parse_fault(spec).drop == 0.4 and sent[-1] == ("fault", {"spec": spec})
+        panel.observe_command("clear_faults", {})
+        assert (gui["delay"].value, gui["drop"].value) == (0.0, 0.0) and panel.faults.active() == []  # type: ignore[union-attr]
+        panel.observe_command("fault", {"spec": "m->s1:drop=2"})  # refused by the robots too: ignored
+        assert gui["drop"].value == 0.0
+    finally:
+        server.stop()
+
+
 def test_faults_beyond_the_sliders_ranges_widen_them() -> None:
     import viser
 
@@ -767,3 +800,43 @@ def test_fast_assignments_queue_what_viser_s_setter_queues() -> None:
             assert _same(a.updates, b.updates)
     finally:
         server.stop()
+
+
+def test_the_dashboard_hears_other_senders_fault_commands_and_not_its_own(tmp_path: Path) -> None:
+    """What reaches the panel's sliders from the wire: `swarm fault`'s commands, not the dashboard's own echo."""
+    import sys
+
+    import zenoh
+
+    from launch.zenoh_config import client_config
+    from swarm.messages import ControlMessage, control_key
+    from tests.procs import free_port, running, wait_for
+    from web.dashboard import Dashboard
+
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    log = tmp_path / "router.log"
+    with running([sys.executable, "-m", "launch.router", "--listen", ep], log):
+        assert wait_for(lambda: "router ready" in log.read_text(), 20), log.read_text()
+        dash = Dashboard("paper", load_scenario("paper"), connect=[ep], zenoh_config=None, host="127.0.0.1",
+                         port=_free_port())
+        heard: list[tuple[str, dict[str, object]]] = []
+
+        class Panel:
+            def observe_command(self, command: str, args: dict[str, object]) -> None:
+                heard.append((command, args))
+
+        operator = zenoh.open(client_config([ep]))
+        try:
+            assert dash.open()
+            dash.panel = Panel()
+            time.sleep(0.3)  # the router learns of the dashboard's subscriptions
+            dash.send("fault", {"spec": "*:drop=0.1"})  # its own
+            for cmd, args in (("fault", {"spec": "m->s1:drop=0.4"}), ("clear_faults", {})):
+                operator.put(control_key("paper", cmd), ControlMessage(cmd, sender="operator", args=args).encode())
+            assert wait_for(lambda: (dash.poll_controls(), len(heard) >= 2)[1], 10)
+            time.sleep(0.2)
+            dash.poll_controls()
+            assert heard == [("fault", {"spec": "m->s1:drop=0.4"}), ("clear_faults", {})]
+        finally:
+            operator.close()
+            dash.close()

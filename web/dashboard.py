@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import os
 import socket
 import sys
 import threading
@@ -22,7 +23,15 @@ from typing import Any
 
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
 from swarm.faults import FaultSpec
-from swarm.messages import CONTROL_COMMANDS, ControlMessage, Rejected, control_key, decode_pose, pose_key
+from swarm.messages import (
+    CONTROL_COMMANDS,
+    ControlMessage,
+    Rejected,
+    control_key,
+    decode_control,
+    decode_pose,
+    pose_key,
+)
 from swarm.scenario import Scenario
 from web import DEFAULT_HOST, DEFAULT_PORT
 from web.model import SwarmModel, initial_link_values
@@ -64,7 +73,10 @@ class Dashboard:
         self.session: Any = None
         self.watch: Any = None
         self.pose_subs: dict[str, Any] = {}
+        self.control_subs: list[Any] = []
         self.pubs: dict[str, Any] = {}
+        self.sender = f"dashboard {os.getpid()}"  # its own commands, told from another dashboard's
+        self.panel: Any = None
         self.rejected = 0
         self.frames = 0
         self.open_error = ""
@@ -83,6 +95,8 @@ class Dashboard:
 
     def open(self) -> bool:
         """One attempt to reach the router; once there, subscribe and declare the control publishers."""
+        import zenoh
+
         from launch.watch import SwarmWatch
 
         try:
@@ -97,6 +111,10 @@ class Dashboard:
         for cmd in CONTROL_COMMANDS:
             if cmd != "stop":  # the dashboard never stops the swarm
                 self.pubs[cmd] = self.session.declare_publisher(control_key(self.swarm, cmd))
+        # Faults set or cleared by others (swarm fault, another dashboard): the sliders show what is in force.
+        for cmd in ("fault", "clear_faults"):
+            self.control_subs.append(self.session.declare_subscriber(control_key(self.swarm, cmd),
+                                                                     zenoh.handlers.FifoChannel(256)))
         for rid in self.model.ids:
             self.subscribe(rid)
         print(f"dashboard connected to {', '.join(self.connect)}, swarm {self.swarm}", flush=True)
@@ -114,7 +132,7 @@ class Dashboard:
         if pub is None:
             print(f"dashboard: not connected: {command} not sent", flush=True)
             return
-        pub.put(ControlMessage(command, sender="dashboard", args=args).encode())
+        pub.put(ControlMessage(command, sender=self.sender, args=args).encode())
         print(f"dashboard: sent {command} {args or ''}".rstrip(), flush=True)
 
     # --- inputs ---
@@ -132,6 +150,14 @@ class Dashboard:
                 self.rejected += 1
                 continue
             self.model.on_pose(msg, now)
+
+    def poll_controls(self) -> None:
+        """Fault commands of other senders, for the sliders (this dashboard's own come back too: left out)."""
+        for sub in self.control_subs:
+            while (sample := sub.try_recv()) is not None:
+                cmd = decode_control(sample.payload.to_bytes())
+                if not isinstance(cmd, Rejected) and cmd.sender != self.sender and self.panel is not None:
+                    self.panel.observe_command(cmd.command, cmd.args)
 
     def poll_status(self) -> None:
         if self.watch is None:
@@ -172,6 +198,7 @@ class Dashboard:
                 gui = now >= next_gui
                 if gui:
                     self.poll_status()
+                    self.poll_controls()
                     next_gui = max(next_gui + gui_period, now)
                 trails = now >= next_trails
                 if trails:
@@ -218,7 +245,7 @@ class Dashboard:
     def close(self) -> None:
         if self.watch is not None:
             self.watch.close()
-        for s in [*self.pose_subs.values(), *self.pubs.values()]:
+        for s in [*self.pose_subs.values(), *self.control_subs, *self.pubs.values()]:
             with contextlib.suppress(Exception):
                 s.undeclare()
         if self.session is not None:

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from swarm.faults import FaultSpec
+from swarm.faults import FaultError, FaultSpec, parse_fault
 from web.model import (
     DEAD_STATES,
     STATE_STYLE,
@@ -47,28 +47,41 @@ def _num(v: object, spec: str, scale: float = 1.0, suffix: str = "") -> str:
     return format(v * scale, spec) + suffix
 
 
+FIELDS = ("delay", "jitter", "drop")  # the sliders' fields, in their order
+ALL_FIELDS = frozenset(range(len(FIELDS)))
+
+
 class FaultControls:
     """The link dropdown and the delay/jitter/drop sliders: each change publishes the link's full spec.
 
-    Values are remembered per link; a link never set on its own shows (and has) the "*" values.  Every link in
-    ``initial`` counts as set on its own, zeros too: a fault of its own overrides "*" on the robots."""
+    Values are remembered per link, field by field as the robots merge them: a field a link never had set on its
+    own shows (and has) the "*" value.  Every link in ``initial`` counts as set on its own in all three, zeros
+    too, as does a link the sliders set: such a fault of its own overrides "*" on the robots."""
 
     def __init__(self, links: list[str], initial: Mapping[str, tuple[float, ...]], send: Send) -> None:
         self.links = links
         self.send = send
         self.values: dict[str, tuple[float, float, float]] = {ln: (0.0, 0.0, 0.0) for ln in links}
-        self.explicit: set[str] = set()
+        self.own: dict[str, frozenset[int]] = {}  # link -> the fields (0 delay, 1 jitter, 2 drop) set on its own
         for ln, v in initial.items():
             if ln in self.values:
                 self.values[ln] = (float(v[0]), float(v[1]), float(v[2]))
                 if ln != "*":
-                    self.explicit.add(ln)
+                    self.own[ln] = ALL_FIELDS
         self.lock = threading.Lock()
         self.sent: list[str] = []
 
+    @property
+    def explicit(self) -> set[str]:
+        """The links with a field set on their own."""
+        return set(self.own)
+
     def shown(self, link: str) -> tuple[float, float, float]:
-        """What the sliders show for ``link``: its own values, or the "*" ones if it has none."""
-        return self.values[link] if link == "*" or link in self.explicit else self.values["*"]
+        """What the sliders show for ``link``: its own value of each field it set, the "*" one of the others."""
+        if link == "*":
+            return self.values["*"]
+        own, mine, star = self.own.get(link, frozenset()), self.values[link], self.values["*"]
+        return (mine[0] if 0 in own else star[0], mine[1] if 1 in own else star[1], mine[2] if 2 in own else star[2])
 
     def set(self, link: str, delay: float, jitter: float, drop: float) -> str:
         """Record and publish the link's new values; returns the fault spec sent."""
@@ -76,7 +89,7 @@ class FaultControls:
         with self.lock:
             self.values[link] = (float(delay), float(jitter), float(drop))
             if link != "*":
-                self.explicit.add(link)
+                self.own[link] = ALL_FIELDS
             self.sent.append(spec)
         self.send("fault", {"spec": spec})
         return spec
@@ -84,16 +97,38 @@ class FaultControls:
     def clear(self) -> None:
         with self.lock:
             self.values = {ln: (0.0, 0.0, 0.0) for ln in self.links}
-            self.explicit.clear()
+            self.own.clear()
             self.sent.append("clear")
         self.send("clear_faults", {})
+
+    def observe(self, spec: FaultSpec) -> bool:
+        """A fault another sender (``swarm fault``, another dashboard) put in force: the link's values as the
+        robots now merge them, so that the sliders show them and a slider moved later keeps them. False for a
+        link that is not shown."""
+        if spec.link not in self.values:
+            return False
+        given = frozenset(j for j, name in enumerate(FIELDS) if name in spec.fields_given)
+        with self.lock:
+            cur = list(self.values[spec.link])
+            for j in given:
+                cur[j] = float(getattr(spec, FIELDS[j]))
+            self.values[spec.link] = (cur[0], cur[1], cur[2])
+            if spec.link != "*" and given:
+                self.own[spec.link] = self.own.get(spec.link, frozenset()) | given
+        return True
+
+    def observe_clear(self) -> None:
+        """Every fault cleared by another sender."""
+        with self.lock:
+            self.values = {ln: (0.0, 0.0, 0.0) for ln in self.links}
+            self.own.clear()
 
     def active(self) -> list[tuple[str, tuple[float, float, float]]]:
         """The links (and "*") with a fault in force, with their values."""
         out = []
         for ln in self.links:
             v = self.shown(ln)
-            if any(v) and (ln == "*" or ln in self.explicit):
+            if any(v) and (ln == "*" or ln in self.own):
                 out.append((ln, v))
         return out
 
@@ -213,7 +248,7 @@ class Panel:
         else:
             new = {ln: v for ln, v in initial.items() if ln not in old.links}
             faults = FaultControls(links, {**old.values, **new}, self.send)
-            faults.explicit = {ln for ln in old.explicit if ln in links} | set(new)
+            faults.own = {**{ln: f for ln, f in old.own.items() if ln in links}, **dict.fromkeys(new, ALL_FIELDS)}
         for h in self.fault_gui.values():
             h.remove()
         self.fault_gui = {}
@@ -264,6 +299,31 @@ class Panel:
         clear.on_click(cleared)
         self._show_active()
 
+    def observe_command(self, command: str, args: dict[str, Any]) -> None:
+        """A fault or clear_faults command of another sender, seen on the wire: the sliders follow it."""
+        if command == "clear_faults":
+            self._fault_specs.clear()
+            if self.faults is not None:
+                self.faults.observe_clear()
+        elif command == "fault":
+            try:
+                spec = parse_fault(str(args.get("spec")))
+            except FaultError:
+                return  # the robots refuse it too
+            self._fault_specs.append(spec)  # for links not shown yet
+            if self.faults is None or not self.faults.observe(spec):
+                return
+        else:
+            return
+        if self.faults is None or not self.fault_gui:
+            return
+        for j, ((name, _label, hi, step), v) in enumerate(zip(SLIDERS, self.faults.shown(self.fault_gui["link"].value),
+                                                               strict=True)):
+            slider = self.fault_gui[name]
+            slider.max = max(float(slider.max), slider_max(self.faults, j, hi, step))
+            slider.value = v
+        self._show_active()
+
     def _show_active(self) -> None:
         if self.faults is None:
             return
@@ -271,7 +331,7 @@ class Panel:
         editing = (f"<div style='font-size:12px'>the sliders edit <code>"
                    f"{html.escape(str(self.fault_gui['link'].value))}</code></div>")
         if not items:
-            text = "<span style='color:#888;font-size:12px'>no faults added from here</span>"
+            text = "<span style='color:#888;font-size:12px'>no faults in force</span>"
         else:
             text = "<div style='font-size:12px'>" + "<br>".join(
                 f"<code>{html.escape(ln)}</code> delay {v[0]:.2f} s, jitter {v[1]:.2f} s, drop {v[2] * 100:.0f}%"
