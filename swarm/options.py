@@ -100,7 +100,7 @@ def add_scenario_options(p: argparse.ArgumentParser) -> None:
                    help=f"replace the file's robots by a generated formation of N (at most {MAX_GENERATED})")
     p.add_argument("--topology", choices=TOPOLOGIES,
                    help="shape of the generated formation (with --robots; default chain)")
-    p.add_argument("--branching", type=count, help="children per robot for --topology tree (default 2)")
+    p.add_argument("--branching", type=count, metavar="K", help="children per robot for --topology tree (default 2)")
     p.add_argument("--duration", type=float, metavar="S", help="override the scenario's duration (s)")
     p.add_argument("--dt", type=float, metavar="S", help="override the scenario's tick (s)")
 

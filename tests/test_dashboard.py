@@ -443,11 +443,12 @@ def test_robots_found_on_the_wire_are_shown_in_tree_order() -> None:
 
 def test_table_and_summary_html() -> None:
     rows = [{"id": "m", "parent": None, "rate_hz": 100.0, "latency_ms": float("nan"), "drop_rate": float("nan"),
-             "e12": 0.01, "e3": 0.002, "t": 1.0, "state": "ok"},
+             "e12": 2.64e-6, "e3": 0.002, "t": 1.0, "state": "ok"},
             {"id": "s<1>", "parent": "m", "rate_hz": 99.6, "latency_ms": 1.23, "drop_rate": 0.5, "e12": 0.2,
              "e3": 0.1, "t": 1.0, "state": "lost"}]
     html = robots_table(rows, depth_colors([0, 1]))
     assert "s&lt;1&gt;" in html and "50%" in html and "1.2" in html and ">lost<" in html and ">ok<" in html
+    assert ">2.64e-06<" in html and ">0.002<" in html  # 3 significant digits, as the live table: not 0.000
     s = summary_html("paper", 12.34, ["ok", "ok", "lost"], 1, 3)
     assert "t = 12.3 s" in s and "2 ok" in s and "1 lost" in s and ">1</b>" in s
 

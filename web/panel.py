@@ -165,8 +165,8 @@ def robots_table(rows: list[dict[str, Any]], colors: np.ndarray) -> str:
             f"<tr{' class=dead' if dead else ''}><td><b style=color:{color}>&#9650;</b> {html.escape(str(r['id']))}"
             f"</td><td class=p>{html.escape(str(r['parent'] or '–'))}</td>"
             f"<td class=n>{_num(r['rate_hz'], '.0f')}</td><td class=n>{_num(r['latency_ms'], '.1f')}</td>"
-            f"<td class=n>{_num(r['drop_rate'], '.0f', 100, '%')}</td><td class=n>{_num(r['e12'], '.3f')}</td>"
-            f"<td class=n>{_num(r['e3'], '.3f')}</td><td><i style=color:{STATE_STYLE.get(st, '#444')}>{st}</i></td>"
+            f"<td class=n>{_num(r['drop_rate'], '.0f', 100, '%')}</td><td class=n>{_num(r['e12'], '.3g')}</td>"
+            f"<td class=n>{_num(r['e3'], '.3g')}</td><td><i style=color:{STATE_STYLE.get(st, '#444')}>{st}</i></td>"
             "</tr>")
     return (f"<div style='max-height:340px;overflow-y:auto'>{TABLE_STYLE}<table class=swarm-robots>"
             f"<thead><tr>{TABLE_HEAD}</tr></thead><tbody>{''.join(body)}</tbody></table></div>")
