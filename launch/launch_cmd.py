@@ -175,6 +175,7 @@ class Launch:
                 if not (a.tls_cert and a.tls_key and a.tls_ca):
                     raise sec.SecurityError("give all of --tls-cert, --tls-key and --tls-ca, or none")
                 self.tls = sec.TlsFiles.from_paths(a.tls_ca, a.tls_cert, a.tls_key)
+                sec.check_router_tls(self.tls, [sec.endpoint_host(ep) for ep in self.endpoints])
             else:
                 hosts = dict.fromkeys([*(sec.endpoint_host(ep) for ep in self.endpoints), "127.0.0.1", "localhost"])
                 self.tls = sec.make_tls(self.run_dir, list(hosts), name=self.sc.name)

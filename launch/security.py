@@ -369,6 +369,51 @@ class TlsFiles:
         )
 
 
+def check_router_tls(tls: TlsFiles, hosts: Sequence[str]) -> None:
+    """The user's own router certificate, checked before the router starts, as clients will check it: issued by
+    the CA, valid now, naming every host clients connect to, and matching its key. A failure is one line naming
+    the file; Zenoh would only say that no client could connect."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import serialization
+
+    def certificate(path: Path) -> Any:
+        try:
+            return x509.load_pem_x509_certificate(path.read_bytes())
+        except (OSError, ValueError):
+            raise SecurityError(f"{path} is not a PEM certificate") from None
+
+    assert tls.certificate is not None and tls.private_key is not None
+    ca, cert = certificate(tls.ca_certificate), certificate(tls.certificate)
+    try:
+        cert.verify_directly_issued_by(ca)
+    except Exception:  # ValueError, TypeError or InvalidSignature: not this CA's
+        raise SecurityError(f"{tls.certificate} is not signed by the CA {tls.ca_certificate}: clients that trust "
+                            "that CA would refuse the router") from None
+    now = datetime.datetime.now(datetime.UTC)
+    for path, c in ((tls.certificate, cert), (tls.ca_certificate, ca)):
+        if not c.not_valid_before_utc <= now <= c.not_valid_after_utc:
+            raise SecurityError(f"{path} is valid from {c.not_valid_before_utc:%Y-%m-%d %H:%M} to "
+                                f"{c.not_valid_after_utc:%Y-%m-%d %H:%M} UTC, not now")
+    try:
+        names = cert.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+        named = {str(ip) for ip in names.get_values_for_type(x509.IPAddress)} | set(
+            names.get_values_for_type(x509.DNSName))
+    except x509.ExtensionNotFound:
+        named = set()
+    missing = [h for h in hosts if h not in named]
+    if missing:
+        raise SecurityError(f"{tls.certificate} does not name {', '.join(missing)} (it names "
+                            f"{', '.join(sorted(named)) or 'no host'}): clients connecting there would refuse it")
+    try:
+        key = serialization.load_pem_private_key(tls.private_key.read_bytes(), password=None)
+    except (OSError, ValueError, TypeError):
+        raise SecurityError(f"{tls.private_key} is not an unencrypted PEM private key") from None
+    pub = serialization.PublicFormat.SubjectPublicKeyInfo
+    if key.public_key().public_bytes(serialization.Encoding.PEM, pub) != \
+            cert.public_key().public_bytes(serialization.Encoding.PEM, pub):
+        raise SecurityError(f"{tls.private_key} is not the key of {tls.certificate}")
+
+
 def _key_usage(ca: bool) -> Any:
     """Signing only; a CA also signs certificates and revocation lists."""
     from cryptography import x509

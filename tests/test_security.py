@@ -544,3 +544,31 @@ def test_tls_ca_replaces_the_ca_a_hosts_file_carries(tmp_path: Path) -> None:
     assert both["transport/link/tls/root_ca_certificate"] == str(tls.ca_certificate)
     assert "transport/link/tls/root_ca_certificate_base64" not in both
     assert both["transport/auth/usrpwd/user"] == "s1"
+
+
+def test_a_users_own_router_certificate_is_checked_before_the_router_starts(tmp_path: Path) -> None:
+    """Each mistake named with its file; Zenoh would only have said that no client could connect."""
+    import time
+
+    from launch.security import SecurityError, TlsFiles, check_router_tls, make_tls
+
+    good = make_tls(tmp_path / "a", hosts=["127.0.0.1", "localhost"])
+    other = make_tls(tmp_path / "b", hosts=["127.0.0.1"])
+    check_router_tls(good, ["127.0.0.1", "localhost"])
+    cases = [
+        (TlsFiles(other.ca_certificate, good.certificate, good.private_key), ["127.0.0.1"],
+         f"{good.certificate} is not signed by the CA {other.ca_certificate}"),
+        (good, ["10.0.0.7"], f"{good.certificate} does not name 10.0.0.7 (it names 127.0.0.1, localhost)"),
+        (TlsFiles(good.ca_certificate, good.certificate, other.private_key), ["127.0.0.1"],
+         f"{other.private_key} is not the key of {good.certificate}"),
+        (TlsFiles(good.private_key, good.certificate, good.private_key), ["127.0.0.1"],
+         f"{good.private_key} is not a PEM certificate"),
+    ]
+    for tls, hosts, message in cases:
+        with pytest.raises(SecurityError) as exc:
+            check_router_tls(tls, hosts)
+        assert str(exc.value).startswith(message), exc.value
+    expired = make_tls(tmp_path / "c", hosts=["127.0.0.1"], days=0)
+    time.sleep(0.01)
+    with pytest.raises(SecurityError, match=r"server.pem is valid from .* UTC, not now"):
+        check_router_tls(expired, ["127.0.0.1"])
