@@ -265,14 +265,17 @@ class RobotNode:
         self.link.take_past(payloads, float(tick_time(self.next_k, self.sc.dt)), self.swarm_now())
 
     def answer_past_query(self, query: Any) -> None:
-        """A re-attached grandchild's query of this robot's past (``?from=K``): its kept samples from tick K on."""
+        """A re-attached grandchild's query of this robot's past (``?from=K``): its kept samples from tick K on.
+        Run on a Zenoh thread: nothing may raise out of it (a reply that fails leaves the grandchild with less
+        of the past, which it bridges as it bridges a hole), and a bad ``from`` means all of it."""
         try:
             k_from = int(query.parameters.get("from") or 0)
         except (TypeError, ValueError):
             k_from = 0
         entries = [e for e in list(self.past) if e[0] >= k_from]  # list(): one step under the GIL
-        for msg in past_batches(self.id, entries, time.time()):
-            query.reply(query.key_expr, msg.encode())
+        with contextlib.suppress(Exception):
+            for msg in past_batches(self.id, entries, time.time()):
+                query.reply(query.key_expr, msg.encode())
 
     # --- inputs ---------------------------------------------------------------------------------------
 
