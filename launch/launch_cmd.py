@@ -160,6 +160,9 @@ class Launch:
         from launch import security as sec
 
         a = self.args
+        if not a.connect and not a.tls and any(ep.startswith("tls/") for ep in self.endpoints):
+            raise sec.SecurityError("--listen tls/...: give --tls too, which makes the router's certificate (or "
+                                    "--tls-cert/--tls-key/--tls-ca for your own)")
         if not (a.secure or a.tls or a.tls_cert or a.tls_key or a.tls_ca):
             return
         if a.connect:

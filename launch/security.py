@@ -331,7 +331,7 @@ def write_router_extra(run_dir: Path, extra: dict[str, Any]) -> Path:
 def router_security_config(creds: Credentials, swarm: str) -> dict[str, Any]:
     """The ``extra=`` values for ``router_config``: login against the dictionary, and the access rules."""
     return {
-        "transport/auth/usrpwd/dictionary_file": str(creds.dictionary_file),
+        "transport/auth/usrpwd/dictionary_file": str(Path(creds.dictionary_file).absolute()),
         "access_control": access_control(swarm, creds.robots),
     }
 
@@ -521,9 +521,10 @@ def router_tls_extra(tls: TlsFiles) -> dict[str, Any]:
     if tls.certificate is None or tls.private_key is None:
         raise SecurityError("a TLS router needs its certificate and private key")
     return {
-        "transport/link/tls/listen_certificate": str(tls.certificate),
-        "transport/link/tls/listen_private_key": str(tls.private_key),
-        "transport/link/tls/root_ca_certificate": str(tls.ca_certificate),
+        # Absolute: the router of a router.json may be started from another folder (docs/security.md, by hand).
+        "transport/link/tls/listen_certificate": str(tls.certificate.absolute()),
+        "transport/link/tls/listen_private_key": str(tls.private_key.absolute()),
+        "transport/link/tls/root_ca_certificate": str(tls.ca_certificate.absolute()),
     }
 
 

@@ -272,7 +272,8 @@ def test_secured_tls_run_refuses_a_client_without_the_ca(tmp_path: Path, session
 
 
 def test_secure_options_are_checked(tmp_path: Path) -> None:
-    for args in (["--tls-cert", "x.pem"], ["--secure", "--connect", "tcp/127.0.0.1:1"]):
+    for args in (["--tls-cert", "x.pem"], ["--secure", "--connect", "tcp/127.0.0.1:1"],
+                 ["--secure", "--listen", f"tls/127.0.0.1:{free_port()}"]):  # a TLS endpoint without --tls
         res = subprocess.run(swarm_cmd("launch", SWARM, "--no-dashboard", "--quiet", *args), capture_output=True,
                              text=True, timeout=60, env=env(), cwd=ROOT)
         assert res.returncode == 2, res.stderr

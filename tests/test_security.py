@@ -285,6 +285,15 @@ def test_new_run_new_passwords_and_bad_names(run_dir: Path, creds: sec.Credentia
 def test_router_config_values(creds: sec.Credentials) -> None:
     extra = sec.router_security_config(creds, SWARM)
     assert extra["transport/auth/usrpwd/dictionary_file"] == str(creds.dictionary_file)
+
+
+def test_a_routers_files_are_named_by_absolute_paths(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A router.json of a run made in a relative folder still works for a router started from elsewhere."""
+    monkeypatch.chdir(tmp_path)
+    creds = sec.make_credentials(Path("run"), SWARM, ["m"])
+    extra = {**sec.router_security_config(creds, SWARM), **sec.router_tls_extra(sec.make_tls(Path("run")))}
+    paths = [Path(v) for k, v in extra.items() if k.endswith(("dictionary_file", "_certificate", "_private_key"))]
+    assert len(paths) == 4 and all(p.is_absolute() and p.exists() for p in paths), paths
     acl = extra["access_control"]
     assert acl["enabled"] is True and acl["default_permission"] == "deny"
     rule_ids = {r["id"] for r in acl["rules"]}
