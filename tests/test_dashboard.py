@@ -841,3 +841,16 @@ def test_the_dashboard_hears_other_senders_fault_commands_and_not_its_own(tmp_pa
         finally:
             operator.close()
             dash.close()
+
+
+def test_a_robot_that_no_longer_ticks_shows_no_rate_latency_or_drops_but_its_last_errors() -> None:
+    m = SwarmModel({"m": None, "s1": "m"}, 0.1)
+    for k in range(0, 50):
+        for rid in ("m", "s1"):
+            m.on_pose(pose(rid, k, 0.01 * k, 0.0, e=(3e-4, 4e-4, 1e-3)), 10.0 + 0.01 * k)
+    m.on_status("m", status("m", None, 49), True, True)
+    m.on_status("s1", status("s1", "m", 49, latency_p50_ms=1.5), False, True)  # its token went: dead
+    live, dead = m.rows(10.5)
+    assert live["state"] == "ok"
+    assert dead["state"] == "dead" and all(math.isnan(dead[k]) for k in ("rate_hz", "latency_ms", "drop_rate"))
+    assert dead["e12"] == pytest.approx(5e-4) and dead["e3"] == pytest.approx(1e-3)

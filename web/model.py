@@ -567,16 +567,20 @@ class SwarmModel:
         for rid, tr in self.tracks.items():
             e = tr.msg.e if tr.msg is not None else (math.nan,) * 3
             lat = tr.status.counters.get("latency_p50_ms", math.nan) if tr.status else math.nan
+            state = tr.state(now)
+            # A robot that no longer ticks has no rate, latency or drops now (its last ones would read as live);
+            # its last errors stay: a done robot's are the run's final ones.
+            gone = state in ("dead", "done", "stopped")
             out.append({
                 "id": rid,
                 "parent": tr.current_parent,
-                "rate_hz": self.tick_rate(rid, now),
-                "latency_ms": lat if tr.current_parent else math.nan,
-                "drop_rate": self.drop_rate(rid),
+                "rate_hz": math.nan if gone else self.tick_rate(rid, now),
+                "latency_ms": lat if tr.current_parent and not gone else math.nan,
+                "drop_rate": math.nan if gone else self.drop_rate(rid),
                 "e12": math.hypot(e[0], e[1]),
                 "e3": abs(e[2]),
                 "t": tr.msg.t if tr.msg is not None else math.nan,
-                "state": tr.state(now),
+                "state": state,
             })
         return out
 
