@@ -7,7 +7,6 @@ fault-free link) and offered to the controller with any lost predecessors it rep
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Iterable
 from operator import itemgetter
 from typing import Any
@@ -44,8 +43,8 @@ class ParentLink:
         self.spans_expected = self.spans_delivered = 0  # the earlier spans
         # Ticks taken from a later message's repeated samples whose own message has not arrived (yet): one that
         # arrives late (jitter, reordering) did reach the controller, and is no duplicate.
-        self.recovered_ks: set[int] = set()
-        self.recovered_order: deque[int] = deque()  # the same, in the order they were recovered (mostly by tick)
+        # In the order they were recovered (mostly by tick), so that the oldest go first.
+        self.recovered_ks: dict[int, None] = {}
 
     def take(self, items: Iterable[tuple[bytes, str, float]], now_t: float, shaper_now: float) -> None:
         """The (payload, key, arrival wall time) items that arrived; ``now_t`` is this robot's tick time,
@@ -89,12 +88,16 @@ class ParentLink:
         """Repeated samples of ticks at or below this are not taken: the observer is past them."""
         return self.ctrl.last_parent_k - HISTORY_LEN
 
+    def max_age(self) -> float:
+        """How old (swarm s) a parent sample may be and still be taken: the follower's delay, and a second."""
+        return float(self.ctrl.params.delay[0]) + 1.0
+
     def take_sample(self, msg: PoseMessage, now_t: float, shaper_now: float, arrived: float, newest: bool) -> None:
         """One tick's parent message: check it, count it, and pass it on (through the shaper on a faulty link)."""
         if msg.k < self.taken_from_k:
             return
-        bad = tick_mismatch(msg, self.dt) or check_freshness(
-            msg, now_t, None, max_age=float(self.ctrl.params.delay[0]) + 1.0, future=self.future)
+        bad = tick_mismatch(msg, self.dt) or check_freshness(msg, now_t, None, max_age=self.max_age(),
+                                                             future=self.future)
         if bad is not None:
             self.reject(bad.reason, bad.detail)
             return
@@ -119,7 +122,7 @@ class ParentLink:
         if self.ctrl.offer(msg):  # a tick's first copy: for the drop rate, a copy the shaper duplicated is not one
             self.span_delivered += 1
         elif msg.k in self.recovered_ks:  # its sample came first in a later message's history
-            self.recovered_ks.discard(msg.k)
+            del self.recovered_ks[msg.k]
             self.span_delivered += 1
         else:
             self.counters.duplicates += 1
@@ -132,12 +135,11 @@ class ParentLink:
         for old in history_samples(msg, lambda k: k > floor and not c.knows(k)):
             self.ctrl.offer(old)
             self.counters.recovered += 1
-            self.recovered_ks.add(old.k)
-            self.recovered_order.append(old.k)
+            self.recovered_ks[old.k] = None
         # A message older than the freshness check's max_age is refused before it gets here: forget those ticks.
-        oldest = msg.k - int((float(c.params.delay[0]) + 1.0) / self.dt) - 1
-        while self.recovered_order and self.recovered_order[0] < oldest:
-            self.recovered_ks.discard(self.recovered_order.popleft())
+        oldest = msg.k - int(self.max_age() / self.dt) - 1
+        while self.recovered_ks and (first := next(iter(self.recovered_ks))) < oldest:
+            del self.recovered_ks[first]
 
     def new_span(self, forget: bool) -> None:
         """The parent was lost (its ticks while it was away were never sent, so are not drops); with ``forget``,
@@ -152,7 +154,6 @@ class ParentLink:
             self.taken_from_k = 0
             self.shaper = None
             self.recovered_ks.clear()
-            self.recovered_order.clear()
 
     def ticks_followed(self) -> tuple[int, int]:
         """The parent's ticks over the spans it was followed, and how many of them reached the controller.

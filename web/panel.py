@@ -95,9 +95,8 @@ class FaultControls:
         return spec
 
     def clear(self) -> None:
+        self.observe_clear()
         with self.lock:
-            self.values = {ln: (0.0, 0.0, 0.0) for ln in self.links}
-            self.own.clear()
             self.sent.append("clear")
         self.send("clear_faults", {})
 
@@ -275,10 +274,7 @@ class Panel:
         self.links, self.faults = links, faults
 
         def load(event: Any) -> None:  # another link chosen: show its values (no command is sent)
-            assert self.faults is not None
-            for (name, *_), v in zip(SLIDERS, self.faults.shown(link.value), strict=True):
-                sliders[name].value = v
-            self._show_active()  # says which link the sliders now edit: the server's choice, not the page's
+            self._show_sliders()  # and which link they now edit: the server's choice, not the page's
 
         def moved(event: Any) -> None:
             if event.client is None or self.faults is None:
@@ -315,10 +311,14 @@ class Panel:
                 return
         else:
             return
+        self._show_sliders()
+
+    def _show_sliders(self) -> None:
+        """The chosen link's values on the sliders (each widened to hold its value; no command is sent)."""
         if self.faults is None or not self.fault_gui:
             return
-        for j, ((name, _label, hi, step), v) in enumerate(zip(SLIDERS, self.faults.shown(self.fault_gui["link"].value),
-                                                               strict=True)):
+        shown = self.faults.shown(self.fault_gui["link"].value)
+        for j, ((name, _label, hi, step), v) in enumerate(zip(SLIDERS, shown, strict=True)):
             slider = self.fault_gui[name]
             slider.max = max(float(slider.max), slider_max(self.faults, j, hi, step))
             slider.value = v
