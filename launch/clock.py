@@ -205,7 +205,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         extra = client_options_extra(args.credentials, args.tls_ca, principals=[CLOCK])
         session = open_session(client_config(args.connect or [DEFAULT_ENDPOINT], args.zenoh_config, extra), "clock")
-    except (ConnectionError, SecurityError, ZenohConfigError) as exc:
+    except (SecurityError, ZenohConfigError) as exc:  # the user's own files: a usage error, as everywhere
+        print(f"swarm: {exc}", file=sys.stderr)
+        return 2
+    except ConnectionError as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 3
     clock = None

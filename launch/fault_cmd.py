@@ -98,11 +98,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         extra = client_options_extra(args.credentials, args.tls_ca, principals=[OPERATOR, DASHBOARD])
         session = open_session(client_config(routers, args.zenoh_config, extra), "swarm fault")
-    except ZenohConfigError as exc:
+    except (ZenohConfigError, SecurityError) as exc:  # the user's own files: a usage error, as everywhere
         print(f"swarm fault: {exc}", file=sys.stderr)
         return 2
-    except (ConnectionError, SecurityError) as exc:
-        print(exc if isinstance(exc, ConnectionError) else f"swarm fault: {exc}", file=sys.stderr)
+    except ConnectionError as exc:
+        print(exc, file=sys.stderr)
         return 3
     try:
         cmd = ControlMessage("clear_faults") if args.clear else ControlMessage("fault", args={"spec": args.spec})

@@ -345,3 +345,12 @@ def test_a_login_that_is_not_the_commands_own_is_refused(tmp_path: Path) -> None
     assert res.returncode == 2 and res.stderr.strip() == (
         f'swarm: --credentials {s1}: the login of "s1", not of "m": the router would drop everything this process '
         "sends"), res.stderr
+    # The same mistake is a usage error (exit 2) in every command, as a bad file is; 3 is kept for a missing router.
+    port = free_port()
+    for cmd, who in ((swarm_cmd("fault", "--clear", "--credentials", str(s1), "--connect", f"tcp/127.0.0.1:{port}"),
+                      "swarm fault"),
+                     ([sys.executable, "-m", "launch.clock", "--swarm", "paper", "--mode", "realtime", "--dt", "0.01",
+                       "--ticks", "10", "--credentials", str(s1), "--connect", f"tcp/127.0.0.1:{port}"], "swarm")):
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=env(), cwd=ROOT)
+        assert res.returncode == 2 and res.stderr.strip().startswith(f"{who}: --credentials {s1}: the login of "
+                                                                     '"s1"'), (cmd, res.stderr)
