@@ -23,7 +23,7 @@ from agents.guard import ClockGuard, RejectLog
 from agents.link import Inbox
 from agents.parent_link import ParentLink
 from launch.alive import AlreadyRunning, still_alive
-from launch.zenoh_config import client_config, open_session
+from launch.zenoh_config import LoginRefusedError, client_config, open_session
 from swarm.body import SimulatedUnicycle
 from swarm.delay_buffer import ReadKind
 from swarm.faults import FaultError, FaultSpec, LinkShaper, link_name, link_spec, parse_fault
@@ -597,6 +597,9 @@ def main_node(sc: Scenario, robot_id: str, **kw: Any) -> int:
     install_stop_handlers(holder)
     try:
         node = RobotNode(sc, robot_id, **kw)
+    except LoginRefusedError as exc:  # the user's credentials file at fault: a usage error
+        print(f"swarm: {exc}", file=sys.stderr)
+        return 2
     except ConnectionError as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 3

@@ -24,7 +24,14 @@ import zenoh
 
 from launch.parent_death import stop_on_signals
 from launch.security import CLOCK, SecurityError, add_client_options, client_options_extra
-from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, client_config, open_session, undeclare_all
+from launch.zenoh_config import (
+    DEFAULT_ENDPOINT,
+    LoginRefusedError,
+    ZenohConfigError,
+    client_config,
+    open_session,
+    undeclare_all,
+)
 from swarm.messages import (
     LOCKSTEP_WINDOW,
     ClockMessage,
@@ -205,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         extra = client_options_extra(args.credentials, args.tls_ca, principals=[CLOCK])
         session = open_session(client_config(args.connect or [DEFAULT_ENDPOINT], args.zenoh_config, extra), "clock")
-    except (SecurityError, ZenohConfigError) as exc:  # the user's own files: a usage error, as everywhere
+    except (SecurityError, ZenohConfigError, LoginRefusedError) as exc:  # the user's own files: a usage error
         print(f"swarm: {exc}", file=sys.stderr)
         return 2
     except ConnectionError as exc:

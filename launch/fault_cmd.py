@@ -12,7 +12,14 @@ import zenoh
 
 from launch.alive import alive_robots
 from launch.security import DASHBOARD, OPERATOR, SecurityError, add_client_options, client_options_extra
-from launch.zenoh_config import DEFAULT_ENDPOINT, ZenohConfigError, client_config, open_session, undeclare_all
+from launch.zenoh_config import (
+    DEFAULT_ENDPOINT,
+    LoginRefusedError,
+    ZenohConfigError,
+    client_config,
+    open_session,
+    undeclare_all,
+)
 from swarm.faults import FaultError, parse_fault, split_link
 from swarm.messages import ControlMessage, Rejected, control_key, decode_status, robot_of_key, status_key
 from swarm.options import endpoint, swarm_name
@@ -100,6 +107,9 @@ def run(args: argparse.Namespace) -> int:
         session = open_session(client_config(routers, args.zenoh_config, extra), "swarm fault")
     except (ZenohConfigError, SecurityError) as exc:  # the user's own files: a usage error, as everywhere
         print(f"swarm fault: {exc}", file=sys.stderr)
+        return 2
+    except LoginRefusedError as exc:
+        print(exc, file=sys.stderr)
         return 2
     except ConnectionError as exc:
         print(exc, file=sys.stderr)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import re
+import socket
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -101,8 +102,28 @@ def zenoh_reason(exc: BaseException) -> str:
     return text.split(" at /", 1)[0].strip()[:160]
 
 
+class LoginRefusedError(ConnectionError):
+    """A router answers at the endpoint but opens no session for this login: waiting will not help."""
+
+
+def _answers(endpoint: str, timeout: float = 1.0) -> bool:
+    """Whether something accepts a TCP connection at a tcp/ or tls/ endpoint (``PROTO/HOST:PORT[?..][#..]``)."""
+    proto, _, rest = endpoint.partition("/")
+    host, _, port = re.split(r"[?#]", rest, maxsplit=1)[0].rpartition(":")
+    if proto not in ("tcp", "tls") or not port.isdigit():
+        return False
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+            return True
+    except OSError:
+        return False
+
+
 def open_session(cfg: zenoh.Config, what: str) -> zenoh.Session:
-    """Open a session; a missing router or a refused login becomes one clear line naming the endpoints."""
+    """Open a session; a missing router or a refused login becomes one clear line naming the endpoints.
+
+    Zenoh says the same ("Unable to connect") for both; with a login in the config, a router that accepts the
+    connection but no session is taken for a refused login (``LoginRefusedError``)."""
     try:
         return zenoh.open(cfg)
     except Exception as exc:  # zenoh raises ZError for every connect failure
@@ -110,6 +131,17 @@ def open_session(cfg: zenoh.Config, what: str) -> zenoh.Session:
             eps = cfg.get_json("connect/endpoints")
         except Exception:
             eps = "?"
+        try:
+            user, endpoints = json.loads(cfg.get_json("transport/auth/usrpwd/user")), json.loads(eps)
+        except Exception:
+            user, endpoints = None, []
+        if user and isinstance(endpoints, list) and any(_answers(str(ep)) for ep in endpoints):
+            tls = any(str(ep).startswith("tls/") for ep in endpoints)
+            raise LoginRefusedError(
+                f"{what}: the router at {eps} refused the login {json.dumps(user)}: a wrong password, or the "
+                "credentials file of another run (--credentials names this run's)"
+                + (", or a CA that did not sign the router's certificate" if tls else "")
+            ) from None
         raise ConnectionError(
             f"{what}: cannot reach a Zenoh router at {eps} ({zenoh_reason(exc)}); "
             "is a router (`swarm launch`, `python -m launch.router`) listening there? --connect names another"

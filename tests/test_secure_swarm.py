@@ -354,3 +354,32 @@ def test_a_login_that_is_not_the_commands_own_is_refused(tmp_path: Path) -> None
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=60, env=env(), cwd=ROOT)
         assert res.returncode == 2 and res.stderr.strip().startswith(f"{who}: --credentials {s1}: the login of "
                                                                      '"s1"'), (cmd, res.stderr)
+
+
+def test_a_refused_login_ends_each_command_in_one_line(tmp_path: Path) -> None:
+    """Zenoh says "unable to connect" for a wrong password as for a missing router; the dashboard used to retry
+    forever, saying no router listened.  A router that answers but refuses the login is a usage error (exit 2)."""
+    cmd, out, ep = start_launch(tmp_path, "--duration", "120")
+    hosts = out / "hosts"
+    no_shm = ("--zenoh-config", str(no_shm_config(tmp_path)))
+    with running(cmd, tmp_path / "launch.log"):
+        assert wait_for(lambda: router_up(out), 20), (tmp_path / "launch.log").read_text()
+        bad_operator = with_password(hosts / "operator.json5", tmp_path / "bad_operator.json5", "not-it")
+        bad_dashboard = with_password(hosts / "dashboard.json5", tmp_path / "bad_dashboard.json5", "not-it")
+        bad_s1 = with_password(hosts / "s1.json5", tmp_path / "bad_s1.json5", "not-it")
+        cases = [
+            (swarm_cmd("fault", "--clear", "--connect", ep, "--credentials", str(bad_operator), *no_shm),
+             f'swarm fault: the router at ["{ep}"] refused the login "operator"'),
+            (swarm_cmd("dashboard", "--connect", ep, "--credentials", str(bad_dashboard), "--port",
+                       str(free_port()), *no_shm), f'swarm: dashboard: the router at ["{ep}"] refused the login '
+                                                 '"dashboard"'),
+            ([sys.executable, "-m", "agents", SWARM, "--id", "s1", "--connect", ep, "--credentials", str(bad_s1),
+              *no_shm], f'swarm: robot s1: the router at ["{ep}"] refused the login "s1"'),
+        ]
+        for c, line in cases:
+            res = subprocess.run(c, capture_output=True, text=True, timeout=60, env=env(), cwd=ROOT)
+            lines = res.stderr.strip().splitlines()
+            assert res.returncode == 2 and len(lines) == 1 and lines[0].startswith(line), (c, res.stderr)
+    # The same file with no router there is still a router to wait for (exit 3), not a refused login.
+    res = subprocess.run(cases[0][0], capture_output=True, text=True, timeout=60, env=env(), cwd=ROOT)
+    assert res.returncode == 3 and "cannot reach a Zenoh router" in res.stderr, res.stderr

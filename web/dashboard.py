@@ -21,7 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
+from launch.zenoh_config import DEFAULT_ENDPOINT, LoginRefusedError, client_config, load_config_file, open_session
 from swarm.faults import FaultSpec
 from swarm.messages import (
     CONTROL_COMMANDS,
@@ -80,6 +80,7 @@ class Dashboard:
         self.rejected = 0
         self.frames = 0
         self.open_error = ""
+        self.refused = False  # the router refused this login: retrying cannot help
         self.errors: dict[str, int] = {}
         self.stats_every = stats_every
         self.server: Any = None
@@ -102,6 +103,10 @@ class Dashboard:
         try:
             self.session = open_session(client_config(self.connect, self.zenoh_config, self.zenoh_extra),
                                         "dashboard")
+        except LoginRefusedError as exc:
+            print(f"swarm: {exc}", file=sys.stderr, flush=True)
+            self.refused = True
+            return False
         except ConnectionError as exc:
             if str(exc) != self.open_error:
                 print(f"swarm: {exc}; retrying every {RETRY:.0f} s", flush=True)
@@ -193,6 +198,8 @@ class Dashboard:
                 now = time.monotonic()
                 if self.session is None and now >= next_open:
                     self.open()
+                    if self.refused:
+                        return 2
                     next_open = now + RETRY
                 self.poll_poses(now)
                 gui = now >= next_gui
