@@ -43,11 +43,13 @@ def exit_within(seconds: float = STOP_BUDGET, code: int = 0) -> None:
     timer.start()
 
 
-def stop_on_signals(stop: threading.Event) -> Callable[[], None]:
-    """SIGTERM and SIGINT set ``stop`` and bound the shutdown that follows (``exit_within``), for the router,
-    the clock and the dashboard; returns what puts the earlier handlers back."""
+def stop_on_signals(stop: threading.Event, caught: list[int] | None = None) -> Callable[[], None]:
+    """SIGTERM and SIGINT set ``stop`` (and are appended to ``caught``) and bound the shutdown that follows
+    (``exit_within``), for the router, the clock and the dashboard; returns what puts the earlier handlers back."""
 
-    def on_signal(*_: object) -> None:
+    def on_signal(signum: int, _frame: object) -> None:
+        if caught is not None:
+            caught.append(signum)
         stop.set()
         exit_within()
 

@@ -675,3 +675,14 @@ def test_a_second_launch_or_process_of_a_running_robot_is_refused(tmp_path: Path
         assert wait_for(lambda: len(s2.read_text().splitlines()) > rows + 50, 10) and first.poll() is None
     counters = json.loads((tmp_path / "first" / "robots" / "s2.json").read_text())
     assert counters["duplicates"] == 0 and not counters["rejected"], counters
+
+
+def test_a_dashboard_attached_by_hand_ends_on_ctrl_c_with_the_shells_code(tmp_path: Path) -> None:
+    """`swarm dashboard` runs until stopped: Ctrl-C ends it as it ends the other commands (130), not as success."""
+    log = tmp_path / "dashboard.log"
+    with running(swarm_cmd("dashboard", "--connect", f"tcp/127.0.0.1:{free_port()}", "--port", str(free_port())),
+                 log) as proc:
+        assert wait_for(lambda: "dashboard ready" in log.read_text(), 60), log.read_text()
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 130, log.read_text()
+    assert "Traceback" not in log.read_text()

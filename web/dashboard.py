@@ -341,8 +341,10 @@ def run_args(args: argparse.Namespace) -> int:
     from launch.parent_death import stop_on_signals
 
     stop = threading.Event()
-    restore = stop_on_signals(stop)
+    caught: list[int] = []
+    restore = stop_on_signals(stop, caught)
     try:
-        return dash.run(stop)
+        code = dash.run(stop)
     finally:
         restore()
+    return 128 + caught[0] if caught and code == 0 else code  # the shell's convention: 130 for Ctrl-C
