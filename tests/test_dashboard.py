@@ -854,3 +854,60 @@ def test_a_robot_that_no_longer_ticks_shows_no_rate_latency_or_drops_but_its_las
     assert live["state"] == "ok"
     assert dead["state"] == "dead" and all(math.isnan(dead[k]) for k in ("rate_hz", "latency_ms", "drop_rate"))
     assert dead["e12"] == pytest.approx(5e-4) and dead["e3"] == pytest.approx(1e-3)
+
+
+class _Camera:
+    """What Scene.fit_width reads and sets of a browser's camera."""
+
+    def __init__(self, width: int, height: int, position: tuple[float, float, float],
+                 look_at: tuple[float, float, float]) -> None:
+        self.image_width, self.image_height, self.fov = width, height, math.radians(75.0)
+        self.position, self.look_at = np.array(position), np.array(look_at)
+        self.callbacks: list[Any] = []
+
+    @property
+    def aspect(self) -> float:
+        return self.image_width / self.image_height
+
+    def on_update(self, cb: Any) -> None:
+        self.callbacks.append(cb)
+
+    def report(self) -> None:
+        for cb in self.callbacks:
+            cb(self)
+
+
+def test_a_narrow_canvas_gets_the_camera_backed_off_until_the_path_fits_its_width() -> None:
+    """Between the two side panels of a 1280 px window the canvas is ~410 px wide: the initial camera, framed for a
+    wide canvas, cut the paper's figure eight off at both sides.  A wide canvas keeps it; a user's view is left."""
+    import types
+
+    import viser
+
+    from web.scene import Scene
+
+    sc = load_scenario("paper")
+    m = SwarmModel({r.id: r.parent for r in sc.robots}, sc.delta, {r.id: r.pose for r in sc.robots})
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        scene = Scene(server, m, sc.reference, sc.duration)
+        initial = tuple(server.initial_camera.position)
+        look = tuple(server.initial_camera.look_at)
+        cx, _, size = scene.extent
+        for width, backed_off in ((412, True), (1060, False)):
+            cam = _Camera(width, 800, (3.0, 3.0, 3.0), look)  # the browser's default camera comes first
+            scene.fit_width(types.SimpleNamespace(camera=cam))
+            cam.report()
+            assert np.allclose(cam.position, (3.0, 3.0, 3.0))
+            cam.position = np.array(initial)
+            cam.report()
+            distance = float(np.linalg.norm(cam.position - np.array(look)))
+            half_width = distance * math.tan(cam.fov / 2) * cam.aspect  # seen at the look-at point
+            assert half_width >= 0.5 * size, (width, half_width, size)
+            assert (distance > float(np.linalg.norm(np.array(initial) - np.array(look))) + 1e-9) == backed_off
+            moved = (cx + 1.0, 0.0, 1.0)  # the user moves the camera: it is theirs
+            cam.position = np.array(moved)
+            cam.report()
+            assert np.allclose(cam.position, moved)
+    finally:
+        server.stop()

@@ -119,6 +119,27 @@ class Scene:
         cam.up = (0.0, 0.0, 1.0)
         return float(cx), float(cy), size
 
+    def fit_width(self, client: Any) -> None:
+        """Back a newly connected browser's camera off until the view (the path and the robots' starts) fits the
+        width of its canvas too, once: the initial camera frames it for a wide canvas, and between the two side
+        panels of a window narrower than ~1400 px the canvas is taller than wide, which cut the path off at both
+        sides."""
+        fitted: list[bool] = []
+        initial = np.asarray(self.server.initial_camera.position, dtype=float)
+
+        def on_camera(cam: Any) -> None:
+            # The browser reports its default camera first, then the initial one: fit that one, not a user's view.
+            if fitted or cam.image_width <= 0 or cam.image_height <= 0 or not np.allclose(cam.position, initial):
+                return
+            fitted.append(True)
+            offset = np.asarray(cam.position, dtype=float) - np.asarray(cam.look_at, dtype=float)
+            distance = float(np.linalg.norm(offset))
+            need = 0.55 * self.extent[2] / (math.tan(0.5 * cam.fov) * cam.aspect)  # 10 % to spare
+            if distance > 0 and need > distance:
+                cam.position = tuple(np.asarray(cam.look_at, dtype=float) + offset * (need / distance))
+
+        client.camera.on_update(on_camera)
+
     # --- batched nodes ---
 
     def _rebuild(self) -> None:
