@@ -286,6 +286,7 @@ def fig3(sc: Scenario, rec: Records, pal: Palette) -> Figure:
     xy = xy[np.isfinite(xy).all(axis=1)]
     span = float(np.ptp(xy, axis=0).max()) if len(xy) else 1.0
     room = []
+    labels: list[tuple[Any, list[float]]] = []
     for ts, k in _snapshot_rows(t):
         _draw_robots(ax_xy, pose[k], parent, sc.delta, pal)
         # The time beside the root, on the side away from the middle of the path.
@@ -293,7 +294,7 @@ def fig3(sc: Scenario, rec: Records, pal: Palette) -> Figure:
         away = at - centre
         away = away / n if (n := float(np.hypot(*away))) > 1e-9 else np.array([0.0, 1.0])
         anchor = at + away * max(2.0 * sc.delta, 0.04 * span)
-        ax_xy.annotate(
+        label = ax_xy.annotate(
             f"$t = {ts:g}$ s",
             xy=(float(anchor[0]), float(anchor[1])),
             ha="left" if away[0] > 0.3 else "right" if away[0] < -0.3 else "center",
@@ -302,6 +303,7 @@ def fig3(sc: Scenario, rec: Records, pal: Palette) -> Figure:
             zorder=6,
             bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
         )
+        labels.append((label, [ts]))
         room.append(anchor + away * 0.12 * span)  # about the label's extent, kept inside the axes
     if room:
         ax_xy.update_datalim(np.array(room))
@@ -323,7 +325,26 @@ def fig3(sc: Scenario, rec: Records, pal: Palette) -> Figure:
     ax_th.set_title("(b) Orientation", loc="left")
     pal.legend(fig, extra=[Line2D([], [], label=r"reference $q_{\rm r}$", **ref_style)])
     _caption(fig, "Fig. 3. Trajectory of the robots, (a) Cartesian coordinates and (b) orientation")
+    _merge_overlapping(fig, labels)
     return fig
+
+
+def _merge_overlapping(fig: Figure, labels: list[tuple[Any, list[float]]]) -> None:
+    """A snapshot's time label that would cover an earlier one joins it ("t = 0, 60 s"): a run longer than the
+    path's period brings the root back to about where it was."""
+    FigureCanvasAgg(fig)
+    fig.draw_without_rendering()  # the layout, so that the labels' extents are where they will be drawn
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    kept: list[tuple[Any, list[float], Any]] = []
+    for label, times in labels:
+        box = label.get_window_extent(renderer)
+        first = next((k for k in kept if k[2].overlaps(box)), None)
+        if first is None:
+            kept.append((label, times, box))
+            continue
+        label.remove()
+        first[1].extend(times)
+        first[0].set_text(f"$t = {', '.join(f'{ts:g}' for ts in first[1])}$ s")
 
 
 def _time_figure(

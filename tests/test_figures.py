@@ -163,3 +163,27 @@ def test_the_whole_paper_run_plots(tmp_path: Path) -> None:
     assert len(rec.t) == 8000
     paths = write_figures(sc, rec, tmp_path)
     assert_figures(paths, tmp_path)
+
+
+def test_snapshot_labels_at_one_place_share_one_label() -> None:
+    """A 40-robot chain over 80 s: the root is back near its start at t = 60 s (the path's period is 62.8 s), and
+    the labels "t = 0 s" and "t = 60 s" were printed over each other."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from launch.figures import fig3
+
+    sc = with_generated_formation(load_scenario("paper"), "chain", 40)
+    rec = simulate(sc, record_every=10)
+    fig = fig3(sc, rec, Palette.of(sc, rec.ids))
+    FigureCanvasAgg(fig)
+    fig.draw_without_rendering()
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    labels = [a for a in fig.axes[0].texts if a.get_text().startswith("$t = ")]
+    assert sorted(a.get_text() for a in labels) == ["$t = 0, 60$ s", "$t = 20$ s", "$t = 40$ s"]
+    boxes = [a.get_window_extent(renderer) for a in labels]
+    assert not any(boxes[i].overlaps(boxes[j]) for i in range(len(boxes)) for j in range(i))
+    # The paper's three robots: four places, four labels.
+    paper = load_scenario("paper")
+    rec = simulate(paper, record_every=10)
+    texts = sorted(a.get_text() for a in fig3(paper, rec, Palette.of(paper, rec.ids)).axes[0].texts)
+    assert texts == ["$t = 0$ s", "$t = 20$ s", "$t = 40$ s", "$t = 60$ s"]
