@@ -68,7 +68,7 @@ def run(args: argparse.Namespace) -> int:
         they = "it has" if len(rowless) == 1 else "they have"
         errors.print(f"[yellow]warning:[/] no record of {', '.join(rowless)}: {they} no rows in trajectory.csv")
     for gap in record_gaps(rec).values():
-        errors.print(f"[yellow]warning:[/] {escape(gap)}: a robot that joined late or died, or a file cut short")
+        errors.print(f"[yellow]warning:[/] {escape(gap)}")
     if args.plot:
         console.print("\n".join(f"wrote {out / name}" for name in figures))
     print_summary(console, summary)

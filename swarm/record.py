@@ -169,8 +169,9 @@ def _closest_pair(sc: Scenario) -> dict[str, Any] | None:
 
 
 def summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Per robot: final and RMS (last 20 s) |(e1, e2)| and |e3|, the observer's RMS error, the minimum
-    distance to any other robot, and the collision condition's margin for its own delay."""
+    """Per robot: final (at its own last recorded tick, ``final_t``) and RMS (last 20 s) |(e1, e2)| and |e3|, the
+    observer's RMS error, the minimum distance to any other robot, and the collision condition's margin for its
+    own delay."""
     with np.errstate(all="ignore"):  # a diverged robot's infinities are in "diverged", not numpy's warnings
         return _summarize(sc, rec, wall_time_s, extra)
 
@@ -185,15 +186,20 @@ def _summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, 
     for i, rid in enumerate(rec.ids):
         spec = sc.robot(rid)
         margin = None if spec.parent is None else collision_margin(sc.reference, spec.delay, sc.delta, sc.duration)
+        # Final: at the robot's own last recorded tick.  Robots stopped by Ctrl-C stop at ticks of their own (in
+        # lockstep a child is behind its parent), and one that died or stopped first still has its last figures.
+        rows = np.flatnonzero(~np.isnan(rec.values[:, i, :]).all(axis=1))
+        first, last = (int(rows[0]), int(rows[-1])) if rows.size else (0, len(rec.t) - 1)
         robots[rid] = {
             "parent": spec.parent,
-            "initial_e12": float(e12[0, i]),
-            "final_e12": float(e12[-1, i]),
-            "final_e3": float(e3[-1, i]),
+            "initial_e12": float(e12[first, i]),
+            "final_e12": float(e12[last, i]),
+            "final_e3": float(e3[last, i]),
+            "final_t": float(rec.t[last]),
             "rms_e12": _rms(e12[window, i]),
             "rms_e3": _rms(e3[window, i]),
             "observer_rms": None if spec.parent is None else _rms(obs[window, i]),
-            "observer_final": None if spec.parent is None else float(obs[-1, i]),
+            "observer_final": None if spec.parent is None else float(obs[last, i]),
             "min_distance": float(np.nanmin(nearest[:, i])) if np.isfinite(nearest[:, i]).any() else None,
             "collision_margin": margin,
         }
@@ -227,9 +233,9 @@ def recorded_extent(sc: Scenario, rec: Records) -> dict[str, Any]:
 
 
 def record_gaps(rec: Records) -> dict[str, str]:
-    """Per robot that has rows but not at every tick of the joined records, the ticks it lacks, in words: a robot
-    that joined late or died before the others, or a record file cut short or missing lines. Robots without any
-    row, and those that diverged (their rows turn to NaN), are said elsewhere."""
+    """Per robot that has rows but not at every tick of the joined records, the ticks it lacks and what may have
+    caused it, in words. Robots without any row, and those that diverged (their rows turn to NaN), are said
+    elsewhere."""
     out = {}
     gone = diverged(rec)
     for i, rid in enumerate(rec.ids):
@@ -237,12 +243,27 @@ def record_gaps(rec: Records) -> dict[str, str]:
         if here.all() or not here.any() or rid in gone:
             continue
         edges = np.flatnonzero(np.diff(np.concatenate(([1], here.astype(np.int8), [1]))))  # gap i: [2i, 2i+1)
-        start, stop = int(edges[0]), int(edges[1])
-        span = f"t = {rec.t[start]:g} s to the end" if stop == len(rec.t) else f"t = {rec.t[start]:g} s" \
+        gaps = [(int(edges[j]), int(edges[j + 1])) for j in range(0, len(edges), 2)]
+        n = len(rec.t)
+        if len(gaps) == 1 and gaps[0][1] == n:  # only its end: it stopped first (Ctrl-C, death, a shorter run)
+            start = gaps[0][0]
+            out[rid] = (f"{rid}'s record ends {n - start} tick{'s' if n - start > 1 else ''} before the others' "
+                        f"(its last at t = {rec.t[start - 1]:g} s): it stopped or died first, or its file was cut "
+                        "short; its final figures are those of its last tick")
+            continue
+        if len(gaps) == 1 and gaps[0][0] == 0:
+            stop = gaps[0][1]
+            out[rid] = (f"{rid}'s record starts {stop} tick{'s' if stop > 1 else ''} after the others' (at "
+                        f"t = {rec.t[stop]:g} s): it joined late, or its file lacks its first lines")
+            continue
+        start, stop = gaps[0]
+        span = f"t = {rec.t[start]:g} s to the end" if stop == n else f"t = {rec.t[start]:g} s" \
             if stop == start + 1 else f"t = {rec.t[start]:g} to {rec.t[stop - 1]:g} s"
-        more = len(edges) // 2 - 1
+        more = len(gaps) - 1
         others = f", and {more} more gap{'s' if more > 1 else ''}" if more else ""
-        out[rid] = f"{rid}'s record lacks {int((~here).sum())} of the {len(rec.t)} recorded ticks ({span}{others})"
+        out[rid] = (f"{rid}'s record lacks {int((~here).sum())} of the {n} recorded ticks ({span}{others}): "
+                    "ticks it did not run (it died and was restarted, or fell behind and skipped them), or lines "
+                    "missing from its file")
     return out
 
 

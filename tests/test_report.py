@@ -165,8 +165,8 @@ def test_bad_record_and_counters_files_are_warned_about_and_the_rest_used(sim_ru
         f"warning: {run / 'm.csv'}: skipped 2 of 2002 lines (first: line 2001, not UTF-8); the rest is used",
         f"warning: {run / 's1.csv'}: skipped 2 of 2001 lines (first: line 10, not a number); the rest is used",
         f"warning: {run / 's2.json'}: not a JSON object (cut short?): kept in summary.json as \"unreadable\" text",
-        "warning: s1's record lacks 1 of the 2000 recorded ticks (t = 0.09 s): a robot that joined late or died, "
-        "or a file cut short",
+        "warning: s1's record lacks 1 of the 2000 recorded ticks (t = 0.09 s): ticks it did not run (it died and "
+        "was restarted, or fell behind and skipped them), or lines missing from its file",
     ]
     rows = (out / "trajectory.csv").read_text().splitlines()[1:]
     assert len(rows) == 3 * 2000 - 1 and not any(r.startswith("0.09,s1,") for r in rows)
@@ -242,11 +242,22 @@ def test_a_record_cut_short_or_with_lines_lost_is_named(sim_run: Path, tmp_path:
     (run / "s2.csv").write_text("".join(s2[:1000] + s2[1200:1500] + s2[1501:]))
     assert main(["report", "paper", "--duration", "20", str(run), "--out", str(tmp_path / "r"), "--quiet"]) == 0
     assert capsys.readouterr().err.splitlines() == [
-        "warning: s1's record lacks 1360 of the 2000 recorded ticks (t = 6.4 s to the end): a robot that joined "
-        "late or died, or a file cut short",
-        "warning: s2's record lacks 201 of the 2000 recorded ticks (t = 10 to 11.99 s, and 1 more gap): a robot "
-        "that joined late or died, or a file cut short",
+        "warning: s1's record ends 1360 ticks before the others' (its last at t = 6.39 s): it stopped or died "
+        "first, or its file was cut short; its final figures are those of its last tick",
+        "warning: s2's record lacks 201 of the 2000 recorded ticks (t = 10 to 11.99 s, and 1 more gap): ticks it "
+        "did not run (it died and was restarted, or fell behind and skipped them), or lines missing from its file",
     ]
+    # A robot's final figures are those of its own last tick (a lockstep run stopped by Ctrl-C ends each robot at
+    # a tick of its own: they read null when they were taken at the others' last tick).
+    import numpy as np
+
+    from swarm.record import read_trajectory
+
+    full = read_trajectory(sim_run / "trajectory.csv")
+    s1_e12 = np.hypot(full.column("e1")[:, 1], full.column("e2")[:, 1])
+    r = json.loads((tmp_path / "r" / "summary.json").read_text())["robots"]
+    assert r["s1"]["final_t"] == pytest.approx(6.39) and r["s1"]["final_e12"] == float(s1_e12[639]), r["s1"]
+    assert r["m"]["final_t"] == r["s2"]["final_t"] == pytest.approx(19.99) and r["s2"]["final_e12"] is not None
 
 
 def test_a_robot_that_re_attached_is_summarized_with_the_parent_it_followed_at_the_end(
