@@ -32,6 +32,7 @@ from swarm.messages import (
     HISTORY_LEN,
     HISTORY_MAX,
     LOCKSTEP_WINDOW,
+    MAX_ABS,
     ClockMessage,
     ProgressMessage,
     Rejected,
@@ -47,6 +48,7 @@ from swarm.messages import (
     pose_key,
     progress_key,
     status_key,
+    unsendable,
 )
 from swarm.record import row_text
 from swarm.scenario import Scenario
@@ -362,6 +364,10 @@ class RobotNode:
         self.counters.last_e12, self.counters.last_e3 = e12, abs(out.xi[2])
         if self.record is not None:
             self.record.write(row_text(out.t, self.id, out.row()))
+        bad = unsendable({"pose": out.q, "input": out.u, "error": out.xi, "target": out.target})
+        if bad is not None:
+            raise RuntimeError(f"robot {self.id} diverged at t = {out.t:.2f} s ({bad}, beyond the {MAX_ABS:g} that "
+                               "its messages may carry): the gains are too high for dt, or the errors too large")
         entry = (k, out.t, *out.q, *out.u, 0.0 if out.mode == "ok" else 1.0)
         self.history.appendleft(entry)
         if self.past.maxlen:

@@ -109,9 +109,10 @@ def print_summary(console: Console, summary: dict[str, Any]) -> None:
     console.print(f"closest approach {closest} (2 delta = {summary['two_delta']:.3f} m), "
                   f"wall time {wall_text(summary['wall_time_s'])}")
     for rid, t in summary.get("diverged", {}).items():
-        error_console().print(f"[yellow]warning:[/] robot {escape(rid)}'s state became infinite or NaN at t = {t:.2f} "
-                              "s: its gains, limits or initial errors are beyond what the law handles; the figures "
-                              "after it are of its finite ticks only")
+        error_console().print(f"[yellow]warning:[/] robot {escape(rid)}'s state went beyond 1e6 (or NaN) at t = "
+                              f"{t:.2f} s: its gains, limits or initial errors are beyond what the law handles (a "
+                              "robot process stops there, its messages carry no more); the figures after it are of "
+                              "its finite ticks only")
     near = summary.get("closest_approach")
     if near is not None and near["distance"] < summary["two_delta"]:
         a, b = near["robots"]

@@ -291,6 +291,17 @@ def _finite_floats(values: list[Any]) -> list[float] | None:
     return floats
 
 
+def unsendable(fields: dict[str, tuple[float, ...]]) -> str | None:
+    """The first of a robot's own fields (name -> numbers) holding a number that every decoder refuses (NaN,
+    infinite, or beyond MAX_ABS), as "name = value"; None if all can be sent.  A robot whose state got there has
+    diverged: its children would refuse every pose it sends."""
+    for name, values in fields.items():
+        for v in values:
+            if not (abs(v) <= MAX_ABS):  # also NaN
+                return f"{name} = {v:.3g}"
+    return None
+
+
 def _shape(v: Any) -> str:
     """What a value that should have been a list of numbers is, for a refusal's detail."""
     if v is None:

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from swarm.collision import closest_pair_on_path, collision_margin, nearest_distances
+from swarm.messages import MAX_ABS
 from swarm.scenario import Scenario
 from swarm.types import Array
 
@@ -122,13 +123,16 @@ def _rms(x: Array) -> float:
 
 
 def diverged(rec: Records) -> dict[str, float]:
-    """Robot -> the first recorded time at which its own state (pose, input or tracking error) became infinite
-    or NaN while it was recorded: numbers beyond what the law handles (absurd gains or initial errors).  A
-    robot's missing ticks (not joined yet, or dead) have no row and do not count."""
+    """Robot -> the first recorded time at which its own state (pose, input or tracking error) went beyond the
+    MAX_ABS that messages carry, or infinite, or NaN, while it was recorded: numbers beyond what the law handles
+    (absurd gains or initial errors; a robot process stops there).  A robot's missing ticks (not joined yet, or
+    dead) have no row and do not count."""
     own = rec.values[:, :, :8]  # x, y, theta, v, omega, e1, e2, e3: the observer's columns are NaN by design
     # (A row all NaN is a tick the robot has no row for, as merged records read: a robot whose every number went
-    # NaN at once is not told from one, but divergence passes through infinities first.)
-    bad: Array = np.asarray(~np.isfinite(own).all(axis=2) & ~np.isnan(own).all(axis=2))
+    # NaN at once is not told from one, but divergence passes through large numbers first.)
+    with np.errstate(invalid="ignore"):
+        beyond = ~(np.abs(own) <= MAX_ABS)  # NaN and infinities too
+    bad: Array = np.asarray(beyond.any(axis=2) & ~np.isnan(own).all(axis=2))
     out = {}
     for i, rid in enumerate(rec.ids):
         rows = np.flatnonzero(bad[:, i])

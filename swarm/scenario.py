@@ -611,15 +611,15 @@ def parse_scenario(data: dict[str, Any], source: str = "<scenario>") -> Scenario
         if not isinstance(raw_robots, list) or not raw_robots:
             raise _fail("robot", "expected one or more [[robot]] tables")
         robots = [_robot(r, i, base) for i, r in enumerate(raw_robots)]
-        problem = observer_step_problem(robots, dt)
+        problem = step_problem(robots, dt)
         if problem is not None:
-            i, why = problem
-            raise _fail(f"robot[{i}].observer", why)
+            i, key, why = problem
+            raise _fail(f"robot[{i}].{key}", why)
     else:
         robots, settings = _formation(data["formation"], reference, base)
-        problem = observer_step_problem(robots, dt)
+        problem = step_problem(robots, dt)
         if problem is not None:
-            raise _fail("formation.observer", problem[1])
+            raise _fail(f"formation.{problem[1]}", problem[2])
     sc = replace(_assemble(base, robots, reference, source), formation=settings)
     if "fault" in data:
         sc = replace(sc, faults=_faults(data["fault"], sc.tree))
@@ -704,6 +704,32 @@ def observer_step_problem(robots: Sequence[RobotSpec], dt: float) -> tuple[int, 
     return None
 
 
+def law_step_problem(robots: Sequence[RobotSpec], dt: float) -> tuple[int, str] | None:
+    """The first robot whose tracking law overshoots its own error in one tick (k1 dt or k3 dt >= 2), and why.
+
+    Held over a tick, the law moves xi1 by dt k1 phi(xi1) and xi3 by dt k3 phi(xi3), eq. (10)-(12) (the other
+    terms aside): x -> x - c phi(x), c = k dt, which for alpha < 1 settles on a swing of amplitude
+    (c / 2)^(1 / (1 - alpha)) about zero and for alpha = 1 diverges once c > 2; from c = 2 on that is 1 m (or
+    1 rad) or more whatever alpha: a run of numbers without meaning (the continuous law converges for any gains)."""
+    for i, r in enumerate(robots):
+        for name, k in (("k1", r.gains[0]), ("k3", r.gains[2])):
+            if k * dt >= 2.0:
+                return i, (f"dt = {dt:g} s is too long for robot {r.id}'s {name} = {k:g}: each tick of the law would "
+                           f"overshoot its error (k dt = {k * dt:g}, at least 2: a swing of 1 m or 1 rad or more, or "
+                           "divergence); shorten dt or lower the gains")
+    return None
+
+
+def step_problem(robots: Sequence[RobotSpec], dt: float) -> tuple[int, str, str] | None:
+    """The first robot whose observer or law the tick is too long for (or too short, for an observer): its index,
+    the key at fault ("observer" or "gains") and why."""
+    for check, key in ((observer_step_problem, "observer"), (law_step_problem, "gains")):
+        problem = check(robots, dt)
+        if problem is not None:
+            return problem[0], key, problem[1]
+    return None
+
+
 def _gains_text(v: tuple[float, float, float]) -> str:
     return f"{v[0]:g}" if v[0] == v[1] == v[2] else "[" + ", ".join(f"{x:g}" for x in v) + "]"
 
@@ -736,9 +762,9 @@ def with_overrides(sc: Scenario, **changes: Any) -> Scenario:
             if r.parent is not None and r.delay < dt:
                 raise ScenarioError(f"--dt: {dt:g} s is longer than robot {r.id}'s delay of {r.delay:g} s "
                                     "(a delay is at least one tick)")
-        problem = observer_step_problem(sc.robots, dt)
+        problem = step_problem(sc.robots, dt)
         if problem is not None:
-            raise ScenarioError(f"--dt: {problem[1]}")
+            raise ScenarioError(f"--dt: {problem[2]}")
     if "duration" in changes:
         _duration(changes["duration"], "--duration", changes.get("dt", sc.dt))
     return replace(sc, **changes)

@@ -310,14 +310,16 @@ def test_the_summary_table_keeps_its_numbers_whole_in_80_columns(tmp_path: Path)
 
 def test_a_robot_whose_numbers_diverge_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     sc = tmp_path / "g.toml"
-    sc.write_text('name = "g"\nduration = 1.0\n[reference]\ntype = "lissajous"\n[[robot]]\nid = "m"\n'
-                  'pose = [0.3, -0.4, 0]\n[[robot]]\nid = "s1"\nparent = "m"\npose = [-0.6, -0.8, 0.3]\n'
-                  'gains = [1e300, 1, 1]\n')
+    # 1e6 m from its path: its speed (alpha = 1) is 1.9e6 m/s, beyond what a message carries (a robot stops there)
+    sc.write_text('name = "g"\nduration = 1.0\nalpha = 1.0\n[reference]\ntype = "lissajous"\n[[robot]]\nid = "m"\n'
+                  'pose = [0.3, -0.4, 0]\n[[robot]]\nid = "s1"\nparent = "m"\npose = [-9e5, -0.8, 0.3]\n'
+                  'gains = [1.9, 1, 1]\n')
     assert swarm_main(["sim", str(sc), "--out", str(tmp_path / "o"), "--quiet"]) == 0
     assert capsys.readouterr().err.strip().splitlines() == [
-        "warning: robot s1's state became infinite or NaN at t = 0.01 s: its gains, limits or initial errors are "
-        "beyond what the law handles; the figures after it are of its finite ticks only"]
-    assert json.loads((tmp_path / "o" / "summary.json").read_text())["diverged"] == {"s1": 0.01}
+        "warning: robot s1's state went beyond 1e6 (or NaN) at t = 0.00 s: its gains, limits or initial errors are "
+        "beyond what the law handles (a robot process stops there, its messages carry no more); the figures after "
+        "it are of its finite ticks only"]
+    assert json.loads((tmp_path / "o" / "summary.json").read_text())["diverged"] == {"s1": 0.0}
     assert swarm_main(["sim", "paper", "--duration", "1", "--out", str(tmp_path / "p"), "--quiet"]) == 0
     assert json.loads((tmp_path / "p" / "summary.json").read_text())["diverged"] == {}
 

@@ -343,6 +343,22 @@ def test_a_tick_too_long_for_an_observer_is_refused(tmp_path: Path) -> None:
     assert "dt = 0.3 s is too long for robot s1's position observer (lambda1 10, lambda2 50)" in msg
 
 
+def test_gains_whose_law_overshoots_in_one_tick_are_refused(tmp_path: Path) -> None:
+    """k1 = 400 at dt = 0.01 s: x -> x - 4 phi(x) swings by (4/2)^(1/(1-alpha)) = 32 m at alpha = 0.8, and a run
+    went to 5e7 m with no word; a lockstep launch of it hung, its children refusing poses beyond the wire's
+    bounds.  k dt = 2 on is refused for k1 and k3, in the file and by --dt."""
+    msg = error_of(tmp_path, doc(robots=with_robot(0, "gains = [400.0, 400.0, 400.0]")))
+    assert_names_key(msg, "robot[0].gains")
+    assert ("dt = 0.01 s is too long for robot m's k1 = 400: each tick of the law would overshoot its error "
+            "(k dt = 4, at least 2: a swing of 1 m or 1 rad or more, or divergence); shorten dt or lower the gains"
+            ) in msg, msg
+    assert "robot s1's k3 = 200: " in error_of(tmp_path, doc(robots=with_robot(1, "gains = [1.0, 1.0, 200.0]")))
+    sc = load_text(tmp_path, doc(robots=with_robot(1, "gains = [199.0, 2.0, 199.0]")))
+    assert sc.robot("s1").gains == (199.0, 2.0, 199.0)
+    with pytest.raises(ScenarioError, match=r"^--dt: dt = 0\.02 s is too long for robot s1's k1 = 199: "):
+        with_overrides(sc, dt=0.02)
+
+
 def test_a_longer_tick_must_not_exceed_any_delay() -> None:
     """The file refuses a delay shorter than its tick; --dt must not let one through."""
     sc = load_scenario("paper")

@@ -686,3 +686,19 @@ def test_a_dashboard_attached_by_hand_ends_on_ctrl_c_with_the_shells_code(tmp_pa
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=20) == 130, log.read_text()
     assert "Traceback" not in log.read_text()
+
+
+def test_a_robot_whose_state_leaves_what_messages_carry_stops_saying_so(tmp_path: Path) -> None:
+    """900 km from its path at alpha = 1, m's speed is 1.7e6 m/s: beyond the 1e6 its messages may carry, which its
+    child would refuse one by one (a lockstep run of such gains hung).  The robot stops and says why."""
+    sc = tmp_path / "far.toml"
+    sc.write_text('name = "far"\nduration = 2\nalpha = 1.0\n[reference]\ntype = "circle"\n[[robot]]\nid = "m"\n'
+                  'pose = [900000.0, 0.0, 0.0]\ngains = [1.9, 1.0, 1.0]\n[[robot]]\nid = "s1"\nparent = "m"\n'
+                  'pose = [0.0, 0.0, 0.0]\n')
+    res = run_swarm("launch", str(sc), "--clock", "lockstep", "--no-dashboard", "--quiet", "--listen",
+                    f"tcp/127.0.0.1:{free_port()}", "--out", str(tmp_path / "run"), timeout=120)
+    assert res.returncode != 0, res.stdout + res.stderr
+    assert ("swarm: robot m diverged at t = 0.00 s (input = -1.71e+06, beyond the 1e+06 that its messages may "
+            "carry): the gains are too high for dt, or the errors too large") in res.stderr, res.stderr
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert "m" in summary["failed"] and summary["diverged"]["m"] == 0.0, summary
