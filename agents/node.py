@@ -34,6 +34,7 @@ from swarm.messages import (
     LOCKSTEP_WINDOW,
     MAX_ABS,
     ClockMessage,
+    ControlMessage,
     ProgressMessage,
     Rejected,
     StatusMessage,
@@ -42,6 +43,7 @@ from swarm.messages import (
     control_key,
     decode_clock,
     decode_control,
+    faults_key,
     lockstep_report_every,
     past_batches,
     past_key,
@@ -64,6 +66,7 @@ MAX_EVENTS = 10_000  # mode changes kept for the robot's .json
 PARENT_GONE_GRACE = 0.05  # s of wall time to wait for a vanished parent's last samples
 CRASH_GRACE = 0.2  # s a robot crashing at --crash-at waits, its last pose sent, before it kills itself
 PAST_TIMEOUT = 2.0  # s a re-attached robot waits for its new parent's past (it answers within milliseconds)
+FAULTS_TIMEOUT = 1.0  # s a starting robot waits for the fault commands a running one applied
 PARENT_ABSENT_GRACE = 2.0  # s of wall time a restarted robot ticks before it takes an absent parent as lost
 
 
@@ -95,6 +98,9 @@ class RobotNode:
         self.clock: ClockMessage | None = None
         self.parent_inbox, self.ctl_inbox = Inbox(), Inbox()
         self.faults: list[FaultSpec] = [*sc.faults, *(faults or [])]
+        # The fault commands applied at run time (encoded), for a robot that starts later (a restart) to apply
+        # too: replaced, not changed, so that the queryable's thread reads one whole tuple.
+        self.fault_commands: tuple[bytes, ...] = ()
         # A lockstep parent may run up to the clock's window ahead of this robot.
         future = FUTURE_TOLERANCE + (window * sc.dt if clock_mode == "lockstep" else 0.0)
         self.link = ParentLink(self.ctrl, self.counters, self.reject, sc.dt, future)
@@ -152,6 +158,8 @@ class RobotNode:
             maxlen=math.ceil(reach / sc.dt) + HISTORY_LEN + ahead + 1 if reach > 0 else 0)
         if reach > 0:
             self.subs.append(self.session.declare_queryable(past_key(name, robot_id), self.answer_past_query))
+        self.take_faults_in_force()
+        self.subs.append(self.session.declare_queryable(faults_key(name, robot_id), self.answer_faults_query))
         # Declared last: whoever sees the token may rely on the subscriptions above being in place.
         self.token = self.session.liveliness().declare_token(alive_key(name, robot_id))
         self.last_status = 0.0
@@ -279,6 +287,54 @@ class RobotNode:
             for msg in past_batches(self.id, entries, time.time()):
                 query.reply(query.key_expr, msg.encode())
 
+    def take_faults_in_force(self) -> None:
+        """The fault commands that a running robot (its parent, or for the root its first child) applied at run
+        time, applied here in the same order: a robot restarted after a ``swarm fault`` or a dashboard's slider
+        would otherwise run its link without the fault in force.  Subscribed to control/** already, so a command
+        sent meanwhile comes after them (or twice, which changes nothing)."""
+        tree = self.sc.tree
+        i = tree.index(self.id)
+        parent = int(tree.parent[i])
+        ask = tree.ids[parent] if parent >= 0 else next((tree.ids[j] for j in range(len(tree.ids))
+                                                         if int(tree.parent[j]) == i), None)
+        if ask is None:
+            return
+        replies = self.session.get(faults_key(self.sc.name, ask), timeout=FAULTS_TIMEOUT,
+                                   consolidation=zenoh.ConsolidationMode.NONE)
+        for r in replies:
+            if r.ok is not None:
+                cmd = decode_control(r.ok.payload.to_bytes())
+                if isinstance(cmd, Rejected):
+                    self.reject("control_" + cmd.reason, cmd.detail)
+                elif cmd.command in ("fault", "clear_faults"):
+                    self.apply_fault_command(cmd, 0.0, " (in force when it started)")
+
+    def answer_faults_query(self, query: Any) -> None:
+        """A starting robot's query of the fault commands applied here (on a Zenoh thread: nothing may raise)."""
+        with contextlib.suppress(Exception):
+            for payload in self.fault_commands:
+                query.reply(query.key_expr, payload)
+
+    def apply_fault_command(self, cmd: ControlMessage, t: float, note: str = "") -> None:
+        """A fault (merged into those in force, field by field) or a clear of them all, and rebuild the shaper;
+        an event at swarm time ``t`` says which (with ``note``)."""
+        if cmd.command == "fault":
+            try:
+                spec = cmd.args.get("spec")
+                if not isinstance(spec, str):
+                    raise FaultError('args.spec: expected a fault like "m->s1:drop=0.3"')
+                self.faults.append(parse_fault(spec))
+            except FaultError as exc:
+                self.reject("control_bad_fault", str(exc))
+                return
+            self.fault_commands = (*self.fault_commands, cmd.encode())
+            self.event(t, f"fault {spec}{note}")
+        else:
+            self.faults = []
+            self.fault_commands = (cmd.encode(),)  # what came before it is gone
+            self.event(t, f"clear_faults{note}")
+        self.configure_shaper()
+
     # --- inputs ---------------------------------------------------------------------------------------
 
     def handle_control(self) -> None:
@@ -311,19 +367,8 @@ class RobotNode:
                 self.configure_shaper()
             elif cmd.command == "stop":
                 raise Stop
-            elif cmd.command == "fault":
-                try:
-                    spec = cmd.args.get("spec")
-                    if not isinstance(spec, str):
-                        raise FaultError('args.spec: expected a fault like "m->s1:drop=0.3"')
-                    self.faults.append(parse_fault(spec))
-                except FaultError as exc:
-                    self.reject("control_bad_fault", str(exc))
-                    continue
-                self.configure_shaper()
-            elif cmd.command == "clear_faults":
-                self.faults = []
-                self.configure_shaper()
+            elif cmd.command in ("fault", "clear_faults"):
+                self.apply_fault_command(cmd, self.swarm_now())
 
     def swarm_now(self) -> float:
         """The swarm's current time: the tick's in lockstep, the wall clock's (scaled by speed) in real time."""

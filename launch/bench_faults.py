@@ -190,7 +190,7 @@ class RobotRun:
         """The robot's mode at each time of t (from the mode changes in its counters; "ok" without them)."""
         out = np.full(len(t), "ok", dtype=object)
         for when, what in (self.counters or {}).get("events", []):
-            if not what.startswith("reattached"):
+            if not what.startswith(("reattached", "fault", "clear_faults")):  # those are no modes
                 out[t >= when - 1e-9] = what
         return out
 

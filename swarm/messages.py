@@ -7,6 +7,8 @@ Keys (``<swarm>`` is the scenario's name):
 * ``swarm/<swarm>/robot/<id>/tick``   lockstep only: a ``ProgressMessage`` every half clock window of ticks
 * ``swarm/<swarm>/robot/<id>/past``   a queryable: the robot's recent samples (``?from=K``: from tick K on), as
   lockstep batches of ``PoseMessage`` (``past_batches``), for a grandchild that re-attaches to it
+* ``swarm/<swarm>/robot/<id>/faults`` a queryable: the fault commands (``ControlMessage``) the robot applied since
+  it started (or took over when it started), one reply each in order, for a robot that starts after them
 * ``swarm/<swarm>/alive/<id>``        the robot's liveliness token
 * ``swarm/<swarm>/clock``             ``ClockMessage``: the shared epoch (real time) or the tick to run (lockstep)
 * ``swarm/<swarm>/control/<command>`` ``ControlMessage`` from an operator or the dashboard
@@ -70,6 +72,10 @@ def progress_key(swarm: str, robot: str) -> str:
 
 def past_key(swarm: str, robot: str) -> str:
     return f"swarm/{swarm}/robot/{robot}/past"
+
+
+def faults_key(swarm: str, robot: str) -> str:
+    return f"swarm/{swarm}/robot/{robot}/faults"
 
 
 LOCKSTEP_WINDOW = 200  # default lockstep window, ticks: wide enough that each robot sends full batches (BATCH_MAX)

@@ -702,3 +702,35 @@ def test_a_robot_whose_state_leaves_what_messages_carry_stops_saying_so(tmp_path
             "carry): the gains are too high for dt, or the errors too large") in res.stderr, res.stderr
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert "m" in summary["failed"] and summary["diverged"]["m"] == 0.0, summary
+
+
+def test_a_fault_set_at_run_time_survives_the_robot_s_restart(tmp_path: Path) -> None:
+    """s1 killed and restarted by the launcher after `swarm fault m->s1:drop=0.3`: the new process used to run its
+    link fault-free (delivered = received), the fault lost with the old process's memory."""
+    import zenoh
+
+    from launch.zenoh_config import client_config
+    from swarm.messages import ControlMessage, control_key
+
+    text = (ROOT / "swarm" / "scenarios" / "paper.toml").read_text()
+    scenario = tmp_path / "restart.toml"
+    scenario.write_text(text.replace('name = "paper"', 'name = "paper"\nrestart = true', 1))
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    out = tmp_path / "launch"
+    with running(swarm_cmd("launch", str(scenario), "--kill", "s1@4", "--duration", "14", "--dt", "0.02",
+                           "--no-dashboard", "--quiet", "--listen", ep, "--out", str(out)),
+                 tmp_path / "launch.log") as proc:
+        assert wait_for(lambda: (out / "robots" / "s1.csv").exists(), 30), (tmp_path / "launch.log").read_text()
+        session = zenoh.open(client_config([ep]))
+        try:
+            time.sleep(0.5)
+            spec = "m->s1:drop=0.3,seed=7"
+            session.put(control_key("paper", "fault"), ControlMessage("fault", sender="test",
+                                                                      args={"spec": spec}).encode())
+            assert proc.wait(timeout=90) == 0, (tmp_path / "launch.log").read_text()
+        finally:
+            session.close()
+    s1 = json.loads((out / "robots" / "s1.json").read_text())  # the restarted process's (the killed one wrote none)
+    assert [what for _, what in s1["events"] if what.startswith("fault")] == [f"fault {spec} (in force when it "
+                                                                              "started)"], s1["events"]
+    assert 0.55 < s1["delivered"] / s1["received"] < 0.85, s1  # 30 % of m's messages dropped on the link
