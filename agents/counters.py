@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections import Counter, deque
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -85,17 +86,32 @@ class RobotCounters:
                 if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)}
 
 
-def save_counters(path: Path, counters: dict[str, Any]) -> None:
-    """Write a robot's counters to ``path`` as JSON; the counters of an earlier process of the same robot (it
-    was restarted) that are there already move into the new file's ``earlier_runs``, oldest first."""
-    earlier: list[Any] = []
-    if path.exists():
-        text = path.read_text()
-        try:
-            old = json.loads(text)
-        except ValueError:
-            old = {"unreadable": text}  # cut short by a kill: kept as it is
-        if isinstance(old, dict):
-            earlier = [*old.pop("earlier_runs", []), old]
+def earlier_runs(path: Path) -> list[Any]:
+    """The counters of the robot's earlier processes that ``path`` holds already (it was restarted), oldest first:
+    the file's own ``earlier_runs`` and then the file itself (one cut short by a kill kept as its text)."""
+    if not path.exists():
+        return []
+    text = path.read_text()
+    try:
+        old = json.loads(text)
+    except ValueError:
+        old = {"unreadable": text}
+    if not isinstance(old, dict):
+        return []
+    return [*old.pop("earlier_runs", []), old]
+
+
+def write_counters(path: Path, counters: dict[str, Any], earlier: list[Any]) -> None:
+    """Write a robot's counters to ``path`` as strict JSON (NaN as null), with ``earlier`` as ``earlier_runs``:
+    whole or not at all (a new file moved over the old), since a running robot rewrites it every few seconds and
+    a kill may come at any moment."""
     doc = {**counters, "earlier_runs": earlier} if earlier else counters
-    path.write_text(json.dumps(json_ready(doc), indent=1, allow_nan=False) + "\n")  # strict: NaN as null
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(json_ready(doc), indent=1, allow_nan=False) + "\n")
+    os.replace(tmp, path)
+
+
+def save_counters(path: Path, counters: dict[str, Any]) -> None:
+    """Write a robot's counters to ``path``; the counters of an earlier process of the same robot (it was
+    restarted) that are there already move into the new file's ``earlier_runs``, oldest first."""
+    write_counters(path, counters, earlier_runs(path))

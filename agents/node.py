@@ -18,7 +18,7 @@ import numpy as np
 import zenoh
 
 from agents.controller import RobotController, TickOutput
-from agents.counters import RobotCounters, save_counters
+from agents.counters import RobotCounters, earlier_runs, write_counters
 from agents.guard import ClockGuard, RejectLog
 from agents.link import Inbox
 from agents.parent_link import ParentLink
@@ -26,7 +26,7 @@ from launch.alive import AlreadyRunning, still_alive
 from launch.zenoh_config import LoginRefusedError, client_config, open_session
 from swarm.body import SimulatedUnicycle
 from swarm.delay_buffer import ReadKind
-from swarm.faults import FaultError, FaultSpec, LinkShaper, link_name, link_spec, parse_fault
+from swarm.faults import FaultError, FaultSpec, LinkShaper, format_fault, link_name, link_spec, parse_fault
 from swarm.messages import (
     BATCH_MAX,
     HISTORY_LEN,
@@ -57,6 +57,9 @@ from swarm.scenario import Scenario
 from swarm.tick import tick_time
 
 STATUS_PERIOD = 0.25  # s of wall time between status messages
+# s of wall time between writes of the counters file while running: a robot killed (SIGKILL, a crash) cannot
+# write it at its end, and its restart's file would have lost all it counted.
+COUNTERS_EVERY = 5.0
 FIRST_CLOCK_TIMEOUT = 60.0  # s to wait for the swarm's clock
 LOCKSTEP_PARENT_WAIT = 5.0  # s to wait for the parent's previous tick in lockstep before going on without it
 CATCH_UP_LIMIT = 1.0  # s: later than this, skip ticks instead of running them back to back
@@ -111,6 +114,8 @@ class RobotNode:
         self.ever_alive: set[str] = set()
         self.out = out
         self.record = None
+        self.earlier_runs: list[Any] = []  # the counters of this robot's earlier processes (it was restarted)
+        self.counters_saved = time.monotonic()
         self.write_error: str | None = None  # why close() could not write this robot's files, if it could not
         self.restarted = start_pose is not None
         self.mode = "ok"
@@ -130,6 +135,7 @@ class RobotNode:
             # Appended to: a restarted robot continues its own record.  Line-buffered: one write per tick, so
             # the record is complete up to the last tick even if the process is killed (SIGKILL, a crash).
             path = out / f"{robot_id}.csv"
+            self.earlier_runs = earlier_runs(out / f"{robot_id}.json")
             self.record = path.open("a", buffering=1)
             if path.stat().st_size and not _ends_with_newline(path):
                 self.record.write("\n")  # the last process's line cut short (a disk that filled up): not this one's
@@ -461,6 +467,26 @@ class RobotNode:
         numbers.update({f"rejected_{r}": float(n) for r, n in self.counters.rejected.items()})
         msg = StatusMessage(id=self.id, parent=self.ctrl.parent_id, state=self.state, k=k, t=t, counters=numbers)
         self.pub_status.put(msg.encode())
+        if self.out is not None and now - self.counters_saved >= COUNTERS_EVERY:
+            self.counters_saved = now
+            with contextlib.suppress(OSError):  # its end's write says what went wrong, if it still does
+                self.save_counters(closed=False)
+
+    def save_counters(self, closed: bool) -> None:
+        """This robot's counters file: its counters, events, parent, link figures and faults in force; ``closed``:
+        written at its end (False: a snapshot of a running robot, the last one of a robot that was killed)."""
+        assert self.out is not None
+        doc: dict[str, Any] = {**self.counters.as_dict(), "events": self.events, "parent": self.ctrl.parent_id,
+                               "first_tick_wall": self.first_tick_wall, "last_tick_wall": self.last_tick_wall,
+                               "closed": closed}
+        drop_rate = self.link.drop_rate()
+        if drop_rate is not None:
+            doc["drop_rate"] = drop_rate
+            doc["parent_ticks"], doc["parent_ticks_delivered"] = self.link.ticks_followed()
+        if self.link.shaper is not None:
+            doc["link_fault"] = format_fault(self.link.shaper.spec) if self.link.shaper.spec.active else None
+            doc.update({f"shaper_{n}": v for n, v in self.link.shaper.counters().items()})
+        write_counters(self.out / f"{self.id}.json", doc, self.earlier_runs)
 
     # --- clocks ---------------------------------------------------------------------------------------
 
@@ -610,9 +636,7 @@ class RobotNode:
             if self.record is not None:
                 self.record.close()
             if self.out is not None:
-                counters = {**self.counters.as_dict(), "events": self.events, "parent": self.ctrl.parent_id,
-                            "first_tick_wall": self.first_tick_wall, "last_tick_wall": self.last_tick_wall}
-                save_counters(self.out / f"{self.id}.json", counters)
+                self.save_counters(closed=True)
         except OSError as exc:
             # The session is closed whatever happened here: its callback threads would keep the process alive.
             self.write_error = f"robot {self.id}: could not write its files in {self.out}: {exc.strerror or exc}"

@@ -704,9 +704,10 @@ def test_a_robot_whose_state_leaves_what_messages_carry_stops_saying_so(tmp_path
     assert "m" in summary["failed"] and summary["diverged"]["m"] == 0.0, summary
 
 
-def test_a_fault_set_at_run_time_survives_the_robot_s_restart(tmp_path: Path) -> None:
+def test_a_fault_set_at_run_time_and_the_counters_survive_the_robot_s_restart(tmp_path: Path) -> None:
     """s1 killed and restarted by the launcher after `swarm fault m->s1:drop=0.3`: the new process used to run its
-    link fault-free (delivered = received), the fault lost with the old process's memory."""
+    link fault-free (delivered = received), the fault lost with the old process's memory; and the killed
+    process's counters were lost (it wrote them only at its end)."""
     import zenoh
 
     from launch.zenoh_config import client_config
@@ -717,7 +718,7 @@ def test_a_fault_set_at_run_time_survives_the_robot_s_restart(tmp_path: Path) ->
     scenario.write_text(text.replace('name = "paper"', 'name = "paper"\nrestart = true', 1))
     ep = f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "launch"
-    with running(swarm_cmd("launch", str(scenario), "--kill", "s1@4", "--duration", "14", "--dt", "0.02",
+    with running(swarm_cmd("launch", str(scenario), "--kill", "s1@7", "--duration", "14", "--dt", "0.02",
                            "--no-dashboard", "--quiet", "--listen", ep, "--out", str(out)),
                  tmp_path / "launch.log") as proc:
         assert wait_for(lambda: (out / "robots" / "s1.csv").exists(), 30), (tmp_path / "launch.log").read_text()
@@ -734,3 +735,7 @@ def test_a_fault_set_at_run_time_survives_the_robot_s_restart(tmp_path: Path) ->
     assert [what for _, what in s1["events"] if what.startswith("fault")] == [f"fault {spec} (in force when it "
                                                                               "started)"], s1["events"]
     assert 0.55 < s1["delivered"] / s1["received"] < 0.85, s1  # 30 % of m's messages dropped on the link
+    assert s1["link_fault"] == spec and s1["shaper_dropped"] > 0 and s1["closed"] is True, s1
+    # The killed process wrote its counters while it ran (every 5 s): its restart keeps them.
+    killed = s1["earlier_runs"]
+    assert len(killed) == 1 and killed[0]["closed"] is False and killed[0]["ticks"] >= 200, killed
