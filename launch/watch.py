@@ -10,6 +10,7 @@ from typing import Any
 
 import zenoh
 
+from launch.rates import RateWindow, drop_rate
 from launch.zenoh_config import undeclare_all
 from swarm.messages import Rejected, StatusMessage, alive_key, decode_status, robot_of_key, status_key
 
@@ -26,7 +27,11 @@ class RobotView:
     status_wall: float = 0.0
     rate_hz: float = float("nan")
     _rate_ref: tuple[float, int] | None = None
-    parent_ticks: float = float("nan")
+    # Its status' counts of its parent's ticks and of those that reached it, over the last RATE_WINDOW s: the
+    # drop rate of now, as the dashboard shows it (the robot's own is over the whole run, in which a fault
+    # cleared long ago still shows, and a delay's samples in flight count as lost).
+    parent_ticks: RateWindow = field(default_factory=RateWindow)
+    parent_delivered: RateWindow = field(default_factory=RateWindow)
 
     def state(self, now: float) -> str:
         if self.status is not None and self.status.state in ("done", "stopped"):
@@ -84,19 +89,24 @@ class SwarmWatch:
             msg = decode_status(sample.payload.to_bytes(), rid)
             if isinstance(msg, Rejected) or rid is None:
                 return
-            now = time.monotonic()
-            with self.lock:
-                v = self._view(rid)
-                v.parent = msg.parent
-                if v._rate_ref is None or now - v._rate_ref[0] > 5.0:
-                    v._rate_ref = (now, msg.k)
-                elif now - v._rate_ref[0] > 0.5:
-                    v.rate_hz = (msg.k - v._rate_ref[1]) / (now - v._rate_ref[0])
-                    if now - v._rate_ref[0] > 2.0:
-                        v._rate_ref = (now, msg.k)
-                v.status, v.status_wall = msg, now
+            self.on_status_message(rid, msg, time.monotonic())
         except Exception:  # a bad status must never take the watcher down
             pass
+
+    def on_status_message(self, rid: str, msg: StatusMessage, now: float) -> None:
+        """A robot's validated status, arrived at monotonic time ``now``."""
+        with self.lock:
+            v = self._view(rid)
+            v.parent = msg.parent
+            if v._rate_ref is None or now - v._rate_ref[0] > 5.0:
+                v._rate_ref = (now, msg.k)
+            elif now - v._rate_ref[0] > 0.5:
+                v.rate_hz = (msg.k - v._rate_ref[1]) / (now - v._rate_ref[0])
+                if now - v._rate_ref[0] > 2.0:
+                    v._rate_ref = (now, msg.k)
+            v.status, v.status_wall = msg, now
+            v.parent_ticks.add(msg.t, msg.counters.get("parent_ticks", float("nan")))
+            v.parent_delivered.add(msg.t, msg.counters.get("parent_ticks_delivered", float("nan")))
 
     def snapshot(self) -> list[dict[str, Any]]:
         """One row per robot: parent, rate, misses, latency, drops, errors and state."""
@@ -104,11 +114,14 @@ class SwarmWatch:
         with self.lock:
             views = list(self.robots.values())
             ticks = {v.id: v.counter("ticks") for v in views}
+            windowed = {v.id: drop_rate(v.parent_delivered.rate(), v.parent_ticks.rate()) for v in views}
         rows = []
         for v in views:
             received = v.counter("delivered")
             parent_ticks = ticks.get(v.parent, float("nan")) if v.parent else float("nan")
             drops = max(0.0, parent_ticks - received) if v.parent else float("nan")
+            whole_run = (v.counter("drop_rate") if v.status and "drop_rate" in v.status.counters
+                         else drops / parent_ticks if v.parent and parent_ticks > 0 else float("nan"))
             rows.append({
                 "id": v.id,
                 "parent": v.parent,
@@ -116,10 +129,10 @@ class SwarmWatch:
                 "rate_hz": v.rate_hz,
                 "deadline_misses": v.counter("deadline_misses"),
                 "latency_p50_ms": v.counter("latency_p50_ms"),
-                # The robot's own count (ticks of its parent it never got) is exact; the difference of
-                # two robots' counters read at different instants is only a fallback.
-                "drop_rate": v.counter("drop_rate") if v.status and "drop_rate" in v.status.counters
-                else drops / parent_ticks if v.parent and parent_ticks > 0 else float("nan"),
+                # Over the window once it spans half a second; before, the robot's own count over the run
+                # (ticks of its parent it never got), or the difference of two robots' counters read at
+                # different instants as the last resort.
+                "drop_rate": windowed[v.id] if windowed[v.id] == windowed[v.id] else whole_run,
                 "rejected": v.counter("rejected_total"),
                 "e12": v.counter("last_e12"),
                 "e3": v.counter("last_e3"),

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from launch.rates import RATE_WINDOW
 from swarm.faults import FaultError, FaultSpec, link_spec, parse_fault
 from swarm.messages import PoseMessage, StatusMessage
 from swarm.scenario import load_scenario, with_generated_formation
@@ -288,7 +289,7 @@ def test_rates_keep_one_pose_sample_per_rate_step_and_restart_with_the_robot() -
         m.on_pose(pose("m", k, 0.0, 0.0), 1000.0 + k * 0.01)
     assert m.tick_rate("m", 1000.0 + 4.99) == pytest.approx(100.0)
     kept = m.tracks["m"].wall_ticks.samples
-    assert len(kept) <= wm.RATE_WINDOW / wm.RATE_STEP + 2
+    assert len(kept) <= RATE_WINDOW / wm.RATE_STEP + 2
     assert all(b[0] - a[0] >= wm.RATE_STEP - 1e-9 for a, b in zip(kept, list(kept)[1:], strict=False))
     m.on_pose(pose("m", 3, 0.0, 0.0), 1005.0)  # restarted: its time went back
     assert list(m.tracks["m"].wall_ticks.samples) == [(1005.0, 3.0)]

@@ -154,3 +154,33 @@ def test_a_very_narrow_terminal_gets_fewer_columns_not_broken_numbers(width: int
         assert any(re.fullmatch(r"[\d.]+(e-?\d+)?", c) and math.isclose(float(c), r["e12"], rel_tol=5e-3)
                    for c in cells), (width, cells)
     assert sum(line.split()[0] in sc.tree.ids for line in lines if line.split()) == 3
+
+
+def test_the_live_drops_are_those_of_the_last_seconds_not_of_the_whole_run() -> None:
+    """20 % of m's ticks lost over the first 10 s, none after (the fault cleared), then a 0.5 s delay whose samples
+    are always in flight: the table read 10 % at 20 s, the robot's count over the run, and a delay as drops."""
+    from swarm.messages import StatusMessage
+
+    w = SwarmWatch(session=None, swarm="paper", robots={})
+    ticks = delivered = 0.0
+
+    def status(t: float) -> None:
+        c = {"parent_ticks": ticks, "parent_ticks_delivered": delivered,
+             "drop_rate": 1.0 - delivered / ticks if ticks else 0.0}
+        w.on_status_message("s1", StatusMessage(id="s1", parent="m", state="ok", k=round(t * 100), t=t,
+                                                counters=c), 1000.0 + t)
+
+    for i in range(1, 81):  # 20 s at 4 statuses a second, 100 parent ticks a second
+        t = i * 0.25
+        ticks += 25
+        delivered += 20 if t <= 10.0 else 25
+        status(t)
+    row = next(r for r in w.snapshot() if r["id"] == "s1")
+    assert row["drop_rate"] == 0.0 and w.robots["s1"].counter("drop_rate") == pytest.approx(0.1)
+    for i in range(81, 121):  # a 0.5 s delay from 20 s: 50 ticks always on their way, then all arrive again
+        t = i * 0.25
+        ticks += 25
+        delivered += 25 if i > 82 else 0
+        status(t)
+    row = next(r for r in w.snapshot() if r["id"] == "s1")
+    assert row["drop_rate"] == 0.0, row

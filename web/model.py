@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from launch.rates import RateWindow, drop_rate
 from swarm.faults import FaultSpec, format_fault, link_name, link_spec, split_link
 from swarm.messages import PoseMessage, StatusMessage
 
@@ -22,7 +23,6 @@ STALE_AFTER = 1.0  # s of wall time without a new pose sample: the robot is "sta
 TRAIL_SECONDS = 20.0  # s of swarm time behind each robot
 PLOT_SECONDS = 60.0  # s of swarm time in the plots
 TRAIL_BUDGET = 6000  # trail points of all robots together (what one line-segments update carries)
-RATE_WINDOW = 4.0  # s of swarm time over which tick, delivery and drop rates are measured
 RATE_STEP = 0.2  # s of swarm time between the pose samples a rate is measured from (the table shows it at 5 Hz)
 RESTART_JUMP = 0.5  # s: a sample this much older than the last one means the robot (or the swarm) restarted
 
@@ -264,41 +264,6 @@ class TrailBank:
         ca = faded(base, 0.1 + fade * np.clip((newest - a[:, 0]) / self.horizon, 0, 1)[:, None])
         cb = faded(base, 0.1 + fade * np.clip((newest - b[:, 0]) / self.horizon, 0, 1)[:, None])
         return np.stack((a[:, 1:], b[:, 1:]), axis=1), np.stack((ca, cb), axis=1)
-
-
-class RateWindow:
-    """d(count)/d(swarm time) over the last ``window`` s, from (t, count) samples (counters of status messages)."""
-
-    def __init__(self, window: float = RATE_WINDOW) -> None:
-        self.window = window
-        self.samples: deque[tuple[float, float]] = deque()
-
-    def add(self, t: float, count: float) -> None:
-        if not (math.isfinite(t) and math.isfinite(count)):
-            return
-        if self.samples and (t < self.samples[-1][0] - 1e-9 or count < self.samples[-1][1]):
-            self.samples.clear()  # a restart: counters and time start again
-        if self.samples and t <= self.samples[-1][0] + 1e-9:
-            return  # no tick since the last one (paused): nothing new
-        self.samples.append((t, count))
-        while len(self.samples) > 2 and self.samples[1][0] <= t - self.window:
-            self.samples.popleft()
-
-    def rate(self, min_span: float = 0.5) -> float:
-        if len(self.samples) < 2:
-            return float("nan")
-        (t0, c0), (t1, c1) = self.samples[0], self.samples[-1]
-        return (c1 - c0) / (t1 - t0) if t1 - t0 >= min_span else float("nan")
-
-    def clear(self) -> None:
-        self.samples.clear()
-
-
-def drop_rate(delivered_per_s: float, parent_ticks_per_s: float) -> float:
-    """The share of the parent's samples that were not delivered to the child, in [0, 1]; nan if unknown."""
-    if not (math.isfinite(delivered_per_s) and math.isfinite(parent_ticks_per_s)) or parent_ticks_per_s <= 0:
-        return float("nan")
-    return min(1.0, max(0.0, 1.0 - delivered_per_s / parent_ticks_per_s))
 
 
 def robot_state(*, alive: bool, ever_alive: bool, status_state: str | None, sample_age: float | None) -> str:
