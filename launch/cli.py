@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
+import signal
 import sys
 
-from launch.out_dir import OutDirError
+from launch.out_dir import OutDirError, Stopped
 from swarm.options import OneLineParser
 from swarm.scenario import ScenarioError, builtin_names
 
@@ -43,3 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, OutDirError) as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 2
+    except Stopped as exc:
+        with contextlib.suppress(OSError):  # after SIGHUP the terminal may be gone
+            print(f"swarm: stopped by {signal.Signals(exc.signum).name}", file=sys.stderr)
+        return 128 + exc.signum  # the shell's convention, as 130 for Ctrl-C

@@ -6,9 +6,13 @@ from __future__ import annotations
 import contextlib
 import os
 import shutil
+import signal
 import tempfile
+import threading
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
+from types import FrameType, TracebackType
+from typing import Any
 
 # What a run writes into its --out folder (the figures with --plot): all of an earlier run's go before a new run
 # starts, so that the folder never mixes two runs.
@@ -66,29 +70,78 @@ def _remove_abandoned(folders: Iterable[Path]) -> None:
         shutil.rmtree(d, ignore_errors=True)
 
 
+# Stopping a run from outside (`timeout`, a job scheduler, a closed terminal) is as much the user's as Ctrl-C; at
+# their default these end the process where it is, leaving a half-written file in the staging folder.
+STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
+
+
+class Stopped(BaseException):
+    """A stop signal raised where the run is, as Python raises KeyboardInterrupt on Ctrl-C, so that the same
+    ``finally`` blocks run. Not an ``Exception``: no handler of a command's own errors must take it for one."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+class _StopSignals:
+    """Within it, SIGTERM and SIGHUP raise Stopped until ``hold()``, and after it wait for its end: a stop a
+    moment later is better than results half moved into place, or a staging folder half removed. Only where
+    they are at their default: nohup's ignored SIGHUP stays ignored, and ``swarm launch``'s handlers, which stop
+    its run and then write its results, stay its own."""
+
+    def __init__(self) -> None:
+        self.held = False
+        self.pending: list[int] = []
+        self.old: dict[int, Any] = {}  # the handlers it replaced
+
+    def __enter__(self) -> _StopSignals:
+        if threading.current_thread() is threading.main_thread():  # (the only thread that may set handlers)
+            self.old = {sig: signal.signal(sig, self._on_signal) for sig in STOP_SIGNALS
+                        if signal.getsignal(sig) == signal.SIG_DFL}
+        return self
+
+    def _on_signal(self, signum: int, frame: FrameType | None) -> None:
+        if not self.held:
+            raise Stopped(signum)
+        self.pending.append(signum)
+
+    def hold(self) -> None:
+        self.held = True
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        for sig, handler in self.old.items():
+            signal.signal(sig, handler)
+        if self.pending and kind is None:
+            raise Stopped(self.pending[0])
+
+
 @contextlib.contextmanager
 def staged_results(out: Path, results: Sequence[str] = RESULTS) -> Iterator[Path]:
     """A new folder inside ``out`` to write a run's results into. When the block ends normally, what was written
-    replaces the earlier run's results (all of them go, so the folder never mixes two runs); on an error or Ctrl-C the
-    staging folder goes and the earlier results stay as they were, so a run that fails or is stopped half-way
-    loses nothing and leaves no file cut short."""
+    replaces the earlier run's results (all of them go, so the folder never mixes two runs); on an error, Ctrl-C,
+    SIGTERM or SIGHUP the staging folder goes and the earlier results stay as they were, so a run that fails or
+    is stopped half-way loses nothing and leaves no file cut short."""
     _remove_abandoned(out.glob(f"{STAGING_PREFIX}*"))
     try:
         stage = Path(tempfile.mkdtemp(prefix=STAGING_PREFIX, dir=out))
         _mark_as_mine(stage)
     except OSError as exc:
         raise OutDirError(f"--out {out}: {exc.strerror or exc}") from None
-    try:
-        yield stage
-        written = [name for name in results if (stage / name).exists()]
-        if written:  # a run that wrote nothing (no tick to write) replaces nothing
-            for name in results:
-                if name not in written:
-                    (out / name).unlink(missing_ok=True)
-            for name in written:
-                os.replace(stage / name, out / name)
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
+    with _StopSignals() as signals:
+        try:
+            yield stage
+            signals.hold()
+            written = [name for name in results if (stage / name).exists()]
+            if written:  # a run that wrote nothing (no tick to write) replaces nothing
+                for name in results:
+                    if name not in written:
+                        (out / name).unlink(missing_ok=True)
+                for name in written:
+                    os.replace(stage / name, out / name)
+        finally:
+            signals.hold()
+            shutil.rmtree(stage, ignore_errors=True)
 
 
 def temporary_run_dir(name: str) -> Path:

@@ -143,3 +143,33 @@ def remove_run_folder(tmp_path: Path) -> Iterator[None]:
         yield
     finally:
         shutil.rmtree(tmp_path, ignore_errors=True)
+
+
+_STOPPED_WHILE_WRITING = """
+import os, signal, sys, time
+from pathlib import Path
+import {module} as patched
+
+def stopped(*args, **kwargs):
+    into = next(a for a in args if isinstance(a, Path))  # the staged file, or the staging folder
+    (into / "trajectory.csv" if into.is_dir() else into).write_text("t,robot\\n0.0,m")  # half a file
+    os.kill(os.getpid(), {sig})
+    time.sleep(2)  # where a signal handled by raising leaves it at once
+
+patched.{func} = stopped
+from swarm.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def stopped_while_writing(module: str, func: str, sig: int, argv: list[str],
+                          ignored: bool = False) -> subprocess.CompletedProcess[str]:
+    """Run ``swarm *argv`` with ``module.func``, which writes its results, replaced by one that writes half a file
+    and then gets ``sig``: at its default, as a command typed in a terminal has it, or ignored (as under nohup)."""
+
+    def dispositions() -> None:
+        signal.signal(sig, signal.SIG_IGN if ignored else signal.SIG_DFL)
+
+    script = _STOPPED_WHILE_WRITING.format(module=module, func=func, sig=int(sig))
+    return subprocess.run([sys.executable, "-c", script, *argv], capture_output=True, text=True, timeout=120,
+                          env=env(), cwd=ROOT, preexec_fn=dispositions)

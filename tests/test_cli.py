@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import re
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -13,7 +14,7 @@ import pytest
 
 from launch.cli import build_parser
 from launch.cli import main as swarm_main
-from tests.procs import ROOT, env
+from tests.procs import ROOT, env, stopped_while_writing
 
 
 @pytest.mark.parametrize(
@@ -290,6 +291,31 @@ def test_a_sim_stopped_half_way_leaves_the_earlier_results_whole(tmp_path: Path,
         swarm_main(["sim", "paper", "--duration", "2", "--out", str(out), "--quiet"])
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(before) == ["summary.json", "trajectory.csv"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_a_sim_stopped_by_a_signal_while_writing_leaves_the_earlier_results_whole(tmp_path: Path,
+                                                                                  sig: signal.Signals) -> None:
+    """`timeout`, a job scheduler or a closed terminal stop a run as Ctrl-C does: it ended at once where it was,
+    leaving its half-written trajectory.csv in a hidden folder of --out until the next run there."""
+    out = tmp_path / "a"
+    assert swarm_main(["sim", "paper", "--duration", "1", "--out", str(out), "--quiet"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    res = stopped_while_writing("launch.sim_cmd", "write_trajectory", sig,
+                                ["sim", "paper", "--duration", "2", "--out", str(out), "--quiet"])
+    assert res.returncode == 128 + sig, res
+    assert res.stderr.strip().splitlines() == [f"swarm: stopped by {sig.name}"], res.stderr
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(before) == ["summary.json", "trajectory.csv"]
+
+
+def test_a_stop_signal_the_caller_ignores_stays_ignored(tmp_path: Path) -> None:
+    """Under nohup a closed terminal must not stop the run."""
+    out = tmp_path / "a"
+    res = stopped_while_writing("launch.sim_cmd", "write_trajectory", signal.SIGHUP,
+                                ["sim", "paper", "--duration", "1", "--out", str(out), "--quiet"], ignored=True)
+    assert res.returncode == 0, res
+    assert sorted(p.name for p in out.iterdir()) == ["summary.json", "trajectory.csv"]
 
 
 def test_the_summary_table_keeps_its_numbers_whole_in_80_columns(tmp_path: Path) -> None:

@@ -5,13 +5,14 @@ from __future__ import annotations
 import json
 import math
 import re
+import signal
 import subprocess
 from pathlib import Path
 
 import pytest
 
 from launch.cli import main
-from tests.procs import ROOT, env, swarm_cmd
+from tests.procs import ROOT, env, stopped_while_writing, swarm_cmd
 
 
 def robot_records(trajectory: Path, folders: dict[str, Path]) -> None:
@@ -138,6 +139,22 @@ def test_a_refused_report_leaves_the_earlier_results_in_its_folder(sim_run: Path
     assert main(["report", "paper", "--duration", "2", str(tmp_path / "run"), "--out", str(out), "--quiet"]) == 2
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(before) == ["fig3.png", "fig4.png", "fig5.png", "fig6.png", "summary.json", "trajectory.csv"]
+
+
+def test_a_report_stopped_by_sigterm_while_writing_leaves_the_earlier_results_whole(sim_run: Path,
+                                                                                   tmp_path: Path) -> None:
+    """SIGTERM (`timeout`, a job scheduler) ends it as Ctrl-C does, in one line with exit 143: it ended where it
+    was, leaving a half-written trajectory.csv in a hidden folder of --out."""
+    robot_records(sim_run / "trajectory.csv", {rid: tmp_path / "run" for rid in ("m", "s1", "s2")})
+    out = tmp_path / "report"
+    argv = ["report", "paper", "--duration", "20", str(tmp_path / "run"), "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    res = stopped_while_writing("launch.report_cmd", "write_results", signal.SIGTERM, argv)
+    assert res.returncode == 143, res
+    assert res.stderr.strip().splitlines() == ["swarm: stopped by SIGTERM"], res.stderr
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
+    assert sorted(before) == ["summary.json", "trajectory.csv"]
 
 
 def test_another_scenarios_records_are_refused(sim_run: Path, tmp_path: Path,

@@ -4,13 +4,16 @@ temporary one, and those that killed launchers left behind are removed by the ne
 from __future__ import annotations
 
 import os
+import signal
 import subprocess
+import sys
 import tempfile
 from pathlib import Path
 
 import pytest
 
 from launch import out_dir
+from tests.procs import ROOT, env
 
 
 @pytest.fixture
@@ -72,3 +75,34 @@ def test_a_staging_folder_left_by_a_killed_run_goes_with_the_next_run(tmp_path: 
     with out_dir.staged_results(tmp_path) as stage, out_dir.staged_results(tmp_path) as beside:
         assert stage.exists()  # another run's, still going: kept
     assert not left.exists() and not stage.exists() and not beside.exists()
+
+
+_STOPPED_WHILE_MOVING = """
+import os, signal, sys
+from pathlib import Path
+from launch import out_dir
+
+real_replace = os.replace
+def replace(src, dst):
+    if src.name == "trajectory.csv":  # the first moved into place
+        os.kill(os.getpid(), signal.SIGTERM)
+    real_replace(src, dst)
+os.replace = replace
+try:
+    with out_dir.staged_results(Path(sys.argv[1])) as stage:
+        for name in ("trajectory.csv", "summary.json"):
+            (stage / name).write_text("new")
+except out_dir.Stopped as exc:
+    sys.exit(100 + exc.signum)
+"""
+
+
+def test_a_stop_while_the_results_move_into_place_waits_for_them_all(tmp_path: Path) -> None:
+    """Raised between two files, it would leave the folder with one run's trajectory and another's summary."""
+    for name in ("trajectory.csv", "summary.json"):
+        (tmp_path / name).write_text("earlier")
+    res = subprocess.run([sys.executable, "-c", _STOPPED_WHILE_MOVING, str(tmp_path)], capture_output=True,
+                         text=True, timeout=60, env=env(), cwd=ROOT,
+                         preexec_fn=lambda: signal.signal(signal.SIGTERM, signal.SIG_DFL))
+    assert res.returncode == 100 + signal.SIGTERM, res
+    assert {p.name: p.read_text() for p in tmp_path.iterdir()} == {"trajectory.csv": "new", "summary.json": "new"}
