@@ -6,6 +6,7 @@ the file and the key at fault, e.g. ``robot[2].parent: "s9" is not a robot``.
 
 from __future__ import annotations
 
+import codecs
 import datetime
 import json
 import math
@@ -650,9 +651,13 @@ def load_scenario(spec: str | Path) -> Scenario:
         source = f"{spec} (built-in)"
     else:
         try:
-            text = path.read_text(encoding="utf-8")  # TOML is UTF-8, whatever the locale
+            raw = path.read_bytes()
+            # Many Windows editors save UTF-8 with a byte-order mark, which TOML does not allow but which says
+            # nothing but "UTF-8": it goes, and a line 1 error's column stays the one the editor shows.
+            bom = len(codecs.BOM_UTF8) if raw.startswith(codecs.BOM_UTF8) else 0
+            text = raw[bom:].decode("utf-8")  # TOML is UTF-8, whatever the locale
         except UnicodeDecodeError as exc:
-            raise ScenarioError(f"{spec}: not valid TOML (not UTF-8 text at byte {exc.start})") from None
+            raise ScenarioError(f"{spec}: not valid TOML (not UTF-8 text at byte {bom + exc.start})") from None
         except FileNotFoundError:
             raise ScenarioError(
                 f"{spec}: no such file, and not a built-in scenario ({', '.join(builtin_names())})"
@@ -660,6 +665,8 @@ def load_scenario(spec: str | Path) -> Scenario:
         except OSError as exc:
             raise ScenarioError(f"{spec}: cannot read ({exc.strerror})") from None
         source = str(spec)
+        # Line ends as a file read as text has them (a file saved with old Mac CR line ends loads, as it did).
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

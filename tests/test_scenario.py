@@ -590,6 +590,24 @@ def test_bad_toml(tmp_path: Path, text: bytes) -> None:
     assert msg.startswith("not valid TOML (")
 
 
+def test_a_file_saved_with_a_utf8_byte_order_mark_loads(tmp_path: Path) -> None:
+    """As Windows editors often save it: the BOM said "not valid TOML (Invalid statement (at line 1, column 1))"."""
+    plain, bom, cr = (tmp_path / d / "s.toml" for d in ("plain", "bom", "cr"))
+    for p in (plain, bom, cr):
+        p.parent.mkdir()
+    plain.write_text(doc())
+    bom.write_bytes(b"\xef\xbb\xbf" + doc().encode().replace(b"\n", b"\r\n"))
+    cr.write_bytes(doc().encode().replace(b"\n", b"\r"))  # old Mac line ends, which loaded before too
+    assert repr(load_scenario(bom)) == repr(load_scenario(cr)) == repr(load_scenario(plain))  # (numpy: no ==)
+
+
+def test_errors_in_a_file_with_a_byte_order_mark_say_where_the_editor_shows_them(tmp_path: Path) -> None:
+    assert error_of(tmp_path, b"\xef\xbb\xbfduration = ?\n").endswith("(at line 1, column 12))")
+    assert error_of(tmp_path, b'\xef\xbb\xbfname = "\xff"\n') == "not valid TOML (not UTF-8 text at byte 11)"
+    # only the file's first three bytes are the mark: one further on is a character TOML does not allow
+    assert error_of(tmp_path, b"duration = 10\n\xef\xbb\xbf\n").startswith("not valid TOML (")
+
+
 def test_missing_file(tmp_path: Path) -> None:
     p = tmp_path / "nowhere.toml"
     with pytest.raises(ScenarioError) as exc:
