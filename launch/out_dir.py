@@ -33,9 +33,28 @@ def prepare(path: Path, stale: Sequence[str] = RESULTS) -> Path:
         for name in stale:
             (path / name).unlink(missing_ok=True)
     except OSError as exc:
+        # mkdir says "File exists" of a file in the folder's place, as if the folder were there already.
+        blocker = _not_a_folder(path) if isinstance(exc, FileExistsError | NotADirectoryError) else None
+        if blocker is not None:
+            where = f" {blocker[0]}" if blocker[0] != path else ""
+            raise OutDirError(f"--out {path}:{where} {blocker[1]}") from None
         where = f" {exc.filename}:" if exc.filename and Path(exc.filename) != path else ""
         raise OutDirError(f"--out {path}:{where} {exc.strerror or exc}") from None
     return path
+
+
+def _not_a_folder(path: Path) -> tuple[Path, str] | None:
+    """The nearest of ``path`` and the folders above it that is there but is no folder, and what it is."""
+    for p in (path, *path.parents):
+        if p.is_dir():
+            return None
+        if p.is_file():
+            return p, "is a file, not a folder"
+        if p.is_symlink():
+            return p, "is a link to nothing, not a folder"
+        if p.exists():
+            return p, "is not a folder"
+    return None
 
 
 OWNER_FILE = ".launcher"  # in a temporary run folder or a staging one: "PID START" of the process that made it

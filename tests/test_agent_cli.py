@@ -6,8 +6,6 @@ so a robot that wrongly got past its checks fails in a second (exit 3, no router
 
 from __future__ import annotations
 
-import errno
-import os
 import subprocess
 import sys
 from pathlib import Path
@@ -34,9 +32,9 @@ def refusal(res: subprocess.CompletedProcess[str]) -> str:
 def test_an_out_that_is_a_file_is_refused_as_swarm_sim_refuses_it(tmp_path: Path) -> None:
     afile = tmp_path / "afile"
     afile.write_text("keep me\n")
-    assert refusal(robot("--out", str(afile))) == f"swarm: --out {afile}: {os.strerror(errno.EEXIST)}"
+    assert refusal(robot("--out", str(afile))) == f"swarm: --out {afile}: is a file, not a folder"
     below = afile / "robots"
-    assert refusal(robot("--out", str(below))) == f"swarm: --out {below}: {os.strerror(errno.ENOTDIR)}"
+    assert refusal(robot("--out", str(below))) == f"swarm: --out {below}: {afile} is a file, not a folder"
     assert afile.read_text() == "keep me\n"
 
 

@@ -362,4 +362,16 @@ def test_an_out_folder_that_cannot_be_made_is_named_before_the_disk_is_measured(
     monkeypatch.setattr(launch.sim_cmd.shutil, "disk_usage", lambda p: real._replace(free=0))
     (tmp_path / "a-file").write_text("")
     assert swarm_main(["sim", "paper", "--duration", "1", "--out", str(tmp_path / "a-file" / "run"), "--quiet"]) == 2
-    assert capsys.readouterr().err.strip() == f"swarm: --out {tmp_path / 'a-file' / 'run'}: Not a directory"
+    assert capsys.readouterr().err.strip() == \
+        f"swarm: --out {tmp_path / 'a-file' / 'run'}: {tmp_path / 'a-file'} is a file, not a folder"
+
+
+@pytest.mark.parametrize("cmd", [["sim", "paper", "--quiet"],
+                                 ["launch", "paper", "--no-dashboard", "--listen", "tcp/127.0.0.1:19431"]])
+def test_an_out_folder_that_is_a_file_is_called_one(cmd: list[str], tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """mkdir's "File exists" read as if the folder were there and could not be used."""
+    (tmp_path / "a-file").write_text("mine")
+    assert swarm_main([*cmd, "--out", str(tmp_path / "a-file")]) == 2
+    assert capsys.readouterr().err.strip() == f"swarm: --out {tmp_path / 'a-file'}: is a file, not a folder"
+    assert (tmp_path / "a-file").read_text() == "mine"

@@ -157,6 +157,15 @@ def test_a_report_stopped_by_sigterm_while_writing_leaves_the_earlier_results_wh
     assert sorted(before) == ["summary.json", "trajectory.csv"]
 
 
+def test_an_out_folder_that_is_a_file_is_called_one(sim_run: Path, tmp_path: Path,
+                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    robot_records(sim_run / "trajectory.csv", {rid: tmp_path / "run" for rid in ("m", "s1", "s2")})
+    (tmp_path / "a-file").write_text("mine")
+    assert main(["report", "paper", str(tmp_path / "run"), "--out", str(tmp_path / "a-file"), "--quiet"]) == 2
+    assert capsys.readouterr().err.strip() == f"swarm: --out {tmp_path / 'a-file'}: is a file, not a folder"
+    assert (tmp_path / "a-file").read_text() == "mine"
+
+
 def test_another_scenarios_records_are_refused(sim_run: Path, tmp_path: Path,
                                                capsys: pytest.CaptureFixture[str]) -> None:
     robot_records(sim_run / "trajectory.csv", {rid: tmp_path / "run" for rid in ("m", "s1", "s2")})

@@ -77,6 +77,15 @@ def test_a_staging_folder_left_by_a_killed_run_goes_with_the_next_run(tmp_path: 
     assert not left.exists() and not stage.exists() and not beside.exists()
 
 
+def test_an_out_folder_in_the_place_of_something_else_says_what_is_there(tmp_path: Path) -> None:
+    (tmp_path / "link").symlink_to(tmp_path / "nowhere")
+    os.mkfifo(tmp_path / "fifo")
+    for name, what in (("link", "is a link to nothing, not a folder"), ("fifo", "is not a folder")):
+        with pytest.raises(out_dir.OutDirError) as exc:
+            out_dir.prepare(tmp_path / name / "run")
+        assert str(exc.value) == f"--out {tmp_path / name / 'run'}: {tmp_path / name} {what}"
+
+
 _STOPPED_WHILE_MOVING = """
 import os, signal, sys
 from pathlib import Path
