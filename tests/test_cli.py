@@ -45,6 +45,32 @@ def test_a_bad_option_value_is_refused_by_the_parser(argv: list[str], message: s
     assert capsys.readouterr().err.strip().splitlines() == [f"{cmd}: {message} (see {cmd} --help)"]  # one line
 
 
+def commands() -> list[tuple[str, list[str]]]:
+    """Every sub-command, and those under it (swarm bench faults): its name, and the arguments it needs."""
+    needs = {"sim": ["paper"], "launch": ["paper"], "report": ["paper", "folder"], "fault": ["*:drop=0.1"]}
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    out = []
+    for name, parser in sub.choices.items():
+        out.append((f"swarm {name}", [name, *needs.get(name, [])]))
+        out += [(f"swarm {name} {inner}", [name, inner]) for a in parser._actions
+                if isinstance(a, argparse._SubParsersAction) for inner in a.choices]
+    return out
+
+
+@pytest.mark.parametrize(("name", "argv", "unknown"), [
+    *((name, argv, ["--no-such-option"]) for name, argv in commands()),
+    ("swarm launch", ["launch", "paper"], ["--record-every", "2"]),  # an option of swarm sim's
+])
+def test_an_unknown_option_is_refused_in_the_name_of_its_command(name: str, argv: list[str], unknown: list[str],
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    """It said "swarm: unrecognized arguments: ... (see swarm --help)", whose help lists only the commands."""
+    with pytest.raises(SystemExit) as exc:
+        build_parser().parse_args([*argv, *unknown])
+    assert exc.value.code == 2
+    assert capsys.readouterr().err.strip().splitlines() == [
+        f"{name}: unrecognized arguments: {' '.join(unknown)} (see {name} --help)"]
+
+
 def test_every_option_of_swarm_fault_has_a_help_text(capsys: pytest.CaptureFixture[str]) -> None:
     sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
     assert [a.dest for a in sub.choices["fault"]._actions if not a.help] == []
