@@ -5,6 +5,7 @@ from __future__ import annotations
 import contextlib
 import itertools
 import os
+import random
 import shutil
 import signal
 import socket
@@ -21,10 +22,27 @@ RUN_MARK = "SWARM_TEST_RUN"
 _RUNS = itertools.count()
 
 
+PORTS_VAR = "SWARM_TEST_PORTS"  # "LOW-HIGH": the ports a test may listen on, where a machine allows only some
+
+
 def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    """A loopback TCP port nothing listens on: any the kernel picks, or one of SWARM_TEST_PORTS if it is set."""
+    span = os.environ.get(PORTS_VAR, "")
+    if not span:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            s.bind(("127.0.0.1", 0))
+            return int(s.getsockname()[1])
+    low, _, high = span.partition("-")
+    ports = list(range(int(low), int(high or low) + 1))
+    random.shuffle(ports)  # two test runs side by side seldom try the same port first
+    for port in ports:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    raise RuntimeError(f"{PORTS_VAR}={span}: every port is in use")
 
 
 def port_in_use(port: int) -> bool:
