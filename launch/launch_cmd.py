@@ -286,6 +286,30 @@ class Launch:
         where = "its initial pose" if pose is None else ", ".join(f"{float(v):.3f}" for v in pose.split(","))
         self.console.print(f"restarted robot {rid} from {where}")
 
+    def say(self, text: str) -> None:
+        """A line that stays on screen: printed through the live table's console, which keeps it above the table
+        (one written by another console is drawn over at the table's next refresh); under --quiet, where that
+        console prints nothing, through the errors' one."""
+        (self.errors if self.console.quiet else self.console).print(text)
+
+    def death_line(self, rid: str, child: Any, rc: int) -> str:
+        """One line on a robot process that ended badly: how, at which swarm time, and its last words if any."""
+        t = last_record_time(self.run_dir / "robots" / f"{rid}.csv")
+        if t is None and self.swarm_watch is not None:
+            view = self.swarm_watch.robots.get(rid)
+            t = view.status.t if view is not None and view.status is not None else None
+        when = f" at t = {t:.2f} s" if t is not None else " before its first tick"
+        return f"robot {rid} {exit_words(rc)}{when}{self.last_words(child)}"
+
+    def last_words(self, child: Any) -> str:
+        """"; its last output: ..." (and where the rest is, if it is kept), or nothing: a process killed by a
+        signal mostly leaves none."""
+        lines = [ln for ln in child.tail().splitlines() if ln.strip()]
+        if not lines:
+            return ""
+        log = f" (its log: {child.log_path})" if self.args.out is not None else ""
+        return f"; its last output: {lines[-1].strip()}{log}"
+
     def check_children(self) -> bool:
         """Report robots that died; True while any robot is still running."""
         running = False
@@ -298,8 +322,7 @@ class Launch:
                 if by_us:
                     self.console.print(f"killed robot {rid} at t = {self.killed[rid]:.2f} s (--kill)")
                 else:
-                    self.errors.print(f"[red]robot {rid} died (exit code {rc}); its last output:[/]\n"
-                                      f"{escape(child.tail())}")
+                    self.say(f"[red]{escape(self.death_line(rid, child, rc))}[/]")
                 if self.sc.policy.restart and not self.stop_requested and self.restarts.get(rid, 0) < MAX_RESTARTS:
                     self.restart(rid)
                     running = True
@@ -309,8 +332,8 @@ class Launch:
                     self.failed.append(rid)
         if self.clock.proc.poll() not in (None, 0) and "clock" not in self.failed:
             self.failed.append("clock")
-            self.errors.print(f"[red]the clock stopped (exit code {self.clock.proc.returncode}):[/]\n"
-                              f"{escape(self.clock.tail())}")
+            self.say(f"[red]{escape(f'the clock {exit_words(self.clock.proc.returncode)}')}"
+                     f"{escape(self.last_words(self.clock))}[/]")
             return False
         # Robots started elsewhere (--skip) need this router until the run's end, which the clock marks.
         return running or (bool(self.args.skip) and self.clock.proc.poll() is None)
@@ -409,6 +432,35 @@ def robots_memory_problem(n: int) -> str | None:
         return None
     return (f"{n} robot processes need about {need / 2**30:.3g} GiB (~{ROBOT_PSS / 2**20:g} MiB each), more than the "
             f"{free / 2**30:.3g} GiB available: use fewer --robots, or --skip some and start them on other hosts")
+
+
+def exit_words(rc: int) -> str:
+    """How a process ended, from its exit code: a negative one is the signal that killed it, named."""
+    if rc >= 0:
+        return f"exited with code {rc}"
+    try:
+        name = signal.Signals(-rc).name
+    except ValueError:
+        name = f"signal {-rc}"
+    return f"was killed ({name})"
+
+
+def last_record_time(path: Path) -> float | None:
+    """The swarm time of the last tick in a robot's record (None: no record, or no whole row yet). Only its end
+    is read: a long run's record has hundreds of thousands of rows."""
+    try:
+        with path.open("rb") as f:
+            f.seek(max(0, f.seek(0, 2) - 4096))
+            tail = f.read().decode("utf-8", errors="replace")
+    except OSError:
+        return None
+    for line in reversed(tail.splitlines()):
+        if line.count(",") == 12:  # a whole row: the last may be cut short by the kill
+            try:
+                return float(line.split(",", 1)[0])
+            except ValueError:
+                continue
+    return None
 
 
 def parse_kill(text: str) -> tuple[str, float]:

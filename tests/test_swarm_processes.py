@@ -576,7 +576,8 @@ def test_a_robot_that_keeps_dying_is_restarted_five_times_then_counted_failed(tm
             assert pid is not None
             os.kill(pid, signal.SIGKILL)
             killed.append(pid)
-        assert wait_for(lambda: (tmp_path / "launch.log").read_text().count("robot s2 died") == MAX_RESTARTS + 1, 20)
+        said = "robot s2 was killed (SIGKILL)"
+        assert wait_for(lambda: (tmp_path / "launch.log").read_text().count(said) == MAX_RESTARTS + 1, 20)
         time.sleep(2.0)  # a sixth restart would come within this
         assert s2() is None and proc.poll() is None  # not restarted again; m and s1 run on
         proc.send_signal(signal.SIGINT)
