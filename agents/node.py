@@ -23,7 +23,7 @@ from agents.guard import ClockGuard, RejectLog
 from agents.link import Inbox
 from agents.parent_link import ParentLink
 from launch.alive import AlreadyRunning, still_alive
-from launch.zenoh_config import LoginRefusedError, client_config, open_session
+from launch.zenoh_config import LoginRefusedError, client_config, has_router, open_session
 from swarm.body import SimulatedUnicycle
 from swarm.delay_buffer import ReadKind
 from swarm.faults import FaultError, FaultSpec, LinkShaper, format_fault, link_name, link_spec, parse_fault
@@ -122,6 +122,9 @@ class RobotNode:
         self.events: list[tuple[float, str]] = []  # (swarm time, new mode or "reattached to ID"), in the .json
         extra = {"transport/link/tx/lease": ROBOT_LEASE_MS, **(zenoh_extra or {})}
         self.session = open_session(client_config(connect, zenoh_config, extra), f"robot {robot_id}")
+        self.connect = list(connect)
+        self.router_lost: float | None = None  # monotonic s when its router went, while it is away
+        self.router_outages: list[list[float | None]] = []  # [swarm time it went, swarm time it was back or None]
         name = sc.name
         # Two processes of one robot would both publish its poses: its child would follow a mix of the two.  A
         # restart waits for its dead predecessor's token to go.
@@ -455,6 +458,7 @@ class RobotNode:
         if not force and now - self.last_status < STATUS_PERIOD:
             return
         self.last_status = now
+        self.check_router()
         k = self.last_out.k if self.last_out else -1
         t = self.last_out.t if self.last_out else 0.0
         numbers = self.counters.status_numbers()
@@ -477,8 +481,8 @@ class RobotNode:
         written at its end (False: a snapshot of a running robot, the last one of a robot that was killed)."""
         assert self.out is not None
         doc: dict[str, Any] = {**self.counters.as_dict(), "events": self.events, "parent": self.ctrl.parent_id,
-                               "first_tick_wall": self.first_tick_wall, "last_tick_wall": self.last_tick_wall,
-                               "closed": closed}
+                               "router_outages": self.router_outages, "first_tick_wall": self.first_tick_wall,
+                               "last_tick_wall": self.last_tick_wall, "closed": closed}
         drop_rate = self.link.drop_rate()
         if drop_rate is not None:
             doc["drop_rate"] = drop_rate
@@ -487,6 +491,28 @@ class RobotNode:
             doc["link_fault"] = format_fault(self.link.shaper.spec) if self.link.shaper.spec.active else None
             doc.update({f"shaper_{n}": v for n, v in self.link.shaper.counters().items()})
         write_counters(self.out / f"{self.id}.json", doc, self.earlier_runs)
+
+    def check_router(self) -> None:
+        """Say when this robot loses its router, and when it has it again: meanwhile it hears no parent, clock or
+        command and nobody hears it, which a robot started by hand on another host would otherwise keep to
+        itself. Zenoh reconnects by itself."""
+        up = has_router(self.session)
+        if up == (self.router_lost is None):
+            return
+        t = self.swarm_now()
+        when = f"at t = {t:.2f} s" if self.clock is not None else "before the swarm's clock started"
+        where = ", ".join(self.connect)
+        if not up:
+            self.router_lost = time.monotonic()
+            self.router_outages.append([t, None])
+            print(f"robot {self.id}: lost its Zenoh router at {where} {when}: it hears no parent, clock or "
+                  "command, and nobody hears it, until the router is back", file=sys.stderr, flush=True)
+            return
+        away = time.monotonic() - (self.router_lost or 0.0)
+        self.router_lost = None
+        self.router_outages[-1][1] = t
+        print(f"robot {self.id}: the Zenoh router at {where} is back {when}, after {away:.1f} s without it",
+              file=sys.stderr, flush=True)
 
     # --- clocks ---------------------------------------------------------------------------------------
 
@@ -511,6 +537,7 @@ class RobotNode:
                 raise RuntimeError(
                     f"robot {self.id}: no clock on {clock_key(self.sc.name)} after {self.clock_wait:.0f} s{why}"
                 )
+            self.check_router()
             self.sleep(0.02)
         return self.clock
 

@@ -148,6 +148,13 @@ def open_session(cfg: zenoh.Config, what: str) -> zenoh.Session:
         ) from None
 
 
+def has_router(session: zenoh.Session) -> bool:
+    """Whether a client session is connected now: to a router, or to a peer that routes for it. Zenoh tells of no
+    router's loss by itself; this asks it (tens of microseconds), and a client reconnects by itself."""
+    info = session.info
+    return bool(info.routers_zid()) or bool(info.peers_zid())
+
+
 def undeclare_all(handles: Sequence[Any]) -> None:
     """Undeclare subscribers/tokens on the way out; one that is already gone must not stop the others."""
     for h in handles:
