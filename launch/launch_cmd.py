@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import shlex
 import shutil
 import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -22,8 +24,8 @@ from launch.out_dir import staged_results, temporary_run_dir
 from launch.processes import Children
 from launch.results import robot_files, write_results
 from launch.sim_cmd import available_memory, error_console, formation_warnings, wide_console, write_plots
-from launch.table import render
-from launch.watch import SwarmWatch
+from launch.table import render, swarm_tick
+from launch.watch import NO_ROUTER, SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
 from swarm.faults import parse_fault
 from swarm.messages import LOCKSTEP_WINDOW, Rejected, decode_pose, pose_key
@@ -46,6 +48,8 @@ MAX_RESTARTS = 5  # per robot (restart = true): one that keeps dying is a failur
 DASHBOARD_START_TIMEOUT = 20.0
 CLOCK_START_TIMEOUT = 60.0  # s the clock waits for every robot, plus 0.5 s per robot (200 start in ~60 s here)
 ROBOT_CONNECT_TIMEOUT = 60.0  # s a launched robot keeps trying the router: 200 starting at once queue for it
+CLOCK_END_GRACE = 2.0  # s robots may run on after the clock's end before the launcher takes it as unheard
+ROUTER_EXIT_WAIT = 0.3  # s for the process of a router whose connection just closed to be reaped
 
 
 def add_parser(sub: Any) -> None:
@@ -125,6 +129,10 @@ class Launch:
         self.killed: dict[str, float] = {}  # robot -> swarm time of its pose that triggered the kill
         self.gone: set[str] = set()  # killed by --kill and not restarted: down, but not a failure
         self.watch_session: Any = None  # the launcher's own Zenoh session (open_watch)
+        self.router: Any = None  # the router this launcher started (none with --connect)
+        self.outages: list[dict[str, float | None]] = []  # the router's absences: swarm times lost_at, back_at
+        self.router_lost_wall = 0.0  # monotonic s when the last one began
+        self.clock_ended: float | None = None  # monotonic s when the clock was seen ended while robots ran
         self.swarm_watch: SwarmWatch | None = None
         self.kill_subs: list[Any] = []
         self.watch_start = time.monotonic()
@@ -204,6 +212,7 @@ class Launch:
         router = self.children.start("router", "launch.router", argv)
         if not self.children.wait_for_line(router, "router ready", ROUTER_START_TIMEOUT):
             raise RuntimeError(router.tail(3) or f"router did not start within {ROUTER_START_TIMEOUT:.0f} s")
+        self.router = router
 
     def start_clock(self) -> None:
         # Lockstep must not start before robots started elsewhere have subscribed, or they miss ticks;
@@ -286,11 +295,11 @@ class Launch:
         where = "its initial pose" if pose is None else ", ".join(f"{float(v):.3f}" for v in pose.split(","))
         self.console.print(f"restarted robot {rid} from {where}")
 
-    def say(self, text: str) -> None:
+    def say(self, text: str, style: str) -> None:
         """A line that stays on screen: printed through the live table's console, which keeps it above the table
         (one written by another console is drawn over at the table's next refresh); under --quiet, where that
         console prints nothing, through the errors' one."""
-        (self.errors if self.console.quiet else self.console).print(text)
+        (self.errors if self.console.quiet else self.console).print(f"[{style}]{escape(text)}[/]")
 
     def death_line(self, rid: str, child: Any, rc: int) -> str:
         """One line on a robot process that ended badly: how, at which swarm time, and its last words if any."""
@@ -304,11 +313,11 @@ class Launch:
     def last_words(self, child: Any) -> str:
         """"; its last output: ..." (and where the rest is, if it is kept), or nothing: a process killed by a
         signal mostly leaves none."""
-        lines = [ln for ln in child.tail().splitlines() if ln.strip()]
-        if not lines:
+        line = last_line(child)
+        if line is None:
             return ""
         log = f" (its log: {child.log_path})" if self.args.out is not None else ""
-        return f"; its last output: {lines[-1].strip()}{log}"
+        return f"; its last output: {line}{log}"
 
     def check_children(self) -> bool:
         """Report robots that died; True while any robot is still running."""
@@ -322,7 +331,7 @@ class Launch:
                 if by_us:
                     self.console.print(f"killed robot {rid} at t = {self.killed[rid]:.2f} s (--kill)")
                 else:
-                    self.say(f"[red]{escape(self.death_line(rid, child, rc))}[/]")
+                    self.say(self.death_line(rid, child, rc), "red")
                 if self.sc.policy.restart and not self.stop_requested and self.restarts.get(rid, 0) < MAX_RESTARTS:
                     self.restart(rid)
                     running = True
@@ -332,11 +341,82 @@ class Launch:
                     self.failed.append(rid)
         if self.clock.proc.poll() not in (None, 0) and "clock" not in self.failed:
             self.failed.append("clock")
-            self.say(f"[red]{escape(f'the clock {exit_words(self.clock.proc.returncode)}')}"
-                     f"{escape(self.last_words(self.clock))}[/]")
+            self.say(f"the clock {exit_words(self.clock.proc.returncode)}{self.last_words(self.clock)}", "red")
             return False
+        if running and self.outages and self.clock.proc.poll() == 0:
+            # Its end announcement went out while no router carried it (a lockstep clock ends once it has seen no
+            # robot for 5 s): robots that did not hear it would wait for their next tick for ever.
+            if self.clock_ended is None:
+                self.clock_ended = time.monotonic()
+            elif time.monotonic() - self.clock_ended > CLOCK_END_GRACE:
+                said = last_line(self.clock) or "exit code 0"
+                self.say(f"the clock has ended ({said}) and no robot heard it without the router: stopping them",
+                         "yellow")
+                return False
         # Robots started elsewhere (--skip) need this router until the run's end, which the clock marks.
         return running or (bool(self.args.skip) and self.clock.proc.poll() is None)
+
+    def rows(self) -> list[dict[str, Any]]:
+        """The table's rows, with what this launcher knows of its own robots' processes: one that ended while no
+        router carried its last status is done (exit code 0) or dead."""
+        assert self.swarm_watch is not None, "open_watch first"
+        rows = self.swarm_watch.snapshot()
+        for r in rows:
+            child = self.robots.get(r["id"])
+            if r["state"] == NO_ROUTER and child is not None and (rc := child.proc.poll()) is not None:
+                r["state"] = "done" if rc == 0 else "dead"
+        return rows
+
+    def check_router(self) -> None:
+        """Say when the launcher's session loses its router, and when it has it again. Robots cannot hear each
+        other meanwhile (followers take their parents as lost): the run counts as failed even if it comes back."""
+        assert self.swarm_watch is not None, "open_watch first"
+        up = self.swarm_watch.check_router()
+        if up is None:
+            return
+        where, now = ", ".join(self.endpoints), time.monotonic()
+        if not up:
+            t = round(self.swarm_now(), 2)  # as summary.json keeps it, so that every line shows the same
+            self.router_lost_wall = now
+            self.outages.append({"lost_at": t, "back_at": None})
+            if "router" not in self.failed:
+                self.failed.append("router")
+            went, rest = "went away", "until it is back"
+            if self.router is not None:  # this launcher's own: it does not start it again
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    went = exit_words(self.router.proc.wait(timeout=ROUTER_EXIT_WAIT))
+                rest = "for the rest of the run"
+            self.say(f"the Zenoh router at {where} {went} at t = {t:.1f} s: robots cannot hear each other {rest}",
+                     "red")
+            return
+        away = now - self.router_lost_wall
+        lost_at = self.outages[-1]["lost_at"] or 0.0
+        # No status has come through it yet: in real time the swarm's time went on meanwhile, in lockstep it stood.
+        t = round(min(lost_at + (away * self.args.speed if self.args.clock == "realtime" else 0.0), self.sc.duration),
+                  2)
+        self.outages[-1]["back_at"] = t
+        self.say(f"the Zenoh router at {where} is back at t = {t:.1f} s, after {away:.1f} s away: robots reconnect "
+                 "by themselves", "green")
+
+    def swarm_now(self) -> float:
+        """The swarm's time now as the robots' statuses tell it: in real time the newest one's, moved on by the
+        wall time since it came (they come 4 times a second); in lockstep, where it moves only as they tick, the
+        table's."""
+        assert self.swarm_watch is not None, "open_watch first"
+        t = swarm_tick(self.rows()) * self.sc.dt
+        if self.args.clock != "realtime":
+            return t
+        now = time.monotonic()
+        with self.swarm_watch.lock:
+            moved = [v.status.t + (now - v.status_wall) * self.args.speed for v in self.swarm_watch.robots.values()
+                     if v.status is not None and v.status.state not in ("done", "stopped")]
+        return min(max(moved, default=t), self.sc.duration)
+
+    def table_note(self) -> str | None:
+        watch = self.swarm_watch
+        if watch is None or watch.router_up or not self.outages:
+            return None
+        return f"no Zenoh router since t = {self.outages[-1]['lost_at'] or 0.0:.1f} s: a row is its robot's last status"
 
     def kill_when_due(self, rid: str, at: float) -> Any:
         """A pose callback that SIGKILLs robot rid (once) as soon as it has published its tick of time >= at."""
@@ -376,11 +456,12 @@ class Launch:
         """The live table until the run ends (every robot done or gone) or a stop is asked for."""
         watch, start = self.swarm_watch, self.watch_start
         assert watch is not None, "open_watch first"
-        with Live(render(self.sc, watch.snapshot(), start, self.args), console=self.console,
+        with Live(render(self.sc, self.rows(), start, self.args), console=self.console,
                   refresh_per_second=4, transient=False) as live:
             while not self.stop_requested and self.check_children():
                 time.sleep(0.25)
-                live.update(render(self.sc, watch.snapshot(), start, self.args))
+                self.check_router()
+                live.update(render(self.sc, self.rows(), start, self.args, self.table_note()))
         if not self.console.is_terminal:
             self.console.line()  # rich ends a terminal's table with a newline, not a pipe's or a file's
 
@@ -400,7 +481,7 @@ class Launch:
         with staged_results(self.run_dir) as stage:  # a second Ctrl-C while writing leaves no file cut short
             done = write_results(self.sc, robot_files(self.sc, [self.run_dir / "robots"]), stage, wall,
                                  extra={"clock": self.args.clock, "failed": self.failed, "killed": self.killed,
-                                        "restarts": self.restarts})
+                                        "restarts": self.restarts, "router_outages": self.outages})
             if done is not None and self.args.plot:
                 figures = write_plots(self.sc, done[1], stage)
         if done is None:
@@ -432,6 +513,12 @@ def robots_memory_problem(n: int) -> str | None:
         return None
     return (f"{n} robot processes need about {need / 2**30:.3g} GiB (~{ROBOT_PSS / 2**20:g} MiB each), more than the "
             f"{free / 2**30:.3g} GiB available: use fewer --robots, or --skip some and start them on other hosts")
+
+
+def last_line(child: Any) -> str | None:
+    """A child's last line of output, None if it wrote none."""
+    lines = [ln.strip() for ln in child.tail().splitlines() if ln.strip()]
+    return lines[-1] if lines else None
 
 
 def exit_words(rc: int) -> str:
@@ -613,6 +700,10 @@ def run(args: argparse.Namespace) -> int:
         errors.print(f"[yellow]warning:[/] no trajectory.csv or summary.json in --out {escape(str(args.out))}: no "
                      f"robot of this launcher recorded a tick ({why}); the logs are in "
                      f"{escape(str(args.out / 'logs'))}")
+    for o in launch.outages:
+        until = "the end" if o["back_at"] is None else f"t = {o['back_at']:.1f} s"
+        errors.print(f"[yellow]warning:[/] no Zenoh router from t = {o['lost_at'] or 0.0:.1f} s to {until}: the robots "
+                     "could not hear each other meanwhile, and the run counts as failed")
     if launch.failed and code == 0:
         code = 1
     return code

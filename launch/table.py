@@ -26,7 +26,7 @@ from rich.text import Text
 from swarm.scenario import Scenario
 
 STATE_STYLE = {"ok": "green", "stale": "yellow", "hold": "yellow", "lost": "red", "dead": "red", "stopped": "dim",
-               "paused": "cyan"}
+               "paused": "cyan", "no router": "magenta"}
 MAX_ROWS = 40
 MIN_ROWS = 3  # rows kept however short the terminal
 GONE = ("dead", "stopped")  # robots no longer in the run: they do not hold the swarm's time back
@@ -138,8 +138,9 @@ def id_ranges(ids: Iterable[str]) -> str:
 class Frame:
     """One refresh of the live display; lays itself out for the width (and a terminal's height) it gets."""
 
-    def __init__(self, sc: Scenario, rows: list[dict[str, Any]], wall: float, clock: str) -> None:
-        self.sc, self.rows, self.wall = sc, rows, wall
+    def __init__(self, sc: Scenario, rows: list[dict[str, Any]], wall: float, clock: str,
+                 note: str | None = None) -> None:
+        self.sc, self.rows, self.wall, self.note = sc, rows, wall, note
         self.title = f"swarm {sc.name} ({clock})"
         self.cells = {id(r): [c.cell(r) for c in COLUMNS] for r in rows}
 
@@ -184,7 +185,7 @@ class Frame:
         return fit[0], min(fit[1], width)
 
     def notes(self, console: Console, hidden: list[dict[str, Any]], layout: Layout, width: int) -> list[str]:
-        notes = []
+        notes = [self.note] if self.note else []
         if hidden:
             by_state: dict[str, list[str]] = {}
             for r in hidden:
@@ -238,5 +239,6 @@ class Frame:
         return grid
 
 
-def render(sc: Scenario, rows: list[dict[str, Any]], start: float, args: argparse.Namespace) -> Frame:
-    return Frame(sc, rows, time.monotonic() - start, args.clock)
+def render(sc: Scenario, rows: list[dict[str, Any]], start: float, args: argparse.Namespace,
+           note: str | None = None) -> Frame:
+    return Frame(sc, rows, time.monotonic() - start, args.clock, note)

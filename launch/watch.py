@@ -3,6 +3,7 @@ gathered from ``swarm/<swarm>/**`` by any Zenoh client."""
 
 from __future__ import annotations
 
+import math
 import threading
 import time
 from dataclasses import dataclass, field
@@ -11,10 +12,17 @@ from typing import Any
 import zenoh
 
 from launch.rates import RateWindow, drop_rate
-from launch.zenoh_config import undeclare_all
+from launch.zenoh_config import has_router, undeclare_all
 from swarm.messages import Rejected, StatusMessage, alive_key, decode_status, robot_of_key, status_key
 
 STALE_AFTER = 1.0  # s without a status message: the robot is "stale"
+# With its router, a client loses every other's liveliness token at once: a robot whose token went this much
+# before the loss was seen (it is polled 4 times a second) had gone by itself.
+LOSS_SLACK = 1.0
+# s after the router is back during which a robot whose token is not back yet is taken as still reconnecting:
+# each client retries on its own, every 1 s at first and up to every 4 s.
+RECONNECT_GRACE = 5.0
+NO_ROUTER = "no router"
 
 
 @dataclass
@@ -32,6 +40,7 @@ class RobotView:
     # cleared long ago still shows, and a delay's samples in flight count as lost).
     parent_ticks: RateWindow = field(default_factory=RateWindow)
     parent_delivered: RateWindow = field(default_factory=RateWindow)
+    gone_at: float = -math.inf  # monotonic s its token last went
 
     def state(self, now: float) -> str:
         if self.status is not None and self.status.state in ("done", "stopped"):
@@ -59,6 +68,9 @@ class SwarmWatch:
     robots: dict[str, RobotView] = field(default_factory=dict)
     lock: threading.Lock = field(default_factory=threading.Lock)
     subs: list[Any] = field(default_factory=list)
+    router_up: bool = True  # opened, the session had one
+    router_lost: float = -math.inf  # monotonic s when the loss of the router was seen
+    router_back: float = -math.inf  # monotonic s when it was seen back
 
     @classmethod
     def start(cls, session: zenoh.Session, swarm: str, parents: dict[str, str | None]) -> SwarmWatch:
@@ -82,6 +94,8 @@ class SwarmWatch:
             v = self._view(rid)
             v.alive = sample.kind != zenoh.SampleKind.DELETE
             v.ever_alive = v.ever_alive or v.alive
+            if not v.alive:
+                v.gone_at = time.monotonic()
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         try:
@@ -108,8 +122,30 @@ class SwarmWatch:
             v.parent_ticks.add(msg.t, msg.counters.get("parent_ticks", float("nan")))
             v.parent_delivered.add(msg.t, msg.counters.get("parent_ticks_delivered", float("nan")))
 
+    def check_router(self) -> bool | None:
+        """Poll the session: False if it has just lost its router, True if it just has it again, else None."""
+        up = has_router(self.session)
+        with self.lock:
+            if up == self.router_up:
+                return None
+            self.router_up = up
+            if up:
+                self.router_back = time.monotonic()
+            else:
+                self.router_lost = time.monotonic()
+        return up
+
+    def unreachable(self, v: RobotView, now: float) -> bool:
+        """Whether a robot is out of this session's sight for want of a router (not known to be gone): its token
+        went with the router, or has not come back with it yet."""
+        if not v.ever_alive or v.alive:
+            return not self.router_up
+        went_with_it = v.gone_at >= self.router_lost - LOSS_SLACK
+        return went_with_it and (not self.router_up or now - self.router_back < RECONNECT_GRACE)
+
     def snapshot(self) -> list[dict[str, Any]]:
-        """One row per robot: parent, rate, misses, latency, drops, errors and state."""
+        """One row per robot: parent, rate, misses, latency, drops, errors and state ("no router" for a robot
+        this session cannot see since its router went away: the row is its last status)."""
         now = time.monotonic()
         with self.lock:
             views = list(self.robots.values())
@@ -117,6 +153,9 @@ class SwarmWatch:
             windowed = {v.id: drop_rate(v.parent_delivered.rate(), v.parent_ticks.rate()) for v in views}
         rows = []
         for v in views:
+            state = v.state(now)
+            if state not in ("done", "stopped") and self.unreachable(v, now):
+                state = NO_ROUTER
             received = v.counter("delivered")
             parent_ticks = ticks.get(v.parent, float("nan")) if v.parent else float("nan")
             drops = max(0.0, parent_ticks - received) if v.parent else float("nan")
@@ -136,7 +175,7 @@ class SwarmWatch:
                 "rejected": v.counter("rejected_total"),
                 "e12": v.counter("last_e12"),
                 "e3": v.counter("last_e3"),
-                "state": v.state(now),
+                "state": state,
             })
         return rows
 

@@ -184,3 +184,47 @@ def test_the_live_drops_are_those_of_the_last_seconds_not_of_the_whole_run() -> 
         status(t)
     row = next(r for r in w.snapshot() if r["id"] == "s1")
     assert row["drop_rate"] == 0.0, row
+
+
+class RouterInfo:
+    up = True
+
+    def routers_zid(self) -> list[str]:
+        return ["router"] if self.up else []
+
+    def peers_zid(self) -> list[str]:
+        return []
+
+
+def test_robots_out_of_sight_for_want_of_a_router_are_not_dead() -> None:
+    """With its router, a session loses every robot's token at once: they showed "dead". Now those are "no router"
+    until the router is back and a while after (each robot reconnects on its own), while one that had died before,
+    or that does not come back, is "dead" and one that had finished stays "done"."""
+    from launch.watch import LOSS_SLACK, RECONNECT_GRACE
+
+    sc = load_scenario("paper")
+    w = watched(sc, {"m": 7999, "s1": 300, "s2": 1000}, {"m": "done", "s1": "dead"})
+    info = RouterInfo()
+    w.session = argparse.Namespace(info=info)  # type: ignore[assignment]
+    w.robots["s1"].gone_at = time.monotonic() - 2 * LOSS_SLACK  # died by itself, before the router went
+
+    def states() -> dict[str, str]:
+        return {r["id"]: r["state"] for r in w.snapshot()}
+
+    assert w.check_router() is None and states() == {"m": "done", "s1": "dead", "s2": "ok"}
+    info.up = False
+    w.robots["s2"].alive, w.robots["s2"].gone_at = False, time.monotonic()  # its token goes with the router
+    assert w.check_router() is False and w.check_router() is None
+    assert states() == {"m": "done", "s1": "dead", "s2": "no router"}
+    info.up = True
+    assert w.check_router() is True
+    assert states() == {"m": "done", "s1": "dead", "s2": "no router"}  # the robot has not reconnected yet
+    w.robots["s2"].alive = True
+    assert states()["s2"] == "ok"
+    w.robots["s2"].alive = False  # gone again: not back within the grace, it is taken as dead
+    w.router_back -= RECONNECT_GRACE
+    assert states()["s2"] == "dead"
+    info.up = False
+    assert w.check_router() is False
+    w.robots["s2"].alive = True  # whatever its token last said, nothing of it can come without the router
+    assert states() == {"m": "done", "s1": "dead", "s2": "no router"}
