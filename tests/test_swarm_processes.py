@@ -255,7 +255,8 @@ def test_an_unusable_out_folder_is_one_line(tmp_path: Path, cmd: str) -> None:
     (tmp_path / "a-file").write_text("")
     res = run_swarm(cmd, "paper", "--quiet", "--out", str(tmp_path / "a-file" / "run"))
     assert res.returncode == 2
-    assert res.stderr.strip().splitlines() == [f"swarm: --out {tmp_path / 'a-file' / 'run'}: Not a directory"]
+    out, blocker = tmp_path / "a-file" / "run", tmp_path / "a-file"
+    assert res.stderr.strip().splitlines() == [f"swarm: --out {out}: {blocker} is a file, not a folder"]
 
 
 def test_robots_behind_schedule_still_stop_on_ctrl_c(tmp_path: Path) -> None:
