@@ -912,3 +912,20 @@ def test_a_narrow_canvas_gets_the_camera_backed_off_until_the_path_fits_its_widt
             assert np.allclose(cam.position, moved)
     finally:
         server.stop()
+
+
+def test_robots_out_of_sight_for_want_of_a_router_are_not_shown_dead() -> None:
+    """The dashboard's router went away: every robot's token went with it, and the panel read them all 'dead'
+    while they ran on.  Out of sight so, they read 'no router' (as in the launcher's table); a robot that had
+    ended before says so still."""
+    m = SwarmModel({"m": None, "s1": "m"}, 0.1)
+    now = time.monotonic()
+    for rid, parent in (("m", None), ("s1", "m")):
+        m.on_pose(pose(rid, 100, 0.0, 0.0), now)
+        m.on_status(rid, status(rid, parent, 100), True, True)
+    m.on_status("s1", status("s1", "m", 101, state="done"), False, True, unreachable=True)
+    m.on_status("m", None, False, True, unreachable=True)
+    assert m.tracks["m"].state(now + 3.0) == "no router" and m.tracks["s1"].state(now + 3.0) == "done"
+    m.on_status("m", None, False, True, unreachable=False)  # the router is back and m's token is not: dead
+    assert m.tracks["m"].state(now + 3.0) == "dead"
+    assert "no router" in summary_html("paper", 1.0, ["no router", "ok"], 0, 0)

@@ -167,10 +167,17 @@ class Dashboard:
     def poll_status(self) -> None:
         if self.watch is None:
             return
+        up = self.watch.check_router()
+        if up is not None:
+            where = ", ".join(self.connect)
+            print(f"dashboard: the Zenoh router at {where} is back" if up else
+                  f"dashboard: lost its Zenoh router at {where}: robots show 'no router' until it is back", flush=True)
+        now = time.monotonic()
         with self.watch.lock:
-            views = [(v.id, v.status, v.alive, v.ever_alive) for v in self.watch.robots.values()]
-        for rid, status, alive, ever in views:
-            self.model.on_status(rid, status, alive, ever)
+            views = [(v.id, v.status, v.alive, v.ever_alive, self.watch.unreachable(v, now))
+                     for v in self.watch.robots.values()]
+        for rid, status, alive, ever, unreachable in views:
+            self.model.on_status(rid, status, alive, ever, unreachable)
             self.subscribe(rid)
 
     # --- the loop ---

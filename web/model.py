@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from launch.rates import RateWindow, drop_rate
+from launch.watch import NO_ROUTER
 from swarm.faults import FaultSpec, format_fault, link_name, link_spec, split_link
 from swarm.messages import PoseMessage, StatusMessage
 
@@ -33,7 +34,7 @@ DEPTH_ANCHORS = np.array(
     [(222, 80, 10), (30, 95, 210), (0, 145, 150), (60, 155, 35), (135, 60, 195)], dtype=np.float64
 )
 STATE_STYLE = {"ok": "#2f9e44", "hold": "#b08800", "stale": "#e8890c", "paused": "#1c7ed6", "dead": "#c92a2a",
-               "stopped": "#868e96", "done": "#868e96", "waiting": "#adb5bd"}
+               "stopped": "#868e96", "done": "#868e96", "waiting": "#adb5bd", NO_ROUTER: "#862e9c"}
 DEAD_STATES = ("dead", "stopped", "done", "waiting")  # drawn grey
 FINISHED = ("done", "stopped")  # what a robot says as it leaves: the end of its run, or a stop
 
@@ -313,6 +314,7 @@ class Track:
     wall_ticks: RateWindow = field(default_factory=RateWindow)  # its pose samples' k per wall second
     restarts: int = 0
     rate_t: float = -math.inf  # swarm time of the pose sample last offered to wall_ticks
+    unreachable: bool = False  # out of the dashboard's sight for want of a router
 
     @property
     def current_parent(self) -> str | None:
@@ -321,8 +323,11 @@ class Track:
 
     def state(self, now: float) -> str:
         age = None if self.sample_wall is None else now - self.sample_wall
-        return robot_state(alive=self.alive, ever_alive=self.ever_alive,
-                           status_state=self.status.state if self.status else None, sample_age=age)
+        state = robot_state(alive=self.alive, ever_alive=self.ever_alive,
+                            status_state=self.status.state if self.status else None, sample_age=age)
+        # Out of sight since the dashboard's router went away: not known to be dead (the launcher's table says so
+        # too, launch/watch.py)
+        return NO_ROUTER if self.unreachable and state in ("dead", "stale") else state
 
 
 class SwarmModel:
@@ -429,9 +434,10 @@ class SwarmModel:
             tr.wall_ticks.add(now, msg.k)
             tr.rate_t = msg.t
 
-    def on_status(self, rid: str, status: StatusMessage | None, alive: bool, ever_alive: bool) -> None:
+    def on_status(self, rid: str, status: StatusMessage | None, alive: bool, ever_alive: bool,
+                  unreachable: bool = False) -> None:
         tr = self.tracks.get(rid) or self.add_robot(rid, status.parent if status else None)
-        tr.alive, tr.ever_alive = alive, ever_alive or tr.ever_alive
+        tr.alive, tr.ever_alive, tr.unreachable = alive, ever_alive or tr.ever_alive, unreachable
         if status is None or status is tr.status:
             return
         tr.status = status
