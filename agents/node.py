@@ -60,6 +60,7 @@ STATUS_PERIOD = 0.25  # s of wall time between status messages
 # s of wall time between writes of the counters file while running: a robot killed (SIGKILL, a crash) cannot
 # write it at its end, and its restart's file would have lost all it counted.
 COUNTERS_EVERY = 5.0
+ROUTER_CHECK_EVERY = 1.0  # s of wall time between asks whether the router is there (~45 us each, just woken)
 FIRST_CLOCK_TIMEOUT = 60.0  # s to wait for the swarm's clock
 LOCKSTEP_PARENT_WAIT = 5.0  # s to wait for the parent's previous tick in lockstep before going on without it
 CATCH_UP_LIMIT = 1.0  # s: later than this, skip ticks instead of running them back to back
@@ -124,6 +125,7 @@ class RobotNode:
         self.session = open_session(client_config(connect, zenoh_config, extra), f"robot {robot_id}")
         self.connect = list(connect)
         self.router_lost: float | None = None  # monotonic s when its router went, while it is away
+        self.router_checked = -math.inf  # monotonic s of the last ask
         self.router_outages: list[list[float | None]] = []  # [swarm time it went, swarm time it was back or None]
         name = sc.name
         # Two processes of one robot would both publish its poses: its child would follow a mix of the two.  A
@@ -458,7 +460,9 @@ class RobotNode:
         if not force and now - self.last_status < STATUS_PERIOD:
             return
         self.last_status = now
-        self.check_router()
+        if now - self.router_checked >= ROUTER_CHECK_EVERY:
+            self.router_checked = now
+            self.check_router()
         k = self.last_out.k if self.last_out else -1
         t = self.last_out.t if self.last_out else 0.0
         numbers = self.counters.status_numbers()
