@@ -164,17 +164,17 @@ def test_initial_slider_values_come_from_the_scenarios_faults() -> None:
     faults = [FaultSpec(link="*", drop=0.1), FaultSpec(link="s1->s2", delay=0.4, given=frozenset({"delay"}))]
     v = initial_link_values(faults, parents)
     assert v == {"*": (0.0, 0.0, 0.1), "s1->s2": (0.4, 0.0, 0.1)}  # m->s1 has no fault of its own: it follows *
-    fc = FaultControls(links_of(parents), v, lambda c, a: None)
+    fc = FaultControls(links_of(parents), v, lambda c, a: True)
     assert fc.shown("m->s1") == (0.0, 0.0, 0.1) and [ln for ln, _ in fc.active()] == ["*", "s1->s2"]
     zero = initial_link_values([*faults, FaultSpec(link="m->s1", given=frozenset({"drop"}))], parents)
     assert zero["m->s1"] == (0.0, 0.0, 0.0)  # its own drop=0 overrides the * drop on the robots
-    assert "m->s1" in FaultControls(links_of(parents), zero, lambda c, a: None).explicit
+    assert "m->s1" in FaultControls(links_of(parents), zero, lambda c, a: True).explicit
 
 
 def test_a_link_without_a_fault_of_its_own_follows_the_star_sliders_as_on_the_robots() -> None:
     parents = {"m": None, "s1": "m", "s2": "s1"}
     given = [parse_fault("*:drop=0.2")]
-    fc = FaultControls(links_of(parents), initial_link_values(given, parents), lambda c, a: None)
+    fc = FaultControls(links_of(parents), initial_link_values(given, parents), lambda c, a: True)
     star = parse_fault(fc.set("*", 0.1, 0.0, 0.2))
     assert fc.shown("s1->s2") == (0.1, 0.0, 0.2) and [ln for ln, _ in fc.active()] == ["*"]
     own = parse_fault(fc.set("s1->s2", *fc.shown("s1->s2")[:2], 0.3))  # its drop slider moved
@@ -202,7 +202,7 @@ def test_the_launch_s_faults_reach_the_dashboard_s_sliders_and_survive_a_slider_
     add_dashboard_options(p)
     dash = dashboard_from_args(p.parse_args(argv))
     assert dash.initial_faults == {"*": (0.0, 0.0, 0.2), "m->s1": (0.3, 0.0, 0.2)}
-    fc = FaultControls(["*", "m->s1", "s1->s2"], dash.initial_faults, lambda c, a: None)
+    fc = FaultControls(["*", "m->s1", "s1->s2"], dash.initial_faults, lambda c, a: True)
     spec = fc.set("*", 0.1, *fc.shown("*")[1:])  # the * delay slider moved
     robots = [*sc.faults, *(parse_fault(f) for f in args.fault), parse_fault(spec)]  # as agents.node applies them
     s2 = link_spec(robots, "s1", "s2")
@@ -224,7 +224,7 @@ def test_a_dashboard_fault_option_is_checked_against_the_formation() -> None:
 
 def test_fault_controls_publish_one_full_spec_per_change_and_clear() -> None:
     sent: list[tuple[str, dict[str, object]]] = []
-    fc = FaultControls(["*", "m->s1", "s1->s2"], {}, lambda c, a: sent.append((c, a)))
+    fc = FaultControls(["*", "m->s1", "s1->s2"], {}, lambda c, a: sent.append((c, a)) is None)
     fc.set("*", 0.2, 0.0, 0.0)
     assert fc.shown("s1->s2") == (0.2, 0.0, 0.0)  # not set on its own: shows "*"
     spec = fc.set("m->s1", 0.0, 0.0, 0.5)
@@ -491,7 +491,7 @@ def test_scene_and_panel_keep_a_fixed_number_of_nodes_for_100_robots() -> None:
     sent: list[str] = []
     try:
         scene = Scene(server, m, sc.reference, sc.duration)
-        panel = Panel(server, m, sc.name, lambda c, a: sent.append(c))
+        panel = Panel(server, m, sc.name, lambda c, a: sent.append(c) is None)
         for f in range(30):
             now = 1000.0 + f * 0.05
             for i, r in enumerate(sc.robots):
@@ -540,7 +540,7 @@ def test_the_panel_copes_with_robots_appearing_one_by_one() -> None:
     m = SwarmModel({}, 0.1)
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
     try:
-        scene, panel = Scene(server, m, None, 60.0), Panel(server, m, "found", lambda c, a: None)
+        scene, panel = Scene(server, m, None, 60.0), Panel(server, m, "found", lambda c, a: True)
         for f, (rid, parent) in enumerate((("m", None), ("s1", None), ("s1", "m"), ("s2", "s1"))):
             m.on_status(rid, status(rid, parent, f), True, True)
             m.on_pose(pose(rid, 10 * f, float(f), 0.0), 100.0 + f)
@@ -562,7 +562,7 @@ def test_without_a_scenario_a_links_fault_shows_once_the_link_is_seen() -> None:
     m = SwarmModel({}, 0.1)  # `swarm dashboard --fault "s1->s2:drop=0.3"`, no SCENARIO: the links come from the wire
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
     try:
-        panel = Panel(server, m, "found", lambda c, a: None, [FaultSpec(link="s1->s2", drop=0.3)])
+        panel = Panel(server, m, "found", lambda c, a: True, [FaultSpec(link="s1->s2", drop=0.3)])
         for f, (rid, parent) in enumerate((("m", None), ("s1", "m"), ("s2", "s1"))):
             m.on_status(rid, status(rid, parent, f), True, True)
             panel.update(100.0 + f)
@@ -586,7 +586,7 @@ def test_faults_set_and_cleared_by_another_sender_show_on_the_sliders_and_surviv
     m = SwarmModel({"m": None, "s1": "m", "s2": "s1"}, 0.1)
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
     try:
-        panel = Panel(server, m, "paper", lambda c, a: sent.append((c, a)))
+        panel = Panel(server, m, "paper", lambda c, a: sent.append((c, a)) is None)
         panel.update(10.0)
         gui = panel.fault_gui
         gui["link"].value = "m->s1"
@@ -618,7 +618,7 @@ def test_faults_beyond_the_sliders_ranges_widen_them() -> None:
     m = SwarmModel(parents, 0.1)
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
     try:
-        panel = Panel(server, m, "far", lambda c, a: None, faults)
+        panel = Panel(server, m, "far", lambda c, a: True, faults)
         panel.update(10.0)
         gui = panel.fault_gui
         assert set(gui) == {"link", "delay", "jitter", "drop", "clear", "active"}
@@ -638,7 +638,7 @@ def test_a_failure_while_building_the_sliders_is_retried_without_leftovers(monke
     m = SwarmModel({"m": None, "s1": "m"}, 0.1)
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
     try:
-        panel = Panel(server, m, "retry", lambda c, a: None)
+        panel = Panel(server, m, "retry", lambda c, a: True)
         real = server.gui.add_slider
         calls = []
 
@@ -667,7 +667,7 @@ def test_plots_are_sampled_and_sent_at_plot_hz() -> None:
     m = SwarmModel({"m": None, "s1": "m"}, 0.1)
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
     try:
-        panel = Panel(server, m, "plots", lambda c, a: None)
+        panel = Panel(server, m, "plots", lambda c, a: True)
         sent_t: list[int] = []
         for f in range(12):  # GUI updates at 5 Hz for 2.2 s of wall time, the swarm 1 s on per update
             now = 50.0 + 0.2 * f
@@ -929,3 +929,51 @@ def test_robots_out_of_sight_for_want_of_a_router_are_not_shown_dead() -> None:
     m.on_status("m", None, False, True, unreachable=False)  # the router is back and m's token is not: dead
     assert m.tracks["m"].state(now + 3.0) == "dead"
     assert "no router" in summary_html("paper", 1.0, ["no router", "ok"], 0, 0)
+
+
+def test_a_slider_the_user_moves_sends_only_what_can_be_sent_and_shows_what_is_in_force() -> None:
+    """Typed into a slider's number box: a drop of 1.5 had raised in viser's thread (a traceback in the log) and
+    stayed on the page; a delay of 3 beyond the slider's end of 2 was sent, then cut back to 2 at the next edit of
+    another field; without a router the page had shown a fault as in force that was never sent."""
+    import types
+
+    import viser
+
+    from web.panel import Panel
+
+    sent: list[tuple[str, dict[str, object]]] = []
+    connected = [True]
+
+    def send(c: str, a: dict[str, object]) -> bool:
+        if connected[0]:
+            sent.append((c, a))
+        return connected[0]
+
+    def user_sets(handle: Any, value: float) -> None:  # as viser runs a page's edit: value first, then callbacks
+        handle.value = value
+        for cb in handle._impl.update_cb:
+            cb(types.SimpleNamespace(client=object(), client_id=1, target=handle))
+
+    m = SwarmModel({"m": None, "s1": "m"}, 0.1)
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        panel = Panel(server, m, "paper", send)
+        panel.update(10.0)
+        gui = panel.fault_gui
+        user_sets(gui["drop"], 0.2)
+        assert sent[-1] == ("fault", {"spec": "*:delay=0.0,jitter=0.0,drop=0.2"}) and panel.notice == ""
+        user_sets(gui["drop"], 1.5)
+        assert len(sent) == 1 and gui["drop"].value == 0.2  # refused, and the page shows what is in force
+        assert panel.notice == "drop: must be between 0 and 1, got 1.5: not sent", panel.notice
+        user_sets(gui["delay"], 3.0)  # beyond the slider's end (2 s): sent, and the slider widened to hold it
+        assert sent[-1][1]["spec"] == "*:delay=3.0,jitter=0.0,drop=0.2" and gui["delay"].max >= 3.0
+        user_sets(gui["drop"], 0.3)
+        assert sent[-1][1]["spec"] == "*:delay=3.0,jitter=0.0,drop=0.3"  # the delay kept as sent
+        connected[0] = False
+        panel.update(11.0, connected=False)
+        assert "no Zenoh router yet" in panel.notice_html.content
+        user_sets(gui["drop"], 0.9)
+        assert len(sent) == 3 and gui["drop"].value == 0.3 and "not sent" in panel.notice
+        assert "drop 30%" in gui["active"].content and "drop 90%" not in gui["active"].content
+    finally:
+        server.stop()

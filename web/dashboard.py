@@ -132,13 +132,15 @@ class Dashboard:
             self.pose_subs[rid] = self.session.declare_subscriber(pose_key(self.swarm, rid),
                                                                   zenoh.handlers.RingChannel(1))
 
-    def send(self, command: str, args: dict[str, Any]) -> None:
+    def send(self, command: str, args: dict[str, Any]) -> bool:
+        """Publish an operator's command; False if it could not be (no router yet): the page then says so."""
         pub = self.pubs.get(command)
         if pub is None:
             print(f"dashboard: not connected: {command} not sent", flush=True)
-            return
+            return False
         pub.put(ControlMessage(command, sender=self.sender, args=args).encode())
         print(f"dashboard: sent {command} {args or ''}".rstrip(), flush=True)
+        return True
 
     # --- inputs ---
 
@@ -222,7 +224,7 @@ class Dashboard:
                     with server.atomic():
                         self.scene.update(now, trails=trails)
                         if gui:
-                            self.panel.update(now)
+                            self.panel.update(now, connected=self.session is not None)
                 except Exception as exc:  # a bad frame must not end the dashboard: say so (once) and go on
                     self.frame_error(exc)
                 self.frames += 1

@@ -38,7 +38,7 @@ PLOT_HZ = 2.0
 PANEL_WIDTH = 430  # px: the controls and the table, docked right
 PLOTS_WIDTH = 430  # px: the plots, docked left
 
-Send = Callable[[str, dict[str, Any]], None]
+Send = Callable[[str, dict[str, Any]], bool]  # a command and its args; False: not sent (no router yet)
 
 
 def _num(v: object, spec: str, scale: float = 1.0, suffix: str = "") -> str:
@@ -83,22 +83,28 @@ class FaultControls:
         own, mine, star = self.own.get(link, frozenset()), self.values[link], self.values["*"]
         return (mine[0] if 0 in own else star[0], mine[1] if 1 in own else star[1], mine[2] if 2 in own else star[2])
 
-    def set(self, link: str, delay: float, jitter: float, drop: float) -> str:
-        """Record and publish the link's new values; returns the fault spec sent."""
+    def set(self, link: str, delay: float, jitter: float, drop: float) -> str | None:
+        """Publish the link's new values and record them as in force; returns the fault spec sent, None when it
+        could not be sent (nothing is recorded then: the panel must not show a fault the robots never got).
+        FaultError for values a fault cannot have (a drop above 1, a negative delay)."""
         spec = fault_spec(link, delay, jitter, drop)
+        if not self.send("fault", {"spec": spec}):
+            return None
         with self.lock:
             self.values[link] = (float(delay), float(jitter), float(drop))
             if link != "*":
                 self.own[link] = ALL_FIELDS
             self.sent.append(spec)
-        self.send("fault", {"spec": spec})
         return spec
 
-    def clear(self) -> None:
+    def clear(self) -> bool:
+        """Publish a clear of every fault and record it; False (nothing recorded) when it could not be sent."""
+        if not self.send("clear_faults", {}):
+            return False
         self.observe_clear()
         with self.lock:
             self.sent.append("clear")
-        self.send("clear_faults", {})
+        return True
 
     def observe(self, spec: FaultSpec) -> bool:
         """A fault another sender (``swarm fault``, another dashboard) put in force: the link's values as the
@@ -196,14 +202,19 @@ class Panel:
                             brand_color=(45, 110, 220))
         gui.set_panel_label(f"swarm {swarm}")
         self.summary = gui.add_html(summary_html(swarm, math.nan, [], 0, 0))
+        # What became of the last command the page gave, when it did not reach the swarm, and whether the
+        # dashboard has a router at all: without it every button and slider would seem to work.
+        self.notice_html = gui.add_html("")
+        self.notice = ""
+        self.connected = True
         with gui.add_folder("Swarm"):
             pause = gui.add_button("Pause", icon=viser.Icon.PLAYER_PAUSE, color="blue",
                                    hint="hold the swarm's clock (every robot stops at the same tick)")
             resume = gui.add_button("Resume", icon=viser.Icon.PLAYER_PLAY, color="green")
             reset = gui.add_button("Reset", icon=viser.Icon.REFRESH, color="gray",
                                    hint="every robot back to its initial pose")
-        pause.on_click(lambda _: self.send("pause", {}))
-        resume.on_click(lambda _: self.send("resume", {}))
+        pause.on_click(lambda _: self._command("pause"))
+        resume.on_click(lambda _: self._command("resume"))
         reset.on_click(lambda _: self._reset())
         self.version: tuple[int, int] = (-1, -1)
         self.next_plot = 0.0  # monotonic time of the next plot refresh
@@ -224,9 +235,25 @@ class Panel:
         self.plots: dict[str, Any] = {}
         self.plot_rev: tuple[int, int] = (-1, -1)
 
+    def _command(self, command: str) -> bool:
+        sent = self.send(command, {})
+        self._say("" if sent else f"not connected to the swarm's router: {command} not sent")
+        return sent
+
+    def _say(self, text: str) -> None:
+        self.notice = text
+        self._show_notice()
+
+    def _show_notice(self) -> None:
+        lines = [] if self.connected else ["no Zenoh router yet: the swarm is not seen, and commands are not sent"]
+        if self.notice:
+            lines.append(self.notice)
+        content = "".join(f"<div style='color:#c92a2a;font-size:12px'>{html.escape(t)}</div>" for t in lines)
+        assign(self.notice_html, "content", content)
+
     def _reset(self) -> None:
-        self.send("reset", {})
-        self.model.trails.clear()
+        if self._command("reset"):
+            self.model.trails.clear()
 
     # --- faults ---
 
@@ -279,15 +306,19 @@ class Panel:
         def moved(event: Any) -> None:
             if event.client is None or self.faults is None:
                 return  # set by the dashboard itself (load, clear), not by a user
-            self.faults.set(link.value, *(float(sliders[n].value) for n, *_ in SLIDERS))
-            self._show_active()
+            try:
+                sent = self.faults.set(link.value, *(float(sliders[n].value) for n, *_ in SLIDERS))
+                self._say("" if sent else "not connected to the swarm's router: the fault was not sent")
+            except FaultError as exc:  # typed into a number box: a drop above 1, a negative delay
+                self._say(f"{exc}: not sent")
+            # What is in force, each slider widened to hold it: a number typed beyond a slider's end is kept as
+            # sent (and not cut back to the end at the next edit of another field), a refused one undone.
+            self._show_sliders()
 
         def cleared(event: Any) -> None:
             assert self.faults is not None
-            self.faults.clear()
-            for name, *_ in SLIDERS:
-                sliders[name].value = 0.0
-            self._show_active()
+            self._say("" if self.faults.clear() else "not connected to the swarm's router: the clear was not sent")
+            self._show_sliders()
 
         link.on_update(load)
         for s in sliders.values():
@@ -385,7 +416,10 @@ class Panel:
 
     # --- refresh ---
 
-    def update(self, now: float) -> None:
+    def update(self, now: float, connected: bool = True) -> None:
+        if connected != self.connected:
+            self.connected = connected
+            self._show_notice()
         m = self.model
         m.colors()  # brings the tree up to date
         rev = (m.version, m.tree_version)
