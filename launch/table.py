@@ -54,7 +54,12 @@ def count(v: float | None) -> str:
 
 
 def percent(rate: float | None) -> str:
-    return "-" if rate is None or math.isnan(rate) else num(rate * 100, 2) + "%"
+    """A share as a percentage, 2 significant digits below 10 % (0.52 %, 3.1 %) and whole above (14 %, 100 %:
+    two digits would write 100 as 1e2)."""
+    if rate is None or math.isnan(rate):
+        return "-"
+    p = rate * 100
+    return (num(p, 2) if abs(p) < 9.95 else f"{p:.0f}") + "%"
 
 
 @dataclass(frozen=True)

@@ -228,3 +228,9 @@ def test_robots_out_of_sight_for_want_of_a_router_are_not_dead() -> None:
     assert w.check_router() is False
     w.robots["s2"].alive = True  # whatever its token last said, nothing of it can come without the router
     assert states() == {"m": "done", "s1": "dead", "s2": "no router"}
+
+
+def test_a_whole_loss_reads_100_percent() -> None:
+    """drop = 1 on a link: the drops column read "1e2%" (100 to 2 significant digits)."""
+    assert [table.percent(r) for r in (1.0, 0.996, 0.148, 0.031, 0.0052, 0.0)] == [
+        "100%", "100%", "15%", "3.1%", "0.52%", "0%"]
