@@ -299,7 +299,8 @@ def test_rates_keep_one_pose_sample_per_rate_step_and_restart_with_the_robot() -
     (True, True, "ok", 0.1, "ok"),
     (True, True, "ok", 3.0, "stale"),
     (True, True, "stale", 0.1, "stale"),  # braking: its parent's samples stopped
-    (True, True, "lost", 0.1, "stale"),  # its parent is gone; it is alive
+    (True, True, "lost", 0.1, "lost"),  # its parent is gone; it is alive (as in the launcher's table)
+    (True, True, "lost", 3.0, "stale"),  # and silent since
     (True, True, "hold", 0.1, "hold"),  # braking behind a parent that brakes or stands
     (True, True, "hold", 3.0, "stale"),  # and silent since
     (True, True, "paused", 3.0, "paused"),

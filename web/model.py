@@ -33,8 +33,8 @@ RED = (225, 45, 45)
 DEPTH_ANCHORS = np.array(
     [(222, 80, 10), (30, 95, 210), (0, 145, 150), (60, 155, 35), (135, 60, 195)], dtype=np.float64
 )
-STATE_STYLE = {"ok": "#2f9e44", "hold": "#b08800", "stale": "#e8890c", "paused": "#1c7ed6", "dead": "#c92a2a",
-               "stopped": "#868e96", "done": "#868e96", "waiting": "#adb5bd", NO_ROUTER: "#862e9c"}
+STATE_STYLE = {"ok": "#2f9e44", "hold": "#b08800", "stale": "#e8890c", "lost": "#e8890c", "paused": "#1c7ed6",
+               "dead": "#c92a2a", "stopped": "#868e96", "done": "#868e96", "waiting": "#adb5bd", NO_ROUTER: "#862e9c"}
 DEAD_STATES = ("dead", "stopped", "done", "waiting")  # drawn grey
 FINISHED = ("done", "stopped")  # what a robot says as it leaves: the end of its run, or a stop
 
@@ -268,12 +268,13 @@ class TrailBank:
 
 
 def robot_state(*, alive: bool, ever_alive: bool, status_state: str | None, sample_age: float | None) -> str:
-    """ok / hold / stale / paused / dead / done / stopped / waiting, from liveliness and the newest pose
+    """ok / hold / stale / lost / paused / dead / done / stopped / waiting, from liveliness and the newest pose
     sample's age.
 
     dead: its liveliness token went away (or it was never seen alive and its samples stopped) without a word;
     done / stopped: it said so before leaving (its run ended / it was stopped); paused: the swarm's clock holds
-    it; stale: alive, but no pose for STALE_AFTER s, or it brakes because its parent's samples stopped;
+    it; stale: alive, but no pose for STALE_AFTER s, or it brakes because its parent's samples stopped; lost:
+    its parent is gone and it brakes (policy stop);
     hold: it brakes (or stands) because its parent brakes or stands, its own link whole (as the terminal's
     table says, launch/table.py); waiting: nothing seen yet."""
     fresh = sample_age is not None and sample_age <= STALE_AFTER
@@ -285,8 +286,10 @@ def robot_state(*, alive: bool, ever_alive: bool, status_state: str | None, samp
         return "waiting"
     if status_state == "paused":
         return "paused"
-    if not fresh or status_state in ("stale", "lost"):
+    if not fresh or status_state == "stale":
         return "stale"
+    if status_state == "lost":  # its parent is gone (policy stop): as the launcher's table says
+        return "lost"
     if status_state == "hold":
         return "hold"
     return "ok"

@@ -198,7 +198,7 @@ class Scene:
         m.sample_trails(q)
         states = m.states(now)
         dead = np.array([s in DEAD_STATES for s in states], dtype=bool)
-        stale = np.array([s == "stale" for s in states], dtype=bool)
+        stale = np.array([s in ("stale", "lost", "no router") for s in states], dtype=bool)
         hold = np.array([s == "hold" for s in states], dtype=bool)
         colors = m.colors()
         if dead.any() or stale.any() or hold.any():
