@@ -476,8 +476,10 @@ class Launch:
         self.watch_session = None
 
     def finish(self, wall: float) -> dict[str, Any] | None:
-        if self.args.out is None or not (self.run_dir / "robots").is_dir():
-            return None  # no --out, or no robot of its own ever started
+        """Join the robots' records into the run's results in its folder (without --out, the temporary one that
+        goes at the end: the summary is printed all the same); None if no robot of its own ever started."""
+        if not (self.run_dir / "robots").is_dir():
+            return None
         with staged_results(self.run_dir) as stage:  # a second Ctrl-C while writing leaves no file cut short
             done = write_results(self.sc, robot_files(self.sc, [self.run_dir / "robots"]), stage, wall,
                                  extra={"clock": self.args.clock, "failed": self.failed, "killed": self.killed,
@@ -693,7 +695,8 @@ def run(args: argparse.Namespace) -> int:
                 signal.signal(sig, handler)
     if summary is not None:
         print_summary(console, summary)
-        console.print(f"wrote {args.out / 'trajectory.csv'} and {args.out / 'summary.json'}")
+        if args.out is not None:
+            console.print(f"wrote {args.out / 'trajectory.csv'} and {args.out / 'summary.json'}")
     elif args.out is not None and not wrote_nothing_said and not refused:
         # Said even under --quiet: the folder the user asked for holds no results.
         why = "it starts none: --skip" if len(set(args.skip)) == len(sc.tree.ids) else "none ran one"

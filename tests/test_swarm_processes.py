@@ -105,7 +105,8 @@ def test_the_live_table_of_a_run_over_before_its_dashboard_is_ready_ends_with_ev
     res = run_swarm("launch", "paper", "--clock", "lockstep", "--duration", "20", "--dashboard-port", str(free_port()),
                     "--listen", f"tcp/127.0.0.1:{free_port()}")
     assert res.returncode == 0, res.stderr
-    rows = [ln for ln in res.stderr.splitlines() if re.match(r"^│ +(m|s1|s2) │", ln)]
+    # The live table's rows (11 columns; the summary table after it has 9)
+    rows = [ln for ln in res.stderr.splitlines() if re.match(r"^│ +(m|s1|s2) │", ln) and ln.count("│") == 12]
     assert len(rows) == 3 and all(" 1999 │" in ln and ln.rstrip(" │").endswith("done") for ln in rows), res.stderr
     assert re.search(r"t = +20\.0 / 20 s", res.stderr), res.stderr
 
