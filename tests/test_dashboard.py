@@ -978,3 +978,36 @@ def test_a_slider_the_user_moves_sends_only_what_can_be_sent_and_shows_what_is_i
         assert "drop 30%" in gui["active"].content and "drop 90%" not in gui["active"].content
     finally:
         server.stop()
+
+
+def test_the_most_close_pairs_at_once_are_the_current_runs() -> None:
+    """A dashboard attached by hand stays up from one run to the next: the new run read "most at once: 44", its
+    predecessor's figure."""
+    m = SwarmModel({"a": None, "b": "a"}, 0.1)
+    now = 1000.0
+    for k in range(0, 2000, 100):  # the first run: a and b side by side
+        for rid, x in (("a", 0.0), ("b", 0.05)):
+            m.on_pose(pose(rid, k, x, 0.0), now)
+        m.update_close_pairs(now)
+        now += 1.0
+    assert m.close_max == 1
+    for k in range(0, 500, 100):  # the next run, from t = 0 again: apart
+        for rid, x in (("a", 0.0), ("b", 5.0)):
+            m.on_pose(pose(rid, k, x, 0.0), now)
+        m.update_close_pairs(now)
+        now += 1.0
+    assert (m.close_now, m.close_max) == (0, 0)
+
+
+def test_a_scene_without_robots_draws_no_ring() -> None:
+    import viser
+
+    from web.scene import Scene
+
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        scene = Scene(server, SwarmModel({}, 0.1), None, 60.0)
+        scene.update(10.0, trails=True)
+        assert np.all(scene.handles["circles"].batched_scales == 0.0)
+    finally:
+        server.stop()

@@ -354,6 +354,7 @@ class SwarmModel:
         self.plot_obs: deque[np.ndarray] = deque()
         self.close_now = 0
         self.close_max = 0
+        self.close_since = -math.inf  # the swarm time close_max was last taken at
         self.trails = TrailBank(0, 0.05, trail_seconds)
         self._tree_sig: tuple[str | None, ...] | None = None
         self._depths = np.zeros(0, dtype=np.int64)
@@ -506,6 +507,10 @@ class SwarmModel:
         flag = np.zeros(len(self.tracks), dtype=bool)
         flag[pairs.ravel()] = True
         self.close_now = len(pairs)
+        t = self.swarm_time(now)
+        if t < self.close_since - RESTART_JUMP:  # a new run (the swarm's time went back): its own most
+            self.close_max = 0
+        self.close_since = t if t == t else self.close_since
         self.close_max = max(self.close_max, self.close_now)
         return pairs, flag
 

@@ -160,9 +160,11 @@ class Scene:
             "/ghosts", body_v * np.float32(0.9), body_f, zero_q, zero_p, batched_scales=np.zeros(n),
             batched_colors=colors, opacity=0.35, flat_shading=True, side="double", cast_shadow=False,
             receive_shadow=False, lod="off")
+        # Before any robot is known the nodes hold one placeholder, which must not show (a ring at the origin did).
         self.handles["circles"] = sc.add_batched_meshes_simple(
             "/circles", ring_v, ring_f, zero_q, zero_p + np.array((0.0, 0.0, Z_LINES)), batched_colors=colors,
-            flat_shading=True, side="double", cast_shadow=False, receive_shadow=False, lod="off", material="toon3")
+            batched_scales=None if m.tracks else np.zeros(n), flat_shading=True, side="double", cast_shadow=False,
+            receive_shadow=False, lod="off", material="toon3")
         self.handles["bodies"] = sc.add_batched_meshes_simple(
             "/bodies", body_v, body_f, zero_q, zero_p, batched_scales=np.zeros(n), batched_colors=colors,
             flat_shading=True, side="double", cast_shadow=False, receive_shadow=False, lod="off", material="toon3")
