@@ -305,11 +305,10 @@ class RobotNode:
         sent meanwhile comes after them (or twice, which changes nothing)."""
         tree = self.sc.tree
         i = tree.index(self.id)
-        parent = int(tree.parent[i])
-        ask = tree.ids[parent] if parent >= 0 else next((tree.ids[j] for j in range(len(tree.ids))
-                                                         if int(tree.parent[j]) == i), None)
-        if ask is None:
+        parent, children = int(tree.parent[i]), tree.children(i)
+        if parent < 0 and not children:
             return
+        ask = tree.ids[parent] if parent >= 0 else tree.ids[children[0]]
         replies = self.session.get(faults_key(self.sc.name, ask), timeout=FAULTS_TIMEOUT,
                                    consolidation=zenoh.ConsolidationMode.NONE)
         for r in replies:
@@ -466,12 +465,7 @@ class RobotNode:
         k = self.last_out.k if self.last_out else -1
         t = self.last_out.t if self.last_out else 0.0
         numbers = self.counters.status_numbers()
-        drop_rate = self.link.drop_rate()
-        if drop_rate is not None:
-            numbers["drop_rate"] = drop_rate
-            numbers["parent_ticks"], numbers["parent_ticks_delivered"] = map(float, self.link.ticks_followed())
-        if self.link.shaper is not None:
-            numbers.update({f"shaper_{n}": float(v) for n, v in self.link.shaper.counters().items()})
+        numbers.update({n: float(v) for n, v in self.link_figures().items()})
         numbers.update({f"rejected_{r}": float(n) for r, n in self.counters.rejected.items()})
         msg = StatusMessage(id=self.id, parent=self.ctrl.parent_id, state=self.state, k=k, t=t, counters=numbers)
         self.pub_status.put(msg.encode())
@@ -480,20 +474,27 @@ class RobotNode:
             with contextlib.suppress(OSError):  # its end's write says what went wrong, if it still does
                 self.save_counters(closed=False)
 
+    def link_figures(self) -> dict[str, float]:
+        """Its parent link's drop rate, the parent's ticks followed and delivered, and its shaper's counts, for the
+        status messages and the counters file (none before a parent sample, nor for the root)."""
+        out: dict[str, float] = {}
+        drop_rate = self.link.drop_rate()
+        if drop_rate is not None:
+            out["drop_rate"] = drop_rate
+            out["parent_ticks"], out["parent_ticks_delivered"] = self.link.ticks_followed()
+        if self.link.shaper is not None:
+            out.update({f"shaper_{n}": v for n, v in self.link.shaper.counters().items()})
+        return out
+
     def save_counters(self, closed: bool) -> None:
         """This robot's counters file: its counters, events, parent, link figures and faults in force; ``closed``:
         written at its end (False: a snapshot of a running robot, the last one of a robot that was killed)."""
         assert self.out is not None
         doc: dict[str, Any] = {**self.counters.as_dict(), "events": self.events, "parent": self.ctrl.parent_id,
                                "router_outages": self.router_outages, "first_tick_wall": self.first_tick_wall,
-                               "last_tick_wall": self.last_tick_wall, "closed": closed}
-        drop_rate = self.link.drop_rate()
-        if drop_rate is not None:
-            doc["drop_rate"] = drop_rate
-            doc["parent_ticks"], doc["parent_ticks_delivered"] = self.link.ticks_followed()
+                               "last_tick_wall": self.last_tick_wall, "closed": closed, **self.link_figures()}
         if self.link.shaper is not None:
             doc["link_fault"] = format_fault(self.link.shaper.spec) if self.link.shaper.spec.active else None
-            doc.update({f"shaper_{n}": v for n, v in self.link.shaper.counters().items()})
         write_counters(self.out / f"{self.id}.json", doc, self.earlier_runs)
 
     def check_router(self) -> None:

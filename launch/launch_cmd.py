@@ -39,6 +39,7 @@ from swarm.options import (
     scenario_from_args,
     scenario_options_argv,
 )
+from swarm.record import COLUMNS
 from swarm.scenario import Scenario, robot_fault_problem
 from swarm.tick import tick_time
 from web import DEFAULT_HOST, DEFAULT_PORT
@@ -544,7 +545,7 @@ def last_record_time(path: Path) -> float | None:
     except OSError:
         return None
     for line in reversed(tail.splitlines()):
-        if line.count(",") == 12:  # a whole row: the last may be cut short by the kill
+        if line.count(",") == len(COLUMNS) - 1:  # a whole row: the last may be cut short by the kill
             try:
                 return float(line.split(",", 1)[0])
             except ValueError:

@@ -501,11 +501,17 @@ def tls_endpoint(host: str, port: int) -> str:
     return f"tls/{host}:{port}"
 
 
-def endpoint_host(endpoint: str) -> str:
-    """The host of ``proto/host:port`` (brackets of an IPv6 address removed; ``#``/``?`` metadata ignored)."""
+def endpoint_address(endpoint: str) -> tuple[str, str]:
+    """The host and the port (text, "" if none) of ``proto/host:port`` (brackets of an IPv6 address removed;
+    ``#``/``?`` metadata ignored)."""
     addr = endpoint.split("/", 1)[-1].split("#", 1)[0].split("?", 1)[0]
-    host = addr.rsplit(":", 1)[0] if ":" in addr else addr
-    return host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    host, port = addr.rsplit(":", 1) if ":" in addr else (addr, "")
+    return (host[1:-1] if host.startswith("[") and host.endswith("]") else host), port
+
+
+def endpoint_host(endpoint: str) -> str:
+    """The host of ``proto/host:port`` (``endpoint_address``)."""
+    return endpoint_address(endpoint)[0]
 
 
 def as_tls_endpoint(endpoint: str) -> str:

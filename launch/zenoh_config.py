@@ -108,12 +108,13 @@ class LoginRefusedError(ConnectionError):
 
 def _answers(endpoint: str, timeout: float = 1.0) -> bool:
     """Whether something accepts a TCP connection at a tcp/ or tls/ endpoint (``PROTO/HOST:PORT[?..][#..]``)."""
-    proto, _, rest = endpoint.partition("/")
-    host, _, port = re.split(r"[?#]", rest, maxsplit=1)[0].rpartition(":")
-    if proto not in ("tcp", "tls") or not port.isdigit():
+    from launch.security import endpoint_address
+
+    host, port = endpoint_address(endpoint)
+    if endpoint.partition("/")[0] not in ("tcp", "tls") or not port.isdigit():
         return False
     try:
-        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout):
+        with socket.create_connection((host, int(port)), timeout=timeout):
             return True
     except OSError:
         return False

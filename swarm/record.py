@@ -19,7 +19,7 @@ import numpy as np
 from swarm.collision import closest_pair_on_path, collision_margin, nearest_distances
 from swarm.messages import MAX_ABS
 from swarm.scenario import Scenario
-from swarm.types import Array
+from swarm.types import Array, BoolArray
 
 COLUMNS = ("t", "robot", "x", "y", "theta", "v", "omega", "e1", "e2", "e3", "obs_x", "obs_y", "obs_theta")
 FIELDS = COLUMNS[2:]  # the numeric columns after t and robot
@@ -117,6 +117,12 @@ def read_trajectory(path: Path) -> Records:
     return Records(t=np.array(order), values=vals, ids=tuple(ids))
 
 
+def recorded(rec: Records) -> BoolArray:
+    """(N, R): whether robot r has a row at recorded tick n (a merged record has none for a tick it did not run:
+    not joined yet, dead, or stopped first; its numbers there are all NaN)."""
+    return np.asarray(~np.isnan(rec.values).all(axis=2))
+
+
 def _rms(x: Array) -> float:
     x = x[np.isfinite(x)]
     return float(np.sqrt(np.mean(x * x))) if x.size else float("nan")
@@ -187,12 +193,13 @@ def _summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, 
     window = rec.t >= rec.t[-1] - RMS_WINDOW
     nearest = np.stack([_nearest_present(rec.values[r, :, 0:2]) for r in range(len(rec.t))])
     robots: dict[str, Any] = {}
+    here = recorded(rec)
     for i, rid in enumerate(rec.ids):
         spec = sc.robot(rid)
         margin = None if spec.parent is None else collision_margin(sc.reference, spec.delay, sc.delta, sc.duration)
         # Final: at the robot's own last recorded tick.  Robots stopped by Ctrl-C stop at ticks of their own (in
         # lockstep a child is behind its parent), and one that died or stopped first still has its last figures.
-        rows = np.flatnonzero(~np.isnan(rec.values[:, i, :]).all(axis=1))
+        rows = np.flatnonzero(here[:, i])
         first, last = (int(rows[0]), int(rows[-1])) if rows.size else (0, len(rec.t) - 1)
         robots[rid] = {
             "parent": spec.parent,
@@ -242,8 +249,9 @@ def record_gaps(rec: Records) -> dict[str, str]:
     elsewhere."""
     out = {}
     gone = diverged(rec)
+    rows = recorded(rec)
     for i, rid in enumerate(rec.ids):
-        here = ~np.isnan(rec.values[:, i, :]).all(axis=1)
+        here = rows[:, i]
         if here.all() or not here.any() or rid in gone:
             continue
         edges = np.flatnonzero(np.diff(np.concatenate(([1], here.astype(np.int8), [1]))))  # gap i: [2i, 2i+1)
