@@ -287,24 +287,20 @@ def fig3(sc: Scenario, rec: Records, pal: Palette) -> Figure:
     span = float(np.ptp(xy, axis=0).max()) if len(xy) else 1.0
     room = []
     labels: list[tuple[Any, list[float]]] = []
+    spots: list[tuple[Any, Array, Array, float]] = []
     for ts, k in _snapshot_rows(t):
         _draw_robots(ax_xy, pose[k], parent, sc.delta, pal)
-        # The time beside the root, on the side away from the middle of the path.
+        # The time beside the root, preferably on the side away from the middle of the path.
         at = pose[k, root, :2]
         away = at - centre
         away = away / n if (n := float(np.hypot(*away))) > 1e-9 else np.array([0.0, 1.0])
-        anchor = at + away * max(2.0 * sc.delta, 0.04 * span)
-        label = ax_xy.annotate(
-            f"$t = {ts:g}$ s",
-            xy=(float(anchor[0]), float(anchor[1])),
-            ha="left" if away[0] > 0.3 else "right" if away[0] < -0.3 else "center",
-            va="bottom" if away[1] > 0.3 else "top" if away[1] < -0.3 else "center",
-            fontsize=7.5,
-            zorder=6,
-            bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
-        )
+        gap = max(2.0 * sc.delta, 0.04 * span)
+        label = ax_xy.annotate(f"$t = {ts:g}$ s", xy=(0.0, 0.0), fontsize=7.5, zorder=6,
+                               bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8})
+        _put_label(label, at, away, gap)
         labels.append((label, [ts]))
-        room.append(anchor + away * 0.12 * span)  # about the label's extent, kept inside the axes
+        spots.append((label, at, away, gap))
+        room.append(at + away * (gap + 0.12 * span))  # about the label's extent, kept inside the axes
     if room:
         ax_xy.update_datalim(np.array(room))
     ax_xy.set_aspect("equal", adjustable="datalim")
@@ -325,15 +321,69 @@ def fig3(sc: Scenario, rec: Records, pal: Palette) -> Figure:
     ax_th.set_title("(b) Orientation", loc="left")
     pal.legend(fig, extra=[Line2D([], [], label=r"reference $q_{\rm r}$", **ref_style)])
     _caption(fig, "Fig. 3. Trajectory of the robots, (a) Cartesian coordinates and (b) orientation")
-    _merge_overlapping(fig, labels)
+    FigureCanvasAgg(fig)
+    fig.draw_without_rendering()  # the layout, so that the labels' extents are where they will be drawn
+    drawn = np.concatenate((np.stack((x[idx], y[idx]), axis=-1).reshape(-1, 2), ref.q[:, :2],
+                            _snapshot_outlines(pose, [k for _, k in _snapshot_rows(t)], sc.delta)))
+    _merge_overlapping(fig, labels)  # placed on their preferred sides, so that labels of one place join
+    _place_labels(ax_xy, [s for s in spots if s[0] in ax_xy.texts], drawn[np.isfinite(drawn).all(axis=1)])
     return fig
+
+
+def _put_label(label: Any, at: Array, direction: Array, gap: float) -> None:
+    """The label ``gap`` from the point ``at`` in ``direction`` (a unit vector), aligned to extend away from it."""
+    anchor = at + direction * gap
+    label.xy = label.xyann = (float(anchor[0]), float(anchor[1]))  # the point and the text (no arrow: one place)
+    label.set_ha("left" if direction[0] > 0.3 else "right" if direction[0] < -0.3 else "center")
+    label.set_va("bottom" if direction[1] > 0.3 else "top" if direction[1] < -0.3 else "center")
+
+
+LABEL_DIRECTIONS = 8  # sides of the root a snapshot's time label may go
+
+
+def _place_labels(ax: Axes, spots: list[tuple[Any, Array, Array, float]], drawn: Array) -> None:
+    """Each snapshot's time label on the side of its root where it covers the fewest drawn points (tracks,
+    the reference, robots), ties going to the side nearest the one away from the middle of the path; a label
+    that would leave the axes or cover a label placed before counts as covering everything.  Away from the
+    middle alone, a label at a robot's start lands on the followers' tracks as they join the path."""
+    renderer = ax.figure.canvas.get_renderer()  # type: ignore[attr-defined]
+    points = ax.transData.transform(drawn) if len(drawn) else np.zeros((0, 2))
+    frame = ax.get_window_extent(renderer)
+    angles = 2.0 * np.pi * np.arange(LABEL_DIRECTIONS) / LABEL_DIRECTIONS
+    placed: list[Any] = []
+    for label, at, away, gap in spots:
+        base = math.atan2(float(away[1]), float(away[0]))
+        # The preferred side first, then the others by how far they turn from it.
+        order = sorted(base + angles, key=lambda a: abs(math.remainder(a - base, 2.0 * math.pi)))
+        best: tuple[int, Array] | None = None
+        for a in order:
+            direction = np.array([math.cos(a), math.sin(a)])
+            _put_label(label, at, direction, gap)
+            box = label.get_window_extent(renderer)
+            inside = frame.contains(box.x0, box.y0) and frame.contains(box.x1, box.y1)
+            clear = not any(box.overlaps(b) for b in placed)
+            covered = len(points) + 1 if not (inside and clear) else int(np.count_nonzero(
+                (points[:, 0] >= box.x0) & (points[:, 0] <= box.x1)
+                & (points[:, 1] >= box.y0) & (points[:, 1] <= box.y1)))
+            if best is None or covered < best[0]:
+                best = (covered, direction)
+            if covered == 0:
+                break
+        assert best is not None
+        _put_label(label, at, best[1], gap)
+        placed.append(label.get_window_extent(renderer))
+
+
+def _snapshot_outlines(pose: Array, rows: list[int], delta: float) -> Array:
+    """Points on the circles of the robots drawn at the snapshot rows: what a label should not cover."""
+    _, circle = _unit_shapes(12)
+    centres = pose[rows, :, :2].reshape(-1, 1, 2)
+    return (centres + delta * np.concatenate((circle, np.zeros((1, 2))))[None]).reshape(-1, 2)
 
 
 def _merge_overlapping(fig: Figure, labels: list[tuple[Any, list[float]]]) -> None:
     """A snapshot's time label that would cover an earlier one joins it ("t = 0, 60 s"): a run longer than the
-    path's period brings the root back to about where it was."""
-    FigureCanvasAgg(fig)
-    fig.draw_without_rendering()  # the layout, so that the labels' extents are where they will be drawn
+    path's period brings the root back to about where it was.  The figure has been drawn once (its layout)."""
     renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
     kept: list[tuple[Any, list[float], Any]] = []
     for label, times in labels:

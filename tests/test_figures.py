@@ -187,3 +187,33 @@ def test_snapshot_labels_at_one_place_share_one_label() -> None:
     rec = simulate(paper, record_every=10)
     texts = sorted(a.get_text() for a in fig3(paper, rec, Palette.of(paper, rec.ids)).axes[0].texts)
     assert texts == ["$t = 0$ s", "$t = 20$ s", "$t = 40$ s", "$t = 60$ s"]
+
+
+def test_a_snapshot_label_goes_where_it_covers_no_robot(tmp_path: Path) -> None:
+    """Followers starting in line behind a root outside the path: the side away from the path's middle is where
+    s1 starts, and the label "t = 0 s" was printed over s1's circle."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    from launch.figures import fig3
+
+    robots = "".join(
+        f'[[robot]]\nid = "{rid}"\n{parent}pose = [{x}, {y}, 0.0]\n'
+        for rid, parent, x, y in (("m", "", -0.6, -0.3), ("s1", 'parent = "m"\n', -1.0, -0.5),
+                                  ("s2", 'parent = "s1"\n', -1.4, -0.7)))
+    path = tmp_path / "line.toml"
+    path.write_text('name = "line"\nduration = 30.0\ndelay = 2.0\n[reference]\ntype = "waypoints"\n'
+                    f"points = [[0, 0], [2, 0], [2, 1.5], [0, 1.5]]\nperiod = 40.0\n{robots}")
+    sc = load_scenario(path)
+    rec = simulate(sc, record_every=10)
+    fig = fig3(sc, rec, Palette.of(sc, rec.ids))
+    FigureCanvasAgg(fig)
+    fig.draw_without_rendering()
+    renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+    ax = fig.axes[0]
+    (label,) = [a for a in ax.texts if a.get_text() == "$t = 0$ s"]
+    box = label.get_window_extent(renderer)
+    a = np.linspace(0.0, 2.0 * np.pi, 24, endpoint=False)
+    rim = rec.values[0, :, None, :2] + sc.delta * np.stack((np.cos(a), np.sin(a)), axis=-1)[None]
+    pts = ax.transData.transform(rim.reshape(-1, 2))
+    inside = (pts[:, 0] >= box.x0) & (pts[:, 0] <= box.x1) & (pts[:, 1] >= box.y0) & (pts[:, 1] <= box.y1)
+    assert not inside.any()
