@@ -295,6 +295,27 @@ def test_rates_keep_one_pose_sample_per_rate_step_and_restart_with_the_robot() -
     assert list(m.tracks["m"].wall_ticks.samples) == [(1005.0, 3.0)]
 
 
+def test_after_a_pause_the_tick_rate_counts_only_the_ticks_since_the_resume() -> None:
+    """Pause, then Resume 10 s later: the rate's window reached back to before the pause, and the Hz column read
+    ~10 Hz for a robot ticking at 100 Hz, climbing back over the next 4 s."""
+    m = SwarmModel({"m": None}, 0.1)
+    wall, k = 1000.0, 0
+    for _ in range(100):  # 5 s at 100 Hz, one sample a dashboard frame (20 Hz)
+        m.on_pose(pose("m", k, 0.0, 0.0), wall)
+        wall, k = wall + 0.05, k + 5
+    assert m.tick_rate("m", wall) == pytest.approx(100.0)
+    wall += 10.0  # paused: no pose sample, the swarm's time held (k too)
+    assert m.tick_rate("m", wall) == 0.0
+    seen = []
+    for _ in range(20):  # 1 s after the resume
+        m.on_pose(pose("m", k, 0.0, 0.0), wall)
+        seen.append(m.tick_rate("m", wall))
+        wall, k = wall + 0.05, k + 5
+    shown = [r for r in seen if not math.isnan(r)]
+    assert shown and all(r == pytest.approx(100.0, rel=0.05) for r in shown), seen  # right, or nothing
+    assert all(not math.isnan(r) for r in seen[12:]), seen  # from 0.6 s on: once its samples span 0.5 s
+
+
 @pytest.mark.parametrize(("alive", "ever", "st", "age", "expected"), [
     (True, True, "ok", 0.1, "ok"),
     (True, True, "ok", 3.0, "stale"),

@@ -26,6 +26,10 @@ PLOT_SECONDS = 60.0  # s of swarm time in the plots
 TRAIL_BUDGET = 6000  # trail points of all robots together (what one line-segments update carries)
 RATE_STEP = 0.2  # s of swarm time between the pose samples a rate is measured from (the table shows it at 5 Hz)
 RESTART_JUMP = 0.5  # s: a sample this much older than the last one means the robot (or the swarm) restarted
+# s of wall time without a pose sample (the dashboard sees one a frame, at 20 Hz): the robot did not tick (paused,
+# stalled) or was out of sight, and its tick rate is measured afresh from the next sample on.  A window across the
+# gap read the rate low for RATE_WINDOW s after a Resume (the paused seconds counted as seconds without ticks).
+RATE_GAP = 0.5
 
 GREY = (165, 165, 170)
 RED = (225, 45, 45)
@@ -431,6 +435,9 @@ class SwarmModel:
         tr = self.tracks.get(msg.id) or self.add_robot(msg.id, None)
         if tr.msg is not None and msg.t < tr.msg.t - RESTART_JUMP:
             tr.restarts += 1  # restarted (its trail restarts at the next sample_trails)
+        if tr.sample_wall is not None and now - tr.sample_wall > RATE_GAP:
+            tr.wall_ticks.clear()
+            tr.rate_t = -math.inf  # or a sample just after a pause, within RATE_STEP of the last one, is not offered
         tr.msg, tr.sample_wall = msg, now
         tr.samples += 1
         self.inputs += 1
@@ -534,7 +541,8 @@ class SwarmModel:
         return drop_rate(tr.parent_delivered.rate(), tr.parent_ticks.rate())
 
     def tick_rate(self, rid: str, now: float) -> float:
-        """Ticks per wall-clock second, from the pose samples (0 once they stopped)."""
+        """Ticks per wall-clock second, from the pose samples since the last gap of RATE_GAP (0 once they stopped;
+        nan until they span half a second)."""
         tr = self.tracks[rid]
         if tr.sample_wall is None:
             return float("nan")
