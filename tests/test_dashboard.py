@@ -880,7 +880,7 @@ def test_a_robot_that_no_longer_ticks_shows_no_rate_latency_or_drops_but_its_las
 
 
 class _Camera:
-    """What Scene.fit_width reads and sets of a browser's camera."""
+    """What Scene.fit_view reads and sets of a browser's camera."""
 
     def __init__(self, width: int, height: int, position: tuple[float, float, float],
                  look_at: tuple[float, float, float]) -> None:
@@ -899,39 +899,91 @@ class _Camera:
         for cb in self.callbacks:
             cb(self)
 
+    def pixels(self, xy: np.ndarray) -> np.ndarray:
+        """(P, 2) where ground points (P, 2) are drawn on its canvas, in pixels from the top left (as three.js
+        draws them: a pinhole at ``position`` looking at ``look_at``, +z up)."""
+        ahead = (self.look_at - self.position) / np.linalg.norm(self.look_at - self.position)
+        right = np.cross(ahead, (0.0, 0.0, 1.0))
+        right /= np.linalg.norm(right)
+        up = np.cross(right, ahead)
+        rel = np.column_stack((xy, np.zeros(len(xy)))) - self.position
+        depth = rel @ ahead
+        assert (depth > 0).all()
+        t = math.tan(self.fov / 2)
+        return np.column_stack(((1 + rel @ right / (depth * t * self.aspect)) * self.image_width / 2,
+                                (1 - rel @ up / (depth * t)) * self.image_height / 2))
 
-def test_a_narrow_canvas_gets_the_camera_backed_off_until_the_path_fits_its_width() -> None:
-    """Between the two side panels of a 1280 px window the canvas is ~410 px wide: the initial camera, framed for a
-    wide canvas, cut the paper's figure eight off at both sides.  A wide canvas keeps it; a user's view is left."""
+
+def _fitted(scene: Any, width: int, height: int) -> _Camera:
+    """A browser's camera with a ``width`` x ``height`` canvas, after ``Scene.fit_view``: its default camera is
+    reported first, then the initial one."""
+    import contextlib
     import types
 
+    initial = scene.server.initial_camera
+    cam = _Camera(width, height, (3.0, 3.0, 3.0), tuple(initial.look_at))
+    scene.fit_view(types.SimpleNamespace(camera=cam, atomic=contextlib.nullcontext))
+    cam.report()
+    assert np.allclose(cam.position, (3.0, 3.0, 3.0))  # not the initial camera: left alone
+    cam.position = np.array(initial.position)
+    cam.report()
+    return cam
+
+
+@pytest.mark.parametrize("robots", [3, 50])
+def test_each_browser_s_camera_frames_the_path_and_the_robots_for_its_canvas(robots: int) -> None:
+    """Between the two side panels of a 1280 px window the canvas is ~410 px wide, in a 1920 px one ~1060 px: for
+    each, everything is in view, tightly; a view the user moved is theirs."""
     import viser
 
     from web.scene import Scene
 
     sc = load_scenario("paper")
+    if robots != 3:
+        sc = with_generated_formation(sc, "tree", robots)
     m = SwarmModel({r.id: r.parent for r in sc.robots}, sc.delta, {r.id: r.pose for r in sc.robots})
     server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
     try:
         scene = Scene(server, m, sc.reference, sc.duration)
-        initial = tuple(server.initial_camera.position)
-        look = tuple(server.initial_camera.look_at)
-        cx, _, size = scene.extent
-        for width, backed_off in ((412, True), (1060, False)):
-            cam = _Camera(width, 800, (3.0, 3.0, 3.0), look)  # the browser's default camera comes first
-            scene.fit_width(types.SimpleNamespace(camera=cam))
-            cam.report()
-            assert np.allclose(cam.position, (3.0, 3.0, 3.0))
-            cam.position = np.array(initial)
-            cam.report()
-            distance = float(np.linalg.norm(cam.position - np.array(look)))
-            half_width = distance * math.tan(cam.fov / 2) * cam.aspect  # seen at the look-at point
-            assert half_width >= 0.5 * size, (width, half_width, size)
-            assert (distance > float(np.linalg.norm(np.array(initial) - np.array(look))) + 1e-9) == backed_off
-            moved = (cx + 1.0, 0.0, 1.0)  # the user moves the camera: it is theirs
-            cam.position = np.array(moved)
+        starts = np.array([r.pose[:2] for r in sc.robots])
+        for width, height in ((412, 800), (1060, 800), (1060, 1000)):
+            cam = _fitted(scene, width, height)
+            px = cam.pixels(np.vstack((wm.reference_polyline(sc.reference, sc.duration), starts)))
+            size = np.array([width, height])
+            assert (px >= 0).all() and (px <= size).all(), (width, height)  # everything in view
+            used = np.max((px.max(axis=0) - px.min(axis=0)) / size)
+            assert used > 0.75, (width, height, used)  # and as large as it fits (robots with room around them)
+            if robots == 3:  # the paper's figure eight stays upright: +y up the screen
+                y_axis = cam.pixels(cam.look_at[:2] + np.array([[0.0, 0.0], [0.0, 1.0]]))
+                assert y_axis[1, 1] < y_axis[0, 1] and abs(y_axis[1, 0] - y_axis[0, 0]) < 1e-6
+            moved = np.asarray(cam.position) + 1.0  # the user moves the camera: it is theirs
+            cam.position = moved.copy()
             cam.report()
             assert np.allclose(cam.position, moved)
+    finally:
+        server.stop()
+
+
+def test_a_large_formation_is_framed_at_a_size_its_labels_can_be_read() -> None:
+    """A 50-robot tree's start line is 15 m long beside the paper's 2 m path: framed across the ~410 px canvas of
+    a 1280 px window, the path took a seventh of its width and every label overlapped its neighbours'."""
+    import viser
+
+    from web.scene import Scene
+
+    sc = with_generated_formation(load_scenario("paper"), "tree", 50)
+    m = SwarmModel({r.id: r.parent for r in sc.robots}, sc.delta, {r.id: r.pose for r in sc.robots})
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        scene = Scene(server, m, sc.reference, sc.duration)
+        cam = _fitted(scene, 412, 800)
+        path = cam.pixels(wm.reference_polyline(sc.reference, sc.duration))
+        assert np.ptp(path[:, 0]) > 0.4 * 412, np.ptp(path, axis=0)
+        at = cam.pixels(np.array([r.pose[:2] for r in sc.robots]))
+        apart = np.hypot(*(at[:, None, :] - at[None, :, :]).transpose(2, 0, 1))
+        np.fill_diagonal(apart, np.inf)
+        # Most robots at least a line of label text (~15 px) from their nearest neighbour on the screen (was 10 px).
+        assert np.median(apart.min(axis=1)) > 15.0, np.median(apart.min(axis=1))
     finally:
         server.stop()
 
@@ -1030,5 +1082,7 @@ def test_a_scene_without_robots_draws_no_ring() -> None:
         scene = Scene(server, SwarmModel({}, 0.1), None, 60.0)
         scene.update(10.0, trails=True)
         assert np.all(scene.handles["circles"].batched_scales == 0.0)
+        cam = _fitted(scene, 412, 800)  # nothing to frame: a view of the origin, from a distance
+        assert np.isfinite(cam.position).all() and np.linalg.norm(cam.position - cam.look_at) > 0.5
     finally:
         server.stop()

@@ -199,7 +199,7 @@ class Dashboard:
         try:
             self.scene = Scene(server, self.model, self.reference, self.duration, show_labels=self.labels)
             self.panel = Panel(server, self.model, self.swarm, self.send, self.fault_specs)
-            server.on_client_connect(self.scene.fit_width)
+            server.on_client_connect(self.scene.fit_view)
             print(f"dashboard ready on http://{self.host}:{server.get_port()}", flush=True)
             period, gui_period = 1.0 / FRAME_HZ, 1.0 / GUI_HZ
             next_frame = next_gui = next_trails = next_open = time.monotonic()

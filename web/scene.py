@@ -23,6 +23,13 @@ Z_BODY = 0.01  # bodies float just above the ground so that the grid never hides
 Z_LINES = 0.004
 LABEL_MOVE = 0.01  # m: a label is moved once its robot has moved this much (each move is one message)
 LABEL_BUDGET = 25  # labels moved per frame at most
+ELEVATION = math.atan2(0.85, 0.5)  # the camera's tilt, down from the horizontal (59.5 degrees)
+VIEW_FILL = 0.9  # of the canvas's half-width and half-height, what the framed points may take: 10 % to spare
+# Directions the camera may look along (from +x, counter-clockwise).  pi/2, +y up the screen as on a map, is kept
+# unless another shows the path TURN_GAIN times as large or larger: a large formation's long start line is framed
+# along the canvas's long side, with the path at its near end; the paper's figure eight stays upright.
+AZIMUTHS = np.radians(np.arange(0.0, 360.0, 5.0))
+TURN_GAIN = 1.5
 
 
 def dart_mesh(length: float, width: float, height: float) -> tuple[np.ndarray, np.ndarray]:
@@ -67,6 +74,54 @@ def _segments3(segs2: np.ndarray, z: float) -> np.ndarray:
     return out
 
 
+def view_axes(azimuth: float, elevation: float) -> np.ndarray:
+    """(3, 3) the canvas's right, its up and the view's direction, in the world, of a camera looking along
+    ``azimuth`` (from +x, counter-clockwise) and down by ``elevation``."""
+    d = np.array([math.cos(azimuth) * math.cos(elevation), math.sin(azimuth) * math.cos(elevation),
+                  -math.sin(elevation)])
+    r = np.array([math.sin(azimuth), -math.cos(azimuth), 0.0])
+    return np.stack((r, np.cross(r, d), d))
+
+
+def frame_points(points: np.ndarray, aspect: float, fov: float, azimuth: float = math.pi / 2,
+                 elevation: float = ELEVATION, fill: float = VIEW_FILL) -> tuple[np.ndarray, np.ndarray]:
+    """The camera's position and its look-at point (on the ground, the canvas's centre) nearest to the ground
+    points (P, 2) that keep them all within ``fill`` of a canvas ``aspect`` (width / height) wide with a vertical
+    field of view ``fov``, looking along ``azimuth`` and down by ``elevation``."""
+    r, u, d = view_axes(azimuth, elevation)
+    p = np.column_stack((np.asarray(points, dtype=np.float64).reshape(-1, 2), np.zeros(len(points))))
+    a, b = math.tan(0.5 * fov) * aspect * fill, math.tan(0.5 * fov) * fill
+    # A point p is in view of a camera at C when |(p - C).r| <= a (p - C).d and |(p - C).u| <= b (p - C).d: for
+    # each side n of the view's pyramid, n.C >= max over p of n.p, linear in C = x r + y u + z d.  The nearest
+    # camera (largest z) sits midway between the points' extremes along r and u; the tighter pair of sides sets z.
+    h = [float((p @ n).max()) for n in (r - a * d, -r - a * d, u - b * d, -u - b * d)]
+    z = min(-(h[0] + h[1]) / (2 * a), -(h[2] + h[3]) / (2 * b))
+    cam = 0.5 * (h[0] - h[1]) * r + 0.5 * (h[2] - h[3]) * u + z * d
+    return cam, cam + d * (-cam[2] / d[2])
+
+
+def screen_share(points: np.ndarray, cam: np.ndarray, axes: np.ndarray, aspect: float, fov: float) -> float:
+    """The share of the canvas's area that the box around the ground points (P, 2) takes, seen from ``cam``
+    (``axes``: ``view_axes``)."""
+    rel = np.column_stack((np.asarray(points, dtype=np.float64).reshape(-1, 2), np.zeros(len(points)))) - cam
+    x, y, z = axes @ rel.T
+    t = math.tan(0.5 * fov)
+    return float(np.ptp(x / z) * np.ptp(y / z) / (4 * t * t * aspect))
+
+
+def best_view(points: np.ndarray, focus: np.ndarray, aspect: float, fov: float,
+              elevation: float = ELEVATION) -> tuple[np.ndarray, np.ndarray]:
+    """``frame_points`` of ``points`` looking along the AZIMUTHS direction that shows ``focus`` (the path) largest:
+    pi/2 unless another shows it TURN_GAIN times as large."""
+    def share(azimuth: float) -> tuple[float, tuple[np.ndarray, np.ndarray]]:
+        view = frame_points(points, aspect, fov, azimuth, elevation)
+        return screen_share(focus, view[0], view_axes(azimuth, elevation), aspect, fov), view
+
+    upright, view = share(math.pi / 2)
+    best, turned = max((share(float(az)) for az in AZIMUTHS), key=lambda sv: sv[0])
+    return turned if best >= TURN_GAIN ** 2 * upright > 0 else view
+
+
 class Scene:
     """Builds the scene once per set of robots and updates it from a SwarmModel every frame."""
 
@@ -87,17 +142,21 @@ class Scene:
         self.last_scales: np.ndarray | None = None
         self.last_ghost_scales: np.ndarray | None = None
         self.pairs = np.zeros((0, 2), dtype=np.int64)
+        self.path = np.zeros((0, 2))
+        # Where the robots are (their start poses until their first samples): set each frame, read by fit_view in
+        # viser's threads (a new array each time, never one changed in place).
+        self.robot_xy = np.array([tr.start[:2] for tr in model.tracks.values() if tr.start is not None]).reshape(-1, 2)
         self.extent = self._static(reference, duration)
 
     # --- static parts ---
 
     def _static(self, reference: object | None, duration: float) -> tuple[float, float, float]:
-        """Ground grid and reference path; returns the view's centre x, y and size."""
+        """Ground grid, reference path and initial camera; returns the grid's centre x, y and the size it covers."""
         sc = self.server.scene
         sc.set_up_direction("+z")
         pts = np.zeros((0, 2))
         if reference is not None:
-            pts = reference_polyline(reference, duration)
+            pts = self.path = reference_polyline(reference, duration)
             ring = np.concatenate((pts, pts[:1]))
             segs = np.stack((ring[:-1], ring[1:]), axis=1)
             sc.add_line_segments("/reference", _segments3(segs, Z_LINES * 0.5), colors=(120, 130, 150),
@@ -114,16 +173,30 @@ class Scene:
                     section_color=(186, 191, 201), shadow_opacity=0.0, plane_color=(250, 251, 252),
                     plane_opacity=1.0)
         cam = self.server.initial_camera
-        cam.position = (float(cx), float(cy) - 0.5 * size, 0.85 * size)
-        cam.look_at = (float(cx), float(cy), 0.0)
+        # For a square canvas, +y up; each browser's own is framed for its canvas (fit_view).  This one is also
+        # where viser's "Reset view" goes back to.
+        position, look_at = frame_points(self.view_points(), 1.0, float(cam.fov))
+        cam.position = tuple(float(v) for v in position)
+        cam.look_at = tuple(float(v) for v in look_at)
         cam.up = (0.0, 0.0, 1.0)
         return float(cx), float(cy), size
 
-    def fit_width(self, client: Any) -> None:
-        """Back a newly connected browser's camera off until the view (the path and the robots' starts) fits the
-        width of its canvas too, once: the initial camera frames it for a wide canvas, and between the two side
-        panels of a window narrower than ~1400 px the canvas is taller than wide, which cut the path off at both
-        sides."""
+    def view_points(self) -> np.ndarray:
+        """(P, 2) what a view must show: the path and where the robots are, each robot with its delta disc and a
+        little room around it, and that much room around their middle (a lone robot, or a reference at rest, is
+        not framed from a centimetre away)."""
+        pad = 2.0 * self.delta + 0.1
+        corners = np.array([(-pad, -pad), (-pad, pad), (pad, -pad), (pad, pad)])
+        robots = (self.robot_xy[:, None, :] + corners[None, :, :]).reshape(-1, 2)
+        pts = np.vstack((self.path, robots))
+        middle = 0.5 * (pts.min(axis=0) + pts.max(axis=0)) if len(pts) else np.zeros(2)
+        return np.vstack((pts, middle + corners))
+
+    def fit_view(self, client: Any) -> None:
+        """Frame the path and the robots for a newly connected browser's canvas, once: as near as it all fits,
+        looking along the direction that shows it largest (``best_view``).  Framed for a square canvas alone, the
+        long start line of a large formation was tiny between the side panels of a window narrower than ~1400 px
+        (taller than wide), its labels on top of each other."""
         fitted: list[bool] = []
         initial = np.asarray(self.server.initial_camera.position, dtype=float)
 
@@ -132,11 +205,11 @@ class Scene:
             if fitted or cam.image_width <= 0 or cam.image_height <= 0 or not np.allclose(cam.position, initial):
                 return
             fitted.append(True)
-            offset = np.asarray(cam.position, dtype=float) - np.asarray(cam.look_at, dtype=float)
-            distance = float(np.linalg.norm(offset))
-            need = 0.55 * self.extent[2] / (math.tan(0.5 * cam.fov) * cam.aspect)  # 10 % to spare
-            if distance > 0 and need > distance:
-                cam.position = tuple(np.asarray(cam.look_at, dtype=float) + offset * (need / distance))
+            focus = self.path if len(self.path) else self.view_points()
+            position, look_at = best_view(self.view_points(), focus, float(cam.aspect), float(cam.fov))
+            with client.atomic():
+                cam.position = position  # (viser moves the look-at point along with it: set after)
+                cam.look_at = look_at
 
         client.camera.on_update(on_camera)
 
@@ -197,6 +270,7 @@ class Scene:
         if not m.tracks:
             return
         q, has = m.poses()
+        self.robot_xy = q[has, :2]
         m.sample_trails(q)
         states = m.states(now)
         dead = np.array([s in DEAD_STATES for s in states], dtype=bool)
