@@ -706,6 +706,30 @@ def test_plots_are_sampled_and_sent_at_plot_hz() -> None:
         server.stop()
 
 
+def test_plots_drawn_again_while_the_swarm_is_paused_show_its_history() -> None:
+    """A re-attachment draws the plots again (their series follow the tree): they stayed empty, their placeholder
+    data, until the swarm's time moved on, for as long as the swarm was paused."""
+    import viser
+
+    from web.panel import Panel
+
+    m = SwarmModel({"m": None, "s1": "m", "s2": "s1"}, 0.1)
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        panel = Panel(server, m, "paper", lambda c, a: True)
+        for f in range(4):
+            for rid, parent in (("m", None), ("s1", "m"), ("s2", "s1")):
+                m.on_status(rid, status(rid, parent, 10 * f), True, True)
+                m.on_pose(pose(rid, 10 * f, 0.1 * f, 0.0, e=(0.1, 0.0, 0.0)), 50.0 + f)
+            panel.update(50.0 + f)
+        m.on_status("s2", status("s2", "m", 30, state="paused"), True, True)  # re-attached; paused: no new sample
+        panel.update(54.0)
+        assert panel.plot_rev == (m.version, m.tree_version)  # drawn again
+        assert panel.plots["e12"].data[0].tolist() == m.plot_arrays("e12")[0].tolist() == [0.0, 0.1, 0.2, 0.3]
+    finally:
+        server.stop()
+
+
 @pytest.mark.slow
 def test_the_cpu_benchmark_runs_and_prints_a_figure(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     import json

@@ -426,7 +426,8 @@ class Panel:
         if rev != self.version:
             self._build_faults()
             self.version = rev
-        if self.plot_rev != rev:
+        fresh = self.plot_rev != rev
+        if fresh:
             self._build_plots()
         rows = m.rows(now)
         states = [str(r["state"]) for r in rows]
@@ -434,6 +435,7 @@ class Panel:
         assign(self.summary, "content", summary)
         order = m.display_order()
         assign(self.table, "content", robots_table([rows[i] for i in order], m.colors()[order]))
-        if now >= self.next_plot and m.sample_plots(now):
+        # New plots get the history at once, even with no new sample (while paused they stayed empty).
+        if now >= self.next_plot and (m.sample_plots(now) or fresh):
             self._update_plots()
             self.next_plot = now + 1.0 / PLOT_HZ
