@@ -227,6 +227,33 @@ def test_page_loads_connects_and_names_every_robot(page: Any) -> None:
     assert page.get_by_text("observer error", exact=False).first.is_visible()
 
 
+def plot_series(page: Any) -> list[list[list[Any]]]:
+    """Each plot's series as the page's uPlot charts draw them: [label, width, colour], the time axis left out."""
+    return page.evaluate("() => Object.values((window.__viserTestpoints || {}).uplots || {}).map(tp => "
+                         "tp.chart.series.slice(1).map((s, i) => [s.label, s.width, "
+                         "typeof s.stroke === 'function' ? s.stroke(tp.chart, i + 1) : s.stroke]))")
+
+
+def test_highlighting_a_robot_draws_its_curves_over_the_others(page: Any) -> None:
+    page.get_by_role("combobox", name="Highlight").click()
+    page.get_by_role("option", name="s1", exact=True).click()
+
+    def highlighted() -> bool:
+        charts = plot_series(page)
+        return len(charts) == 3 and all(c[-1][:2] == ["s1", 2.5] and all(w == 1.5 for _, w, _ in c[:-1])
+                                        for c in charts)
+
+    assert wait_for(highlighted, 20), plot_series(page)
+    colours = {label: colour for chart in plot_series(page) for label, _, colour in chart}
+    page.get_by_role("combobox", name="Highlight").click()
+    page.get_by_role("option", name="all robots", exact=True).click()
+    assert wait_for(lambda: all(w == 1.5 for c in plot_series(page) for _, w, _ in c), 20), plot_series(page)
+    # The others had faded: drawn again in their own colours now.
+    after = {label: colour for chart in plot_series(page) for label, _, colour in chart}
+    assert after["s1"] == colours["s1"], (colours, after)
+    assert after["m"] != colours["m"] and after["s2"] != colours["s2"], (colours, after)
+
+
 def test_the_scene_moves_with_the_robots(page: Any) -> None:
     time.sleep(1.0)
     a = canvas_pixels(page)
@@ -253,7 +280,7 @@ def test_pause_stops_the_ticks_and_resume_restarts_them(page: Any, swarm: Swarm)
 def test_a_drop_slider_raises_that_links_drop_rate_only(page: Any, swarm: Swarm) -> None:
     before = swarm.tap.drop_rates(3.0)
     assert before["m->s1"] < 0.05 and before["s1->s2"] < 0.05, before
-    page.get_by_role("combobox").first.click()
+    page.get_by_role("combobox", name="Link").click()  # (the plots' Highlight dropdown is one too)
     page.get_by_role("option", name="m->s1", exact=True).click()
     # The page sends its choice to the dashboard, which says when it has it: a slider moved before would edit "*".
     page.get_by_text(re.compile(r"the sliders edit\s+m->s1")).wait_for()

@@ -706,6 +706,42 @@ def test_plots_are_sampled_and_sent_at_plot_hz() -> None:
         server.stop()
 
 
+def test_a_highlighted_robot_s_curves_stand_out_from_the_others() -> None:
+    """50 robots' curves, coloured by their depth and without a legend, could not be told apart: the Highlight
+    dropdown draws the chosen robot's in its colour, thicker and over the others, and fades the others."""
+    import viser
+
+    from web.panel import ALL_ROBOTS, Panel
+
+    sc = with_generated_formation(load_scenario("paper"), "tree", 50)
+    m = SwarmModel({r.id: r.parent for r in sc.robots}, sc.delta, {r.id: r.pose for r in sc.robots})
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        panel = Panel(server, m, sc.name, lambda c, a: True)
+        for f in range(3):
+            for i, r in enumerate(sc.robots):
+                m.on_pose(pose(r.id, 10 * f, r.pose[0], r.pose[1], e=(0.01 * i, 0.0, 0.0)), 50.0 + 0.5 * f)
+            panel.update(50.0 + 0.5 * f)
+        colors = [wm.hex_color(c) for c in m.colors()]
+        assert panel.highlight.options == (ALL_ROBOTS, *m.ids)
+        assert [s["stroke"] for s in panel.plots["e12"].series[1:]] == colors  # as before: by depth
+        panel.highlight.value = "s7"  # chosen on the page
+        panel.update(52.0)
+        for key, plot in panel.plots.items():
+            series = plot.series[1:]
+            assert [s["label"] for s in series][-1] == "s7", key  # drawn last: on top
+            mine, others = series[-1], series[:-1]
+            assert mine["stroke"] == colors[m.ids.index("s7")] and mine["width"] > max(s["width"] for s in others)
+            assert all(s["stroke"] != colors[m.ids.index(s["label"])] for s in others), key  # faded
+            assert [m.ids[i] for i in plot.which] == [s["label"] for s in series]  # the data follow the series
+            assert np.array_equal(plot.data[-1], m.plot_arrays(key)[1][m.ids.index("s7")], equal_nan=True)
+        panel.highlight.value = ALL_ROBOTS
+        panel.update(52.5)
+        assert [s["stroke"] for s in panel.plots["e12"].series[1:]] == colors
+    finally:
+        server.stop()
+
+
 def test_plots_drawn_again_while_the_swarm_is_paused_show_its_history() -> None:
     """A re-attachment draws the plots again (their series follow the tree): they stayed empty, their placeholder
     data, until the swarm's time moved on, for as long as the swarm was paused."""

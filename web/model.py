@@ -67,7 +67,7 @@ def depth_colors(depths: Sequence[int] | np.ndarray) -> np.ndarray:
     return np.array([depth_color(x, top) for x in d], dtype=np.uint8).reshape(-1, 3)
 
 
-def hex_color(rgb: Sequence[int]) -> str:
+def hex_color(rgb: Sequence[int] | np.ndarray) -> str:
     return "#{:02x}{:02x}{:02x}".format(*(int(v) for v in rgb[:3]))
 
 

@@ -16,6 +16,7 @@ from web.model import (
     STATE_STYLE,
     SwarmModel,
     depth_colors,
+    faded,
     fault_spec,
     hex_color,
     initial_link_values,
@@ -29,6 +30,11 @@ SLIDERS = (  # name, label, max, step
     ("drop", "Drop rate", 1.0, 0.05),
 )
 MAX_LEGEND = 10  # robots: more than this and the plots' legends are hidden
+ALL_ROBOTS = "all robots"  # the Highlight dropdown's "none" (a robot's id has no space in it)
+# While a robot is highlighted: how far the other robots' curves fade toward white, and the widths of the curves.
+# Coloured by depth, the curves of a large formation's robots look alike (a depth's robots share a colour).
+DIM = 0.8
+WIDTH, HIGHLIGHT_WIDTH = 1.5, 2.5
 PLOT_ASPECT = 1.7  # width / height of each plot
 # The plots span 60 s, so a refresh every 0.5 s moves their newest point by under 1 % of their width; each refresh
 # sends every robot's series (100 arrays a plot with 100 robots), which at the GUI's 5 Hz was a seventh of the
@@ -232,8 +238,13 @@ class Panel:
         self.plots_folder = self.plots_panel.add_tab("Errors, last 60 s", icon=viser.Icon.CHART_LINE)
         self.plots_panel.dock_left()
         self.plots_panel.set_width(PLOTS_WIDTH)
+        with self.plots_folder:
+            # Read by update (the main loop), which redraws the plots: its own callback would run in viser's threads.
+            self.highlight = gui.add_dropdown("Highlight", (ALL_ROBOTS,), initial_value=ALL_ROBOTS,
+                                              hint="draw one robot's curves in its colour, over the others faded")
         self.plots: dict[str, Any] = {}
         self.plot_rev: tuple[int, int] = (-1, -1)
+        self.plot_highlight = ALL_ROBOTS  # the robot the plots were drawn for
 
     def _command(self, command: str) -> bool:
         sent = self.send(command, {})
@@ -382,6 +393,10 @@ class Panel:
         tracks = list(m.tracks.values())
         everyone = m.display_order()
         followers = [i for i in everyone if tracks[i].current_parent is not None]
+        choices = (ALL_ROBOTS, *(ids[i] for i in everyone))
+        if tuple(self.highlight.options) != choices:
+            self.highlight.options = choices  # (viser goes back to the first, all robots, for a robot gone)
+        chosen = str(self.highlight.value)
         legend = {"show": len(ids) <= MAX_LEGEND, "live": False}
         scales = {"x": {"time": False, "auto": True}, "y": {"auto": True, "range": {"min": {"soft": 0, "mode": 1},
                                                                                   "max": {"soft": 0.05, "mode": 1}}}}
@@ -394,9 +409,12 @@ class Panel:
                                       ("obs", "observer error |x̃| of the parent", followers)):
                 if not which:
                     continue  # no follower (yet): no observer
+                if chosen != ALL_ROBOTS:  # the chosen robot's curve drawn last, over the others
+                    which = [i for i in which if ids[i] != chosen] + [i for i in which if ids[i] == chosen]
                 series = [viser.uplot.Series(label="t (s)")] + [
-                    viser.uplot.Series(label=ids[i], stroke=hex_color(colors[i]), width=1.5,
-                                       points={"show": False}) for i in which]
+                    viser.uplot.Series(label=ids[i], stroke=hex_color(
+                        colors[i] if chosen in (ALL_ROBOTS, ids[i]) else faded(colors[i], DIM)),
+                        width=HIGHLIGHT_WIDTH if ids[i] == chosen else WIDTH, points={"show": False}) for i in which]
                 data = (np.array([0.0, 1.0]), *(np.array([np.nan, np.nan]) for _ in which))
                 self.plots[key] = self.server.gui.add_uplot(
                     data=data, series=tuple(series), title=title, scales=scales, axes=axes, legend=legend,
@@ -404,6 +422,7 @@ class Panel:
                     padding=(14, 12, 0, 2))
                 self.plots[key].which = which
         self.plot_rev = (m.version, m.tree_version)
+        self.plot_highlight = chosen
         self.next_plot = 0.0  # new plots get their data at once
 
     def _update_plots(self) -> None:
@@ -426,7 +445,7 @@ class Panel:
         if rev != self.version:
             self._build_faults()
             self.version = rev
-        fresh = self.plot_rev != rev
+        fresh = self.plot_rev != rev or str(self.highlight.value) != self.plot_highlight
         if fresh:
             self._build_plots()
         rows = m.rows(now)
