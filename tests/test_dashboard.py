@@ -316,6 +316,22 @@ def test_after_a_pause_the_tick_rate_counts_only_the_ticks_since_the_resume() ->
     assert all(not math.isnan(r) for r in seen[12:]), seen  # from 0.6 s on: once its samples span 0.5 s
 
 
+def test_a_robot_ticking_at_2_hz_has_its_rate_shown() -> None:
+    """A robot at dt = 0.5 s sends a pose sample every 0.5 s, give or take: each wait beyond RATE_GAP must not
+    restart its rate's window (it would read '-' for ever)."""
+    m = SwarmModel({"m": None}, 0.1)
+    wall = 1000.0
+    seen = []
+    for k in range(20):
+        m.on_pose(pose("m", k, 0.0, 0.0, dt=0.5), wall)
+        seen.append(m.tick_rate("m", wall))
+        wall += 0.5 + (0.04 if k % 2 else -0.03)
+    assert all(r == pytest.approx(2.0, rel=0.1) for r in seen[4:]), seen
+    wall += 10.0  # a pause: the window starts afresh at the next sample
+    m.on_pose(pose("m", 20, 0.0, 0.0, dt=0.5), wall)
+    assert math.isnan(m.tick_rate("m", wall))
+
+
 @pytest.mark.parametrize(("alive", "ever", "st", "age", "expected"), [
     (True, True, "ok", 0.1, "ok"),
     (True, True, "ok", 3.0, "stale"),

@@ -26,10 +26,12 @@ PLOT_SECONDS = 60.0  # s of swarm time in the plots
 TRAIL_BUDGET = 6000  # trail points of all robots together (what one line-segments update carries)
 RATE_STEP = 0.2  # s of swarm time between the pose samples a rate is measured from (the table shows it at 5 Hz)
 RESTART_JUMP = 0.5  # s: a sample this much older than the last one means the robot (or the swarm) restarted
-# s of wall time without a pose sample (the dashboard sees one a frame, at 20 Hz): the robot did not tick (paused,
+# s of wall time without a pose sample (the dashboard sees one a frame, at 20 Hz), and RATE_GAP_FACTOR times the
+# gap between the two before (a robot ticking at 2 Hz sends one every 0.5 s): the robot did not tick (paused,
 # stalled) or was out of sight, and its tick rate is measured afresh from the next sample on.  A window across the
 # gap read the rate low for RATE_WINDOW s after a Resume (the paused seconds counted as seconds without ticks).
 RATE_GAP = 0.5
+RATE_GAP_FACTOR = 3.0
 
 GREY = (165, 165, 170)
 RED = (225, 45, 45)
@@ -311,6 +313,7 @@ class Track:
     start: tuple[float, float, float] | None = None  # the scenario's initial pose
     msg: PoseMessage | None = None
     sample_wall: float | None = None  # monotonic time of the newest pose sample
+    sample_gap: float = 0.0  # s of monotonic time between the two newest pose samples
     samples: int = 0
     alive: bool = False
     ever_alive: bool = False
@@ -435,10 +438,11 @@ class SwarmModel:
         tr = self.tracks.get(msg.id) or self.add_robot(msg.id, None)
         if tr.msg is not None and msg.t < tr.msg.t - RESTART_JUMP:
             tr.restarts += 1  # restarted (its trail restarts at the next sample_trails)
-        if tr.sample_wall is not None and now - tr.sample_wall > RATE_GAP:
+        gap = 0.0 if tr.sample_wall is None else now - tr.sample_wall
+        if tr.sample_wall is not None and gap > max(RATE_GAP, RATE_GAP_FACTOR * tr.sample_gap):
             tr.wall_ticks.clear()
             tr.rate_t = -math.inf  # or a sample just after a pause, within RATE_STEP of the last one, is not offered
-        tr.msg, tr.sample_wall = msg, now
+        tr.msg, tr.sample_wall, tr.sample_gap = msg, now, gap
         tr.samples += 1
         self.inputs += 1
         if not tr.rate_t < msg.t < tr.rate_t + RATE_STEP:  # (a time that went back is a restart: offered too)
