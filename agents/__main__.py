@@ -31,6 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     # at import: the zygote imports this module once and hands each forked robot the launcher's environment.
     # SWARM_JIT=1 in the environment compiles them here too.
     os.environ.setdefault("SWARM_JIT", "0")
+    from agents.body_choice import BodyError, load_body_factory, make_body
     from agents.node import FIRST_CLOCK_TIMEOUT, main_node
     from launch.out_dir import OutDirError
     from launch.out_dir import prepare as prepare_out_dir
@@ -78,6 +79,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--clock-wait", type=positive_float, default=FIRST_CLOCK_TIMEOUT, metavar="S",
                    help=f"wait up to S seconds for the swarm's clock (default {FIRST_CLOCK_TIMEOUT:g}; the launcher "
                    "gives more than its clock waits for the robots, so that the clock names the one missing)")
+    p.add_argument("--body", metavar="MODULE:NAME",
+                   help="drive a body of your own (a real robot's driver) instead of the simulated unicycle: NAME in "
+                   "MODULE (an importable module or a .py file) is called with the robot's scenario entry and its "
+                   "start pose and returns an object with read_pose() -> (x, y, theta) and apply(v, omega, dt), "
+                   "and optionally reset(pose) for the swarm's Reset (see swarm/body.py)")
     p.add_argument("--crash-at", type=float, metavar="T",
                    help="crash (SIGKILL itself) right after the tick of swarm time T, its pose sent: what `swarm "
                    "launch --kill ID@T` gives the robot, so that the kill lands on that tick in lockstep too")
@@ -111,14 +117,18 @@ def main(argv: list[str] | None = None) -> int:
             # Made (or refused in one line) before the robot joins the swarm; nothing removed: a restarted robot
             # appends to its own record there.
             prepare_out_dir(args.out, stale=())
-    except (ScenarioError, FaultError, ValueError, OutDirError) as exc:
+        robot = sc.robot(args.id)
+        pose = robot.pose if args.start_pose is None else args.start_pose
+        # Made before the robot joins the swarm, so that a driver that cannot start is one line, not a dead robot.
+        body = None if args.body is None else make_body(load_body_factory(args.body), args.body, robot, pose)
+    except (ScenarioError, FaultError, ValueError, OutDirError, BodyError) as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 2
     start = None if args.start_pose is None else list(args.start_pose)
     return main_node(sc, args.id, connect=args.connect or [DEFAULT_ENDPOINT], zenoh_config=args.zenoh_config,
                      out=args.out, clock_mode=args.clock, faults=faults, start_pose=start, zenoh_extra=extra,
                      window=LOCKSTEP_WINDOW if args.window is None else args.window, clock_wait=args.clock_wait,
-                     crash_at=crash_at)
+                     crash_at=crash_at, body=body)
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ from agents.link import Inbox
 from agents.parent_link import ParentLink
 from launch.alive import AlreadyRunning, still_alive
 from launch.zenoh_config import LoginRefusedError, client_config, has_router, open_session
-from swarm.body import SimulatedUnicycle
+from swarm.body import Body, simulated
 from swarm.delay_buffer import ReadKind
 from swarm.faults import FaultError, FaultSpec, LinkShaper, format_fault, link_name, link_spec, parse_fault
 from swarm.messages import (
@@ -83,14 +83,15 @@ class RobotNode:
                  out: Path | None, clock_mode: str, zenoh_extra: dict[str, Any] | None = None,
                  faults: list[FaultSpec] | None = None, start_pose: list[float] | None = None,
                  window: int = LOCKSTEP_WINDOW, clock_wait: float = FIRST_CLOCK_TIMEOUT,
-                 crash_at: int | None = None) -> None:
+                 crash_at: int | None = None, body: Body | None = None) -> None:
         self.sc = sc
         self.crash_at = crash_at  # the tick after which this process crashes (swarm launch --kill)
         self.clock_wait = clock_wait
         self.id = robot_id
         self.spec = sc.robot(robot_id)
         self.clock_mode = clock_mode
-        self.body = SimulatedUnicycle(np.asarray(start_pose or self.spec.pose), self.spec.noise)
+        pose = start_pose or self.spec.pose
+        self.body = body if body is not None else simulated(self.spec, (pose[0], pose[1], pose[2]))
         self.ctrl = RobotController(sc, robot_id, self.body)
         self.counters = RobotCounters()
         self.reject = RejectLog(f"robot {robot_id}", self.counters.rejected)  # counts and logs refusals
@@ -371,7 +372,12 @@ class RobotNode:
                 self.reject("control_" + cmd.reason, cmd.detail)
                 continue
             if cmd.command == "reset":
-                self.body.reset(np.asarray(self.spec.pose))
+                reset = getattr(self.body, "reset", None)
+                if callable(reset):
+                    reset(np.asarray(self.spec.pose))
+                else:  # a real robot's driver may have no way to put it back
+                    print(f"robot {self.id}: Reset: its body has no reset(pose), so it starts over from where it "
+                          "is", file=sys.stderr, flush=True)
                 self.ctrl.reset_link()
                 self.link.new_span(forget=True)
                 self.configure_shaper()

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Protocol
+from collections.abc import Callable
+from typing import Protocol, TypeAlias
 
 import numpy as np
 
 from swarm.batch import as_rows, deliver
 from swarm.jit import kernel, law, sin_cos
-from swarm.scenario import NoiseSpec
+from swarm.scenario import NoiseSpec, RobotSpec
 from swarm.types import Array, Vec3
 from swarm.unicycle import arc
 
@@ -25,6 +26,16 @@ class Body(Protocol):
     def apply(self, v: float, omega: float, dt: float) -> None:
         """Drive with (v, omega) for the next dt seconds."""
         ...
+
+
+BodyFactory: TypeAlias = Callable[[RobotSpec, Pose], Body]
+"""Makes a robot's body from its scenario entry and its start pose (``python -m agents --body``).  A body may also
+have ``reset(pose)``, which a swarm's Reset calls to put it back at its start pose."""
+
+
+def simulated(robot: RobotSpec, pose: Pose) -> SimulatedUnicycle:
+    """The default body: a ``SimulatedUnicycle`` at ``pose``, with the robot's measurement noise."""
+    return SimulatedUnicycle(np.asarray(pose, dtype=np.float64), robot.noise)
 
 
 def noise_scale(noise: NoiseSpec | None) -> Array:

@@ -103,14 +103,16 @@ def _as_from_a_terminal() -> None:
 
 
 @contextlib.contextmanager
-def running(cmd: list[str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
-    """Start cmd; on exit stop it and every child it started, whatever happened."""
+def running(cmd: list[str], log: Path, extra_env: dict[str, str] | None = None) -> Iterator[subprocess.Popen[bytes]]:
+    """Start cmd (with ``extra_env`` added to its environment); on exit stop it and every child it started,
+    whatever happened."""
     f = log.open("wb")
     # Every process below it inherits the mark, also one orphaned when its parent died (reparented to init, so no
     # longer a descendant): the cleanup finds them all by it.
     mark = f"{os.getpid()}-{next(_RUNS)}"
     proc = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                            env={**env(), RUN_MARK: mark}, cwd=ROOT, preexec_fn=_as_from_a_terminal)
+                            env={**env(), **(extra_env or {}), RUN_MARK: mark}, cwd=ROOT,
+                            preexec_fn=_as_from_a_terminal)
     try:
         yield proc
     finally:

@@ -1,0 +1,104 @@
+"""``python -m agents --body MODULE:NAME``: the robot's body made by a factory of the user's (a real robot's driver)
+instead of the simulated unicycle.
+
+MODULE is an importable module (``mydriver``, ``lab.robots.driver``) or a Python file (``./driver.py``); NAME a
+callable in it taking the robot's scenario entry and its start pose and returning a ``swarm.body.Body``.  Every
+mistake (no such module or name, a factory that raises, a body without ``read_pose``/``apply``, a pose that is not
+three finite numbers) is one line naming the option, before the robot joins the swarm.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.util
+import math
+import sys
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+from swarm.body import Body, BodyFactory, Pose
+from swarm.messages import MAX_ABS
+from swarm.scenario import RobotSpec
+
+
+class BodyError(Exception):
+    """A ``--body`` that cannot be used: one line naming it."""
+
+
+def load_body_factory(text: str) -> BodyFactory:
+    """The factory that ``--body MODULE:NAME`` names."""
+    module_name, sep, name = text.rpartition(":")
+    if not sep or not module_name or not name.isidentifier():
+        raise BodyError(f"--body {text}: expected MODULE:NAME, e.g. mydriver:make_body or ./driver.py:make_body")
+    module = _module(module_name, text)
+    factory = getattr(module, name, None)
+    if factory is None:
+        raise BodyError(f"--body {text}: {module_name} has no {name}")
+    if not callable(factory):
+        raise BodyError(f"--body {text}: {name} is a {type(factory).__name__}, not a callable")
+    return factory  # type: ignore[no-any-return]
+
+
+def _module(module_name: str, text: str) -> ModuleType:
+    if module_name.endswith(".py"):
+        path = Path(module_name)
+        if not path.is_file():
+            raise BodyError(f"--body {text}: no file {path}")
+        spec = importlib.util.spec_from_file_location(f"swarm_body_{path.stem}", path)
+        if spec is None or spec.loader is None:
+            raise BodyError(f"--body {text}: {path} cannot be imported")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = module  # its dataclasses and pickling look it up there
+        try:
+            spec.loader.exec_module(module)
+        except Exception as exc:
+            raise BodyError(f"--body {text}: importing {path} failed: {_said(exc)}") from exc
+        return module
+    try:
+        return importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        raise BodyError(f"--body {text}: no module named {exc.name or module_name!r}") from exc
+    except Exception as exc:
+        raise BodyError(f"--body {text}: importing {module_name} failed: {_said(exc)}") from exc
+
+
+def make_body(factory: BodyFactory, text: str, robot: RobotSpec, pose: Pose) -> Body:
+    """The body ``factory`` (``--body text``) makes for ``robot`` at ``pose``, checked: its pose is read once.  (The
+    simulated body is not made here: each read draws its noise, which the simulator draws once a tick.)"""
+    try:
+        body = factory(robot, pose)
+    except Exception as exc:
+        raise BodyError(f"--body {text}: making the body of {robot.id} failed: {_said(exc)}") from exc
+    missing = [m for m in ("read_pose", "apply") if not callable(getattr(body, m, None))]
+    if missing:
+        raise BodyError(f"--body {text}: the body has no {' and no '.join(f'{m}()' for m in missing)}")
+    try:
+        q = body.read_pose()
+    except Exception as exc:
+        raise BodyError(f"--body {text}: read_pose() failed: {_said(exc)}") from exc
+    if bad_pose(q):
+        raise BodyError(f"--body {text}: read_pose() returned {_short(q)}, expected three finite numbers "
+                        f"(x, y, theta) within ±{MAX_ABS:g}")
+    return body
+
+
+def bad_pose(q: Any) -> bool:
+    """Whether ``q`` is not three finite numbers within the messages' bound."""
+    try:
+        values = [float(v) for v in q]
+    except (TypeError, ValueError):
+        return True
+    return len(values) != 3 or not all(math.isfinite(v) and abs(v) <= MAX_ABS for v in values)
+
+
+def _said(exc: Exception) -> str:
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return f"{type(exc).__name__}: {first}" if first else type(exc).__name__
+
+
+def _short(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+

@@ -1,0 +1,170 @@
+"""``python -m agents --body MODULE:NAME``: a body of the user's (a real robot's driver) in place of the simulated
+unicycle; each mistake refused in one line naming the option, before the robot joins the swarm."""
+
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+
+import pytest
+
+from agents.body_choice import BodyError, load_body_factory, make_body
+from swarm.scenario import load_scenario
+from tests.test_agent_cli import refusal, robot
+
+DRIVER = '''
+class Driver:
+    """A driver as a user writes one: it keeps its own pose and counts what it was told."""
+
+    def __init__(self, pose):
+        self.pose, self.applied = tuple(pose), 0
+
+    def read_pose(self):
+        return self.pose
+
+    def apply(self, v, omega, dt):
+        self.applied += 1
+
+
+def make(robot, pose):
+    return Driver(pose)
+
+
+def broken(robot, pose):
+    raise OSError("no such device: /dev/ttyUSB0")
+
+
+def no_apply(robot, pose):
+    class Half:
+        def read_pose(self):
+            return (0.0, 0.0, 0.0)
+    return Half()
+
+
+def nan_pose(robot, pose):
+    d = Driver(pose)
+    d.pose = (float("nan"), 0.0, 0.0)
+    return d
+
+
+def two_numbers(robot, pose):
+    d = Driver(pose)
+    d.pose = (1.0, 2.0)
+    return d
+
+
+NOT_CALLABLE = 3
+'''
+
+
+@pytest.fixture()
+def driver(tmp_path: Path) -> Path:
+    path = tmp_path / "driver.py"
+    path.write_text(textwrap.dedent(DRIVER))
+    return path
+
+
+def test_a_factory_in_a_file_makes_the_body_at_the_start_pose(driver: Path) -> None:
+    spec = load_scenario("paper").robot("s1")
+    body = make_body(load_body_factory(f"{driver}:make"), f"{driver}:make", spec, (1.0, 2.0, 0.5))
+    assert body.read_pose() == (1.0, 2.0, 0.5)
+    body.apply(0.1, 0.0, 0.01)
+    assert body.applied == 1  # type: ignore[attr-defined]
+
+
+def test_an_importable_module_is_named_by_its_import_name() -> None:
+    spec = load_scenario("paper").robot("m")
+    body = make_body(load_body_factory("swarm.body:simulated"), "swarm.body:simulated", spec, (0.3, -0.4, 0.0))
+    assert body.read_pose() == (0.3, -0.4, 0.0)
+
+
+def messages(driver: Path) -> dict[str, str]:
+    return {
+        "mydriver": "expected MODULE:NAME, e.g. mydriver:make_body or ./driver.py:make_body",
+        "no_such_module_here:make": "no module named 'no_such_module_here'",
+        f"{driver.parent / 'none.py'}:make": f"no file {driver.parent / 'none.py'}",
+        f"{driver}:missing": f"{driver} has no missing",
+        f"{driver}:NOT_CALLABLE": "NOT_CALLABLE is a int, not a callable",
+        f"{driver}:broken": "making the body of s1 failed: OSError: no such device: /dev/ttyUSB0",
+        f"{driver}:no_apply": "the body has no apply()",
+        f"{driver}:nan_pose": "read_pose() returned (nan, 0.0, 0.0), expected three finite numbers (x, y, theta) "
+                              "within ±1e+06",
+        f"{driver}:two_numbers": "read_pose() returned (1.0, 2.0), expected three finite numbers (x, y, theta) "
+                                 "within ±1e+06",
+    }
+
+
+def test_each_mistake_names_the_option_and_what_is_wrong(driver: Path) -> None:
+    spec = load_scenario("paper").robot("s1")
+    for text, expected in messages(driver).items():
+        with pytest.raises(BodyError) as info:
+            make_body(load_body_factory(text), text, spec, spec.pose)
+        assert str(info.value) == f"--body {text}: {expected}"
+
+
+def test_a_broken_driver_file_is_one_line(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.py"
+    bad.write_text("import serial_port_lib_that_is_not_here\n")
+    with pytest.raises(BodyError) as info:
+        load_body_factory(f"{bad}:make")
+    assert str(info.value) == (f"--body {bad}:make: importing {bad} failed: ModuleNotFoundError: No module named "
+                               "'serial_port_lib_that_is_not_here'")
+
+
+def test_the_robot_program_refuses_a_bad_body_in_one_line_and_goes_on_with_a_good_one(driver: Path) -> None:
+    assert refusal(robot("--body", f"{driver}:broken")) == (
+        f"swarm: --body {driver}:broken: making the body of s1 failed: OSError: no such device: /dev/ttyUSB0")
+    res = robot("--body", f"{driver}:make")
+    assert res.returncode == 3 and "cannot reach a Zenoh router" in res.stderr, res  # past every check
+
+
+UNICYCLE_DRIVER = '''
+import os
+from swarm.body import SimulatedUnicycle
+
+class CountingUnicycle(SimulatedUnicycle):
+    """The simulated unicycle, as a driver of the user's would be plugged in, leaving a mark per apply()."""
+
+    def apply(self, v, omega, dt):
+        super().apply(v, omega, dt)
+        with open(os.environ["APPLIED_FILE"], "a") as f:
+            f.write(".")
+
+def make(robot, pose):
+    return CountingUnicycle(pose, robot.noise)
+'''
+
+
+def test_a_swarm_with_a_body_of_the_user_s_reproduces_the_simulator(tmp_path: Path) -> None:
+    """s2 started by hand with --body: its ticks drive that body (one apply() a tick), and a lockstep run with a body
+    that moves as the simulated one does is the simulator's run."""
+    import json
+    import sys
+
+    import numpy as np
+
+    from swarm.record import merge_robot_files, read_trajectory
+    from tests.procs import free_port, running, swarm_cmd
+    from tests.test_swarm_processes import sim
+
+    driver = tmp_path / "unicycle_driver.py"
+    driver.write_text(UNICYCLE_DRIVER)
+    applied = tmp_path / "applied"
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    hand = tmp_path / "hand"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "4",
+                           "--clock", "lockstep", "--listen", ep, "--out", str(tmp_path / "launch")),
+                 tmp_path / "launch.log") as proc:
+        with running([sys.executable, "-m", "agents", "paper", "--duration", "4", "--id", "s2", "--clock",
+                      "lockstep", "--connect", ep, "--connect-timeout", "30", "--out", str(hand), "--body",
+                      f"{driver}:make"], tmp_path / "s2.log", {"APPLIED_FILE": str(applied)}) as rob:
+            rob.wait(timeout=90)
+            assert rob.returncode == 0, (tmp_path / "s2.log").read_text()
+        proc.wait(timeout=30)
+    assert applied.read_text() == "." * 400
+    got, _ = merge_robot_files({"s2": hand / "s2.csv"}, ("s2",), 0.01)
+    ref = read_trajectory(sim(tmp_path, "paper", "--duration", "4") / "trajectory.csv")
+    want = ref.values[:, ref.ids.index("s2")]
+    assert np.array_equal(got.t, ref.t)
+    assert np.nanmax(np.abs(got.values[:, 0] - want)) <= 1e-9
+    assert json.loads((tmp_path / "launch" / "summary.json").read_text())["failed"] == []
