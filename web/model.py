@@ -545,8 +545,8 @@ class SwarmModel:
         return drop_rate(tr.parent_delivered.rate(), tr.parent_ticks.rate())
 
     def tick_rate(self, rid: str, now: float) -> float:
-        """Ticks per wall-clock second, from the pose samples since the last gap of RATE_GAP (0 once they stopped;
-        nan until they span half a second)."""
+        """Ticks per wall-clock second, from the pose samples since the last gap in them (``on_pose``: RATE_GAP);
+        0 once they stopped, nan until they span half a second."""
         tr = self.tracks[rid]
         if tr.sample_wall is None:
             return float("nan")
