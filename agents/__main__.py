@@ -31,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     # at import: the zygote imports this module once and hands each forked robot the launcher's environment.
     # SWARM_JIT=1 in the environment compiles them here too.
     os.environ.setdefault("SWARM_JIT", "0")
-    from agents.body_choice import BodyError, load_body_factory, make_body
+    from agents.body_choice import BodyError, checked, load_body_factory, make_body
     from agents.node import FIRST_CLOCK_TIMEOUT, main_node
     from launch.out_dir import OutDirError
     from launch.out_dir import prepare as prepare_out_dir
@@ -120,7 +120,9 @@ def main(argv: list[str] | None = None) -> int:
         robot = sc.robot(args.id)
         pose = robot.pose if args.start_pose is None else args.start_pose
         # Made before the robot joins the swarm, so that a driver that cannot start is one line, not a dead robot.
-        body = None if args.body is None else make_body(load_body_factory(args.body), args.body, robot, pose)
+        # During the run it is checked: what it raises, or a bad pose, is one line naming --body (exit 4).
+        body = None if args.body is None else checked(
+            make_body(load_body_factory(args.body), args.body, robot, pose), args.body)
     except (ScenarioError, FaultError, ValueError, OutDirError, BodyError) as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 2

@@ -4,7 +4,8 @@ instead of the simulated unicycle.
 MODULE is an importable module (``mydriver``, ``lab.robots.driver``) or a Python file (``./driver.py``); NAME a
 callable in it taking the robot's scenario entry and its start pose and returning a ``swarm.body.Body``.  Every
 mistake (no such module or name, a factory that raises, a body without ``read_pose``/``apply``, a pose that is not
-three finite numbers) is one line naming the option, before the robot joins the swarm.
+three finite numbers) is one line naming the option, before the robot joins the swarm; so is a body that fails
+during the run (``checked``), the robot's record kept.
 """
 
 from __future__ import annotations
@@ -24,6 +25,11 @@ from swarm.scenario import RobotSpec
 
 class BodyError(Exception):
     """A ``--body`` that cannot be used: one line naming it."""
+
+
+class BodyFailedError(RuntimeError):
+    """A ``--body`` that failed during the run (a call raised, or a pose read is not three finite numbers): one
+    line naming it, as ``main_node`` prints a RuntimeError, the robot's record closed."""
 
 
 def load_body_factory(text: str) -> BodyFactory:
@@ -81,6 +87,45 @@ def make_body(factory: BodyFactory, text: str, robot: RobotSpec, pose: Pose) -> 
         raise BodyError(f"--body {text}: read_pose() returned {_short(q)}, expected three finite numbers "
                         f"(x, y, theta) within ±{MAX_ABS:g}")
     return body
+
+
+class CheckedBody:
+    """The user's body as the robot drives it during the run: what its calls raise, and a pose that is not three
+    finite numbers, become a ``BodyFailedError`` naming ``--body`` (not a traceback, nor a pose the robot would take
+    for its own divergence)."""
+
+    def __init__(self, body: Body, text: str) -> None:
+        self.body, self.text = body, text
+
+    def read_pose(self) -> Pose:
+        q = self._call("read_pose")
+        if bad_pose(q):
+            raise BodyFailedError(f"--body {self.text}: read_pose() returned {_short(q)}, expected three finite "
+                                  f"numbers (x, y, theta) within ±{MAX_ABS:g}")
+        x, y, th = (float(v) for v in q)
+        return x, y, th
+
+    def apply(self, v: float, omega: float, dt: float) -> None:
+        self._call("apply", v, omega, dt)
+
+    def _call(self, method: str, *args: Any) -> Any:
+        try:
+            return getattr(self.body, method)(*args)
+        except Exception as exc:
+            raise BodyFailedError(f"--body {self.text}: {method}() failed: {_said(exc)}") from exc
+
+
+class CheckedResettableBody(CheckedBody):
+    """A ``CheckedBody`` whose body has ``reset(pose)``, for the swarm's Reset."""
+
+    def reset(self, pose: Any) -> None:
+        self._call("reset", pose)
+
+
+def checked(body: Body, text: str) -> CheckedBody:
+    """``body`` (``--body text``) as the robot drives it during the run (``CheckedBody``)."""
+    resettable = callable(getattr(body, "reset", None))
+    return CheckedResettableBody(body, text) if resettable else CheckedBody(body, text)
 
 
 def bad_pose(q: Any) -> bool:

@@ -168,3 +168,60 @@ def test_a_swarm_with_a_body_of_the_user_s_reproduces_the_simulator(tmp_path: Pa
     assert np.array_equal(got.t, ref.t)
     assert np.nanmax(np.abs(got.values[:, 0] - want)) <= 1e-9
     assert json.loads((tmp_path / "launch" / "summary.json").read_text())["failed"] == []
+
+
+FAILING_DRIVER = '''
+import os
+
+class Driver:
+    """A driver that works for a while, then fails as FAIL says: its odometry times out, or its motor controller
+    goes away, or it reads a NaN."""
+
+    def __init__(self, pose):
+        self.pose, self.reads = tuple(pose), 0
+
+    def read_pose(self):
+        self.reads += 1  # the first read is the check before the robot joins: tick k is read k + 2
+        if self.reads == 152 and os.environ["FAIL"] == "read_pose":
+            raise OSError("odometry: serial read timed out on /dev/ttyUSB0")
+        if self.reads == 152 and os.environ["FAIL"] == "nan":
+            return (float("nan"), 0.0, 0.0)
+        return self.pose
+
+    def apply(self, v, omega, dt):
+        if self.reads == 152 and os.environ["FAIL"] == "apply":
+            raise ConnectionResetError("motor controller went away")
+
+def make(robot, pose):
+    return Driver(pose)
+'''
+
+
+@pytest.mark.parametrize(("fail", "said"), [
+    ("read_pose", "read_pose() failed: OSError: odometry: serial read timed out on /dev/ttyUSB0"),
+    ("apply", "apply() failed: ConnectionResetError: motor controller went away"),
+    ("nan", "read_pose() returned (nan, 0.0, 0.0), expected three finite numbers (x, y, theta) within ±1e+06"),
+])
+def test_a_body_that_fails_during_the_run_is_one_line_naming_it_and_the_record_is_kept(
+        tmp_path: Path, fail: str, said: str) -> None:
+    import sys
+
+    from tests.procs import free_port, running, swarm_cmd
+
+    driver = tmp_path / "failing_driver.py"
+    driver.write_text(FAILING_DRIVER)
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    hand = tmp_path / "hand"
+    log = tmp_path / "s2.log"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "4",
+                           "--clock", "lockstep", "--listen", ep), tmp_path / "launch.log") as proc:
+        with running([sys.executable, "-m", "agents", "paper", "--duration", "4", "--id", "s2", "--clock",
+                      "lockstep", "--connect", ep, "--connect-timeout", "30", "--out", str(hand), "--body",
+                      f"{driver}:make"], log, {"FAIL": fail}) as rob:
+            rob.wait(timeout=90)
+        proc.wait(timeout=30)
+    out = log.read_text()
+    assert rob.returncode == 4 and "Traceback" not in out, out
+    assert out.strip().splitlines() == [f"swarm: --body {driver}:make: {said}"], out
+    rows = (hand / "s2.csv").read_text().splitlines()
+    assert rows[-1].startswith("1.49,s2,"), rows[-1]  # every tick before the failing one, recorded
