@@ -663,6 +663,7 @@ class RobotNode:
     # --- exit -----------------------------------------------------------------------------------------
 
     def close(self) -> None:
+        self.stop_body()
         try:
             self.state = "done" if self.last_out is not None and self.last_out.k >= self.sc.ticks - 1 else "stopped"
             self.publish_pose()
@@ -686,6 +687,18 @@ class RobotNode:
             with contextlib.suppress(Exception):
                 self.token.undeclare()
             self.session.close()
+
+
+    def stop_body(self) -> None:
+        """Tell the body to stand still: its last apply() asked for a speed, and a real robot's driver holds it
+        after this process has gone (the run's end, a stop, Ctrl-C, a failure); the simulated one stands anyway."""
+        if self.last_out is None:
+            return  # never driven
+        try:
+            self.body.apply(0.0, 0.0, self.sc.dt)
+        except Exception as exc:
+            print(f"robot {self.id}: could not stop its body, which may still be moving: {exc or type(exc).__name__}",
+                  file=sys.stderr, flush=True)
 
 
 def _ends_with_newline(path: Path) -> bool:

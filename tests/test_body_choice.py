@@ -161,7 +161,7 @@ def test_a_swarm_with_a_body_of_the_user_s_reproduces_the_simulator(tmp_path: Pa
             rob.wait(timeout=90)
             assert rob.returncode == 0, (tmp_path / "s2.log").read_text()
         proc.wait(timeout=30)
-    assert applied.read_text() == "." * 400
+    assert applied.read_text() == "." * 401  # one a tick, and the stop as the robot ends
     got, _ = merge_robot_files({"s2": hand / "s2.csv"}, ("s2",), 0.01)
     ref = read_trajectory(sim(tmp_path, "paper", "--duration", "4") / "trajectory.csv")
     want = ref.values[:, ref.ids.index("s2")]
@@ -189,7 +189,8 @@ class Driver:
         return self.pose
 
     def apply(self, v, omega, dt):
-        if self.reads == 152 and os.environ["FAIL"] == "apply":
+        if self.reads == 152 and os.environ["FAIL"] == "apply" and not hasattr(self, "failed"):
+            self.failed = True
             raise ConnectionResetError("motor controller went away")
 
 def make(robot, pose):
@@ -225,3 +226,55 @@ def test_a_body_that_fails_during_the_run_is_one_line_naming_it_and_the_record_i
     assert out.strip().splitlines() == [f"swarm: --body {driver}:make: {said}"], out
     rows = (hand / "s2.csv").read_text().splitlines()
     assert rows[-1].startswith("1.49,s2,"), rows[-1]  # every tick before the failing one, recorded
+
+
+LOGGING_DRIVER = '''
+import os
+
+class Driver:
+    """A driver that logs each command it is sent, as a real robot's motor controller would hold it."""
+
+    def __init__(self, pose):
+        self.pose, self.log = tuple(pose), open(os.environ["APPLY_LOG"], "w")
+
+    def read_pose(self):
+        return self.pose
+
+    def apply(self, v, omega, dt):
+        self.log.write(f"{v} {omega}\\n")
+        self.log.flush()
+
+def make(robot, pose):
+    return Driver(pose)
+'''
+
+
+def test_a_body_is_told_to_stand_still_when_its_robot_is_stopped(tmp_path: Path) -> None:
+    """Ctrl-C of a hand-started robot: a real robot's driver holds the last speed it was sent, so the robot must
+    send (0, 0) before it goes, or the robot drives on."""
+    import signal
+    import sys
+    import time
+
+    from tests.procs import free_port, running, swarm_cmd
+
+    driver = tmp_path / "logging_driver.py"
+    driver.write_text(LOGGING_DRIVER)
+    applied = tmp_path / "applied"
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "30",
+                           "--listen", ep), tmp_path / "launch.log") as proc:
+        with running([sys.executable, "-m", "agents", "paper", "--duration", "30", "--id", "s2", "--connect", ep,
+                      "--connect-timeout", "30", "--body", f"{driver}:make"], tmp_path / "s2.log",
+                     {"APPLY_LOG": str(applied)}) as rob:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and rob.poll() is None and (
+                    not applied.exists() or len(applied.read_text().splitlines()) < 100):
+                time.sleep(0.1)
+            rob.send_signal(signal.SIGINT)
+            rob.wait(timeout=30)
+        proc.send_signal(signal.SIGINT)
+        proc.wait(timeout=30)
+    lines = applied.read_text().splitlines()
+    assert len(lines) > 100 and lines[-2] != "0.0 0.0", lines[-3:]  # it was driving
+    assert lines[-1] == "0.0 0.0", (tmp_path / "s2.log").read_text()
