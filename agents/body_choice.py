@@ -56,6 +56,12 @@ def _module(module_name: str, text: str) -> ModuleType:
             raise BodyError(f"--body {text}: {path} cannot be imported")
         module = importlib.util.module_from_spec(spec)
         sys.modules[spec.name] = module  # its dataclasses and pickling look it up there
+        # Its own folder importable, as for `python driver.py`, so that it may import the modules beside it (the
+        # robot's protocol, its constants); last on the path, so that none of them hides a package of this
+        # project's or one installed.
+        folder = str(path.resolve().parent)
+        if folder not in sys.path:
+            sys.path.append(folder)
         try:
             spec.loader.exec_module(module)
         except Exception as exc:

@@ -111,6 +111,22 @@ def test_a_broken_driver_file_is_one_line(tmp_path: Path) -> None:
                                "'serial_port_lib_that_is_not_here'")
 
 
+def test_a_driver_file_imports_the_modules_beside_it(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A driver file in a folder of its own (the robot's package), named from elsewhere, as `python driver.py`
+    would run it: its imports of the modules beside it work."""
+    import sys
+
+    monkeypatch.setattr(sys, "path", list(sys.path))  # this test's driver folder off the path after it
+    folder = tmp_path / "robot"
+    folder.mkdir()
+    (folder / "wheel_limits_of_this_robot.py").write_text("V_MAX = 0.7\n")
+    (folder / "driver.py").write_text(textwrap.dedent(DRIVER).replace(
+        "class Driver:", "from wheel_limits_of_this_robot import V_MAX\n\n\nclass Driver:"))
+    text = f"{folder / 'driver.py'}:make"
+    spec = load_scenario("paper").robot("s1")
+    assert make_body(load_body_factory(text), text, spec, spec.pose).read_pose() == spec.pose
+
+
 def test_the_robot_program_refuses_a_bad_body_in_one_line_and_goes_on_with_a_good_one(driver: Path) -> None:
     assert refusal(robot("--body", f"{driver}:broken")) == (
         f"swarm: --body {driver}:broken: making the body of s1 failed: OSError: no such device: /dev/ttyUSB0")
