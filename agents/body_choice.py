@@ -3,15 +3,16 @@ instead of the simulated unicycle.
 
 MODULE is an importable module (``mydriver``, ``lab.robots.driver``) or a Python file (``./driver.py``); NAME a
 callable in it taking the robot's scenario entry and its start pose and returning a ``swarm.body.Body``.  Every
-mistake (no such module or name, a factory that raises, a body without ``read_pose``/``apply``, a pose that is not
-three finite numbers) is one line naming the option, before the robot joins the swarm; so is a body that fails
-during the run (``checked``), the robot's record kept.
+mistake (no such module or name, a callable that cannot be called with those two, a factory that raises, a body
+without ``read_pose``/``apply``, a pose that is not three finite numbers) is one line naming the option, before
+the robot joins the swarm; so is a body that fails during the run (``checked``), the robot's record kept.
 """
 
 from __future__ import annotations
 
 import importlib
 import importlib.util
+import inspect
 import math
 import sys
 from pathlib import Path
@@ -78,6 +79,9 @@ def _module(module_name: str, text: str) -> ModuleType:
 def make_body(factory: BodyFactory, text: str, robot: RobotSpec, pose: Pose) -> Body:
     """The body ``factory`` (``--body text``) makes for ``robot`` at ``pose``, checked: its pose is read once.  (The
     simulated body is not made here: each read draws its noise, which the simulator draws once a tick.)"""
+    problem = _call_problem(factory, robot, pose)
+    if problem is not None:
+        raise BodyError(f"--body {text}: {problem}")
     try:
         body = factory(robot, pose)
     except Exception as exc:
@@ -132,6 +136,23 @@ def checked(body: Body, text: str) -> CheckedBody:
     """``body`` (``--body text``) as the robot drives it during the run (``CheckedBody``)."""
     resettable = callable(getattr(body, "reset", None))
     return CheckedResettableBody(body, text) if resettable else CheckedBody(body, text)
+
+
+def _call_problem(factory: BodyFactory, robot: RobotSpec, pose: Pose) -> str | None:
+    """Why ``factory(robot, pose)`` cannot be called, from its signature (a class whose ``__init__`` takes only the
+    pose, a factory of other arguments), or None: told as such, not as a TypeError of a driver that failed."""
+    try:
+        signature = inspect.signature(factory)
+    except (TypeError, ValueError):  # a builtin, say: it is called and its own error said
+        return None
+    try:
+        signature.bind(robot, pose)
+    except TypeError:
+        name = getattr(factory, "__name__", type(factory).__name__)
+        what = f"{name} is a class taking" if isinstance(factory, type) else f"{name} takes"
+        return (f"{what} {signature}, but the body is made as {name}(robot, pose) (the robot's scenario entry, "
+                f"its start pose): name a factory, e.g. def make(robot, pose): return {name}(...)")
+    return None
 
 
 def bad_pose(q: Any) -> bool:

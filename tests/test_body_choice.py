@@ -53,6 +53,14 @@ def two_numbers(robot, pose):
     return d
 
 
+class TakesThePose(Driver):
+    """A class named where a factory belongs, as the README's Driver(pose) would be."""
+
+
+def needs_a_port(robot, pose, port):
+    return Driver(pose)
+
+
 NOT_CALLABLE = 3
 '''
 
@@ -87,6 +95,12 @@ def messages(driver: Path) -> dict[str, str]:
         f"{driver}:NOT_CALLABLE": "NOT_CALLABLE is a int, not a callable",
         f"{driver}:broken": "making the body of s1 failed: OSError: no such device: /dev/ttyUSB0",
         f"{driver}:no_apply": "the body has no apply()",
+        f"{driver}:TakesThePose": "TakesThePose is a class taking (pose), but the body is made as "
+                                  "TakesThePose(robot, pose) (the robot's scenario entry, its start pose): name a "
+                                  "factory, e.g. def make(robot, pose): return TakesThePose(...)",
+        f"{driver}:needs_a_port": "needs_a_port takes (robot, pose, port), but the body is made as "
+                                  "needs_a_port(robot, pose) (the robot's scenario entry, its start pose): name a "
+                                  "factory, e.g. def make(robot, pose): return needs_a_port(...)",
         f"{driver}:nan_pose": "read_pose() returned (nan, 0.0, 0.0), expected three finite numbers (x, y, theta) "
                               "within ±1e+06",
         f"{driver}:two_numbers": "read_pose() returned (1.0, 2.0), expected three finite numbers (x, y, theta) "
