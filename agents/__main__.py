@@ -126,6 +126,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ScenarioError, FaultError, ValueError, OutDirError, BodyError) as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C while a driver starts (it may wait for its robot): no traceback
+        print(f"swarm: robot {args.id}: interrupted before it joined the swarm", file=sys.stderr)
+        return 130
     start = None if args.start_pose is None else list(args.start_pose)
     return main_node(sc, args.id, connect=args.connect or [DEFAULT_ENDPOINT], zenoh_config=args.zenoh_config,
                      out=args.out, clock_mode=args.clock, faults=faults, start_pose=start, zenoh_extra=extra,

@@ -148,6 +148,37 @@ def test_the_robot_program_refuses_a_bad_body_in_one_line_and_goes_on_with_a_goo
     assert res.returncode == 3 and "cannot reach a Zenoh router" in res.stderr, res  # past every check
 
 
+def test_ctrl_c_while_the_driver_starts_is_one_line(tmp_path: Path) -> None:
+    """A driver may wait for its robot when it starts (a serial port, a handshake): Ctrl-C then, no traceback."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from tests.procs import ROOT, env, free_port
+
+    driver = tmp_path / "slow_driver.py"
+    started = tmp_path / "started"
+    driver.write_text(f"import time\n\ndef make(robot, pose):\n    open({str(started)!r}, 'w').close()\n"
+                      "    time.sleep(60)\n")
+    proc = subprocess.Popen([sys.executable, "-m", "agents", "paper", "--id", "s1", "--connect",
+                             f"tcp/127.0.0.1:{free_port()}", "--body", f"{driver}:make"], stderr=subprocess.PIPE,
+                            text=True, env=env(), cwd=ROOT,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    try:
+        deadline = time.monotonic() + 30
+        while not started.exists() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, err
+    assert err.strip() == "swarm: robot s1: interrupted before it joined the swarm", err
+
+
 UNICYCLE_DRIVER = '''
 import os
 from swarm.body import SimulatedUnicycle
