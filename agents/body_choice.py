@@ -43,7 +43,8 @@ def load_body_factory(text: str) -> BodyFactory:
     if factory is None:
         raise BodyError(f"--body {text}: {module_name} has no {name}")
     if not callable(factory):
-        raise BodyError(f"--body {text}: {name} is a {type(factory).__name__}, not a callable")
+        kind = type(factory).__name__
+        raise BodyError(f"--body {text}: {name} is {'an' if kind[0] in 'aeiou' else 'a'} {kind}, not a callable")
     return factory  # type: ignore[no-any-return]
 
 
@@ -51,7 +52,7 @@ def _module(module_name: str, text: str) -> ModuleType:
     if module_name.endswith(".py"):
         path = Path(module_name)
         if not path.is_file():
-            raise BodyError(f"--body {text}: no file {path}")
+            raise BodyError(f"--body {text}: no file {module_name}")  # as written (Path drops a ./)
         spec = importlib.util.spec_from_file_location(f"swarm_body_{path.stem}", path)
         if spec is None or spec.loader is None:
             raise BodyError(f"--body {text}: {path} cannot be imported")

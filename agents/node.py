@@ -688,7 +688,6 @@ class RobotNode:
                 self.token.undeclare()
             self.session.close()
 
-
     def stop_body(self) -> None:
         """Tell the body to stand still: its last apply() asked for a speed, and a real robot's driver holds it
         after this process has gone (the run's end, a stop, Ctrl-C, a failure); the simulated one stands anyway."""

@@ -92,7 +92,8 @@ def messages(driver: Path) -> dict[str, str]:
         "no_such_module_here:make": "no module named 'no_such_module_here'",
         f"{driver.parent / 'none.py'}:make": f"no file {driver.parent / 'none.py'}",
         f"{driver}:missing": f"{driver} has no missing",
-        f"{driver}:NOT_CALLABLE": "NOT_CALLABLE is a int, not a callable",
+        "./none.py:make": "no file ./none.py",
+        f"{driver}:NOT_CALLABLE": "NOT_CALLABLE is an int, not a callable",
         f"{driver}:broken": "making the body of s1 failed: OSError: no such device: /dev/ttyUSB0",
         f"{driver}:no_apply": "the body has no apply()",
         f"{driver}:TakesThePose": "TakesThePose is a class taking (pose), but the body is made as "
