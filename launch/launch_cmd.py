@@ -219,20 +219,26 @@ class Launch:
         # Lockstep must not start before robots started elsewhere have subscribed, or they miss ticks;
         # real time starts with the robots launched here and lets the others join late.
         expected = [r for r in self.sc.tree.ids if self.args.clock == "lockstep" or r not in self.args.skip]
-        waited = [r for r in expected if r in self.args.skip]
-        if waited:
+        skipped = [r for r in self.sc.tree.ids if r in self.args.skip]
+        if skipped:
             ep = self.endpoints[0]
-            wait, who = f"{self.clock_start_timeout:.0f} s", waited[0] if len(waited) == 1 else "ID"
+            who = skipped[0] if len(skipped) == 1 else "ID"
             login = ""  # a secured run's login (and CA) file, without which the robot cannot connect
             if self.client_files:
                 login = f" --credentials {self.client_files[who]}" if who in self.client_files else \
                     f" --credentials {self.run_dir / 'hosts'}/ID.json5"
             elif self.tls is not None:
                 login = f" --tls-ca {self.tls.ca_certificate}"
-            self.errors.print(f"lockstep waits for {', '.join(waited)} (--skip) up to {wait}: "
-                              f"start {'it' if len(waited) == 1 else 'each'} with `python -m agents "
-                              f"{escape(shlex.join(scenario_options_argv(self.args)))} --id {who} "
-                              f"--clock lockstep --connect {ep}{escape(login)}`")
+            clock = " --clock lockstep" if self.args.clock == "lockstep" else ""
+            command = (f"start {'it' if len(skipped) == 1 else 'each'} with `python -m agents "
+                       f"{escape(shlex.join(scenario_options_argv(self.args)))} --id {who}{clock} --connect "
+                       f"{ep}{escape(login)}`")
+            if self.args.clock == "lockstep":
+                wait = f"{self.clock_start_timeout:.0f} s"
+                self.errors.print(f"lockstep waits for {', '.join(skipped)} (--skip) up to {wait}: {command}")
+            else:  # a robot started by hand joins the running swarm when it starts
+                joins = "joins" if len(skipped) == 1 else "join"
+                self.errors.print(f"{', '.join(skipped)} (--skip) {joins} the swarm when started elsewhere: {command}")
         argv = ["--swarm", self.sc.name, "--mode", self.args.clock, "--dt", repr(self.sc.dt),
                 "--ticks", str(self.sc.ticks), "--speed", repr(self.args.speed), "--window", str(self.args.window),
                 "--expect", ",".join(expected), "--start-timeout", repr(self.clock_start_timeout),

@@ -348,9 +348,15 @@ def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
                            "--listen", ep, "--out", str(out)), tmp_path / "launch.log") as proc:
         assert wait_for(lambda: (out / "robots" / "s1.csv").exists() and
                         (out / "robots" / "s1.csv").stat().st_size > 0, 30), (tmp_path / "launch.log").read_text()
+        # The launcher says how to start it, in real time too: that very command is run here.
+        note = re.compile(r"s2 \(--skip\) joins the swarm when started elsewhere: start it with `python "
+                          r"(-m agents [^`]*)`")
+        assert wait_for(lambda: note.search((tmp_path / "launch.log").read_text()), 10), (
+            tmp_path / "launch.log").read_text()
+        given = shlex.split(note.search((tmp_path / "launch.log").read_text()).group(1))  # type: ignore[union-attr]
+        assert given == ["-m", "agents", "paper", "--duration", "20.0", "--id", "s2", "--connect", ep]
         hand = tmp_path / "hand"
-        with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", "20",
-                      "--out", str(hand)], tmp_path / "s2.log") as robot:
+        with running([sys.executable, *given, "--out", str(hand)], tmp_path / "s2.log") as robot:
             robot.wait(timeout=60)
             assert robot.returncode == 0, (tmp_path / "s2.log").read_text()
         proc.wait(timeout=30)
