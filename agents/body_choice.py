@@ -78,8 +78,9 @@ def _module(module_name: str, text: str) -> ModuleType:
 
 
 def make_body(factory: BodyFactory, text: str, robot: RobotSpec, pose: Pose) -> Body:
-    """The body ``factory`` (``--body text``) makes for ``robot`` at ``pose``, checked: its pose is read once.  (The
-    simulated body is not made here: each read draws its noise, which the simulator draws once a tick.)"""
+    """The body ``factory`` (``--body text``) makes for ``robot`` at ``pose``, checked: its pose is read once, as the
+    run reads it (``checked``).  (The simulated body is not made here: each read draws its noise, which the
+    simulator draws once a tick.)"""
     problem = _call_problem(factory, robot, pose)
     if problem is not None:
         raise BodyError(f"--body {text}: {problem}")
@@ -91,12 +92,9 @@ def make_body(factory: BodyFactory, text: str, robot: RobotSpec, pose: Pose) -> 
     if missing:
         raise BodyError(f"--body {text}: the body has no {' and no '.join(f'{m}()' for m in missing)}")
     try:
-        q = body.read_pose()
-    except Exception as exc:
-        raise BodyError(f"--body {text}: read_pose() failed: {_said(exc)}") from exc
-    if bad_pose(q):
-        raise BodyError(f"--body {text}: read_pose() returned {_short(q)}, expected three finite numbers "
-                        f"(x, y, theta) within ±{MAX_ABS:g}")
+        checked(body, text).read_pose()
+    except BodyFailedError as exc:  # before the robot joins: a usage error, as the others here
+        raise BodyError(str(exc)) from exc
     return body
 
 
@@ -173,5 +171,3 @@ def _said(exc: Exception) -> str:
 def _short(value: Any) -> str:
     text = repr(value)
     return text if len(text) <= 60 else text[:57] + "..."
-
-

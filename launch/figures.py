@@ -288,7 +288,8 @@ def fig3(sc: Scenario, rec: Records, pal: Palette) -> Figure:
     room = []
     labels: list[tuple[Any, list[float]]] = []
     spots: list[tuple[Any, Array, Array, float]] = []
-    for ts, k in _snapshot_rows(t):
+    snapshots = _snapshot_rows(t)
+    for ts, k in snapshots:
         _draw_robots(ax_xy, pose[k], parent, sc.delta, pal)
         # The time beside the root, preferably on the side away from the middle of the path.
         at = pose[k, root, :2]
@@ -324,7 +325,7 @@ def fig3(sc: Scenario, rec: Records, pal: Palette) -> Figure:
     FigureCanvasAgg(fig)
     fig.draw_without_rendering()  # the layout, so that the labels' extents are where they will be drawn
     drawn = np.concatenate((np.stack((x[idx], y[idx]), axis=-1).reshape(-1, 2), ref.q[:, :2],
-                            _snapshot_outlines(pose, [k for _, k in _snapshot_rows(t)], sc.delta)))
+                            _snapshot_outlines(pose, [k for _, k in snapshots], sc.delta)))
     _merge_overlapping(fig, labels)  # placed on their preferred sides, so that labels of one place join
     _place_labels(ax_xy, [s for s in spots if s[0] in ax_xy.texts], drawn[np.isfinite(drawn).all(axis=1)])
     return fig

@@ -83,13 +83,19 @@ def view_axes(azimuth: float, elevation: float) -> np.ndarray:
     return np.stack((r, np.cross(r, d), d))
 
 
+def on_ground(points: np.ndarray) -> np.ndarray:
+    """Ground points (P, 2) as (P, 3), at z = 0."""
+    xy = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    return np.column_stack((xy, np.zeros(len(xy))))
+
+
 def frame_points(points: np.ndarray, aspect: float, fov: float, azimuth: float = math.pi / 2,
                  elevation: float = ELEVATION, fill: float = VIEW_FILL) -> tuple[np.ndarray, np.ndarray]:
     """The camera's position and its look-at point (on the ground, the canvas's centre) nearest to the ground
     points (P, 2) that keep them all within ``fill`` of a canvas ``aspect`` (width / height) wide with a vertical
     field of view ``fov``, looking along ``azimuth`` and down by ``elevation``."""
     r, u, d = view_axes(azimuth, elevation)
-    p = np.column_stack((np.asarray(points, dtype=np.float64).reshape(-1, 2), np.zeros(len(points))))
+    p = on_ground(points)
     a, b = math.tan(0.5 * fov) * aspect * fill, math.tan(0.5 * fov) * fill
     # A point p is in view of a camera at C when |(p - C).r| <= a (p - C).d and |(p - C).u| <= b (p - C).d: for
     # each side n of the view's pyramid, n.C >= max over p of n.p, linear in C = x r + y u + z d.  The nearest
@@ -103,7 +109,7 @@ def frame_points(points: np.ndarray, aspect: float, fov: float, azimuth: float =
 def screen_share(points: np.ndarray, cam: np.ndarray, axes: np.ndarray, aspect: float, fov: float) -> float:
     """The share of the canvas's area that the box around the ground points (P, 2) takes, seen from ``cam``
     (``axes``: ``view_axes``)."""
-    rel = np.column_stack((np.asarray(points, dtype=np.float64).reshape(-1, 2), np.zeros(len(points)))) - cam
+    rel = on_ground(points) - cam
     x, y, z = axes @ rel.T
     t = math.tan(0.5 * fov)
     return float(np.ptp(x / z) * np.ptp(y / z) / (4 * t * t * aspect))
@@ -146,12 +152,12 @@ class Scene:
         # Where the robots are (their start poses until their first samples): set each frame, read by fit_view in
         # viser's threads (a new array each time, never one changed in place).
         self.robot_xy = np.array([tr.start[:2] for tr in model.tracks.values() if tr.start is not None]).reshape(-1, 2)
-        self.extent = self._static(reference, duration)
+        self._static(reference, duration)
 
     # --- static parts ---
 
-    def _static(self, reference: object | None, duration: float) -> tuple[float, float, float]:
-        """Ground grid, reference path and initial camera; returns the grid's centre x, y and the size it covers."""
+    def _static(self, reference: object | None, duration: float) -> None:
+        """Ground grid, reference path and initial camera."""
         sc = self.server.scene
         sc.set_up_direction("+z")
         pts = np.zeros((0, 2))
@@ -179,7 +185,6 @@ class Scene:
         cam.position = tuple(float(v) for v in position)
         cam.look_at = tuple(float(v) for v in look_at)
         cam.up = (0.0, 0.0, 1.0)
-        return float(cx), float(cy), size
 
     def view_points(self) -> np.ndarray:
         """(P, 2) what a view must show: the path and where the robots are, each robot with its delta disc and a
