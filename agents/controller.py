@@ -10,6 +10,7 @@ import bisect
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass, replace
+from operator import itemgetter
 
 import numpy as np
 
@@ -80,6 +81,7 @@ class RobotController:
         self.spec = sc.robot(robot_id)
         self.body = body
         self.params = BatchParams.of([self.spec])
+        self.delay = float(self.spec.delay)  # T behind the parent, s: params.delay[0] as a float, read every tick
         self.pending: list[tuple[int, PoseMessage]] = []
         self.parent_id = self.spec.parent
         self.halted = False  # the parent is lost and the policy says stop
@@ -92,6 +94,7 @@ class RobotController:
     def reattach(self, parent_id: str, delay: float) -> None:
         """Follow another robot (the nearest living ancestor) with the given delay behind it."""
         self.params = replace(self.params, delay=np.array([delay]))
+        self.delay = float(delay)
         self.halted = False
         self.reset_link(parent_id)
 
@@ -113,7 +116,7 @@ class RobotController:
         self.observer = one_observer(self.spec, self.sc.dt)
         self.buffer = DelayBuffer(
             initial_pose=np.asarray(self.sc.robot(self.parent_id).pose, dtype=np.float64),
-            horizon=float(self.params.delay[0]) + BUFFER_MARGIN + self.sc.policy.stale_timeout,
+            horizon=self.delay + BUFFER_MARGIN + self.sc.policy.stale_timeout,
             tick=self.sc.dt,
         )
 
@@ -130,7 +133,7 @@ class RobotController:
         if self.knows(msg.k):
             return False
         self.pending_ks.add(msg.k)
-        bisect.insort(self.pending, (msg.k, msg), key=lambda p: p[0])
+        bisect.insort(self.pending, (msg.k, msg), key=itemgetter(0))
         return True
 
     def newest_parent_tick(self) -> int:
@@ -205,7 +208,7 @@ class RobotController:
         delayed: Sample | None = None
         how, gap = None, 0.0
         if self.buffer is not None:
-            t_q = t - float(self.params.delay[0])
+            t_q = t - self.delay
             delayed, how = self.buffer.read_sample(t_q)
             gap = self.buffer.gap_at(t_q)
             if how is ReadKind.BEFORE and t_q >= 0.0:

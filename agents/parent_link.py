@@ -90,7 +90,7 @@ class ParentLink:
 
     def max_age(self) -> float:
         """How old (swarm s) a parent sample may be and still be taken: the follower's delay, and a second."""
-        return float(self.ctrl.params.delay[0]) + 1.0
+        return self.ctrl.delay + 1.0
 
     def take_sample(self, msg: PoseMessage, now_t: float, shaper_now: float, arrived: float, newest: bool) -> None:
         """One tick's parent message: check it, count it, and pass it on (through the shaper on a faulty link)."""

@@ -108,7 +108,7 @@ class ScalarRobot:
         """The body's true pose, (1, 3)."""
         return self.body.q.reshape(1, 3)
 
-    def step(self, sc: Scenario, t: Array, parent_pub: Publication | None) -> tuple[Publication, Array]:
+    def step(self, sc: Scenario, t: float, parent_pub: Publication | None) -> tuple[Publication, Array]:
         """Tick at t = t_k (steps 1-7 of swarm.tick); ``parent_pub`` is the parent's sample of tick k-1.
 
         Returns the publication and xi (1, 3).
@@ -145,7 +145,7 @@ def scalar_run(
     clock = time.perf_counter
     for k in range(ticks):
         t = tick_time(k, sc.dt)
-        timed = step_times is not None and float(t) >= time_from
+        timed = step_times is not None and t >= time_from
         new: list[Publication | None] = [None] * n
         for i, agent in enumerate(agents):
             p = int(parent[i])

@@ -80,9 +80,12 @@ def as_sample(a: Array) -> Sample:
     return v[0], v[1], v[2], v[3], v[4], v[5]
 
 
+_FLOAT_ONLY = frozenset((float,))  # a C-level type check: a sample is stored on every tick of a follower
+
+
 def _stored(sample: Sample | Array) -> Sample:
     """A sample as ``DelayBuffer`` keeps it: six Python floats (a tuple of them is kept as it is)."""
-    if type(sample) is tuple and len(sample) == SAMPLE_WIDTH and all(type(x) is float for x in sample):
+    if type(sample) is tuple and len(sample) == SAMPLE_WIDTH and _FLOAT_ONLY.issuperset(map(type, sample)):
         return sample
     return as_sample(np.asarray(sample, dtype=np.float64).reshape(SAMPLE_WIDTH))
 

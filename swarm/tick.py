@@ -46,6 +46,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from functools import cached_property
+from typing import overload
 
 import numpy as np
 
@@ -59,8 +60,22 @@ from swarm.scenario import RobotSpec
 from swarm.types import Array, BoolArray, IntArray
 
 
-def tick_time(k: int | IntArray, dt: float) -> Array:
-    """t_k = k dt: every process computes tick times by this one product, so they agree to the bit."""
+@overload
+def tick_time(k: int, dt: float) -> float: ...
+
+
+@overload
+def tick_time(k: IntArray, dt: float) -> Array: ...
+
+
+def tick_time(k: int | IntArray, dt: float) -> float | Array:
+    """t_k = k dt: every process computes tick times by this one product, so they agree to the bit.
+
+    A Python int and an int64 array both go to a double exactly (|k| < 2^53) before the one rounded product, so
+    an agent's tick (an int, with no numpy call: it runs on a just-woken processor) and the simulator's array of
+    ticks give the same numbers."""
+    if isinstance(k, int):
+        return k * dt
     return np.asarray(k, dtype=np.float64) * dt
 
 
