@@ -23,7 +23,7 @@ class RobotCounters:
     delivered: int = 0
     reattached: int = 0
     recovered: int = 0
-    past_samples: int = 0  # a new parent's samples taken from its past on a re-attach
+    past_samples: int = 0  # the parent's samples taken from its past: joined late (or restarted), or re-attached
     late: int = 0
     duplicates: int = 0
     rejected: Counter[str] = field(default_factory=Counter)

@@ -69,7 +69,7 @@ ROBOT_LEASE_MS = 1000  # a hung robot's liveliness token disappears after about 
 MAX_EVENTS = 10_000  # mode changes kept for the robot's .json
 PARENT_GONE_GRACE = 0.05  # s of wall time to wait for a vanished parent's last samples
 CRASH_GRACE = 0.2  # s a robot crashing at --crash-at waits, its last pose sent, before it kills itself
-PAST_TIMEOUT = 2.0  # s a re-attached robot waits for its new parent's past (it answers within milliseconds)
+PAST_TIMEOUT = 2.0  # s a robot joining late or re-attached waits for its parent's past (answered within milliseconds)
 FAULTS_TIMEOUT = 1.0  # s a starting robot waits for the fault commands a running one applied
 PARENT_ABSENT_GRACE = 2.0  # s of wall time a restarted robot ticks before it takes an absent parent as lost
 
@@ -162,9 +162,12 @@ class RobotNode:
         self.alive_inbox = Inbox()
         self.subs.append(self.session.liveliness().declare_subscriber(
             alive_key(name, "*"), self.alive_inbox.callback_liveliness(), history=True))
-        # Its past for a grandchild that re-attaches to it (its parent died): as far back as the grandchild reads,
-        # and a second (or, in lockstep, a window of ticks, which this robot may be ahead) more.
-        reach = sc.tree.grandchild_delay(sc.tree.index(robot_id)) if sc.policy.on_parent_loss == "reattach" else 0.0
+        # Its past for a child that joins late (started by hand, or restarted) and a grandchild that re-attaches
+        # to it (its parent died): as far back as they read, and a second (or, in lockstep, a window of ticks,
+        # which this robot may be ahead) more.
+        me = sc.tree.index(robot_id)
+        reattach = sc.policy.on_parent_loss == "reattach"
+        reach = max(sc.tree.child_delay(me), sc.tree.grandchild_delay(me) if reattach else 0.0)
         ahead = window if clock_mode == "lockstep" else math.ceil(1.0 / sc.dt)
         self.past: deque[tuple[float, ...]] = deque(
             maxlen=math.ceil(reach / sc.dt) + HISTORY_LEN + ahead + 1 if reach > 0 else 0)
@@ -268,16 +271,17 @@ class RobotNode:
                 self.subscribe_parent()
                 self.link.new_span(forget=True)
                 self.configure_shaper()
-                self.take_new_parents_past(aid, delay)
+                self.take_parents_past(aid, delay)
                 return
             delay += float(tree.delay[anc])
         self.ctrl.halted = True
 
-    def take_new_parents_past(self, parent: str, delay: float) -> None:
-        """Re-attached to ``parent``, subscribed already: its samples from a little more than ``delay`` back, which
-        it sent before this robot subscribed, from its past (a query; it keeps them for its grandchildren). The
-        child then follows it at once instead of braking until that much of its path has arrived; and in
-        lockstep what it takes is the same whenever the parent had sent it, so the run repeats to the bit."""
+    def take_parents_past(self, parent: str, delay: float) -> None:
+        """Joined late or re-attached to ``parent``, subscribed already: its samples from a little more than
+        ``delay`` back, which it sent before this robot subscribed, from its past (a query; it keeps them for its
+        children and grandchildren). The child then follows it at once instead of braking until that much of its
+        path has arrived; and in lockstep what it takes is the same whenever the parent had sent it, so the run
+        repeats to the bit."""
         k_from = max(0, self.next_k - math.ceil(delay / self.sc.dt - 1e-9) - HISTORY_LEN)
         self.link.taken_from_k = k_from
         # Every reply is a batch of the same key: Zenoh's default consolidation would keep only the last one.
@@ -626,6 +630,11 @@ class RobotNode:
         k = max(0, math.ceil((time.time() - self.clock.epoch) * self.clock.speed / dt))
         if self.clock.paused_at is not None:  # joined during a pause: the swarm's time is where it paused
             k = min(k, math.ceil(self.clock.paused_at / dt - 1e-9))
+        if k > 0 and self.ctrl.parent_id is not None:
+            # Joined a running swarm (started by hand, or restarted): the parent's last T seconds, which this
+            # robot's first tick reads, were sent before it subscribed.
+            self.next_k = k
+            self.take_parents_past(self.ctrl.parent_id, self.ctrl.delay)
         while k < ticks:
             if self.stopping:  # checked here too: a robot behind schedule never sleeps, where it is checked
                 raise Stop

@@ -86,6 +86,11 @@ class Tree:
         order = np.argsort(tot, kind="stable")
         return [(self.ids[a], self.ids[b]) for a, b in itertools.pairwise(order) if abs(tot[a] - tot[b]) <= tol]
 
+    def child_delay(self, i: int) -> float:
+        """The longest delay of a child behind robot i (0 if it has none): how far into i's past a child that joins
+        the run late reads."""
+        return max((float(self.delay[c]) for c in self._children[i]), default=0.0)
+
     def grandchild_delay(self, i: int) -> float:
         """The longest delay of a grandchild behind robot i (0 if it has none): how far into i's past a grandchild
         re-attached to i after the death of its parent reads."""

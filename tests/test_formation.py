@@ -54,6 +54,8 @@ def test_any_fan_out_and_any_file_order() -> None:
     assert len(wide.children(0)) == 50
     # How far back a grandchild re-attached to a robot reads: root -> a (1) -> e (5) is the longest.
     assert [t.grandchild_delay(i) for i in range(6)] == [0.0, 6.0, 0.0, 0.0, 0.0, 0.0]
+    # How far back a child that joins late reads: its own delay, the longest of a robot's children's.
+    assert [t.child_delay(i) for i in range(6)] == [5.0, 3.0, 0.0, 0.0, 0.0, 0.0]
 
 
 def test_duplicate_id() -> None:

@@ -261,10 +261,11 @@ def test_an_unusable_out_folder_is_one_line(tmp_path: Path, cmd: str) -> None:
 
 
 def test_robots_behind_schedule_still_stop_on_ctrl_c(tmp_path: Path) -> None:
-    """At 100 times real time no robot keeps up, so none ever sleeps: each must still see the stop, and close
-    (its counters file is written then) instead of being killed when the launcher's budget runs out."""
+    """At 300 times real time (a tick due every 33 µs) no robot keeps up, so none ever sleeps: each must still see
+    the stop, and close (its counters file is written then) instead of being killed when the launcher's budget
+    runs out.  (At 100 times, robots whose tick had become faster kept up with 12 % of their ticks.)"""
     out = tmp_path / "run"
-    with running(swarm_cmd("launch", "paper", "--speed", "100", "--duration", "5000", "--no-dashboard", "--quiet",
+    with running(swarm_cmd("launch", "paper", "--speed", "300", "--duration", "5000", "--no-dashboard", "--quiet",
                            "--out", str(out), "--listen", f"tcp/127.0.0.1:{free_port()}"),
                  tmp_path / "launch.log") as proc:
         assert wait_for(lambda: all((out / "robots" / f"{r}.csv").exists() for r in ("m", "s1", "s2")), 30)
@@ -346,8 +347,14 @@ def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
     out = tmp_path / "launch"
     with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "20",
                            "--listen", ep, "--out", str(out)), tmp_path / "launch.log") as proc:
-        assert wait_for(lambda: (out / "robots" / "s1.csv").exists() and
-                        (out / "robots" / "s1.csv").stat().st_size > 0, 30), (tmp_path / "launch.log").read_text()
+        s1_csv = out / "robots" / "s1.csv"
+
+        def s1_time() -> float:
+            lines = s1_csv.read_text().splitlines() if s1_csv.exists() else []
+            return float(lines[-1].split(",")[0]) if lines else -1.0
+
+        # s2 starts once s1 has run longer than s2's T: what s2's first tick reads, s1 sent before s2 was up.
+        assert wait_for(lambda: s1_time() > 4.0, 30), (tmp_path / "launch.log").read_text()
         # The launcher says how to start it, in real time too: that very command is run here.
         note = re.compile(r"s2 \(--skip\) joins the swarm when started elsewhere: start it with `python "
                           r"(-m agents [^`]*)`")
@@ -366,6 +373,12 @@ def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
     rows = [ln.split(",") for ln in (hand / "s2.csv").read_text().splitlines()]
     e12 = [np.hypot(float(r[7]), float(r[8])) for r in rows]
     assert e12[-1] < 0.1 * e12[0]
+    # s1's path from T back, sent before s2 subscribed, came from s1's past (a query): s2 tracked from its first
+    # tick instead of braking, stale, until T of s1's samples had arrived.
+    joined = float(rows[0][0])
+    assert counters["past_samples"] >= 3.0 / 0.01, counters
+    stale = [t for t, mode in counters["events"] if mode == "stale" and t < joined + 3.0]
+    assert not stale, counters["events"]
 
 
 def test_a_robot_started_by_hand_with_a_longer_run_stops_when_the_swarm_ends(tmp_path: Path) -> None:
@@ -743,7 +756,9 @@ def test_a_fault_set_at_run_time_and_the_counters_survive_the_robot_s_restart(tm
     s1 = json.loads((out / "robots" / "s1.json").read_text())  # the restarted process's (the killed one wrote none)
     assert [what for _, what in s1["events"] if what.startswith("fault")] == [f"fault {spec} (in force when it "
                                                                               "started)"], s1["events"]
-    assert 0.55 < s1["delivered"] / s1["received"] < 0.85, s1  # 30 % of m's messages dropped on the link
+    # 30 % of m's ticks dropped on the link: those it sent while s1 ran, and those s1 took from m's past (a
+    # query) as it started, which go through the link's shaper alike (so "delivered" exceeds "received").
+    assert s1["past_samples"] > 0 and 0.15 < s1["drop_rate"] < 0.45, s1
     assert s1["link_fault"] == spec and s1["shaper_dropped"] > 0 and s1["closed"] is True, s1
     # The killed process wrote its counters while it ran (every 5 s): its restart keeps them.
     killed = s1["earlier_runs"]
