@@ -24,7 +24,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field
 from importlib import resources
@@ -178,7 +178,7 @@ def stop_tree(proc: subprocess.Popen[Any]) -> None:
 
 @dataclass
 class RobotRun:
-    """One robot's own record: ticks k, times, positions, |(e1,e2)|, and its counters (None if it was killed)."""
+    """One robot's own record: ticks k, times, positions, |(e1,e2)|, and its counters (None if it wrote none)."""
 
     k: np.ndarray
     t: np.ndarray
@@ -209,9 +209,16 @@ def read_robot(folder: Path, rid: str, dt: float) -> RobotRun:
     return RobotRun(k=np.rint(t / dt).astype(int), t=t, xy=xy, e12=e12, counters=counters)
 
 
-def record_problems(runs: dict[str, RobotRun], ticks: int, clock: str, restarted: set[str]) -> list[str]:
+def record_problems(runs: dict[str, RobotRun], ticks: int, clock: str, restarted: set[str],
+                    killed: Collection[str] = (), dt: float = 0.0) -> list[str]:
     """What is wrong with the robots' own records: a tick recorded twice or out of order, a counter of ticks
-    run that the rows do not match, and in lockstep a tick skipped (a robot runs every tick until it dies)."""
+    run that the rows do not match, and in lockstep a tick skipped (a robot runs every tick until it dies).
+
+    A killed robot (SIGKILL: it writes nothing as it dies) leaves the counters of its last periodic save, which
+    count up to COUNTERS_EVERY s (and a status period) of ticks fewer than its rows, never more."""
+    from agents.node import COUNTERS_EVERY, STATUS_PERIOD
+
+    lag = math.ceil((COUNTERS_EVERY + STATUS_PERIOD) / dt) + 1 if dt > 0 else 0
     out = []
     for rid, r in runs.items():
         if len(r.k) == 0:
@@ -219,8 +226,10 @@ def record_problems(runs: dict[str, RobotRun], ticks: int, clock: str, restarted
             continue
         if np.any(np.diff(r.k) <= 0):
             out.append(f"{rid}: ticks repeated or out of order")
-        if r.counters is not None and rid not in restarted and r.counters["ticks"] != len(r.k):
-            out.append(f"{rid}: {len(r.k)} rows for {r.counters['ticks']} ticks run")
+        if r.counters is not None and rid not in restarted:
+            behind = len(r.k) - r.counters["ticks"]
+            if behind != 0 and not (rid in killed and 0 < behind <= lag):
+                out.append(f"{rid}: {len(r.k)} rows for {r.counters['ticks']} ticks run")
         if clock == "lockstep" and rid not in restarted and not np.array_equal(r.k, np.arange(len(r.k))):
             out.append(f"{rid}: ticks missing")
         if r.counters is not None and rid not in restarted and r.k[-1] != ticks - 1 and clock == "lockstep":
@@ -296,7 +305,7 @@ def analyse_run(sc: Scenario, run_dir: Path, clock: str, free_e12: dict[str, np.
     summary = json.loads((run_dir / "summary.json").read_text()) if (run_dir / "summary.json").exists() else {}
     restarted = set(summary.get("restarts", {}))
     res = CaseResult(case="", clock=clock, returncode=0, two_delta=2 * sc.delta)
-    res.problems = record_problems(runs, ticks, clock, restarted)
+    res.problems = record_problems(runs, ticks, clock, restarted, set(summary.get("killed", [])), dt)
     res.problems += [f"{rid} failed" for rid in summary.get("failed", [])]
     start, end = (window[0], window[1]) if window is not None else (None, None)
     victim = kill.split("@")[0] if kill is not None else None

@@ -177,3 +177,22 @@ def test_a_fault_run_whose_own_checks_fail_exits_non_zero(tmp_path: Path, monkey
     problems.append("s1: ticks missing")
     assert bench_faults.run(args) == 1
     assert "ticks missing" in capsys.readouterr().out
+
+
+def test_a_killed_robots_counters_may_lag_its_rows_by_one_save_and_no_more() -> None:
+    """SIGKILL leaves a robot's counters file as its last periodic save (every 5 s): a killed robot at 20 s of a
+    dt = 0.02 s run has 1001 rows and may count 755 ticks; a robot that ran to the end must count every row."""
+    import numpy as np
+
+    def run(rows: int, ticks: int) -> bench_faults.RobotRun:
+        t = np.arange(rows) * 0.02
+        return bench_faults.RobotRun(k=np.arange(rows), t=t, xy=np.zeros((rows, 2)), e12=np.zeros(rows),
+                                     counters={"ticks": ticks})
+
+    check = bench_faults.record_problems
+    assert check({"s1": run(1001, 755)}, 3000, "realtime", set(), {"s1"}, 0.02) == []
+    assert check({"s1": run(1001, 1001)}, 3000, "realtime", set(), {"s1"}, 0.02) == []
+    assert check({"s1": run(1001, 755)}, 3000, "realtime", set(), set(), 0.02) == ["s1: 1001 rows for 755 ticks run"]
+    assert check({"s1": run(1001, 500)}, 3000, "realtime", set(), {"s1"}, 0.02) == ["s1: 1001 rows for 500 ticks run"]
+    assert check({"s1": run(1001, 1002)}, 3000, "realtime", set(), {"s1"}, 0.02) == [
+        "s1: 1001 rows for 1002 ticks run"]
