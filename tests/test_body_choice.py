@@ -340,3 +340,48 @@ def test_a_body_is_told_to_stand_still_when_its_robot_is_stopped(tmp_path: Path)
     lines = applied.read_text().splitlines()
     assert len(lines) > 100 and lines[-2] != "0.0 0.0", lines[-3:]  # it was driving
     assert lines[-1] == "0.0 0.0", (tmp_path / "s2.log").read_text()
+
+
+def test_a_body_without_reset_stays_where_it_is_at_the_swarms_reset_and_the_robot_goes_on(tmp_path: Path) -> None:
+    """The dashboard's Reset puts simulated robots back at their scenario poses; a driver with no reset(pose)
+    cannot be put back, so its robot says so in its log and starts over from where the robot stands."""
+    import sys
+    import time
+
+    import zenoh
+
+    from launch.zenoh_config import client_config
+    from swarm.messages import ControlMessage, control_key
+    from tests.procs import free_port, running, swarm_cmd
+
+    driver = tmp_path / "logging_driver.py"
+    driver.write_text(LOGGING_DRIVER)
+    applied = tmp_path / "applied"
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    log = tmp_path / "s2.log"
+
+    def applies() -> int:
+        return len(applied.read_text().splitlines()) if applied.exists() else 0
+
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "12",
+                           "--listen", ep), tmp_path / "launch.log") as proc:
+        with running([sys.executable, "-m", "agents", "paper", "--duration", "12", "--id", "s2", "--connect", ep,
+                      "--connect-timeout", "30", "--body", f"{driver}:make"], log, {"APPLY_LOG": str(applied)}) as rob:
+            deadline = time.monotonic() + 60
+            while time.monotonic() < deadline and rob.poll() is None and applies() < 100:
+                time.sleep(0.1)
+            session = zenoh.open(client_config([ep]))
+            try:
+                session.put(control_key("paper", "reset"), ControlMessage("reset", sender="test").encode())
+                said = "robot s2: Reset: its body has no reset(pose), so it starts over from where it is"
+                deadline = time.monotonic() + 10
+                while time.monotonic() < deadline and said not in log.read_text():
+                    time.sleep(0.05)
+                at_reset = applies()
+            finally:
+                session.close()
+            rob.wait(timeout=60)
+        proc.wait(timeout=30)
+    assert said in log.read_text(), log.read_text()
+    assert rob.returncode == 0 and "Traceback" not in log.read_text(), log.read_text()
+    assert applies() > at_reset + 100, (at_reset, applies())  # it went on driving after the reset
