@@ -510,6 +510,17 @@ class Launch:
             shutil.rmtree(self.tmp, ignore_errors=True)
 
 
+def skipped_records_note(ids: list[str], scenario_argv: list[str], out: Path | None) -> str:
+    """Why the summary has no figures for robots started elsewhere (--skip), and how to join their records in."""
+    one = len(ids) == 1
+    run = str(out) if out is not None else "RUN"
+    report = shlex.join(["swarm", "report", *scenario_argv, run, "DIR"])
+    launch = "" if out is not None else f"give the launch --out {run} too, and "
+    return escape(f"{', '.join(ids)} (--skip) {'has' if one else 'have'} no record in this run's folder: started by "
+                  f"hand with --out DIR, {'it records' if one else 'they record'} there; {launch}`{report}` joins "
+                  f"that to this run's")
+
+
 # A robot process's proportional set size, measured by `swarm bench` (11.2 MiB at 25 robots; forked from one
 # zygote, the robots share the interpreter's and the libraries' pages).
 ROBOT_PSS = 12 * 2**20
@@ -704,6 +715,9 @@ def run(args: argparse.Namespace) -> int:
         print_summary(console, summary)
         if args.out is not None:
             console.print(f"wrote {args.out / 'trajectory.csv'} and {args.out / 'summary.json'}")
+        elsewhere = [r for r in dict.fromkeys(args.skip) if not (launch.run_dir / "robots" / f"{r}.csv").exists()]
+        if elsewhere:
+            console.print(skipped_records_note(elsewhere, scenario_options_argv(args), args.out))
     elif args.out is not None and not wrote_nothing_said and not refused:
         # Said even under --quiet: the folder the user asked for holds no results.
         why = "it starts none: --skip" if len(set(args.skip)) == len(sc.tree.ids) else "none ran one"

@@ -345,7 +345,7 @@ def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     out = tmp_path / "launch"
-    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "20",
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--skip", "s2", "--duration", "20",
                            "--listen", ep, "--out", str(out)), tmp_path / "launch.log") as proc:
         s1_csv = out / "robots" / "s1.csv"
 
@@ -379,6 +379,18 @@ def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
     assert counters["past_samples"] >= 3.0 / 0.01, counters
     stale = [t for t, mode in counters["events"] if mode == "stale" and t < joined + 3.0]
     assert not stale, counters["events"]
+    # The launcher's summary has no figures of s2, whose record is in its own folder: it says so, and how to join
+    # it in; that command gives s2's row.
+    said = " ".join((tmp_path / "launch.log").read_text().split())  # rich folds long lines
+    note = re.search(r"s2 \(--skip\) has no record in this run's folder: started by hand with --out DIR, it records "
+                     r"there; `(swarm report [^`]*)` joins that to this run's", said)
+    assert note, said[-600:]
+    report = shlex.split(note.group(1))
+    assert report == ["swarm", "report", "paper", "--duration", "20.0", str(out), "DIR"], report
+    joined_run = run_swarm(*report[1:-1], str(hand), "--out", str(tmp_path / "joined"))
+    assert joined_run.returncode == 0, joined_run.stderr
+    summary = json.loads((tmp_path / "joined" / "summary.json").read_text())
+    assert summary["robots"]["s2"]["final_e12"] < 0.1 * summary["robots"]["s2"]["initial_e12"], summary["robots"]
 
 
 def test_a_robot_started_by_hand_with_a_longer_run_stops_when_the_swarm_ends(tmp_path: Path) -> None:
