@@ -276,6 +276,14 @@ class RobotNode:
             delay += float(tree.delay[anc])
         self.ctrl.halted = True
 
+    def join_at(self, k: int) -> None:
+        """Start at tick k: past 0, this robot joins a running swarm (started by hand, or restarted), and its
+        parent's last T seconds, which its first tick reads, were sent before it subscribed."""
+        self.next_k = k
+        if k > 0 and self.ctrl.parent_id is not None:
+            self.link.lockstep = self.clock_mode == "lockstep"
+            self.take_parents_past(self.ctrl.parent_id, self.ctrl.delay)
+
     def take_parents_past(self, parent: str, delay: float) -> None:
         """Joined late or re-attached to ``parent``, subscribed already: its samples from a little more than
         ``delay`` back, which it sent before this robot subscribed, from its past (a query; it keeps them for its
@@ -576,6 +584,7 @@ class RobotNode:
             while self.clock is None or self.clock.k < 0:
                 self.sleep(0.02)
             k = self.clock.k
+            self.join_at(k)
         while k < ticks:
             if self.stopping:
                 raise Stop
@@ -630,11 +639,7 @@ class RobotNode:
         k = max(0, math.ceil((time.time() - self.clock.epoch) * self.clock.speed / dt))
         if self.clock.paused_at is not None:  # joined during a pause: the swarm's time is where it paused
             k = min(k, math.ceil(self.clock.paused_at / dt - 1e-9))
-        if k > 0 and self.ctrl.parent_id is not None:
-            # Joined a running swarm (started by hand, or restarted): the parent's last T seconds, which this
-            # robot's first tick reads, were sent before it subscribed.
-            self.next_k = k
-            self.take_parents_past(self.ctrl.parent_id, self.ctrl.delay)
+        self.join_at(k)
         while k < ticks:
             if self.stopping:  # checked here too: a robot behind schedule never sleeps, where it is checked
                 raise Stop

@@ -165,16 +165,18 @@ def test_killed_robot_restarts_and_its_loss_is_seen_within_1_s_in_real_time(work
     gap = int(np.argmax(np.diff(s1.k)))
     died, back = float(s1.t[gap]), float(s1.t[gap + 1])
     assert 8.0 <= died < 8.5 and died < back < died + 10.0, (died, back)
-    # The restarted robot starts where it died and has no history of its parent: it waits T, then tracks.
+    # The restarted robot starts where it died and takes its parent's last T seconds from the parent's past (a
+    # query): it tracks from its first tick (it used to brake, stale, for T).
     assert np.hypot(*(s1.xy[gap + 1] - s1.xy[gap])) < 1e-9
     assert s1.counters is not None and s1.counters["ticks"] == len(s1.k) - gap - 1
-    assert s1.modes(s1.t)[-1] == "ok"
+    assert s1.counters["past_samples"] >= 3.0 / dt, s1.counters
+    assert set(s1.modes(s1.t)[gap + 1:]) == {"ok"}
     events = json.loads((out / "robots" / "s2.json").read_text())["events"]
     lost = [when for when, what in events if what == "lost" and when >= died]
     assert lost and lost[0] - died < 1.0, events  # liveliness: well within one lease
     r2 = read_robot(out / "robots", "s2", dt)
-    # Braking from the loss until the restarted parent has published again (it stands still, waiting for T
-    # of its own parent's past), then holding or braking while s1's history has the hole of its death.
+    # Braking from the loss until the restarted parent has published again, then holding or braking while s1's
+    # history has the hole of its death.
     assert set(r2.modes(r2.t)[(r2.t >= lost[0]) & (r2.t < back)]) == {"lost"}
     assert r2.modes(r2.t)[-1] == "ok"
     assert res.min_distance > 2 * sc.delta, res.min_distance
