@@ -316,6 +316,19 @@ def test_after_a_pause_the_tick_rate_counts_only_the_ticks_since_the_resume() ->
     assert all(not math.isnan(r) for r in seen[12:]), seen  # from 0.6 s on: once its samples span 0.5 s
 
 
+def test_a_stall_of_the_dashboard_keeps_the_robots_rates() -> None:
+    """The dashboard itself stalls for 1.5 s (its process busy) while the robot ticks on: the next sample's k has
+    moved on with the wall clock, so the rate is still right at once (it used to read '-' for half a second)."""
+    m = SwarmModel({"m": None}, 0.1)
+    wall, k = 1000.0, 0
+    for _ in range(100):  # 5 s at 100 Hz, one sample a dashboard frame (20 Hz)
+        m.on_pose(pose("m", k, 0.0, 0.0), wall)
+        wall, k = wall + 0.05, k + 5
+    wall, k = wall + 1.5, k + 150  # no sample seen for 1.5 s, 150 ticks run meanwhile
+    m.on_pose(pose("m", k, 0.0, 0.0), wall)
+    assert m.tick_rate("m", wall) == pytest.approx(100.0, rel=0.05)
+
+
 def test_a_robot_ticking_at_2_hz_has_its_rate_shown() -> None:
     """A robot at dt = 0.5 s sends a pose sample every 0.5 s, give or take: each wait beyond RATE_GAP must not
     restart its rate's window (it would read '-' for ever)."""

@@ -27,11 +27,20 @@ TRAIL_BUDGET = 6000  # trail points of all robots together (what one line-segmen
 RATE_STEP = 0.2  # s of swarm time between the pose samples a rate is measured from (the table shows it at 5 Hz)
 RESTART_JUMP = 0.5  # s: a sample this much older than the last one means the robot (or the swarm) restarted
 # s of wall time without a pose sample (the dashboard sees one a frame, at 20 Hz), and RATE_GAP_FACTOR times the
-# gap between the two before (a robot ticking at 2 Hz sends one every 0.5 s): the robot did not tick (paused,
-# stalled) or was out of sight, and its tick rate is measured afresh from the next sample on.  A window across the
-# gap read the rate low for RATE_WINDOW s after a Resume (the paused seconds counted as seconds without ticks).
+# gap between the two before (a robot ticking at 2 Hz sends one every 0.5 s), over which the robot did not tick
+# on (``ticked_through``: paused, stalled): its tick rate is measured afresh from the next sample on.  A window
+# across the gap read the rate low for RATE_WINDOW s after a Resume (the paused seconds counted as seconds
+# without ticks); restarted after a stall of the dashboard itself, it showed every robot's rate as '-' for 0.5 s.
 RATE_GAP = 0.5
 RATE_GAP_FACTOR = 3.0
+
+
+def ticked_through(rate: float, gap: float, ticks: int) -> bool:
+    """Whether a robot ran on through a wait of ``gap`` s for its next pose sample, ``ticks`` ticks on from the
+    last one: at least half of what its ``rate`` (ticks per s, nan if unknown) makes in that time.  Then the wait
+    was the dashboard's (a stall of its own, or of the network), and the robot's rate is right across it; a
+    paused or stalled robot has not ticked."""
+    return math.isfinite(rate) and rate > 0 and ticks >= 0.5 * rate * gap
 
 GREY = (165, 165, 170)
 RED = (225, 45, 45)
@@ -439,7 +448,8 @@ class SwarmModel:
         if tr.msg is not None and msg.t < tr.msg.t - RESTART_JUMP:
             tr.restarts += 1  # restarted (its trail restarts at the next sample_trails)
         gap = 0.0 if tr.sample_wall is None else now - tr.sample_wall
-        if tr.sample_wall is not None and gap > max(RATE_GAP, RATE_GAP_FACTOR * tr.sample_gap):
+        if (tr.sample_wall is not None and gap > max(RATE_GAP, RATE_GAP_FACTOR * tr.sample_gap)
+                and not ticked_through(tr.wall_ticks.rate(), gap, msg.k - (tr.msg.k if tr.msg else msg.k))):
             tr.wall_ticks.clear()
             tr.rate_t = -math.inf  # or a sample just after a pause, within RATE_STEP of the last one, is not offered
         tr.msg, tr.sample_wall, tr.sample_gap = msg, now, gap
