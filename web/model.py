@@ -42,6 +42,7 @@ def ticked_through(rate: float, gap: float, ticks: int) -> bool:
     paused or stalled robot has not ticked."""
     return math.isfinite(rate) and rate > 0 and ticks >= 0.5 * rate * gap
 
+
 GREY = (165, 165, 170)
 RED = (225, 45, 45)
 # Colours by depth in the tree: the root, then a ramp from blue through teal and green to purple.
