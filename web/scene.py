@@ -210,8 +210,9 @@ class Scene:
             if fitted or cam.image_width <= 0 or cam.image_height <= 0 or not np.allclose(cam.position, initial):
                 return
             fitted.append(True)
-            focus = self.path if len(self.path) else self.view_points()
-            position, look_at = best_view(self.view_points(), focus, float(cam.aspect), float(cam.fov))
+            points = self.view_points()
+            focus = self.path if len(self.path) else points
+            position, look_at = best_view(points, focus, float(cam.aspect), float(cam.fov))
             with client.atomic():
                 cam.position = position  # (viser moves the look-at point along with it: set after)
                 cam.look_at = look_at
