@@ -70,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
                    help='inject a fault on this robot\'s parent link, e.g. "m->s1:delay=0.5,drop=0.2" (repeatable)')
     p.add_argument("--start-pose", type=start_pose, metavar="X,Y,THETA",
                    help="start here instead of the scenario's pose (a restart)")
+    p.add_argument("--start-tick", type=count, metavar="K",
+                   help="lockstep, a restart: run from tick K on (the tick after the last one its record holds) "
+                   "instead of from the tick the swarm has reached")
     p.add_argument("--window", type=count, metavar="K",
                    help="lockstep: the clock's --window (at most K ticks past its last one per clock message; "
                    f"default {LOCKSTEP_WINDOW})")
@@ -105,6 +108,10 @@ def main(argv: list[str] | None = None) -> int:
             if not 0 <= crash_at < sc.ticks:
                 raise ValueError(f"--crash-at {args.crash_at:g}: expected a swarm time from 0 to the run's last "
                                  f"tick, {(sc.ticks - 1) * sc.dt:.12g} s")
+        if args.start_tick is not None and args.clock != "lockstep":
+            raise ValueError(f"--start-tick is for --clock lockstep (this robot's clock is {args.clock})")
+        if args.start_tick is not None and args.start_tick >= sc.ticks:
+            raise ValueError(f"--start-tick {args.start_tick}: the run's ticks are 0 to {sc.ticks - 1}")
         if args.window is not None and args.clock != "lockstep":
             raise ValueError(f"--window is for --clock lockstep (this robot's clock is {args.clock})")
         if args.zenoh_config is not None:
@@ -133,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
     return main_node(sc, args.id, connect=args.connect or [DEFAULT_ENDPOINT], zenoh_config=args.zenoh_config,
                      out=args.out, clock_mode=args.clock, faults=faults, start_pose=start, zenoh_extra=extra,
                      window=LOCKSTEP_WINDOW if args.window is None else args.window, clock_wait=args.clock_wait,
-                     crash_at=crash_at, body=body)
+                     crash_at=crash_at, body=body, start_tick=args.start_tick)
 
 
 if __name__ == "__main__":

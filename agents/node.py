@@ -83,8 +83,9 @@ class RobotNode:
                  out: Path | None, clock_mode: str, zenoh_extra: dict[str, Any] | None = None,
                  faults: list[FaultSpec] | None = None, start_pose: list[float] | None = None,
                  window: int = LOCKSTEP_WINDOW, clock_wait: float = FIRST_CLOCK_TIMEOUT,
-                 crash_at: int | None = None, body: Body | None = None) -> None:
+                 crash_at: int | None = None, body: Body | None = None, start_tick: int | None = None) -> None:
         self.sc = sc
+        self.start_tick = start_tick  # lockstep, a restart: the tick after the last one its record holds
         self.crash_at = crash_at  # the tick after which this process crashes (swarm launch --kill)
         self.clock_wait = clock_wait
         self.id = robot_id
@@ -119,7 +120,7 @@ class RobotNode:
         self.earlier_runs: list[Any] = []  # the counters of this robot's earlier processes (it was restarted)
         self.counters_saved = time.monotonic()
         self.write_error: str | None = None  # why close() could not write this robot's files, if it could not
-        self.restarted = start_pose is not None
+        self.restarted = start_pose is not None or start_tick is not None
         self.mode = "ok"
         self.events: list[tuple[float, str]] = []  # (swarm time, new mode or "reattached to ID"), in the .json
         extra = {"transport/link/tx/lease": ROBOT_LEASE_MS, **(zenoh_extra or {})}
@@ -579,11 +580,12 @@ class RobotNode:
         """Run every tick from 0, each as soon as the clock allows it (clock.k is the highest allowed)."""
         k = 0
         if self.restarted:
-            # A restarted robot joins at the tick the swarm has reached, as a joiner in real time does: the ticks
-            # it was dead for stay out of its record instead of being run again from 0.
+            # A restarted robot goes on from the tick after its last one (--start-tick), which the clock held the
+            # swarm at for it (`launch.clock --await-restart`); without it, it joins at the tick the swarm has
+            # reached, as a joiner in real time does.  Either way no tick is run twice in its record.
             while self.clock is None or self.clock.k < 0:
                 self.sleep(0.02)
-            k = self.clock.k
+            k = self.clock.k if self.start_tick is None else self.start_tick
             self.join_at(k)
         while k < ticks:
             if self.stopping:

@@ -8,7 +8,10 @@ lockstep  publishes the highest tick robots may run, from the progress each robo
           clock announces tick k + 1 only after every robot has published tick k; a wider window lets
           robots pipeline (a follower a batch of ticks behind its parent) with the same result, faster; the
           bound moves in steps of half the window.
-Both start once every expected robot's liveliness token is up, and skip robots whose token goes away.
+Both start once every expected robot's liveliness token is up, and skip robots whose token goes away; in
+lockstep with ``--await-restart S``, a robot whose token goes before its last tick holds the others back for up
+to S seconds, until it is up again: the launcher restarts it (``restart = true``) from the tick after its last,
+and its parent's past (kept as far back as its children read, and a window) still holds what that tick reads.
 """
 
 from __future__ import annotations
@@ -53,6 +56,11 @@ NOBODY_LEFT = 5.0  # s without a living robot after which a lockstep clock ends 
 START_LEAD = 0.3  # s between announcing the epoch and tick 0
 
 
+def awaited(dead_since: dict[str, float], now: float, wait: float) -> set[str]:
+    """The dead robots still awaited at monotonic time ``now``: those whose token went less than ``wait`` s ago."""
+    return {r for r, since in dead_since.items() if now - since < wait}
+
+
 def lowest_tick(done: dict[str, int], live: set[str]) -> int:
     """The last tick every robot has run: over the living ones (a dead robot holds nobody back), or, once all are
     gone, over those that reported (their last progress and their tokens' going race each other, and no robot
@@ -62,7 +70,7 @@ def lowest_tick(done: dict[str, int], live: set[str]) -> int:
 
 class Clock:
     def __init__(self, session: object, swarm: str, mode: str, dt: float, speed: float, ticks: int,
-                 expected: list[str], window: int) -> None:
+                 expected: list[str], window: int, await_restart: float = 0.0) -> None:
         self.s: zenoh.Session = session  # type: ignore[assignment]
         self.swarm, self.mode, self.dt, self.speed, self.ticks = swarm, mode, dt, speed, ticks
         self.expected = set(expected)
@@ -70,6 +78,8 @@ class Clock:
         self.step = lockstep_report_every(self.window)
         self.alive: set[str] = set()
         self.done: dict[str, int] = {}  # robot -> highest tick published
+        self.await_restart = await_restart  # s a lockstep robot that died before its end holds the others back
+        self.dead_since: dict[str, float] = {}  # such a robot -> monotonic s its token went
         self.lock = threading.Condition()
         self.paused = False
         self.epoch = 0.0
@@ -89,8 +99,11 @@ class Clock:
         with self.lock:
             if sample.kind == zenoh.SampleKind.DELETE:  # type: ignore[attr-defined]
                 self.alive.discard(rid)
+                if self.await_restart > 0 and -1 < self.done.get(rid, -1) < self.ticks - 1:
+                    self.dead_since[rid] = time.monotonic()
             else:
                 self.alive.add(rid)
+                self.dead_since.pop(rid, None)
             self.lock.notify_all()
 
     def _on_progress(self, sample: object) -> None:
@@ -168,7 +181,7 @@ class Clock:
         last_live = time.monotonic()
         while not stop.is_set():
             with self.lock:
-                live = set(self.alive)
+                live = self.alive | awaited(self.dead_since, time.monotonic(), self.await_restart)
                 low = lowest_tick(self.done, live)
                 if low >= self.ticks - 1:
                     return
@@ -202,6 +215,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--speed", type=positive_float, default=1.0)
     p.add_argument("--window", type=count, default=LOCKSTEP_WINDOW)
     p.add_argument("--expect", default="", help="comma-separated robot ids to wait for")
+    p.add_argument("--await-restart", type=float, default=0.0, metavar="S",
+                   help="lockstep: a robot that dies before its last tick holds the others back for up to S s, "
+                   "until it is up again (a restart; default 0: a dead robot holds nobody back)")
     p.add_argument("--start-timeout", type=float, default=60.0)
     p.add_argument("--connect", action="append", metavar="ENDPOINT")
     p.add_argument("--zenoh-config", type=Path)
@@ -221,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
     clock = None
     try:
         clock = Clock(session, args.swarm, args.mode, args.dt, args.speed, args.ticks,
-                      [r for r in args.expect.split(",") if r], args.window)
+                      [r for r in args.expect.split(",") if r], args.window, args.await_restart)
         clock.run(stop, args.start_timeout)
         clock.announce_stop(-1 if stop.is_set() else args.ticks)  # stopped (SIGTERM, a stop command), or the end
     except RuntimeError as exc:

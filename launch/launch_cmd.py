@@ -46,6 +46,8 @@ from web import DEFAULT_HOST, DEFAULT_PORT
 
 ROUTER_START_TIMEOUT = 10.0
 MAX_RESTARTS = 5  # per robot (restart = true): one that keeps dying is a failure, not restarted forever
+# s a lockstep clock holds the swarm for a dead robot's restart (restart = true): a restart is up in 1-3 s here
+AWAIT_RESTART = 20.0
 DASHBOARD_START_TIMEOUT = 20.0
 CLOCK_START_TIMEOUT = 60.0  # s the clock waits for every robot, plus 0.5 s per robot (200 start in ~60 s here)
 ROBOT_CONNECT_TIMEOUT = 60.0  # s a launched robot keeps trying the router: 200 starting at once queue for it
@@ -243,6 +245,8 @@ class Launch:
                 "--ticks", str(self.sc.ticks), "--speed", repr(self.args.speed), "--window", str(self.args.window),
                 "--expect", ",".join(expected), "--start-timeout", repr(self.clock_start_timeout),
                 *self.common("clock")]
+        if self.args.clock == "lockstep" and self.sc.policy.restart:
+            argv += ["--await-restart", repr(AWAIT_RESTART)]
         self.clock = self.children.start("clock", "launch.clock", argv)
 
     def start_robots(self) -> None:
@@ -273,7 +277,8 @@ class Launch:
         else:
             self.errors.print(f"[yellow]the dashboard did not start:[/] {escape(self.dashboard.tail(2))}")
 
-    def start_robot(self, rid: str, start_pose: str | None = None, log_name: str | None = None) -> Any:
+    def start_robot(self, rid: str, start_pose: str | None = None, log_name: str | None = None,
+                    start_tick: int | None = None) -> Any:
         argv = [*scenario_options_argv(self.args), "--id", rid, "--clock", self.args.clock,
                 "--out", str(self.run_dir / "robots"),
                 "--connect-timeout", repr(ROBOT_CONNECT_TIMEOUT), "--clock-wait", repr(self.clock_start_timeout + 30.0),
@@ -285,20 +290,27 @@ class Launch:
                 argv += ["--fault", f]
         if start_pose:
             argv += [f"--start-pose={start_pose}"]  # one word: a pose may start with "-"
+        if start_tick is not None:
+            argv += ["--start-tick", str(start_tick)]
         if log_name is None and rid in self.kills:  # its first start: a restart is not killed again
             argv += ["--crash-at", repr(self.kills[rid])]
         return self.children.start(log_name or rid, "agents", argv)
 
     def restart(self, rid: str) -> None:
-        """Start a dead robot again from its last recorded pose (``restart = true``)."""
-        pose = None
+        """Start a dead robot again from its last recorded pose (``restart = true``); in lockstep, whose clock holds
+        the swarm for it, from the tick after its last recorded one too."""
+        pose = start_tick = None
         path = self.run_dir / "robots" / f"{rid}.csv"
         if path.exists():
             lines = [ln for ln in path.read_text().splitlines() if ln.count(",") == 12]
             if lines:
-                pose = ",".join(lines[-1].split(",")[2:5])
+                last = lines[-1].split(",")
+                pose = ",".join(last[2:5])
+                if self.args.clock == "lockstep" and round(float(last[0]) / self.sc.dt) + 1 < self.sc.ticks:
+                    start_tick = round(float(last[0]) / self.sc.dt) + 1
         self.restarts[rid] = self.restarts.get(rid, 0) + 1
-        self.robots[rid] = self.start_robot(rid, pose, f"{rid}.restart{self.restarts[rid]}")  # keeps the old log
+        # A restart keeps the old log beside its own.
+        self.robots[rid] = self.start_robot(rid, pose, f"{rid}.restart{self.restarts[rid]}", start_tick)
         where = "its initial pose" if pose is None else ", ".join(f"{float(v):.3f}" for v in pose.split(","))
         self.console.print(f"restarted robot {rid} from {where}")
 

@@ -59,6 +59,8 @@ def test_a_start_pose_of_three_numbers_is_taken() -> None:
 
 @pytest.mark.parametrize(("options", "message"), [
     (["--window", "5"], "swarm: --window is for --clock lockstep (this robot's clock is realtime)"),
+    (["--start-tick", "5"], "swarm: --start-tick is for --clock lockstep (this robot's clock is realtime)"),
+    (["--clock", "lockstep", "--start-tick", "8000"], "swarm: --start-tick 8000: the run's ticks are 0 to 7999"),
     (["--fault", "s1->s2:drop=0.5"], 'swarm: fault "s1->s2:drop=0.5": robot s1 faults its own parent link only, '
                                      "m->s1"),
 ])
@@ -76,7 +78,8 @@ def test_the_root_refuses_a_fault_on_a_link_it_does_not_shape() -> None:
 
 
 @pytest.mark.parametrize("options", [["--fault", "m->s1:drop=0.5"], ["--fault", "*:delay=0.1"],
-                                     ["--clock", "lockstep", "--window", "5"]])
+                                     ["--clock", "lockstep", "--window", "5"],
+                                     ["--clock", "lockstep", "--start-tick", "7999", "--start-pose=0,0,0"]])
 def test_an_option_this_robot_uses_is_taken(options: list[str]) -> None:
     res = robot(*options)
     assert res.returncode == 3 and "cannot reach a Zenoh router" in res.stderr, res

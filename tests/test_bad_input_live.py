@@ -517,3 +517,13 @@ def test_the_lockstep_clock_ends_when_every_robot_reported_the_last_tick_and_lef
     assert lowest_tick({"m": 399, "s1": 399}, set()) == 399  # all reported the end, then left before the check
     assert lowest_tick({}, {"m"}) == -1
     assert lowest_tick({}, set()) == -1
+
+
+def test_a_lockstep_clock_awaiting_restarts_holds_the_swarm_for_a_dead_robot_until_its_wait_is_over() -> None:
+    from launch.clock import awaited, lowest_tick
+
+    dead_since = {"s1": 100.0}  # s1's token went at monotonic 100 s, at its progress 120
+    done = {"m": 399, "s1": 120}
+    assert lowest_tick(done, {"m"} | awaited(dead_since, 119.9, 20.0)) == 120  # awaited: it holds m back
+    assert lowest_tick(done, {"m"} | awaited(dead_since, 120.0, 20.0)) == 399  # waited 20 s: it holds nobody
+    assert awaited(dead_since, 100.0, 0.0) == set()  # no --await-restart: as before

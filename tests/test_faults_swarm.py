@@ -183,19 +183,20 @@ def test_killed_robot_restarts_and_its_loss_is_seen_within_1_s_in_real_time(work
 
 
 @pytest.mark.slow
-def test_a_robot_restarted_in_lockstep_takes_its_parents_past_and_tracks_at_once(work: Path) -> None:
-    """In lockstep the restarted robot joins at the tick the clock has reached, seconds of swarm time after its
-    death: its parent's last T seconds come from the parent's past, so it tracks from its first tick."""
+def test_a_robot_restarted_in_lockstep_goes_on_from_its_next_tick_and_keeps_2_delta(work: Path) -> None:
+    """In lockstep the clock holds the swarm while a dead robot restarts, and the restart runs from the tick after
+    its last one, its parent's last T seconds taken from the parent's past: its record has every tick once, it
+    tracks from its first tick, and nobody comes within 2 delta (a restart at the tick the swarm had reached,
+    2-13 s of swarm time later, cut across the path and came within 0.148-0.206 m)."""
     dt = 0.01
-    # 120 s: the restart comes 2-13 s of swarm time after the death here (lockstep does not wait for it).
-    out = launch(work, Case("restart", kill="s1@8", policy="stop", restart=True), clock="lockstep", duration=120.0)
+    out = launch(work, Case("restart", kill="s1@8", policy="stop", restart=True), clock="lockstep", duration=60.0)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["restarts"] == {"s1": 1}, summary
     s1 = read_robot(out / "robots", "s1", dt)
-    gap = int(np.argmax(np.diff(s1.k)))
-    assert s1.k[gap + 1] - s1.k[gap] > 1, s1.k[gap - 1:gap + 3]  # it was dead for some ticks
+    assert list(s1.k) == list(range(6000)), s1.k[np.flatnonzero(np.diff(s1.k) != 1)]
     assert s1.counters is not None and s1.counters["past_samples"] >= 3.0 / dt, s1.counters
-    assert set(s1.modes(s1.t)[gap + 1:]) == {"ok"}, s1.counters["events"]
+    assert set(s1.modes(s1.t)[801:]) == {"ok"}, s1.counters["events"]
+    assert summary["min_distance"] >= summary["two_delta"], summary["closest_approach"]
 
 
 def test_bad_kill_options_are_refused_before_anything_starts() -> None:
