@@ -681,7 +681,8 @@ class RobotNode:
     def close(self) -> None:
         self.stop_body()
         try:
-            self.state = "done" if self.last_out is not None and self.last_out.k >= self.sc.ticks - 1 else "stopped"
+            if self.state != "failed":
+                self.state = "done" if self.last_out is not None and self.last_out.k >= self.sc.ticks - 1 else "stopped"
             self.publish_pose()
             self.publish_status(force=True)
         except Exception:
@@ -758,6 +759,7 @@ def main_node(sc: Scenario, robot_id: str, **kw: Any) -> int:
                   f"{sc.duration:g} s", file=sys.stderr)
     except RuntimeError as exc:
         print(f"swarm: {exc}", file=sys.stderr)
+        node.state = "failed"  # its last status says so: a launcher that did not start it sees no exit code
         return 4
     finally:
         node.close()

@@ -28,7 +28,7 @@ from launch.table import render, swarm_tick
 from launch.watch import NO_ROUTER, SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
 from swarm.faults import parse_fault
-from swarm.messages import LOCKSTEP_WINDOW, Rejected, decode_pose, pose_key
+from swarm.messages import LEAVING_STATES, LOCKSTEP_WINDOW, Rejected, decode_pose, pose_key
 from swarm.options import (
     add_scenario_options,
     count,
@@ -375,6 +375,26 @@ class Launch:
         # Robots started elsewhere (--skip) need this router until the run's end, which the clock marks.
         return running or (bool(self.args.skip) and self.clock.proc.poll() is None)
 
+    def check_skipped(self) -> None:
+        """Robots started elsewhere (--skip), whose exit codes this launcher never sees: one whose last status says
+        it failed, or whose token went without a word before its end, fails the run, with a line saying so."""
+        watch = self.swarm_watch
+        if watch is None or not watch.router_up:  # without the router every token goes: check_router says it
+            return
+        now = time.monotonic()
+        for rid in dict.fromkeys(self.args.skip):
+            view = watch.robots.get(rid)
+            state = None if view is None else view.state(now)
+            if view is None or rid in self.failed or state not in ("failed", "dead"):
+                continue
+            self.failed.append(rid)
+            when = "" if view.status is None else f" at t = {view.status.t:.2f} s"
+            if state == "failed":
+                self.say(f"robot {rid} (--skip, started elsewhere) failed{when}: its own output says why", "red")
+            else:
+                self.say(f"robot {rid} (--skip, started elsewhere) went away{when} without a word: killed, or cut "
+                         "off from the router", "red")
+
     def rows(self) -> list[dict[str, Any]]:
         """The table's rows, with what this launcher knows of its own robots' processes: one that ended while no
         router carried its last status is done (exit code 0) or dead."""
@@ -428,7 +448,7 @@ class Launch:
         now = time.monotonic()
         with self.swarm_watch.lock:
             moved = [v.status.t + (now - v.status_wall) * self.args.speed for v in self.swarm_watch.robots.values()
-                     if v.status is not None and v.status.state not in ("done", "stopped")]
+                     if v.status is not None and v.status.state not in LEAVING_STATES]
         return min(max(moved, default=t), self.sc.duration)
 
     def table_note(self) -> str | None:
@@ -480,7 +500,9 @@ class Launch:
             while not self.stop_requested and self.check_children():
                 time.sleep(0.25)
                 self.check_router()
+                self.check_skipped()
                 live.update(render(self.sc, self.rows(), start, self.args, self.table_note()))
+            self.check_skipped()
         if not self.console.is_terminal:
             self.console.line()  # rich ends a terminal's table with a newline, not a pipe's or a file's
 

@@ -25,11 +25,11 @@ from rich.text import Text
 
 from swarm.scenario import Scenario
 
-STATE_STYLE = {"ok": "green", "stale": "yellow", "hold": "yellow", "lost": "red", "dead": "red", "stopped": "dim",
-               "paused": "cyan", "no router": "magenta"}
+STATE_STYLE = {"ok": "green", "stale": "yellow", "hold": "yellow", "lost": "red", "dead": "red", "failed": "red",
+               "stopped": "dim", "paused": "cyan", "no router": "magenta"}
 MAX_ROWS = 40
 MIN_ROWS = 3  # rows kept however short the terminal
-GONE = ("dead", "stopped")  # robots no longer in the run: they do not hold the swarm's time back
+GONE = ("dead", "failed", "stopped")  # robots no longer in the run: they do not hold the swarm's time back
 BAR_WIDTH = 50
 MAX_CAPTION_LINES = 3  # the robots not shown are named in at most this many lines, else counted by state
 

@@ -13,7 +13,15 @@ import zenoh
 
 from launch.rates import RateWindow, drop_rate
 from launch.zenoh_config import has_router, undeclare_all
-from swarm.messages import Rejected, StatusMessage, alive_key, decode_status, robot_of_key, status_key
+from swarm.messages import (
+    LEAVING_STATES,
+    Rejected,
+    StatusMessage,
+    alive_key,
+    decode_status,
+    robot_of_key,
+    status_key,
+)
 
 STALE_AFTER = 1.0  # s without a status message: the robot is "stale"
 # With its router, a client loses every other's liveliness token at once: a robot whose token went this much
@@ -43,7 +51,7 @@ class RobotView:
     gone_at: float = -math.inf  # monotonic s its token last went
 
     def state(self, now: float) -> str:
-        if self.status is not None and self.status.state in ("done", "stopped"):
+        if self.status is not None and self.status.state in LEAVING_STATES:
             return self.status.state
         if self.ever_alive and not self.alive:
             return "dead"  # its token went without a word ("lost" is a live robot's whose parent went)
@@ -154,7 +162,7 @@ class SwarmWatch:
         rows = []
         for v in views:
             state = v.state(now)
-            if state not in ("done", "stopped") and self.unreachable(v, now):
+            if state not in LEAVING_STATES and self.unreachable(v, now):
                 state = NO_ROUTER
             received = v.counter("delivered")
             parent_ticks = ticks.get(v.parent, float("nan")) if v.parent else float("nan")

@@ -175,13 +175,16 @@ class ProgressMessage:
         return out
 
 
+LEAVING_STATES = ("done", "stopped", "failed")  # a robot's last status: its run ended, it was stopped, it failed
+
+
 @dataclass(frozen=True)
 class StatusMessage:
     """A robot's counters and state, a few times a second (schema v1); ``counters`` maps name -> number."""
 
     id: str
     parent: str | None
-    state: str  # ok | stale | lost | stopped | paused
+    state: str  # ok | stale | lost | hold | paused, and as it leaves one of LEAVING_STATES
     k: int
     t: float
     counters: dict[str, float] = field(default_factory=dict)

@@ -393,6 +393,54 @@ def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
     assert summary["robots"]["s2"]["final_e12"] < 0.1 * summary["robots"]["s2"]["initial_e12"], summary["robots"]
 
 
+FAILING_DRIVER = """
+class Stalls:
+    \"\"\"A driver whose robot stops answering after 1.5 s at 100 Hz.\"\"\"
+
+    def __init__(self, pose):
+        self.pose, self.applied = tuple(pose), 0
+
+    def read_pose(self):
+        return self.pose
+
+    def apply(self, v, omega, dt):
+        self.applied += 1
+        if self.applied > 150:
+            raise OSError("the robot stopped answering")
+
+
+def make(robot, pose):
+    return Stalls(pose)
+"""
+
+
+@pytest.mark.parametrize(("how", "said"), [
+    ("body", r"robot s2 \(--skip, started elsewhere\) failed at t = [\d.]+ s: its own output says why"),
+    ("crash", r"robot s2 \(--skip, started elsewhere\) went away at t = [\d.]+ s without a word: killed, or cut "
+              r"off from the router"),
+], ids=["failed", "dead"])
+def test_a_robot_started_by_hand_that_fails_fails_the_launch(tmp_path: Path, how: str, said: str) -> None:
+    """The launcher never sees a hand-started robot's exit code: its last status (state "failed", after an error)
+    or its token going before its end tells, and the launch exits 1 with s2 in summary.json's failed."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    out = tmp_path / "launch"
+    (tmp_path / "stalls.py").write_text(FAILING_DRIVER)
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--skip", "s2", "--duration", "6",
+                           "--listen", ep, "--out", str(out)), tmp_path / "launch.log") as proc:
+        assert wait_for(lambda: "(--skip) joins" in (tmp_path / "launch.log").read_text(), 30), (
+            tmp_path / "launch.log").read_text()
+        fails = ["--body", f"{tmp_path / 'stalls.py'}:make"] if how == "body" else ["--crash-at", "1.5"]
+        with running([sys.executable, "-m", "agents", "paper", "--duration", "6", "--id", "s2", "--connect", ep,
+                      *fails], tmp_path / "s2.log") as robot:
+            robot.wait(timeout=60)
+        assert robot.returncode == (4 if how == "body" else -signal.SIGKILL), (tmp_path / "s2.log").read_text()
+        proc.wait(timeout=60)
+    log = " ".join((tmp_path / "launch.log").read_text().split())  # rich folds long lines
+    assert proc.returncode == 1, log[-1500:]
+    assert re.search(said, log), log[-1500:]
+    assert json.loads((out / "summary.json").read_text())["failed"] == ["s2"]
+
+
 def test_a_robot_started_by_hand_with_a_longer_run_stops_when_the_swarm_ends(tmp_path: Path) -> None:
     """A hand-started robot whose scenario runs 30 s joins a 4 s run: the clock's end stops it too, with a line
     saying why, instead of it ticking on alone after the router and the clock are gone."""

@@ -18,7 +18,7 @@ import numpy as np
 from launch.rates import RateWindow, drop_rate
 from launch.watch import NO_ROUTER
 from swarm.faults import FaultSpec, format_fault, link_name, link_spec, split_link
-from swarm.messages import PoseMessage, StatusMessage
+from swarm.messages import LEAVING_STATES, PoseMessage, StatusMessage
 
 STALE_AFTER = 1.0  # s of wall time without a new pose sample: the robot is "stale"
 TRAIL_SECONDS = 20.0  # s of swarm time behind each robot
@@ -50,9 +50,10 @@ DEPTH_ANCHORS = np.array(
     [(222, 80, 10), (30, 95, 210), (0, 145, 150), (60, 155, 35), (135, 60, 195)], dtype=np.float64
 )
 STATE_STYLE = {"ok": "#2f9e44", "hold": "#b08800", "stale": "#e8890c", "lost": "#e8890c", "paused": "#1c7ed6",
-               "dead": "#c92a2a", "stopped": "#868e96", "done": "#868e96", "waiting": "#adb5bd", NO_ROUTER: "#862e9c"}
-DEAD_STATES = ("dead", "stopped", "done", "waiting")  # drawn grey
-FINISHED = ("done", "stopped")  # what a robot says as it leaves: the end of its run, or a stop
+               "dead": "#c92a2a", "failed": "#c92a2a", "stopped": "#868e96", "done": "#868e96", "waiting": "#adb5bd",
+               NO_ROUTER: "#862e9c"}
+DEAD_STATES = ("dead", "failed", "stopped", "done", "waiting")  # drawn grey
+FINISHED = LEAVING_STATES  # what a robot says as it leaves: the end of its run, a stop, or a failure
 
 
 # --- colours -------------------------------------------------------------------------------------------
@@ -288,9 +289,9 @@ def robot_state(*, alive: bool, ever_alive: bool, status_state: str | None, samp
     sample's age.
 
     dead: its liveliness token went away (or it was never seen alive and its samples stopped) without a word;
-    done / stopped: it said so before leaving (its run ended / it was stopped); paused: the swarm's clock holds
-    it; stale: alive, but no pose for STALE_AFTER s, or it brakes because its parent's samples stopped; lost:
-    its parent is gone and it brakes (policy stop);
+    done / stopped / failed: it said so before leaving (its run ended / it was stopped / it failed); paused: the
+    swarm's clock holds it; stale: alive, but no pose for STALE_AFTER s, or it brakes because its parent's samples
+    stopped; lost: its parent is gone and it brakes (policy stop);
     hold: it brakes (or stands) because its parent brakes or stands, its own link whole (as the terminal's
     table says, launch/table.py); waiting: nothing seen yet."""
     fresh = sample_age is not None and sample_age <= STALE_AFTER
@@ -572,7 +573,7 @@ class SwarmModel:
             state = tr.state(now)
             # A robot that no longer ticks has no rate, latency or drops now (its last ones would read as live);
             # its last errors stay: a done robot's are the run's final ones.
-            gone = state in ("dead", "done", "stopped")
+            gone = state == "dead" or state in FINISHED
             out.append({
                 "id": rid,
                 "parent": tr.current_parent,
