@@ -375,9 +375,10 @@ class Launch:
         # Robots started elsewhere (--skip) need this router until the run's end, which the clock marks.
         return running or (bool(self.args.skip) and self.clock.proc.poll() is None)
 
-    def check_skipped(self) -> None:
+    def check_skipped(self, final: bool = False) -> None:
         """Robots started elsewhere (--skip), whose exit codes this launcher never sees: one whose last status says
-        it failed, or whose token went without a word before its end, fails the run, with a line saying so."""
+        it failed fails the run, with a line saying so; so does one whose token went without a word and, at the
+        run's end (``final``), is not back (a robot cut off from the router for a while comes back by itself)."""
         watch = self.swarm_watch
         if watch is None or not watch.router_up:  # without the router every token goes: check_router says it
             return
@@ -385,15 +386,15 @@ class Launch:
         for rid in dict.fromkeys(self.args.skip):
             view = watch.robots.get(rid)
             state = None if view is None else view.state(now)
-            if view is None or rid in self.failed or state not in ("failed", "dead"):
+            if view is None or rid in self.failed or state not in ("failed", "dead" if final else "failed"):
                 continue
             self.failed.append(rid)
             when = "" if view.status is None else f" at t = {view.status.t:.2f} s"
             if state == "failed":
                 self.say(f"robot {rid} (--skip, started elsewhere) failed{when}: its own output says why", "red")
             else:
-                self.say(f"robot {rid} (--skip, started elsewhere) went away{when} without a word: killed, or cut "
-                         "off from the router", "red")
+                self.say(f"robot {rid} (--skip, started elsewhere) went away{when} without a word and was not back "
+                         "by the run's end: killed, or cut off from the router", "red")
 
     def rows(self) -> list[dict[str, Any]]:
         """The table's rows, with what this launcher knows of its own robots' processes: one that ended while no
@@ -502,7 +503,8 @@ class Launch:
                 self.check_router()
                 self.check_skipped()
                 live.update(render(self.sc, self.rows(), start, self.args, self.table_note()))
-            self.check_skipped()
+            if not self.stop_requested:
+                self.check_skipped(final=True)
         if not self.console.is_terminal:
             self.console.line()  # rich ends a terminal's table with a newline, not a pipe's or a file's
 

@@ -416,12 +416,14 @@ def make(robot, pose):
 
 @pytest.mark.parametrize(("how", "said"), [
     ("body", r"robot s2 \(--skip, started elsewhere\) failed at t = [\d.]+ s: its own output says why"),
-    ("crash", r"robot s2 \(--skip, started elsewhere\) went away at t = [\d.]+ s without a word: killed, or cut "
-              r"off from the router"),
+    ("crash", r"robot s2 \(--skip, started elsewhere\) went away at t = [\d.]+ s without a word and was not back "
+              r"by the run's end: killed, or cut off from the router"),
 ], ids=["failed", "dead"])
 def test_a_robot_started_by_hand_that_fails_fails_the_launch(tmp_path: Path, how: str, said: str) -> None:
     """The launcher never sees a hand-started robot's exit code: its last status (state "failed", after an error)
-    or its token going before its end tells, and the launch exits 1 with s2 in summary.json's failed."""
+    tells, or its token having gone by the run's end without a word, and the launch exits 1 with s2 in
+    summary.json's failed.  (A robot cut off from the router for a while, and back, does not fail it:
+    tests/test_netns.py's partition.)"""
     ep = f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "launch"
     (tmp_path / "stalls.py").write_text(FAILING_DRIVER)
