@@ -277,6 +277,40 @@ def test_pause_stops_the_ticks_and_resume_restarts_them(page: Any, swarm: Swarm)
     assert wait_for(lambda: "3 ok" in summary(page)[1], 20), summary(page)
 
 
+def test_reset_view_goes_back_to_this_browsers_own_framing(browser: Any, swarm: Swarm) -> None:
+    """viser's "Reset View" (its configuration panel) goes back to the view framed for this browser's canvas, not
+    to the one framing shared by all browsers, made for a square canvas."""
+    page = open_page(browser, swarm.url)  # a browser of its own: framed for its canvas as it connects
+    try:
+        page.get_by_role("button", name="Pause").click()  # a still scene: the pixels change with the camera alone
+        assert wait_for(lambda: "3 paused" in summary(page)[1], 20), summary(page)
+        time.sleep(1.5)
+        fitted = canvas_pixels(page)
+        box = page.locator("canvas").first.bounding_box()
+        x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+        page.mouse.move(x, y)
+        page.mouse.down()
+        page.mouse.move(x + 120, y + 60, steps=12)  # the user turns the camera
+        page.mouse.up()
+        time.sleep(1.0)
+        moved = canvas_pixels(page)
+
+        def changed(a: np.ndarray, b: np.ndarray) -> float:
+            return float(np.mean(np.any(np.abs(a - b) > 24, axis=-1)))
+
+        assert changed(fitted, moved) > 0.01, changed(fitted, moved)
+        page.locator(".tabler-icon-adjustments").first.click()  # "Configuration & diagnostics"
+        page.get_by_role("button", name="Reset View").click()
+        page.locator(".tabler-icon-adjustments, .tabler-icon-arrow-back").first.click()  # back to the panel
+        time.sleep(2.0)  # the camera's move back is animated
+        back = canvas_pixels(page)
+        assert changed(fitted, back) < 0.2 * changed(fitted, moved), (changed(fitted, back), changed(fitted, moved))
+    finally:
+        page.get_by_role("button", name="Resume").click()
+        wait_for(lambda: "3 ok" in summary(page)[1], 20)
+        page.context.close()
+
+
 def test_a_drop_slider_raises_that_links_drop_rate_only(page: Any, swarm: Swarm) -> None:
     before = swarm.tap.drop_rates(3.0)
     assert before["m->s1"] < 0.05 and before["s1->s2"] < 0.05, before

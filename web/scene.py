@@ -128,6 +128,24 @@ def best_view(points: np.ndarray, focus: np.ndarray, aspect: float, fov: float,
     return turned if best >= TURN_GAIN ** 2 * upright > 0 else view
 
 
+def reset_view_to(client: Any, position: Any, look_at: Any) -> bool:
+    """Make ``client``'s "Reset View" (viser's control panel) go back to this view: the initial camera's messages,
+    sent to that browser alone (``ViserServer.initial_camera`` sends them to all, and one framing does not fit
+    every canvas). Its live camera stays where it is: the browser moves it for the first initial camera only, and
+    the shared one came before.  False if this viser has no such per-browser channel (its Reset View then goes
+    back to the shared framing)."""
+    try:
+        from viser import _messages
+
+        queue = client._websock_connection.queue_message
+        (px, py, pz), (lx, ly, lz) = (float(v) for v in position), (float(v) for v in look_at)
+        queue(_messages.SetCameraPositionMessage((px, py, pz), initial=True))
+        queue(_messages.SetCameraLookAtMessage((lx, ly, lz), initial=True))
+    except (ImportError, AttributeError, TypeError, ValueError):
+        return False
+    return True
+
+
 class Scene:
     """Builds the scene once per set of robots and updates it from a SwarmModel every frame."""
 
@@ -179,8 +197,8 @@ class Scene:
                     section_color=(186, 191, 201), shadow_opacity=0.0, plane_color=(250, 251, 252),
                     plane_opacity=1.0)
         cam = self.server.initial_camera
-        # For a square canvas, +y up; each browser's own is framed for its canvas (fit_view).  This one is also
-        # where viser's "Reset view" goes back to.
+        # For a square canvas, +y up: what a browser shows first; fit_view frames each one's for its canvas, and
+        # makes that where its "Reset View" goes back to.
         position, look_at = frame_points(self.view_points(), 1.0, float(cam.fov))
         cam.position = tuple(float(v) for v in position)
         cam.look_at = tuple(float(v) for v in look_at)
@@ -202,17 +220,23 @@ class Scene:
         looking along the direction that shows it largest (``best_view``).  Framed for a square canvas alone, the
         long start line of a large formation was tiny between the side panels of a window narrower than ~1400 px
         (taller than wide), its labels on top of each other."""
-        fitted: list[bool] = []
+        fitted: list[tuple[Any, Any]] = []  # the view it was given
+        reset_set: list[bool] = []
         initial = np.asarray(self.server.initial_camera.position, dtype=float)
 
         def on_camera(cam: Any) -> None:
+            if fitted and not reset_set and np.allclose(cam.position, fitted[0][0], rtol=1e-4, atol=1e-4):
+                # The browser reports the fitted view: it has it.  Only now its Reset View is set there, since viser
+                # keeps only the newest of the camera messages still waiting to go (the live move would be lost).
+                reset_set.append(reset_view_to(client, *fitted[0]))
+                return
             # The browser reports its default camera first, then the initial one: fit that one, not a user's view.
             if fitted or cam.image_width <= 0 or cam.image_height <= 0 or not np.allclose(cam.position, initial):
                 return
-            fitted.append(True)
             points = self.view_points()
             focus = self.path if len(self.path) else points
             position, look_at = best_view(points, focus, float(cam.aspect), float(cam.fov))
+            fitted.append((position, look_at))
             with client.atomic():
                 cam.position = position  # (viser moves the look-at point along with it: set after)
                 cam.look_at = look_at
