@@ -53,6 +53,19 @@ def two_numbers(robot, pose):
     return d
 
 
+class Stalls(Driver):
+    """A robot that stops answering after 1.5 s at 100 Hz."""
+
+    def apply(self, v, omega, dt):
+        super().apply(v, omega, dt)
+        if self.applied > 150:
+            raise OSError("the robot stopped answering")
+
+
+def stalls(robot, pose):
+    return Stalls(pose)
+
+
 class TakesThePose(Driver):
     """A class named where a factory belongs, as the README's Driver(pose) would be."""
 

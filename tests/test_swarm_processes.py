@@ -393,27 +393,6 @@ def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
     assert summary["robots"]["s2"]["final_e12"] < 0.1 * summary["robots"]["s2"]["initial_e12"], summary["robots"]
 
 
-FAILING_DRIVER = """
-class Stalls:
-    \"\"\"A driver whose robot stops answering after 1.5 s at 100 Hz.\"\"\"
-
-    def __init__(self, pose):
-        self.pose, self.applied = tuple(pose), 0
-
-    def read_pose(self):
-        return self.pose
-
-    def apply(self, v, omega, dt):
-        self.applied += 1
-        if self.applied > 150:
-            raise OSError("the robot stopped answering")
-
-
-def make(robot, pose):
-    return Stalls(pose)
-"""
-
-
 @pytest.mark.parametrize(("how", "said"), [
     ("body", r"robot s2 \(--skip, started elsewhere\) failed at t = [\d.]+ s: its own output says why"),
     ("crash", r"robot s2 \(--skip, started elsewhere\) went away at t = [\d.]+ s without a word and was not back "
@@ -426,12 +405,14 @@ def test_a_robot_started_by_hand_that_fails_fails_the_launch(tmp_path: Path, how
     tests/test_netns.py's partition.)"""
     ep = f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "launch"
-    (tmp_path / "stalls.py").write_text(FAILING_DRIVER)
+    from tests.test_body_choice import DRIVER
+
+    (tmp_path / "stalls.py").write_text(DRIVER)
     with running(swarm_cmd("launch", "paper", "--no-dashboard", "--skip", "s2", "--duration", "6",
                            "--listen", ep, "--out", str(out)), tmp_path / "launch.log") as proc:
         assert wait_for(lambda: "(--skip) joins" in (tmp_path / "launch.log").read_text(), 30), (
             tmp_path / "launch.log").read_text()
-        fails = ["--body", f"{tmp_path / 'stalls.py'}:make"] if how == "body" else ["--crash-at", "1.5"]
+        fails = ["--body", f"{tmp_path / 'stalls.py'}:stalls"] if how == "body" else ["--crash-at", "1.5"]
         with running([sys.executable, "-m", "agents", "paper", "--duration", "6", "--id", "s2", "--connect", ep,
                       *fails], tmp_path / "s2.log") as robot:
             robot.wait(timeout=60)
