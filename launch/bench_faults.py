@@ -1,7 +1,8 @@
 """``swarm bench faults``: the paper's swarm under link faults and a dead robot, measured against the fault-free run.
 
 Each case is one real ``swarm launch`` of the paper scenario (one process per robot over Zenoh, on a free
-loopback port), in lockstep (seeded: the same figures every run) and in real time at dt = 0.02 s.  For every
+loopback port), in lockstep (seeded: the same figures every run, but for the restart's child, whose hold ends
+when it sees its parent again, on the wall clock) and in real time at dt = 0.02 s.  For every
 follower it reports the RMS of |(e1, e2)| over the last 20 s and its ratio to the fault-free run's, the time
 to detect and the time to recover (defined in docs/faults.md), the share of ticks spent braking, and the
 closest approach of any two robots (a killed robot stays where it died).  ``--quick``: lockstep only, 40 s.
@@ -73,8 +74,8 @@ def cases(duration: float) -> list[Case]:
         Case("blackout 5 s, m->s1 only", (f"m->s1:blackout={a:g}-{a + 5:g}",), window=(a, a + 5)),
         Case("s1 killed, stop", kill=f"s1@{a:g}", policy="stop"),
         Case("s1 killed, reattach", kill=f"s1@{a:g}", policy="reattach"),
-        # Real time only: in lockstep the swarm's time runs on while the robot restarts (seconds of wall time).
-        Case("s1 killed, restart", kill=f"s1@{a:g}", policy="stop", restart=True, clocks=("realtime",)),
+        # In lockstep the clock holds the swarm while the robot restarts, and it goes on from its next tick.
+        Case("s1 killed, restart", kill=f"s1@{a:g}", policy="stop", restart=True),
     ]
     return out
 
@@ -314,7 +315,10 @@ def analyse_run(sc: Scenario, run_dir: Path, clock: str, free_e12: dict[str, np.
         if victim in restarted:
             rows = runs[victim]
             gaps = np.diff(rows.k)
-            died = float(rows.t[int(np.argmax(gaps))]) if len(gaps) and gaps.max() > 1 else died  # its longest gap
+            if len(gaps) and gaps.max() > 1:
+                died = float(rows.t[int(np.argmax(gaps))])  # its longest gap
+            else:  # restarted in lockstep from its next tick: no gap, its record has the kill's tick
+                died = float(summary.get("killed", {}).get(victim, died))
         start = end = died
     res.min_distance = float(min_distances(runs, ticks, {r.id: (r.pose[0], r.pose[1]) for r in sc.robots}).min())
     t_end = (ticks - 1) * dt

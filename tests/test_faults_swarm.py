@@ -183,20 +183,31 @@ def test_killed_robot_restarts_and_its_loss_is_seen_within_1_s_in_real_time(work
 
 
 @pytest.mark.slow
-def test_a_robot_restarted_in_lockstep_goes_on_from_its_next_tick_and_keeps_2_delta(work: Path) -> None:
+def test_a_robot_restarted_in_lockstep_goes_on_from_its_next_tick_and_keeps_2_delta(
+        work: Path, paper: Scenario, free: dict[str, np.ndarray]) -> None:
     """In lockstep the clock holds the swarm while a dead robot restarts, and the restart runs from the tick after
     its last one, its parent's last T seconds taken from the parent's past: its record has every tick once, it
     tracks from its first tick, and nobody comes within 2 delta (a restart at the tick the swarm had reached,
     2-13 s of swarm time later, cut across the path and came within 0.148-0.206 m)."""
     dt = 0.01
-    out = launch(work, Case("restart", kill="s1@8", policy="stop", restart=True), clock="lockstep", duration=60.0)
+    case = Case("restart", kill="s1@8", policy="stop", restart=True)
+    out = launch(work, case, clock="lockstep")
     summary = json.loads((out / "summary.json").read_text())
     assert summary["restarts"] == {"s1": 1}, summary
     s1 = read_robot(out / "robots", "s1", dt)
-    assert list(s1.k) == list(range(6000)), s1.k[np.flatnonzero(np.diff(s1.k) != 1)]
+    assert list(s1.k) == list(range(paper.ticks)), s1.k[np.flatnonzero(np.diff(s1.k) != 1)]
     assert s1.counters is not None and s1.counters["past_samples"] >= 3.0 / dt, s1.counters
     assert set(s1.modes(s1.t)[801:]) == {"ok"}, s1.counters["events"]
     assert summary["min_distance"] >= summary["two_delta"], summary["closest_approach"]
+    # swarm bench faults' figures of it: the death is found without a gap in the record (the kill's time), s2
+    # holds within a tick of it, and both are back on track for good, s1 within seconds; s2, which stood up to
+    # the clock's window (2 s) and catches up while the swarm still converges, within 9.6 s here.
+    res = analyse_run(paper, out, "lockstep", free, kill=case.kill)
+    check_records(res)
+    s2 = res.followers["s2"]
+    assert s2.detect is not None and s2.detect <= 0.05, s2
+    assert res.followers["s1"].recover is not None and res.followers["s1"].recover < 6.0, res.followers["s1"]
+    assert s2.recover is not None and s2.recover < 15.0, s2
 
 
 def test_bad_kill_options_are_refused_before_anything_starts() -> None:
