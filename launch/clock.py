@@ -12,6 +12,8 @@ Both start once every expected robot's liveliness token is up, and skip robots w
 lockstep with ``--await-restart S``, a robot whose token goes before its last tick holds the others back for up
 to S seconds, until it is up again: the launcher restarts it (``restart = true``) from the tick after its last,
 and its parent's past (kept as far back as its children read, and a window) still holds what that tick reads.
+The run's last tick then waits for every robot to have run the one before: near the end the window reaches it,
+and a parent that had ended its run would be gone with its past.
 """
 
 from __future__ import annotations
@@ -59,6 +61,13 @@ START_LEAD = 0.3  # s between announcing the epoch and tick 0
 def awaited(dead_since: dict[str, float], now: float, wait: float) -> set[str]:
     """The dead robots still awaited at monotonic time ``now``: those whose token went less than ``wait`` s ago."""
     return {r for r, since in dead_since.items() if now - since < wait}
+
+
+def last_allowed(ticks: int, low: int, await_restart: float) -> int:
+    """The highest tick the clock may allow whatever its window: awaiting restarts, the last one only once every
+    robot has run the one before (``low``), so that none ends its run, and goes, while a dead one may come back:
+    a restarted robot takes its parent's past from the parent's process."""
+    return ticks if await_restart <= 0 or low >= ticks - 2 else ticks - 2
 
 
 def lowest_tick(done: dict[str, int], live: set[str]) -> int:
@@ -192,7 +201,7 @@ class Clock:
                     return
                 if not self.paused:
                     bound = max(bound, low + self.window)
-                allowed = -1 if self.paused else min(bound, self.ticks)
+                allowed = -1 if self.paused else min(bound, last_allowed(self.ticks, low, self.await_restart))
                 # Announce in steps of half the window, not every tick: robots keep at least half a window of
                 # ticks in hand, and the clock's messages (one per robot per announcement) drop tenfold.
                 step = allowed == -1 or allowed == self.ticks or allowed - sent >= self.step

@@ -296,23 +296,26 @@ class Launch:
             argv += ["--crash-at", repr(self.kills[rid])]
         return self.children.start(log_name or rid, "agents", argv)
 
+    def ran_to_end(self, rid: str) -> bool:
+        """Whether a robot's record holds the run's last tick: one that died after it has nothing left to run."""
+        t = last_record_time(self.run_dir / "robots" / f"{rid}.csv")
+        return t is not None and round(t / self.sc.dt) >= self.sc.ticks - 1
+
     def restart(self, rid: str) -> None:
         """Start a dead robot again from its last recorded pose (``restart = true``); in lockstep, whose clock holds
         the swarm for it, from the tick after its last recorded one too."""
         pose = start_tick = None
-        path = self.run_dir / "robots" / f"{rid}.csv"
-        if path.exists():
-            lines = [ln for ln in path.read_text().splitlines() if ln.count(",") == 12]
-            if lines:
-                last = lines[-1].split(",")
-                pose = ",".join(last[2:5])
-                if self.args.clock == "lockstep" and round(float(last[0]) / self.sc.dt) + 1 < self.sc.ticks:
-                    start_tick = round(float(last[0]) / self.sc.dt) + 1
+        last = last_record_row(self.run_dir / "robots" / f"{rid}.csv")
+        if last is not None:
+            pose = ",".join(last[2:5])
+            if self.args.clock == "lockstep":
+                start_tick = round(float(last[0]) / self.sc.dt) + 1
         self.restarts[rid] = self.restarts.get(rid, 0) + 1
         # A restart keeps the old log beside its own.
         self.robots[rid] = self.start_robot(rid, pose, f"{rid}.restart{self.restarts[rid]}", start_tick)
         where = "its initial pose" if pose is None else ", ".join(f"{float(v):.3f}" for v in pose.split(","))
-        self.console.print(f"restarted robot {rid} from {where}")
+        when = "" if start_tick is None else f" at t = {float(tick_time(start_tick, self.sc.dt)):.2f} s"
+        self.console.print(f"restarted robot {rid} from {where}{when}")
 
     def say(self, text: str, style: str) -> None:
         """A line that stays on screen: printed through the live table's console, which keeps it above the table
@@ -351,7 +354,8 @@ class Launch:
                     self.console.print(f"killed robot {rid} at t = {self.killed[rid]:.2f} s (--kill)")
                 else:
                     self.say(self.death_line(rid, child, rc), "red")
-                if self.sc.policy.restart and not self.stop_requested and self.restarts.get(rid, 0) < MAX_RESTARTS:
+                if (self.sc.policy.restart and not self.stop_requested and self.restarts.get(rid, 0) < MAX_RESTARTS
+                        and not self.ran_to_end(rid)):
                     self.restart(rid)
                     running = True
                 elif by_us:
@@ -588,9 +592,9 @@ def exit_words(rc: int) -> str:
     return f"was killed ({name})"
 
 
-def last_record_time(path: Path) -> float | None:
-    """The swarm time of the last tick in a robot's record (None: no record, or no whole row yet). Only its end
-    is read: a long run's record has hundreds of thousands of rows."""
+def last_record_row(path: Path) -> list[str] | None:
+    """The last whole row of a robot's record, its fields (None: no record, or no whole row yet). Only its end is
+    read: a long run's record has hundreds of thousands of rows."""
     try:
         with path.open("rb") as f:
             f.seek(max(0, f.seek(0, 2) - 4096))
@@ -598,12 +602,20 @@ def last_record_time(path: Path) -> float | None:
     except OSError:
         return None
     for line in reversed(tail.splitlines()):
-        if line.count(",") == len(COLUMNS) - 1:  # a whole row: the last may be cut short by the kill
+        row = line.split(",")
+        if len(row) == len(COLUMNS):  # a whole row: the last may be cut short by the kill
             try:
-                return float(line.split(",", 1)[0])
+                float(row[0])
             except ValueError:
                 continue
+            return row
     return None
+
+
+def last_record_time(path: Path) -> float | None:
+    """The swarm time of the last tick in a robot's record (None: no record, or no whole row yet)."""
+    row = last_record_row(path)
+    return None if row is None else float(row[0])
 
 
 def parse_kill(text: str) -> tuple[str, float]:
@@ -638,12 +650,18 @@ def run(args: argparse.Namespace) -> int:
         if rid not in sc.tree.ids:
             errors.print(f"swarm: --skip: \"{escape(rid)}\" is not a robot of {sc.name}")
             return 2
+    killed_at: dict[str, str] = {}
     for k in args.kill:
         try:
             rid, at = parse_kill(k)
         except ValueError as exc:
             errors.print(f"swarm: --kill: {escape(str(exc))}")
             return 2
+        if rid in killed_at:  # its restart is not killed again (restart = true): the second would not happen
+            errors.print(f"swarm: --kill {escape(k)}: {escape(rid)} is killed already (--kill "
+                         f"{escape(killed_at[rid])}); a robot is killed once")
+            return 2
+        killed_at[rid] = k
         if rid not in sc.tree.ids or rid in args.skip:
             errors.print(f"swarm: --kill: \"{escape(rid)}\" is not a robot this launcher starts")
             return 2

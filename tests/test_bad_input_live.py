@@ -527,3 +527,11 @@ def test_a_lockstep_clock_awaiting_restarts_holds_the_swarm_for_a_dead_robot_unt
     assert lowest_tick(done, {"m"} | awaited(dead_since, 119.9, 20.0)) == 120  # awaited: it holds m back
     assert lowest_tick(done, {"m"} | awaited(dead_since, 120.0, 20.0)) == 399  # waited 20 s: it holds nobody
     assert awaited(dead_since, 100.0, 0.0) == set()  # no --await-restart: as before
+
+
+def test_awaiting_restarts_the_last_tick_waits_for_every_robot_to_have_run_the_one_before() -> None:
+    from launch.clock import last_allowed
+
+    assert last_allowed(6000, 5900, 20.0) == 5998  # s1 died at 5900: nobody runs the last tick and goes
+    assert last_allowed(6000, 5998, 20.0) == 6000
+    assert last_allowed(6000, 5900, 0.0) == 6000  # not awaiting restarts: the window alone bounds it

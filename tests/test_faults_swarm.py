@@ -183,22 +183,27 @@ def test_killed_robot_restarts_and_its_loss_is_seen_within_1_s_in_real_time(work
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("at", [8.0, 39.0])
 def test_a_robot_restarted_in_lockstep_goes_on_from_its_next_tick_and_keeps_2_delta(
-        work: Path, paper: Scenario, free: dict[str, np.ndarray]) -> None:
+        work: Path, paper: Scenario, free: dict[str, np.ndarray], at: float) -> None:
     """In lockstep the clock holds the swarm while a dead robot restarts, and the restart runs from the tick after
     its last one, its parent's last T seconds taken from the parent's past: its record has every tick once, it
     tracks from its first tick, and nobody comes within 2 delta (a restart at the tick the swarm had reached,
-    2-13 s of swarm time later, cut across the path and came within 0.148-0.206 m)."""
+    2-13 s of swarm time later, cut across the path and came within 0.148-0.206 m).  Killed within the clock's
+    window of the end (39 s of 40), it did so too: its parent had run to the end and gone with its past, and
+    the restart stood, stale, where s2 braked into it (0.169 m in a 60 s run killed at 59 s)."""
     dt = 0.01
-    case = Case("restart", kill="s1@8", policy="stop", restart=True)
+    case = Case("restart", kill=f"s1@{at:g}", policy="stop", restart=True)
     out = launch(work, case, clock="lockstep")
     summary = json.loads((out / "summary.json").read_text())
     assert summary["restarts"] == {"s1": 1}, summary
     s1 = read_robot(out / "robots", "s1", dt)
     assert list(s1.k) == list(range(paper.ticks)), s1.k[np.flatnonzero(np.diff(s1.k) != 1)]
     assert s1.counters is not None and s1.counters["past_samples"] >= 3.0 / dt, s1.counters
-    assert set(s1.modes(s1.t)[801:]) == {"ok"}, s1.counters["events"]
+    assert set(s1.modes(s1.t)[round(at / dt) + 1:]) == {"ok"}, s1.counters["events"]
     assert summary["min_distance"] >= summary["two_delta"], summary["closest_approach"]
+    if at > 10.0:
+        return
     # swarm bench faults' figures of it: the death is found without a gap in the record (the kill's time), s2
     # holds within a tick of it, and both are back on track for good, s1 within seconds; s2, which stood up to
     # the clock's window (2 s) and catches up while the swarm still converges, within 9.6 s here.
@@ -210,11 +215,25 @@ def test_a_robot_restarted_in_lockstep_goes_on_from_its_next_tick_and_keeps_2_de
     assert s2.recover is not None and s2.recover < 15.0, s2
 
 
-def test_bad_kill_options_are_refused_before_anything_starts() -> None:
+def test_bad_kill_options_are_refused_before_anything_starts(capsys: pytest.CaptureFixture[str]) -> None:
     from swarm.cli import main
 
     for bad in ("s1", "s1@", "s1@-1", "s1@x", "nobody@3", "@3"):
         assert main(["launch", "paper", "--kill", bad, "--quiet", "--no-dashboard"]) == 2, bad
+    # A second kill of one robot would never happen (its restart is not killed again): refused, not dropped.
+    capsys.readouterr()
+    assert main(["launch", "paper", "--kill", "s1@8", "--kill", "s1@20", "--quiet", "--no-dashboard"]) == 2
+    said = " ".join(capsys.readouterr().err.split())
+    assert "swarm: --kill s1@20: s1 is killed already (--kill s1@8); a robot is killed once" in said, said
+
+
+@pytest.mark.slow
+def test_a_robot_killed_at_its_last_tick_is_not_restarted(work: Path, paper: Scenario) -> None:
+    """Its record holds the whole run: a restart would wait for a clock that has ended (five of them, ~8 min)."""
+    out = launch(work, Case("restart", kill=f"s1@{(paper.ticks - 1) * paper.dt:.2f}", policy="stop", restart=True))
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["restarts"] == {} and summary["failed"] == [], summary
+    assert list(read_robot(out / "robots", "s1", paper.dt).k) == list(range(paper.ticks))
 
 
 def _controller(robot: str = "s1"):  # type: ignore[no-untyped-def]
