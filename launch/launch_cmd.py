@@ -28,7 +28,15 @@ from launch.table import render, swarm_tick
 from launch.watch import NO_ROUTER, SwarmWatch
 from launch.zenoh_config import DEFAULT_ENDPOINT, client_config, load_config_file, open_session
 from swarm.faults import parse_fault
-from swarm.messages import LEAVING_STATES, LOCKSTEP_WINDOW, Rejected, decode_pose, pose_key
+from swarm.messages import (
+    LEAVING_STATES,
+    LOCKSTEP_WINDOW,
+    Rejected,
+    decode_pose,
+    decode_progress,
+    pose_key,
+    progress_key,
+)
 from swarm.options import (
     add_scenario_options,
     count,
@@ -131,6 +139,7 @@ class Launch:
         self.kills: dict[str, float] = dict(parse_kill(k) for k in args.kill)  # robot -> swarm time to kill it
         self.killed: dict[str, float] = {}  # robot -> swarm time of its pose that triggered the kill
         self.gone: set[str] = set()  # killed by --kill and not restarted: down, but not a failure
+        self.skipped_ran: dict[str, int] = {}  # lockstep: robot started elsewhere -> last tick it reported
         self.watch_session: Any = None  # the launcher's own Zenoh session (open_watch)
         self.router: Any = None  # the router this launcher started (none with --connect)
         self.outages: list[dict[str, float | None]] = []  # the router's absences: swarm times lost_at, back_at
@@ -382,7 +391,8 @@ class Launch:
     def check_skipped(self, final: bool = False) -> None:
         """Robots started elsewhere (--skip), whose exit codes this launcher never sees: one whose last status says
         it failed fails the run, with a line saying so; so does one whose token went without a word and, at the
-        run's end (``final``), is not back (a robot cut off from the router for a while comes back by itself)."""
+        run's end (``final``), is not back (a robot cut off from the router for a while comes back by itself).
+        One stopped before the end (Ctrl-C where it runs) gets a line at the end too, and fails nothing."""
         watch = self.swarm_watch
         if watch is None or not watch.router_up:  # without the router every token goes: check_router says it
             return
@@ -390,15 +400,28 @@ class Launch:
         for rid in dict.fromkeys(self.args.skip):
             view = watch.robots.get(rid)
             state = None if view is None else view.state(now)
+            if (final and state == "stopped" and view is not None and view.status is not None
+                    and view.status.k < self.sc.ticks - 1):
+                self.say(f"robot {rid} (--skip, started elsewhere) was stopped{self.skipped_when(rid, view)}, "
+                         "before the run's end: by its operator, not counted as a failure", "yellow")
+                continue
             if view is None or rid in self.failed or state not in ("failed", "dead" if final else "failed"):
                 continue
             self.failed.append(rid)
-            when = "" if view.status is None else f" at t = {view.status.t:.2f} s"
+            when = self.skipped_when(rid, view)
             if state == "failed":
                 self.say(f"robot {rid} (--skip, started elsewhere) failed{when}: its own output says why", "red")
             else:
                 self.say(f"robot {rid} (--skip, started elsewhere) went away{when} without a word and was not back "
                          "by the run's end: killed, or cut off from the router", "red")
+
+    def skipped_when(self, rid: str, view: Any) -> str:
+        """" at t = ... s": the last swarm time a robot started elsewhere was seen at (its status, or in lockstep
+        its newer progress); "" if none was seen."""
+        ran = self.skipped_ran.get(rid, -1)
+        t = max(view.status.t if view.status is not None else -1.0, float(tick_time(ran, self.sc.dt)) if ran >= 0
+                else -1.0)
+        return "" if t < 0 else f" at t = {t:.2f} s"
 
     def rows(self) -> list[dict[str, Any]]:
         """The table's rows, with what this launcher knows of its own robots' processes: one that ended while no
@@ -494,7 +517,17 @@ class Launch:
         self.swarm_watch = SwarmWatch.start(session, self.sc.name, {r.id: r.parent for r in self.sc.robots})
         self.kill_subs = [session.declare_subscriber(pose_key(self.sc.name, rid), self.kill_when_due(rid, at))
                           for rid, at in self.kills.items()]
+        if self.args.clock == "lockstep":
+            # A robot started elsewhere says how far it ran after each batch; its statuses, 4 a second of wall
+            # time, lag seconds of swarm time behind in lockstep.
+            self.kill_subs += [session.declare_subscriber(progress_key(self.sc.name, rid), self.on_skipped_progress)
+                               for rid in dict.fromkeys(self.args.skip)]
         self.watch_start = time.monotonic()
+
+    def on_skipped_progress(self, sample: Any) -> None:
+        msg = decode_progress(sample.payload.to_bytes())
+        if not isinstance(msg, Rejected) and msg.id in self.args.skip:
+            self.skipped_ran[msg.id] = max(self.skipped_ran.get(msg.id, -1), msg.k)
 
     def watch(self) -> None:
         """The live table until the run ends (every robot done or gone) or a stop is asked for."""

@@ -133,7 +133,9 @@ def run(args: argparse.Namespace) -> int:
     given = [f.name for f in dataclasses.fields(FailurePolicy)
              if getattr(sc.policy, f.name) != getattr(FailurePolicy(), f.name)]
     if given:
-        what = f"{sc.name}'s {', '.join(given)} are left out: they say what a robot does when its parent's samples " \
+        keys = f"key {given[0]} is left out: it says" if len(given) == 1 else \
+            f"keys {', '.join(given)} are left out: they say"
+        what = f"{sc.name}'s {keys} what a robot does when its parent's samples " \
             "stop or it dies, which happens between robot processes (swarm launch); in swarm sim neither does"
         error_console().print(f"[yellow]warning:[/] {escape(what)}")
     # The folder made (or refused) first, so that one that cannot be made is named as such; nothing in it goes

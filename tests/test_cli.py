@@ -178,12 +178,15 @@ def test_an_option_that_would_change_nothing_is_refused(argv: list[str], message
 @pytest.mark.parametrize(("extra", "warning"), [
     ('[[fault]]\nlink = "m->s1"\ndrop = 0.1\n', "warning: left's 1 [[fault]] table(s) are left out: faults act on the "
      "links between robot processes (swarm launch); swarm sim has none"),
-    ("", "warning: left's brake_time, restart are left out: they say what a robot does when its parent's samples "
-     "stop or it dies, which happens between robot processes (swarm launch); in swarm sim neither does"),
+    ("", "warning: left's keys brake_time, restart are left out: they say what a robot does when its parent's "
+     "samples stop or it dies, which happens between robot processes (swarm launch); in swarm sim neither does"),
+    ("restart", "warning: left's key restart is left out: it says what a robot does when its parent's samples stop or "
+     "it dies, which happens between robot processes (swarm launch); in swarm sim neither does"),
 ])
 def test_sim_says_what_of_a_scenario_it_leaves_out(tmp_path: Path, extra: str, warning: str,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
-    policy = "" if extra else "brake_time = 5.0\nrestart = true\n"
+    policy = {"": "brake_time = 5.0\nrestart = true\n", "restart": "restart = true\n"}.get(extra, "")
+    extra = "" if extra == "restart" else extra
     (tmp_path / "left.toml").write_text(f'name = "left"\nduration = 1.0\n{policy}[reference]\ntype = "lissajous"\n'
                                         f'[formation]\ntopology = "chain"\nrobots = 2\n{extra}')
     assert swarm_main(["sim", str(tmp_path / "left.toml"), "--out", str(tmp_path / "out"), "--quiet"]) == 0

@@ -393,35 +393,46 @@ def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
     assert summary["robots"]["s2"]["final_e12"] < 0.1 * summary["robots"]["s2"]["initial_e12"], summary["robots"]
 
 
-@pytest.mark.parametrize(("how", "said"), [
-    ("body", r"robot s2 \(--skip, started elsewhere\) failed at t = [\d.]+ s: its own output says why"),
-    ("crash", r"robot s2 \(--skip, started elsewhere\) went away at t = [\d.]+ s without a word and was not back "
-              r"by the run's end: killed, or cut off from the router"),
-], ids=["failed", "dead"])
-def test_a_robot_started_by_hand_that_fails_fails_the_launch(tmp_path: Path, how: str, said: str) -> None:
+@pytest.mark.parametrize(("how", "clock", "said", "code"), [
+    ("body", "realtime", r"robot s2 \(--skip, started elsewhere\) failed at t = [\d.]+ s: its own output says why", 1),
+    ("crash", "realtime", r"robot s2 \(--skip, started elsewhere\) went away at t = [\d.]+ s without a word and was "
+                          r"not back by the run's end: killed, or cut off from the router", 1),
+    # In lockstep its statuses (4 a second of wall time) lag seconds of swarm time: its progress tells the time.
+    ("crash", "lockstep", r"robot s2 \(--skip, started elsewhere\) went away at t = (3\.9\d|4\.00) s without a "
+                          r"word", 1),
+    ("ctrl-c", "realtime", r"robot s2 \(--skip, started elsewhere\) was stopped at t = [\d.]+ s, before the run's end: "
+                           r"by its operator, not counted as a failure", 0),
+], ids=["failed", "dead", "dead-lockstep", "stopped"])
+def test_what_becomes_of_a_robot_started_by_hand_is_said_and_a_failure_fails_the_launch(
+        tmp_path: Path, how: str, clock: str, said: str, code: int) -> None:
     """The launcher never sees a hand-started robot's exit code: its last status (state "failed", after an error)
     tells, or its token having gone by the run's end without a word, and the launch exits 1 with s2 in
     summary.json's failed.  (A robot cut off from the router for a while, and back, does not fail it:
-    tests/test_netns.py's partition.)"""
+    tests/test_netns.py's partition.)  One stopped by Ctrl-C where it runs gets a line and fails nothing."""
     ep = f"tcp/127.0.0.1:{free_port()}"
     out = tmp_path / "launch"
     from tests.test_body_choice import DRIVER
 
     (tmp_path / "stalls.py").write_text(DRIVER)
-    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--skip", "s2", "--duration", "6",
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--skip", "s2", "--duration", "6", "--clock", clock,
                            "--listen", ep, "--out", str(out)), tmp_path / "launch.log") as proc:
-        assert wait_for(lambda: "(--skip) joins" in (tmp_path / "launch.log").read_text(), 30), (
+        assert wait_for(lambda: "start it with" in (tmp_path / "launch.log").read_text(), 30), (
             tmp_path / "launch.log").read_text()
-        fails = ["--body", f"{tmp_path / 'stalls.py'}:stalls"] if how == "body" else ["--crash-at", "1.5"]
+        fails = {"body": ["--body", f"{tmp_path / 'stalls.py'}:stalls"], "ctrl-c": [],
+                 "crash": ["--crash-at", "1.5" if clock == "realtime" else "4"]}[how]
         with running([sys.executable, "-m", "agents", "paper", "--duration", "6", "--id", "s2", "--connect", ep,
-                      *fails], tmp_path / "s2.log") as robot:
+                      "--clock", clock, *fails], tmp_path / "s2.log") as robot:
+            if how == "ctrl-c":
+                time.sleep(3.0)
+                robot.send_signal(signal.SIGINT)
             robot.wait(timeout=60)
-        assert robot.returncode == (4 if how == "body" else -signal.SIGKILL), (tmp_path / "s2.log").read_text()
+        expected = {"body": 4, "crash": -signal.SIGKILL, "ctrl-c": 0}[how]
+        assert robot.returncode == expected, (tmp_path / "s2.log").read_text()
         proc.wait(timeout=60)
     log = " ".join((tmp_path / "launch.log").read_text().split())  # rich folds long lines
-    assert proc.returncode == 1, log[-1500:]
+    assert proc.returncode == code, log[-1500:]
     assert re.search(said, log), log[-1500:]
-    assert json.loads((out / "summary.json").read_text())["failed"] == ["s2"]
+    assert json.loads((out / "summary.json").read_text())["failed"] == (["s2"] if code else [])
 
 
 def test_a_robot_started_by_hand_with_a_longer_run_stops_when_the_swarm_ends(tmp_path: Path) -> None:
