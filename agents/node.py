@@ -118,7 +118,7 @@ class RobotNode:
         self.out = out
         self.record = None
         self.earlier_runs: list[Any] = []  # the counters of this robot's earlier processes (it was restarted)
-        self.counters_saved = time.monotonic()
+        self.counters_saved = -math.inf  # its first status writes the file: a robot killed early leaves one too
         self.write_error: str | None = None  # why close() could not write this robot's files, if it could not
         self.restarted = start_pose is not None or start_tick is not None
         self.mode = "ok"
@@ -488,7 +488,10 @@ class RobotNode:
         numbers.update({f"rejected_{r}": float(n) for r, n in self.counters.rejected.items()})
         msg = StatusMessage(id=self.id, parent=self.ctrl.parent_id, state=self.state, k=k, t=t, counters=numbers)
         self.pub_status.put(msg.encode())
-        if self.out is not None and now - self.counters_saved >= COUNTERS_EVERY:
+        # In lockstep at every status: seconds of wall time are minutes of swarm time there, and a robot killed
+        # before its first save would leave its restart nothing of what it counted.
+        every = STATUS_PERIOD if self.clock_mode == "lockstep" else COUNTERS_EVERY
+        if self.out is not None and now - self.counters_saved >= every:
             self.counters_saved = now
             with contextlib.suppress(OSError):  # its end's write says what went wrong, if it still does
                 self.save_counters(closed=False)
@@ -612,6 +615,11 @@ class RobotNode:
         of ticks further before the kill landed, a different number each run."""
         if self.crash_at is None or k < self.crash_at:
             return
+        if self.out is not None:
+            # What it counted, for its restart's earlier_runs (a test's crash, not a real one's): before the pose,
+            # on which the launcher's kill may land in the middle of the write.
+            with contextlib.suppress(OSError):
+                self.save_counters(closed=False)
         self.publish_pose()
         time.sleep(CRASH_GRACE)  # for Zenoh to send it
         os.kill(os.getpid(), signal.SIGKILL)

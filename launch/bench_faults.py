@@ -216,10 +216,11 @@ def record_problems(runs: dict[str, RobotRun], ticks: int, clock: str, restarted
     run that the rows do not match, and in lockstep a tick skipped (a robot runs every tick until it dies).
 
     A killed robot (SIGKILL: it writes nothing as it dies) leaves the counters of its last periodic save, which
-    count up to COUNTERS_EVERY s (and a status period) of ticks fewer than its rows, never more."""
+    count fewer ticks than its rows, never more: in real time up to COUNTERS_EVERY s (and a status period) of
+    ticks; in lockstep, which saves at every status, a status period of wall time, any number of ticks."""
     from agents.node import COUNTERS_EVERY, STATUS_PERIOD
 
-    lag = math.ceil((COUNTERS_EVERY + STATUS_PERIOD) / dt) + 1 if dt > 0 else 0
+    lag = ticks if clock == "lockstep" else math.ceil((COUNTERS_EVERY + STATUS_PERIOD) / dt) + 1 if dt > 0 else 0
     out = []
     for rid, r in runs.items():
         if len(r.k) == 0:
@@ -233,7 +234,8 @@ def record_problems(runs: dict[str, RobotRun], ticks: int, clock: str, restarted
                 out.append(f"{rid}: {len(r.k)} rows for {r.counters['ticks']} ticks run")
         if clock == "lockstep" and rid not in restarted and not np.array_equal(r.k, np.arange(len(r.k))):
             out.append(f"{rid}: ticks missing")
-        if r.counters is not None and rid not in restarted and r.k[-1] != ticks - 1 and clock == "lockstep":
+        if (r.counters is not None and rid not in restarted and rid not in killed and r.k[-1] != ticks - 1
+                and clock == "lockstep"):
             out.append(f"{rid}: ended at tick {r.k[-1]} of {ticks}")
     return out
 

@@ -196,3 +196,8 @@ def test_a_killed_robots_counters_may_lag_its_rows_by_one_save_and_no_more() -> 
     assert check({"s1": run(1001, 500)}, 3000, "realtime", set(), {"s1"}, 0.02) == ["s1: 1001 rows for 500 ticks run"]
     assert check({"s1": run(1001, 1002)}, 3000, "realtime", set(), {"s1"}, 0.02) == [
         "s1: 1001 rows for 1002 ticks run"]
+    # Lockstep saves at every status, a quarter of a second of wall time: any number of ticks. A killed robot
+    # ends early; one that was not killed must run to the end.
+    assert check({"s1": run(2001, 400)}, 6000, "lockstep", set(), {"s1"}, 0.01) == []
+    assert check({"s1": run(2001, 2002)}, 6000, "lockstep", set(), {"s1"}, 0.01) == ["s1: 2001 rows for 2002 ticks run"]
+    assert check({"s1": run(2001, 2001)}, 6000, "lockstep", set(), set(), 0.01) == ["s1: ended at tick 2000 of 6000"]

@@ -136,7 +136,8 @@ def test_killed_middle_robot_is_detected_and_its_child_reattaches_behind_the_gra
     assert summary["failed"] == [] and 8.0 <= summary["killed"]["s1"] < 8.1
     s1 = read_robot(out / "robots", "s1", paper.dt)
     assert np.array_equal(s1.k, np.arange(len(s1.k))) and s1.t[-1] >= 8.0  # complete up to its death
-    assert s1.counters is None  # SIGKILL: no chance to write its counters
+    # SIGKILL leaves no chance to write its counters at its end: --kill's crash writes them just before.
+    assert s1.counters is not None and s1.counters["ticks"] == len(s1.k) and not s1.counters["closed"], s1.counters
     s2 = res.followers["s2"]
     assert s2.detect is not None and s2.detect < 1.0, s2
     assert s2.reattached == 1
@@ -201,6 +202,9 @@ def test_a_robot_restarted_in_lockstep_goes_on_from_its_next_tick_and_keeps_2_de
     assert list(s1.k) == list(range(paper.ticks)), s1.k[np.flatnonzero(np.diff(s1.k) != 1)]
     assert s1.counters is not None and s1.counters["past_samples"] >= 3.0 / dt, s1.counters
     assert set(s1.modes(s1.t)[round(at / dt) + 1:]) == {"ok"}, s1.counters["events"]
+    # What its first process counted is kept (written as --kill's crash came, within a second of wall time).
+    assert [run["ticks"] for run in s1.counters["earlier_runs"]] == [round(at / dt) + 1], s1.counters["earlier_runs"]
+    assert s1.counters["ticks"] == paper.ticks - round(at / dt) - 1
     assert summary["min_distance"] >= summary["two_delta"], summary["closest_approach"]
     if at > 10.0:
         return
