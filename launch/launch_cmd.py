@@ -305,20 +305,14 @@ class Launch:
             argv += ["--crash-at", repr(self.kills[rid])]
         return self.children.start(log_name or rid, "agents", argv)
 
-    def ran_to_end(self, rid: str) -> bool:
-        """Whether a robot's record holds the run's last tick: one that died after it has nothing left to run."""
-        t = last_record_time(self.run_dir / "robots" / f"{rid}.csv")
-        return t is not None and round(t / self.sc.dt) >= self.sc.ticks - 1
-
-    def restart(self, rid: str) -> None:
-        """Start a dead robot again from its last recorded pose (``restart = true``); in lockstep, whose clock holds
-        the swarm for it, from the tick after its last recorded one too."""
+    def restart(self, rid: str, last: list[str] | None) -> None:
+        """Start a dead robot again from its last recorded pose (``restart = true``; ``last``: its record's last row);
+        in lockstep, whose clock holds the swarm for it, from the tick after its last recorded one too."""
         pose = start_tick = None
-        last = last_record_row(self.run_dir / "robots" / f"{rid}.csv")
         if last is not None:
             pose = ",".join(last[2:5])
             if self.args.clock == "lockstep":
-                start_tick = round(float(last[0]) / self.sc.dt) + 1
+                start_tick = row_tick(last, self.sc.dt) + 1
         self.restarts[rid] = self.restarts.get(rid, 0) + 1
         # A restart keeps the old log beside its own.
         self.robots[rid] = self.start_robot(rid, pose, f"{rid}.restart{self.restarts[rid]}", start_tick)
@@ -363,9 +357,11 @@ class Launch:
                     self.console.print(f"killed robot {rid} at t = {self.killed[rid]:.2f} s (--kill)")
                 else:
                     self.say(self.death_line(rid, child, rc), "red")
+                last = last_record_row(self.run_dir / "robots" / f"{rid}.csv")
+                ran_to_end = last is not None and row_tick(last, self.sc.dt) >= self.sc.ticks - 1  # nothing left
                 if (self.sc.policy.restart and not self.stop_requested and self.restarts.get(rid, 0) < MAX_RESTARTS
-                        and not self.ran_to_end(rid)):
-                    self.restart(rid)
+                        and not ran_to_end):
+                    self.restart(rid, last)
                     running = True
                 elif by_us:
                     self.gone.add(rid)
@@ -418,10 +414,10 @@ class Launch:
     def skipped_when(self, rid: str, view: Any) -> str:
         """" at t = ... s": the last swarm time a robot started elsewhere was seen at (its status, or in lockstep
         its newer progress); "" if none was seen."""
-        ran = self.skipped_ran.get(rid, -1)
-        t = max(view.status.t if view.status is not None else -1.0, float(tick_time(ran, self.sc.dt)) if ran >= 0
-                else -1.0)
-        return "" if t < 0 else f" at t = {t:.2f} s"
+        seen = [] if view.status is None else [view.status.t]
+        if rid in self.skipped_ran:
+            seen.append(float(tick_time(self.skipped_ran[rid], self.sc.dt)))
+        return f" at t = {max(seen):.2f} s" if seen else ""
 
     def rows(self) -> list[dict[str, Any]]:
         """The table's rows, with what this launcher knows of its own robots' processes: one that ended while no
@@ -643,6 +639,11 @@ def last_record_row(path: Path) -> list[str] | None:
                 continue
             return row
     return None
+
+
+def row_tick(row: list[str], dt: float) -> int:
+    """The tick of a record's row (its time is the tick's, k dt)."""
+    return round(float(row[0]) / dt)
 
 
 def last_record_time(path: Path) -> float | None:

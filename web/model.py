@@ -52,8 +52,7 @@ DEPTH_ANCHORS = np.array(
 STATE_STYLE = {"ok": "#2f9e44", "hold": "#b08800", "stale": "#e8890c", "lost": "#e8890c", "paused": "#1c7ed6",
                "dead": "#c92a2a", "failed": "#c92a2a", "stopped": "#868e96", "done": "#868e96", "waiting": "#adb5bd",
                NO_ROUTER: "#862e9c"}
-DEAD_STATES = ("dead", "failed", "stopped", "done", "waiting")  # drawn grey
-FINISHED = LEAVING_STATES  # what a robot says as it leaves: the end of its run, a stop, or a failure
+DEAD_STATES = ("dead", *LEAVING_STATES, "waiting")  # drawn grey
 
 
 # --- colours -------------------------------------------------------------------------------------------
@@ -295,7 +294,7 @@ def robot_state(*, alive: bool, ever_alive: bool, status_state: str | None, samp
     hold: it brakes (or stands) because its parent brakes or stands, its own link whole (as the terminal's
     table says, launch/table.py); waiting: nothing seen yet."""
     fresh = sample_age is not None and sample_age <= STALE_AFTER
-    if status_state in FINISHED and (not alive or not fresh):
+    if status_state in LEAVING_STATES and (not alive or not fresh):
         return status_state  # (alive with fresh samples after it said so: restarted, its new status is due)
     if not alive and (ever_alive or (sample_age is not None and not fresh)):
         return "dead"
@@ -573,7 +572,7 @@ class SwarmModel:
             state = tr.state(now)
             # A robot that no longer ticks has no rate, latency or drops now (its last ones would read as live);
             # its last errors stay: a done robot's are the run's final ones.
-            gone = state == "dead" or state in FINISHED
+            gone = state == "dead" or state in LEAVING_STATES
             out.append({
                 "id": rid,
                 "parent": tr.current_parent,
