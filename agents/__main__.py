@@ -89,7 +89,8 @@ def main(argv: list[str] | None = None) -> int:
                    "and optionally reset(pose) for the swarm's Reset (see swarm/body.py)")
     p.add_argument("--crash-at", type=float, metavar="T",
                    help="crash (SIGKILL itself) right after the tick of swarm time T, its pose sent: what `swarm "
-                   "launch --kill ID@T` gives the robot, so that the kill lands on that tick in lockstep too")
+                   "launch --kill ID@T` gives the robot, so that the kill lands on that tick in lockstep too (a "
+                   "robot that joins the swarm after T fails at once, naming the option)")
     add_client_options(p)
     args = p.parse_args(argv)
     try:

@@ -280,6 +280,10 @@ class RobotNode:
     def join_at(self, k: int) -> None:
         """Start at tick k: past 0, this robot joins a running swarm (started by hand, or restarted), and its
         parent's last T seconds, which its first tick reads, were sent before it subscribed."""
+        if self.crash_at is not None and k > self.crash_at:
+            # Crashing at its first tick would look like a fault of the swarm, not of the option.
+            raise RuntimeError(f"--crash-at {tick_time(self.crash_at, self.sc.dt):g}: robot {self.id} joins the "
+                               f"swarm at t = {tick_time(k, self.sc.dt):.2f} s, after that time; it does not run")
         self.next_k = k
         if k > 0 and self.ctrl.parent_id is not None:
             self.link.lockstep = self.clock_mode == "lockstep"

@@ -413,11 +413,13 @@ class Launch:
 
     def skipped_when(self, rid: str, view: Any) -> str:
         """" at t = ... s": the last swarm time a robot started elsewhere was seen at (its status, or in lockstep
-        its newer progress); "" if none was seen."""
-        seen = [] if view.status is None else [view.status.t]
+        its newer progress); " before its first tick" if it ran none; "" if none was seen."""
+        seen = [] if view.status is None or view.status.k < 0 else [view.status.t]
         if rid in self.skipped_ran:
             seen.append(float(tick_time(self.skipped_ran[rid], self.sc.dt)))
-        return f" at t = {max(seen):.2f} s" if seen else ""
+        if not seen:
+            return "" if view.status is None else " before its first tick"
+        return f" at t = {max(seen):.2f} s"
 
     def rows(self) -> list[dict[str, Any]]:
         """The table's rows, with what this launcher knows of its own robots' processes: one that ended while no

@@ -73,7 +73,7 @@ class Column:
 COLUMNS = (
     Column("robot", "robot", "id", lambda r: r["id"]),
     Column("parent", "parent", "par", lambda r: r["parent"] or "-"),
-    Column("tick", "tick", "tick", lambda r: str(r["tick"])),
+    Column("tick", "tick", "tick", lambda r: str(r["tick"]) if r["tick"] >= 0 else "-"),  # -1: none yet
     Column("Hz", "Hz", "Hz", lambda r: num(r["rate_hz"])),
     Column("misses", "misses", "miss", lambda r: count(r["deadline_misses"])),
     Column("latency", "latency ms", "lat ms", lambda r: num(r["latency_p50_ms"])),

@@ -167,8 +167,9 @@ class SwarmWatch:
             received = v.counter("delivered")
             parent_ticks = ticks.get(v.parent, float("nan")) if v.parent else float("nan")
             drops = max(0.0, parent_ticks - received) if v.parent else float("nan")
+            ran = v.status is not None and v.status.k >= 0  # before its first tick it has dropped nothing
             whole_run = (v.counter("drop_rate") if v.status and "drop_rate" in v.status.counters
-                         else drops / parent_ticks if v.parent and parent_ticks > 0 else float("nan"))
+                         else drops / parent_ticks if ran and v.parent and parent_ticks > 0 else float("nan"))
             rows.append({
                 "id": v.id,
                 "parent": v.parent,

@@ -402,7 +402,10 @@ def test_robot_started_by_hand_joins_a_running_swarm(tmp_path: Path) -> None:
                           r"word", 1),
     ("ctrl-c", "realtime", r"robot s2 \(--skip, started elsewhere\) was stopped at t = [\d.]+ s, before the run's end: "
                            r"by its operator, not counted as a failure", 0),
-], ids=["failed", "dead", "dead-lockstep", "stopped"])
+    # Started after its --crash-at time: it refuses to run, rather than die at its first tick like a fault.
+    ("late-crash", "realtime", r"robot s2 \(--skip, started elsewhere\) failed before its first tick: its own "
+                               r"output says why", 1),
+], ids=["failed", "dead", "dead-lockstep", "stopped", "crash-before-joining"])
 def test_what_becomes_of_a_robot_started_by_hand_is_said_and_a_failure_fails_the_launch(
         tmp_path: Path, how: str, clock: str, said: str, code: int) -> None:
     """The launcher never sees a hand-started robot's exit code: its last status (state "failed", after an error)
@@ -419,20 +422,28 @@ def test_what_becomes_of_a_robot_started_by_hand_is_said_and_a_failure_fails_the
         assert wait_for(lambda: "start it with" in (tmp_path / "launch.log").read_text(), 30), (
             tmp_path / "launch.log").read_text()
         fails = {"body": ["--body", f"{tmp_path / 'stalls.py'}:stalls"], "ctrl-c": [],
-                 "crash": ["--crash-at", "1.5" if clock == "realtime" else "4"]}[how]
+                 "late-crash": ["--crash-at", "0"], "crash": ["--crash-at", "1.5" if clock == "realtime" else "4"]}[how]
+        if how == "late-crash":
+            time.sleep(2.0)  # the swarm's clock runs by then
         with running([sys.executable, "-m", "agents", "paper", "--duration", "6", "--id", "s2", "--connect", ep,
                       "--clock", clock, *fails], tmp_path / "s2.log") as robot:
             if how == "ctrl-c":
                 time.sleep(3.0)
                 robot.send_signal(signal.SIGINT)
             robot.wait(timeout=60)
-        expected = {"body": 4, "crash": -signal.SIGKILL, "ctrl-c": 0}[how]
+        expected = {"body": 4, "crash": -signal.SIGKILL, "ctrl-c": 0, "late-crash": 4}[how]
         assert robot.returncode == expected, (tmp_path / "s2.log").read_text()
+        if how == "late-crash":
+            said_s2 = (tmp_path / "s2.log").read_text()
+            assert re.search(r"^swarm: --crash-at 0: robot s2 joins the swarm at t = [\d.]+ s, after that time; it "
+                             r"does not run$", said_s2, re.M), said_s2
         proc.wait(timeout=60)
     log = " ".join((tmp_path / "launch.log").read_text().split())  # rich folds long lines
     assert proc.returncode == code, log[-1500:]
     assert re.search(said, log), log[-1500:]
     assert json.loads((out / "summary.json").read_text())["failed"] == (["s2"] if code else [])
+    if how == "late-crash":  # its row: no tick, and nothing dropped by a robot that never ran
+        assert re.search(r"│ +s2 │ +s1 │ +- │ +- │ +0 │ +- │ +- │", log), log[-1500:]
 
 
 def test_a_robot_started_by_hand_with_a_longer_run_stops_when_the_swarm_ends(tmp_path: Path) -> None:
