@@ -98,14 +98,26 @@ def earlier_runs(path: Path) -> list[Any]:
         old = {"unreadable": text}
     if not isinstance(old, dict):
         return []
+    old.pop("all_runs", None)
     return [*old.pop("earlier_runs", []), old]
 
 
+def all_runs(runs: list[Any]) -> dict[str, int]:
+    """A restarted robot's counts (its whole numbers: ticks, misses, samples, the shaper's, ...) summed over its
+    processes, oldest first, so that the whole run's ticks are read in one place; a file a kill cut short (kept
+    as its text) counts as a process and adds nothing."""
+    total: Counter[str] = Counter()
+    for run in runs:
+        if isinstance(run, dict):
+            total.update({k: v for k, v in run.items() if isinstance(v, int) and not isinstance(v, bool)})
+    return {"processes": len(runs), **total}
+
+
 def write_counters(path: Path, counters: dict[str, Any], earlier: list[Any]) -> None:
-    """Write a robot's counters to ``path`` as strict JSON (NaN as null), with ``earlier`` as ``earlier_runs``:
-    whole or not at all (a new file moved over the old), since a running robot rewrites it every few seconds and
-    a kill may come at any moment."""
-    doc = {**counters, "earlier_runs": earlier} if earlier else counters
+    """Write a robot's counters to ``path`` as strict JSON (NaN as null), with ``earlier`` as ``earlier_runs``
+    and the sums over every process as ``all_runs``: whole or not at all (a new file moved over the old), since
+    a running robot rewrites it every few seconds and a kill may come at any moment."""
+    doc = {**counters, "earlier_runs": earlier, "all_runs": all_runs([*earlier, counters])} if earlier else counters
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(json_ready(doc), indent=1, allow_nan=False) + "\n")
     os.replace(tmp, path)

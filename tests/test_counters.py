@@ -37,13 +37,25 @@ def test_a_restarted_robots_counters_keep_its_earlier_runs(tmp_path: Path) -> No
     got = json.loads(path.read_text())
     assert got["ticks"] == 7
     assert got["earlier_runs"] == [{"ticks": 100, "events": [["lost", 1.0]]}, {"ticks": 40}]
+    assert got["all_runs"] == {"processes": 3, "ticks": 147}
+
+
+def test_the_sums_over_a_restarted_robots_processes_count_whole_numbers_only(tmp_path: Path) -> None:
+    path = tmp_path / "s1.json"
+    path.write_text('{"ticks": 1')  # cut short by a kill: a process that adds nothing
+    save_counters(path, {"ticks": 5, "received": 4, "rejected": {"schema": 1}, "closed": False, "drop_rate": 0.2})
+    save_counters(path, {"ticks": 3, "received": 3, "rejected": {}, "closed": True, "drop_rate": 0.0})
+    got = json.loads(path.read_text())
+    assert got["all_runs"] == {"processes": 3, "ticks": 8, "received": 7}
+    assert "all_runs" not in got["earlier_runs"][1]  # each earlier process is kept as it wrote itself
 
 
 def test_counters_cut_short_by_a_kill_are_kept_as_text(tmp_path: Path) -> None:
     path = tmp_path / "s1.json"
     path.write_text('{"ticks": 1')
     save_counters(path, {"ticks": 2})
-    assert json.loads(path.read_text()) == {"ticks": 2, "earlier_runs": [{"unreadable": '{"ticks": 1'}]}
+    assert json.loads(path.read_text()) == {"ticks": 2, "earlier_runs": [{"unreadable": '{"ticks": 1'}],
+                                            "all_runs": {"processes": 2, "ticks": 2}}
 
 
 def test_the_counters_file_is_strict_json(tmp_path: Path) -> None:

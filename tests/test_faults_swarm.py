@@ -205,6 +205,8 @@ def test_a_robot_restarted_in_lockstep_goes_on_from_its_next_tick_and_keeps_2_de
     # What its first process counted is kept (written as --kill's crash came, within a second of wall time).
     assert [run["ticks"] for run in s1.counters["earlier_runs"]] == [round(at / dt) + 1], s1.counters["earlier_runs"]
     assert s1.counters["ticks"] == paper.ticks - round(at / dt) - 1
+    assert s1.counters["all_runs"]["ticks"] == paper.ticks and s1.counters["all_runs"]["processes"] == 2
+    assert summary["counters"]["s1"]["all_runs"] == s1.counters["all_runs"]  # the summary's counters are the file's
     assert summary["min_distance"] >= summary["two_delta"], summary["closest_approach"]
     if at > 10.0:
         return
