@@ -754,8 +754,10 @@ def test_a_highlighted_robot_s_curves_stand_out_from_the_others() -> None:
         colors = [wm.hex_color(c) for c in m.colors()]
         assert panel.highlight.options == (ALL_ROBOTS, *m.ids)
         assert [s["stroke"] for s in panel.plots["e12"].series[1:]] == colors  # as before: by depth
+        handles = dict(panel.plots)
         panel.highlight.value = "s7"  # chosen on the page
         panel.update(52.0)
+        assert panel.plots == handles  # restyled, not removed and added again
         for key, plot in panel.plots.items():
             series = plot.series[1:]
             assert [s["label"] for s in series][-1] == "s7", key  # drawn last: on top

@@ -386,10 +386,8 @@ class Panel:
         for p in self.plots.values():
             p.remove()
         self.plots = {}
-        viser = self.viser
         m = self.model
         ids = m.ids
-        colors = depth_colors(m.depths())
         tracks = list(m.tracks.values())
         everyone = m.display_order()
         followers = [i for i in everyone if tracks[i].current_parent is not None]
@@ -409,21 +407,36 @@ class Panel:
                                       ("obs", "observer error |x̃| of the parent", followers)):
                 if not which:
                     continue  # no follower (yet): no observer
-                if chosen != ALL_ROBOTS:  # the chosen robot's curve drawn last, over the others
-                    which = [i for i in which if ids[i] != chosen] + [i for i in which if ids[i] == chosen]
-                series = [viser.uplot.Series(label="t (s)")] + [
-                    viser.uplot.Series(label=ids[i], stroke=hex_color(
-                        colors[i] if chosen in (ALL_ROBOTS, ids[i]) else faded(colors[i], DIM)),
-                        width=HIGHLIGHT_WIDTH if ids[i] == chosen else WIDTH, points={"show": False}) for i in which]
-                data = (np.array([0.0, 1.0]), *(np.array([np.nan, np.nan]) for _ in which))
+                order, series = self._series(which, chosen)
+                data = (np.array([0.0, 1.0]), *(np.array([np.nan, np.nan]) for _ in order))
                 self.plots[key] = self.server.gui.add_uplot(
-                    data=data, series=tuple(series), title=title, scales=scales, axes=axes, legend=legend,
+                    data=data, series=series, title=title, scales=scales, axes=axes, legend=legend,
                     cursor={"show": True, "drag": {"x": False, "y": False}}, aspect=PLOT_ASPECT,
                     padding=(14, 12, 0, 2))
-                self.plots[key].which = which
+                self.plots[key].which, self.plots[key].robots = order, which  # drawn, and in display order
         self.plot_rev = (m.version, m.tree_version)
         self.plot_highlight = chosen
         self.next_plot = 0.0  # new plots get their data at once
+
+    def _series(self, which: list[int], chosen: str) -> tuple[list[int], tuple[Any, ...]]:
+        """The robots of a plot in drawing order (the chosen one last, over the others) and their series: each in
+        its depth's colour, or faded and thinner beside a chosen robot."""
+        ids, colors = self.model.ids, depth_colors(self.model.depths())
+        if chosen != ALL_ROBOTS:
+            which = [i for i in which if ids[i] != chosen] + [i for i in which if ids[i] == chosen]
+        return which, (self.viser.uplot.Series(label="t (s)"), *(
+            self.viser.uplot.Series(label=ids[i], stroke=hex_color(
+                colors[i] if chosen in (ALL_ROBOTS, ids[i]) else faded(colors[i], DIM)),
+                width=HIGHLIGHT_WIDTH if ids[i] == chosen else WIDTH, points={"show": False}) for i in which))
+
+    def _restyle_plots(self) -> None:
+        """Another robot highlighted, the tree unchanged: the plots stay and only their series and the order of
+        their data change, instead of three charts removed from the page and built again."""
+        chosen = str(self.highlight.value)
+        for plot in self.plots.values():
+            plot.which, plot.series = self._series(plot.robots, chosen)
+        self.plot_highlight = chosen
+        self.next_plot = 0.0
 
     def _update_plots(self) -> None:
         m = self.model
@@ -446,8 +459,10 @@ class Panel:
             self._build_faults()
             self.version = rev
         fresh = self.plot_rev != rev or str(self.highlight.value) != self.plot_highlight
-        if fresh:
+        if self.plot_rev != rev:
             self._build_plots()
+        elif fresh:
+            self._restyle_plots()
         rows = m.rows(now)
         states = [str(r["state"]) for r in rows]
         summary = summary_html(self.swarm, m.swarm_time(now), states, m.close_now, m.close_max)
