@@ -653,6 +653,9 @@ class RobotNode:
         k = max(0, math.ceil((time.time() - self.clock.epoch) * self.clock.speed / dt))
         if self.clock.paused_at is not None:  # joined during a pause: the swarm's time is where it paused
             k = min(k, math.ceil(self.clock.paused_at / dt - 1e-9))
+        if k >= ticks or (self.end_tick is not None and k >= self.end_tick):
+            self.stopped_by_clock = True  # started after the run's end: said, not left silent with an empty record
+            raise Stop
         self.join_at(k)
         while k < ticks:
             if self.stopping:  # checked here too: a robot behind schedule never sleeps, where it is checked
@@ -765,10 +768,12 @@ def main_node(sc: Scenario, robot_id: str, **kw: Any) -> int:
         node.run()
     except Stop:
         left = node.last_out is None or node.last_out.k < sc.ticks - 1
-        if node.stopped_by_clock and left:
-            at = "before its first tick" if node.last_out is None else f"at t = {node.last_out.k * sc.dt:.2f} s"
-            print(f"robot {robot_id}: the swarm's clock ended the run {at}, before this robot's end at "
-                  f"{sc.duration:g} s", file=sys.stderr)
+        if node.stopped_by_clock and left and node.last_out is None:
+            print(f"robot {robot_id}: the swarm's clock ended the run before this robot's first tick: it ran none "
+                  "(started after the run's end, or the run was stopped before it joined)", file=sys.stderr)
+        elif node.stopped_by_clock and left and node.last_out is not None:
+            print(f"robot {robot_id}: the swarm's clock ended the run at t = {node.last_out.k * sc.dt:.2f} s, "
+                  f"before this robot's end at {sc.duration:g} s", file=sys.stderr)
     except RuntimeError as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         node.state = "failed"  # its last status says so: a launcher that did not start it sees no exit code

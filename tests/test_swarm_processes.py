@@ -465,6 +465,32 @@ def test_a_robot_started_by_hand_with_a_longer_run_stops_when_the_swarm_ends(tmp
     assert last_t == 3.99  # the swarm's last tick: the clock announces its end then (it exits 2 s later)
 
 
+def test_a_robot_started_by_hand_after_the_runs_end_says_it_ran_no_tick(tmp_path: Path) -> None:
+    """Started in the seconds the launcher's clock and router stay up after the run's end, a robot used to exit 0
+    without a word, its record empty: it now says that it ran no tick, and why."""
+    port = free_port()
+    ep = f"tcp/127.0.0.1:{port}"
+    out = tmp_path / "run"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "2",
+                           "--listen", ep, "--out", str(out)), tmp_path / "launch.log") as proc:
+        m_csv = out / "robots" / "m.csv"
+
+        def ended() -> bool:  # the root's record holds the run's last tick
+            lines = m_csv.read_text().splitlines() if m_csv.exists() else []
+            return len(lines) > 1 and lines[-1].startswith("1.99,")
+
+        assert wait_for(ended, 30, step=0.02), (tmp_path / "launch.log").read_text()
+        hand = tmp_path / "hand"
+        with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", "2",
+                      "--out", str(hand)], tmp_path / "s2.log") as robot:
+            assert robot.wait(timeout=30) == 0, (tmp_path / "s2.log").read_text()
+        assert proc.wait(timeout=30) == 0, (tmp_path / "launch.log").read_text()
+    log = (tmp_path / "s2.log").read_text()
+    assert ("robot s2: the swarm's clock ended the run before this robot's first tick: it ran none (started after "
+            "the run's end, or the run was stopped before it joined)") in log, log
+    assert (hand / "s2.csv").read_text().count("\n") <= 1  # no tick (at most the header)
+
+
 @pytest.mark.parametrize("clock", ["realtime", "lockstep"])
 def test_ctrl_c_of_the_launcher_stops_a_robot_started_by_hand(tmp_path: Path, clock: str) -> None:
     """Stopped, the launcher's clock announces the run's end before the router goes: a robot started by hand
