@@ -20,6 +20,11 @@ import zenoh
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
+# A client waiting for its router (--connect-timeout) tries again every 0.1 s, then up to every 0.5 s: Zenoh's
+# own 1, 2, 4 s made a robot started before the launch join 1-3 s after the router came up, not at tick 0.
+CONNECT_RETRY = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
+
+
 class ZenohConfigError(ValueError):
     """A ``--zenoh-config`` file that is missing or that Zenoh refuses; the message names the file."""
 
@@ -63,6 +68,8 @@ def client_config(
     """A client session that connects only to the given router endpoints."""
     cfg = _base(config_file)
     apply(cfg, {"mode": "client", "connect/endpoints": list(connect), "listen/endpoints": []})
+    if cfg.get_json("connect/retry") == "null":  # not the user's own (--zenoh-config)
+        apply(cfg, {"connect/retry": CONNECT_RETRY})
     return apply(cfg, extra or {})
 
 

@@ -465,6 +465,24 @@ def test_a_robot_started_by_hand_with_a_longer_run_stops_when_the_swarm_ends(tmp
     assert last_t == 3.99  # the swarm's last tick: the clock announces its end then (it exits 2 s later)
 
 
+def test_a_robot_started_before_the_launch_runs_from_tick_0(tmp_path: Path) -> None:
+    """docs/multi-host.md: a remote robot started before the launch, waiting for its router (--connect-timeout),
+    runs from tick 0 too.  With Zenoh's own retry (1, 2, then every 4 s) it joined at t = 2.7 s after a 12 s
+    wait, at 1.2 s after 5 s."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    hand = tmp_path / "hand"
+    with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", "4",
+                  "--connect-timeout", "60", "--out", str(hand)], tmp_path / "s2.log") as robot:
+        time.sleep(8.0)  # Zenoh's own retry would be at its 4 s period by now
+        with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "4",
+                               "--listen", ep), tmp_path / "launch.log") as proc:
+            assert proc.wait(timeout=60) == 0, (tmp_path / "launch.log").read_text()
+        assert robot.wait(timeout=30) == 0, (tmp_path / "s2.log").read_text()
+    rows = (hand / "s2.csv").read_text().splitlines()
+    assert rows and rows[0].startswith("0.0,s2,"), rows[:2]
+    assert len(rows) == 400, len(rows)
+
+
 def test_a_robot_started_by_hand_after_the_runs_end_says_it_ran_no_tick(tmp_path: Path) -> None:
     """Started in the seconds the launcher's clock and router stay up after the run's end, a robot used to exit 0
     without a word, its record empty: it now says that it ran no tick, and why."""
