@@ -119,7 +119,8 @@ def main(argv: list[str] | None = None) -> int:
             load_config_file(args.zenoh_config)
         if not args.connect_timeout > 0:
             raise ValueError(f"--connect-timeout: expected a positive number of seconds, got {args.connect_timeout:g}")
-        extra = {**client_options_extra(args.credentials, args.tls_ca, principals=[args.id]),
+        extra = {**client_options_extra(args.credentials, args.tls_ca, principals=[args.id],
+                                         zenoh_config=args.zenoh_config, robots=sc.tree.ids),
                  "connect/timeout_ms": round(args.connect_timeout * 1000)}
         if args.out is not None:
             # Made (or refused in one line) before the robot joins the swarm; nothing removed: a restarted robot

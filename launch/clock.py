@@ -235,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     stop_on_signals(stop)
     try:
-        extra = client_options_extra(args.credentials, args.tls_ca, principals=[CLOCK])
+        extra = client_options_extra(args.credentials, args.tls_ca, principals=[CLOCK], zenoh_config=args.zenoh_config)
         session = open_session(client_config(args.connect or [DEFAULT_ENDPOINT], args.zenoh_config, extra), "clock")
     except (SecurityError, ZenohConfigError, LoginRefusedError) as exc:  # the user's own files: a usage error
         print(f"swarm: {exc}", file=sys.stderr)

@@ -103,7 +103,8 @@ def run(args: argparse.Namespace) -> int:
             return 2
     routers = args.connect or [DEFAULT_ENDPOINT]
     try:
-        extra = client_options_extra(args.credentials, args.tls_ca, principals=[OPERATOR, DASHBOARD])
+        extra = client_options_extra(args.credentials, args.tls_ca, principals=[OPERATOR, DASHBOARD],
+                                     zenoh_config=args.zenoh_config)
         session = open_session(client_config(routers, args.zenoh_config, extra), "swarm fault")
     except (ZenohConfigError, SecurityError) as exc:  # the user's own files: a usage error, as everywhere
         print(f"swarm fault: {exc}", file=sys.stderr)

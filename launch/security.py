@@ -208,18 +208,23 @@ def add_client_options(p: Any) -> None:
                    help="trust this CA certificate (PEM) when connecting to a tls/... router")
 
 
-def client_options_extra(credentials: Path | None, tls_ca: Path | None,
-                         principals: Sequence[str] = ()) -> dict[str, Any]:
+def client_options_extra(credentials: Path | None, tls_ca: Path | None, principals: Sequence[str] = (),
+                         zenoh_config: Path | None = None, robots: Sequence[str] = ()) -> dict[str, Any]:
     """The ``extra=`` values of ``--credentials`` and ``--tls-ca`` (empty when neither is given). A login not
-    among ``principals`` (when given) is refused: the router would drop, silently, everything sent under it."""
+    among ``principals`` (when given) is refused: the router would drop, silently, everything sent under it.
+    A ``--zenoh-config`` file may carry a login too (a hosts/ file is a complete client config): when no
+    ``--credentials`` replaces it, it is refused if it is another process's of the swarm (a service's, or one of
+    ``robots``, the swarm's robot ids where known); any other login is the user's own router's to judge."""
     out: dict[str, Any] = {}
     if credentials is not None:
         out.update(client_extra_from_file(credentials))
-        user = out["transport/auth/usrpwd/user"]
-        if principals and user not in principals:
-            whose = " or ".join(f'"{p}"' for p in principals)
-            raise SecurityError(f'--credentials {credentials}: the login of "{user}", not of {whose}: the router '
-                                "would drop everything this process sends")
+        _check_login(f"--credentials {credentials}", out["transport/auth/usrpwd/user"], principals)
+    elif zenoh_config is not None and principals:
+        from launch.zenoh_config import load_config_file
+
+        user = json.loads(load_config_file(zenoh_config).get_json("transport/auth/usrpwd/user"))
+        if user in (*robots, *SERVICE_PRINCIPALS):
+            _check_login(f"--zenoh-config {zenoh_config}", str(user), principals)
     if tls_ca is not None:
         TlsFiles.from_paths(tls_ca)  # readable PEM, or a clear error
         # It replaces the CA a hosts/ file carries: Zenoh refuses a config with both keys.
@@ -227,6 +232,13 @@ def client_options_extra(credentials: Path | None, tls_ca: Path | None,
             out.pop(f"transport/link/tls/{name}", None)
         out.update(client_tls_extra(tls_ca))
     return out
+
+
+def _check_login(source: str, user: str, principals: Sequence[str]) -> None:
+    if principals and user not in principals:
+        whose = " or ".join(f'"{p}"' for p in principals)
+        raise SecurityError(f'{source}: the login of "{user}", not of {whose}: the router would drop everything '
+                            "this process sends")
 
 
 def write_client_file(

@@ -356,6 +356,30 @@ def test_a_login_that_is_not_the_commands_own_is_refused(tmp_path: Path) -> None
                                                                      '"s1"'), (cmd, res.stderr)
 
 
+def test_another_processs_login_in_a_zenoh_config_file_is_refused_too(tmp_path: Path) -> None:
+    """A hosts/ file is a complete client config, so a user may give it as --zenoh-config: s2 started with s1's
+    ran 8 s without a word while the router dropped all it sent, and exited 0.  A login the swarm does not know
+    (the user's own router's) is left to that router."""
+    from launch.security import SecurityError, client_options_extra, make_credentials, write_client_file
+
+    creds = make_credentials(tmp_path, "paper", ["m", "s1", "s2"])
+    s1 = write_client_file(creds, "s1", tmp_path / "hosts" / "s1.json5")
+    with pytest.raises(SecurityError, match=r'^--zenoh-config .*s1.json5: the login of "s1", not of "s2"'):
+        client_options_extra(None, None, principals=["s2"], zenoh_config=s1, robots=["m", "s1", "s2"])
+    with pytest.raises(SecurityError, match=r'the login of "s1", not of "operator" or "dashboard"'):
+        client_options_extra(None, None, principals=["operator", "dashboard"], zenoh_config=s1, robots=["s1"])
+    own = tmp_path / "own.json5"
+    own.write_text('{ transport: { auth: { usrpwd: { user: "fleet", password: "x" } } } }')
+    assert client_options_extra(None, None, principals=["s2"], zenoh_config=own, robots=["m", "s1", "s2"]) == {}
+    assert client_options_extra(s1, None, principals=["s1"], zenoh_config=s1, robots=["s1"])  # its own: fine
+    res = subprocess.run([sys.executable, "-m", "agents", "paper", "--id", "s2", "--zenoh-config", str(s1),
+                          "--connect", f"tcp/127.0.0.1:{free_port()}"], capture_output=True, text=True, timeout=60,
+                         env=env(), cwd=ROOT)
+    assert res.returncode == 2 and res.stderr.strip() == (
+        f'swarm: --zenoh-config {s1}: the login of "s1", not of "s2": the router would drop everything this '
+        "process sends"), res.stderr
+
+
 def test_a_refused_login_ends_each_command_in_one_line(tmp_path: Path) -> None:
     """Zenoh says "unable to connect" for a wrong password as for a missing router; the dashboard used to retry
     forever, saying no router listened.  A router that answers but refuses the login is a usage error (exit 2)."""

@@ -334,9 +334,12 @@ def dashboard_from_args(args: argparse.Namespace) -> Dashboard:
         load_config_file(args.zenoh_config)  # a bad file is a usage error, not a router to wait for
     security = _security()
     extra = None
-    if security is not None and (getattr(args, "credentials", None) or getattr(args, "tls_ca", None)):
+    if security is not None and (getattr(args, "credentials", None) or getattr(args, "tls_ca", None)
+                                 or args.zenoh_config is not None):
         extra = security.client_options_extra(args.credentials, args.tls_ca,
-                                              principals=[security.DASHBOARD, security.OPERATOR])
+                                              principals=[security.DASHBOARD, security.OPERATOR],
+                                              zenoh_config=args.zenoh_config,
+                                              robots=() if sc is None else sc.tree.ids)
     return Dashboard(swarm, sc, connect=args.connect or [DEFAULT_ENDPOINT], zenoh_config=args.zenoh_config,
                      host=args.host, port=args.port, reference_sc=reference_sc, labels=not args.no_labels,
                      zenoh_extra=extra, stats_every=args.stats, faults=faults)
