@@ -396,6 +396,11 @@ class Launch:
         for rid in dict.fromkeys(self.args.skip):
             view = watch.robots.get(rid)
             state = None if view is None else view.state(now)
+            unseen = view is None or (view.status is None and not view.ever_alive)
+            if final and unseen and rid not in self.skipped_ran:
+                self.say(f"robot {rid} (--skip, started elsewhere) never joined the swarm: nothing of it reached "
+                         "this router (not started, or under a login the router drops)", "yellow")
+                continue
             if (final and state == "stopped" and view is not None and view.status is not None
                     and view.status.k < self.sc.ticks - 1):
                 self.say(f"robot {rid} (--skip, started elsewhere) was stopped{self.skipped_when(rid, view)}, "

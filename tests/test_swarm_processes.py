@@ -446,6 +446,17 @@ def test_what_becomes_of_a_robot_started_by_hand_is_said_and_a_failure_fails_the
         assert re.search(r"│ +s2 │ +s1 │ +- │ +- │ +0 │ +- │ +- │", log), log[-1500:]
 
 
+def test_a_robot_left_to_be_started_elsewhere_that_never_came_is_said(tmp_path: Path) -> None:
+    """A --skip robot nobody started (or one whose every message the router dropped) left no trace but a row
+    "starting" in the table, under --quiet none at all."""
+    res = run_swarm("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "2",
+                    "--listen", f"tcp/127.0.0.1:{free_port()}")
+    assert res.returncode == 0, res.stderr
+    said = " ".join(res.stderr.split())
+    assert ("robot s2 (--skip, started elsewhere) never joined the swarm: nothing of it reached this router (not "
+            "started, or under a login the router drops)") in said, said
+
+
 def test_a_robot_started_by_hand_with_a_longer_run_stops_when_the_swarm_ends(tmp_path: Path) -> None:
     """A hand-started robot whose scenario runs 30 s joins a 4 s run: the clock's end stops it too, with a line
     saying why, instead of it ticking on alone after the router and the clock are gone."""
@@ -461,6 +472,7 @@ def test_a_robot_started_by_hand_with_a_longer_run_stops_when_the_swarm_ends(tmp
         assert proc.wait(timeout=30) == 0, (tmp_path / "launch.log").read_text()
     log = (tmp_path / "s2.log").read_text()
     assert "robot s2: the swarm's clock ended the run at t = 3.99 s, before this robot's end at 30 s" in log, log
+    assert "never joined" not in (tmp_path / "launch.log").read_text()  # it did
     last_t = float((hand / "s2.csv").read_text().splitlines()[-1].split(",")[0])
     assert last_t == 3.99  # the swarm's last tick: the clock announces its end then (it exits 2 s later)
 
