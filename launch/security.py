@@ -227,6 +227,8 @@ def client_options_extra(credentials: Path | None, tls_ca: Path | None, principa
             _check_login(f"--zenoh-config {zenoh_config}", str(user), principals)
     if tls_ca is not None:
         TlsFiles.from_paths(tls_ca)  # readable PEM, or a clear error
+        # A PEM key or request would pass Zenoh's loading and fail the handshake, which reads as a refused login.
+        pem_certificate(Path(tls_ca), "--tls-ca ")
         # It replaces the CA a hosts/ file carries: Zenoh refuses a config with both keys.
         for name in ("root_ca_certificate", "root_ca_certificate_base64"):
             out.pop(f"transport/link/tls/{name}", None)
@@ -381,6 +383,16 @@ class TlsFiles:
         )
 
 
+def pem_certificate(path: Path, option: str = "") -> Any:
+    """The X.509 certificate in the PEM file ``path``, or SecurityError naming the file (after ``option``)."""
+    from cryptography import x509
+
+    try:
+        return x509.load_pem_x509_certificate(path.read_bytes())
+    except (OSError, ValueError):
+        raise SecurityError(f"{option}{path} is not a PEM certificate") from None
+
+
 def check_router_tls(tls: TlsFiles, hosts: Sequence[str]) -> None:
     """The user's own router certificate, checked before the router starts, as clients will check it: issued by
     the CA, valid now, naming every host clients connect to, and matching its key. A failure is one line naming
@@ -388,14 +400,8 @@ def check_router_tls(tls: TlsFiles, hosts: Sequence[str]) -> None:
     from cryptography import x509
     from cryptography.hazmat.primitives import serialization
 
-    def certificate(path: Path) -> Any:
-        try:
-            return x509.load_pem_x509_certificate(path.read_bytes())
-        except (OSError, ValueError):
-            raise SecurityError(f"{path} is not a PEM certificate") from None
-
     assert tls.certificate is not None and tls.private_key is not None
-    ca, cert = certificate(tls.ca_certificate), certificate(tls.certificate)
+    ca, cert = pem_certificate(tls.ca_certificate), pem_certificate(tls.certificate)
     try:
         cert.verify_directly_issued_by(ca)
     except Exception:  # ValueError, TypeError or InvalidSignature: not this CA's

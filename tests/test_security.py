@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import select
 import shutil
 import stat
@@ -553,6 +554,20 @@ def test_tls_ca_replaces_the_ca_a_hosts_file_carries(tmp_path: Path) -> None:
     assert both["transport/link/tls/root_ca_certificate"] == str(tls.ca_certificate)
     assert "transport/link/tls/root_ca_certificate_base64" not in both
     assert both["transport/auth/usrpwd/user"] == "s1"
+
+
+def test_a_clients_tls_ca_must_be_a_certificate(tmp_path: Path) -> None:
+    """Any PEM file passed: the router's private key as --tls-ca failed the handshake, and swarm fault then blamed
+    the login ("refused the login ... or a CA that did not sign the router's certificate")."""
+    from launch.security import SecurityError, client_options_extra, make_tls
+
+    tls = make_tls(tmp_path)
+    assert client_options_extra(None, tls.ca_certificate)["transport/link/tls/root_ca_certificate"] == str(
+        tls.ca_certificate)
+    assert tls.private_key is not None
+    with pytest.raises(SecurityError, match=rf"^--tls-ca {re.escape(str(tls.private_key))} is not a PEM "
+                                            r"certificate$"):
+        client_options_extra(None, tls.private_key)
 
 
 def test_a_users_own_router_certificate_is_checked_before_the_router_starts(tmp_path: Path) -> None:
