@@ -130,8 +130,8 @@ def _answers(endpoint: str, timeout: float = 1.0) -> bool:
 def open_session(cfg: zenoh.Config, what: str) -> zenoh.Session:
     """Open a session; a missing router or a refused login becomes one clear line naming the endpoints.
 
-    Zenoh says the same ("Unable to connect") for both; with a login in the config, a router that accepts the
-    connection but no session is taken for a refused login (``LoginRefusedError``)."""
+    Zenoh says the same ("Unable to connect") for both; a router that accepts the connection but no session is
+    taken for a refused login, or for one this client did not bring (``LoginRefusedError``)."""
     try:
         return zenoh.open(cfg)
     except Exception as exc:  # zenoh raises ZError for every connect failure
@@ -143,12 +143,20 @@ def open_session(cfg: zenoh.Config, what: str) -> zenoh.Session:
             user, endpoints = json.loads(cfg.get_json("transport/auth/usrpwd/user")), json.loads(eps)
         except Exception:
             user, endpoints = None, []
-        if user and isinstance(endpoints, list) and any(_answers(str(ep)) for ep in endpoints):
-            tls = any(str(ep).startswith("tls/") for ep in endpoints)
+        answers = isinstance(endpoints, list) and any(_answers(str(ep)) for ep in endpoints)
+        tls = isinstance(endpoints, list) and any(str(ep).startswith("tls/") for ep in endpoints)
+        if user and answers:
             raise LoginRefusedError(
                 f"{what}: the router at {eps} refused the login {json.dumps(user)}: a wrong password, or the "
                 "credentials file of another run (--credentials names this run's)"
-                + (", or a CA that did not sign the router's certificate" if tls else "")
+                + (", or a CA that did not sign the router's certificate" if tls else
+                   ", or a TLS router (reached at a tls/ endpoint)")
+            ) from None
+        if answers:  # not "no router": one listens there, but wants what this client did not bring
+            raise LoginRefusedError(
+                f"{what}: something answers at {eps} but opened no Zenoh session for this client: a secured router "
+                "(`swarm launch --secure`) wants a login (--credentials), a TLS router a tls/ endpoint and its CA "
+                "(--tls-ca)"
             ) from None
         raise ConnectionError(
             f"{what}: cannot reach a Zenoh router at {eps} ({zenoh_reason(exc)}); "

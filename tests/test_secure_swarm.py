@@ -399,6 +399,12 @@ def test_a_refused_login_ends_each_command_in_one_line(tmp_path: Path) -> None:
                                                  '"dashboard"'),
             ([sys.executable, "-m", "agents", SWARM, "--id", "s1", "--connect", ep, "--credentials", str(bad_s1),
               *no_shm], f'swarm: robot s1: the router at ["{ep}"] refused the login "s1"'),
+            # No login at all: a router listens, so not "cannot reach a Zenoh router ... is a router listening?".
+            (swarm_cmd("fault", "--clear", "--connect", ep, *no_shm),
+             f'swarm fault: something answers at ["{ep}"] but opened no Zenoh session for this client: a secured '
+             "router (`swarm launch --secure`) wants a login (--credentials)"),
+            ([sys.executable, "-m", "agents", SWARM, "--id", "s1", "--connect", ep, *no_shm],
+             f'swarm: robot s1: something answers at ["{ep}"] but opened no Zenoh session'),
         ]
         for c, line in cases:
             res = subprocess.run(c, capture_output=True, text=True, timeout=60, env=env(), cwd=ROOT)
