@@ -410,6 +410,7 @@ def test_a_refused_login_ends_each_command_in_one_line(tmp_path: Path) -> None:
             res = subprocess.run(c, capture_output=True, text=True, timeout=60, env=env(), cwd=ROOT)
             lines = res.stderr.strip().splitlines()
             assert res.returncode == 2 and len(lines) == 1 and lines[0].startswith(line), (c, res.stderr)
+            assert "ready" not in res.stdout, res.stdout  # the dashboard's page never came up
     # The same file with no router there is still a router to wait for (exit 3), not a refused login.
     res = subprocess.run(cases[0][0], capture_output=True, text=True, timeout=60, env=env(), cwd=ROOT)
     assert res.returncode == 3 and "cannot reach a Zenoh router" in res.stderr, res.stderr

@@ -194,7 +194,15 @@ class Dashboard:
             print(f"swarm: dashboard: cannot listen on {self.host}:{self.port} (in use?); choose another with "
                   "--port/--dashboard-port", file=sys.stderr, flush=True)
             return 3
-        server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        # The first try before the page exists: a refused login ends here in one line, not after "ready".
+        self.open()
+        if self.refused:
+            return 2
+        try:
+            server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
+        except BaseException:
+            self.close()
+            raise
         self.server = server
         try:
             self.scene = Scene(server, self.model, self.reference, self.duration, show_labels=self.labels)
@@ -202,7 +210,8 @@ class Dashboard:
             server.on_client_connect(self.scene.fit_view)
             print(f"dashboard ready on http://{self.host}:{server.get_port()}", flush=True)
             period, gui_period = 1.0 / FRAME_HZ, 1.0 / GUI_HZ
-            next_frame = next_gui = next_trails = next_open = time.monotonic()
+            next_frame = next_gui = next_trails = time.monotonic()
+            next_open = next_frame + RETRY
             stats = (next_frame, time.process_time(), 0)
             while not stop.is_set():
                 now = time.monotonic()
