@@ -329,6 +329,12 @@ def test_a_secured_lockstep_runs_hint_for_a_skipped_robot_is_a_command_that_join
     assert len((tmp_path / "hand" / "s2.csv").read_text().splitlines()) == 300
 
 
+def run_robot(*args: str) -> subprocess.CompletedProcess[str]:
+    """`python -m agents paper ARGS` with a router endpoint where none listens: it ends before it would wait."""
+    return subprocess.run([sys.executable, "-m", "agents", "paper", *args, "--connect", f"tcp/127.0.0.1:{free_port()}"],
+                          capture_output=True, text=True, timeout=60, env=env(), cwd=ROOT)
+
+
 def test_a_login_that_is_not_the_commands_own_is_refused(tmp_path: Path) -> None:
     """The router would drop, silently, all that such a process sends: a robot with another robot's login, swarm
     fault with a robot's."""
@@ -339,9 +345,7 @@ def test_a_login_that_is_not_the_commands_own_is_refused(tmp_path: Path) -> None
     assert client_options_extra(s1, None, principals=["s1"])["transport/auth/usrpwd/user"] == "s1"
     with pytest.raises(SecurityError, match=r'the login of "s1", not of "operator" or "dashboard"'):
         client_options_extra(s1, None, principals=["operator", "dashboard"])
-    res = subprocess.run([sys.executable, "-m", "agents", "paper", "--id", "m", "--credentials", str(s1),
-                          "--connect", f"tcp/127.0.0.1:{free_port()}"], capture_output=True, text=True, timeout=60,
-                         env=env(), cwd=ROOT)
+    res = run_robot("--id", "m", "--credentials", str(s1))
     assert res.returncode == 2 and res.stderr.strip() == (
         f'swarm: --credentials {s1}: the login of "s1", not of "m": the router would drop everything this process '
         "sends"), res.stderr
@@ -372,9 +376,7 @@ def test_another_processs_login_in_a_zenoh_config_file_is_refused_too(tmp_path: 
     own.write_text('{ transport: { auth: { usrpwd: { user: "fleet", password: "x" } } } }')
     assert client_options_extra(None, None, principals=["s2"], zenoh_config=own, robots=["m", "s1", "s2"]) == {}
     assert client_options_extra(s1, None, principals=["s1"], zenoh_config=s1, robots=["s1"])  # its own: fine
-    res = subprocess.run([sys.executable, "-m", "agents", "paper", "--id", "s2", "--zenoh-config", str(s1),
-                          "--connect", f"tcp/127.0.0.1:{free_port()}"], capture_output=True, text=True, timeout=60,
-                         env=env(), cwd=ROOT)
+    res = run_robot("--id", "s2", "--zenoh-config", str(s1))
     assert res.returncode == 2 and res.stderr.strip() == (
         f'swarm: --zenoh-config {s1}: the login of "s1", not of "s2": the router would drop everything this '
         "process sends"), res.stderr

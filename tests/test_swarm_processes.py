@@ -465,16 +465,22 @@ def test_a_robot_started_by_hand_with_a_longer_run_stops_when_the_swarm_ends(tmp
     with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "4",
                            "--listen", ep), tmp_path / "launch.log") as proc:
         assert wait_for(lambda: port_in_use(port), 20), (tmp_path / "launch.log").read_text()
-        hand = tmp_path / "hand"
-        with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", "30",
-                      "--out", str(hand)], tmp_path / "s2.log") as robot:
-            assert robot.wait(timeout=30) == 0, (tmp_path / "s2.log").read_text()
-        assert proc.wait(timeout=30) == 0, (tmp_path / "launch.log").read_text()
-    log = (tmp_path / "s2.log").read_text()
+        log = run_s2_by_hand(tmp_path, ep, proc, "30")
+    hand = tmp_path / "hand"
     assert "robot s2: the swarm's clock ended the run at t = 3.99 s, before this robot's end at 30 s" in log, log
     assert "never joined" not in (tmp_path / "launch.log").read_text()  # it did
     last_t = float((hand / "s2.csv").read_text().splitlines()[-1].split(",")[0])
     assert last_t == 3.99  # the swarm's last tick: the clock announces its end then (it exits 2 s later)
+
+
+def run_s2_by_hand(tmp_path: Path, ep: str, launcher: subprocess.Popen[bytes], duration: str) -> str:
+    """s2 started by hand on a running launch (--skip s2), recording in tmp_path/hand; both must exit 0. Its
+    output."""
+    with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", duration,
+                  "--out", str(tmp_path / "hand")], tmp_path / "s2.log") as robot:
+        assert robot.wait(timeout=30) == 0, (tmp_path / "s2.log").read_text()
+    assert launcher.wait(timeout=30) == 0, (tmp_path / "launch.log").read_text()
+    return (tmp_path / "s2.log").read_text()
 
 
 def test_a_robot_started_before_the_launch_runs_from_tick_0(tmp_path: Path) -> None:
@@ -510,12 +516,8 @@ def test_a_robot_started_by_hand_after_the_runs_end_says_it_ran_no_tick(tmp_path
             return len(lines) > 1 and lines[-1].startswith("1.99,")
 
         assert wait_for(ended, 30, step=0.02), (tmp_path / "launch.log").read_text()
-        hand = tmp_path / "hand"
-        with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", "2",
-                      "--out", str(hand)], tmp_path / "s2.log") as robot:
-            assert robot.wait(timeout=30) == 0, (tmp_path / "s2.log").read_text()
-        assert proc.wait(timeout=30) == 0, (tmp_path / "launch.log").read_text()
-    log = (tmp_path / "s2.log").read_text()
+        log = run_s2_by_hand(tmp_path, ep, proc, "2")
+    hand = tmp_path / "hand"
     assert ("robot s2: the swarm's clock ended the run before this robot's first tick: it ran none (started after "
             "the run's end, or the run was stopped before it joined)") in log, log
     assert (hand / "s2.csv").read_text().count("\n") <= 1  # no tick (at most the header)
