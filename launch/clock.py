@@ -79,10 +79,13 @@ def lowest_tick(done: dict[str, int], live: set[str]) -> int:
 
 class Clock:
     def __init__(self, session: object, swarm: str, mode: str, dt: float, speed: float, ticks: int,
-                 expected: list[str], window: int, await_restart: float = 0.0) -> None:
+                 expected: list[str], window: int, await_restart: float = 0.0, welcome: list[str] | None = None,
+                 welcome_wait: float = 0.0) -> None:
         self.s: zenoh.Session = session  # type: ignore[assignment]
         self.swarm, self.mode, self.dt, self.speed, self.ticks = swarm, mode, dt, speed, ticks
         self.expected = set(expected)
+        # Real time: robots started elsewhere, waited for up to welcome_wait s from now but not required.
+        self.welcome, self.welcome_until = set(welcome or ()), time.monotonic() + welcome_wait
         self.window = max(1, window)
         self.step = lockstep_report_every(self.window)
         self.alive: set[str] = set()
@@ -166,6 +169,10 @@ class Clock:
                     missing = ", ".join(sorted(self.expected - self.alive))
                     raise RuntimeError(f"clock: robots not up after {timeout:.0f} s: {missing}")
                 self.lock.wait(0.1)
+            # Those already waiting for the router (started before the launch) connect within their retry period
+            # (launch.zenoh_config.CONNECT_RETRY): they too run from tick 0.
+            while not self.welcome <= self.alive and time.monotonic() < self.welcome_until and not stop.is_set():
+                self.lock.wait(0.05)
 
     def run(self, stop: threading.Event, start_timeout: float) -> None:
         self.wait_for_robots(stop, start_timeout)
@@ -227,6 +234,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--await-restart", type=float, default=0.0, metavar="S",
                    help="lockstep: a robot that dies before its last tick holds the others back for up to S s, "
                    "until it is up again (a restart; default 0: a dead robot holds nobody back)")
+    p.add_argument("--welcome", default="", metavar="IDS",
+                   help="realtime: comma-separated robots started elsewhere, waited for up to --welcome-wait s "
+                   "after the clock starts (those already waiting for the router run from tick 0), then not")
+    p.add_argument("--welcome-wait", type=float, default=0.0, metavar="S")
     p.add_argument("--start-timeout", type=float, default=60.0)
     p.add_argument("--connect", action="append", metavar="ENDPOINT")
     p.add_argument("--zenoh-config", type=Path)
@@ -246,7 +257,8 @@ def main(argv: list[str] | None = None) -> int:
     clock = None
     try:
         clock = Clock(session, args.swarm, args.mode, args.dt, args.speed, args.ticks,
-                      [r for r in args.expect.split(",") if r], args.window, args.await_restart)
+                      [r for r in args.expect.split(",") if r], args.window, args.await_restart,
+                      [r for r in args.welcome.split(",") if r], args.welcome_wait)
         clock.run(stop, args.start_timeout)
         clock.announce_stop(-1 if stop.is_set() else args.ticks)  # stopped (SIGTERM, a stop command), or the end
     except RuntimeError as exc:

@@ -56,6 +56,9 @@ ROUTER_START_TIMEOUT = 10.0
 MAX_RESTARTS = 5  # per robot (restart = true): one that keeps dying is a failure, not restarted forever
 # s a lockstep clock holds the swarm for a dead robot's restart (restart = true): a restart is up in 1-3 s here
 AWAIT_RESTART = 20.0
+# s a real-time clock waits for --skip robots (not required): those started before the launch, waiting for its
+# router, retry every 0.5 s at most and then run from tick 0 too.
+WELCOME_WAIT = 2.0
 DASHBOARD_START_TIMEOUT = 20.0
 CLOCK_START_TIMEOUT = 60.0  # s the clock waits for every robot, plus 0.5 s per robot (200 start in ~60 s here)
 ROBOT_CONNECT_TIMEOUT = 60.0  # s a launched robot keeps trying the router: 200 starting at once queue for it
@@ -256,6 +259,8 @@ class Launch:
                 *self.common("clock")]
         if self.args.clock == "lockstep" and self.sc.policy.restart:
             argv += ["--await-restart", repr(AWAIT_RESTART)]
+        if self.args.clock == "realtime" and skipped:
+            argv += ["--welcome", ",".join(skipped), "--welcome-wait", repr(WELCOME_WAIT)]
         self.clock = self.children.start("clock", "launch.clock", argv)
 
     def start_robots(self) -> None:

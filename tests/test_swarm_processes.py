@@ -423,8 +423,9 @@ def test_what_becomes_of_a_robot_started_by_hand_is_said_and_a_failure_fails_the
             tmp_path / "launch.log").read_text()
         fails = {"body": ["--body", f"{tmp_path / 'stalls.py'}:stalls"], "ctrl-c": [],
                  "late-crash": ["--crash-at", "0"], "crash": ["--crash-at", "1.5" if clock == "realtime" else "4"]}[how]
-        if how == "late-crash":
-            time.sleep(2.0)  # the swarm's clock runs by then
+        if how == "late-crash":  # once the swarm runs (its clock waits up to 2 s for a robot started elsewhere)
+            m_csv = out / "robots" / "m.csv"
+            assert wait_for(lambda: m_csv.exists() and m_csv.read_text().count("\n") > 100, 30)
         with running([sys.executable, "-m", "agents", "paper", "--duration", "6", "--id", "s2", "--connect", ep,
                       "--clock", clock, *fails], tmp_path / "s2.log") as robot:
             if how == "ctrl-c":
