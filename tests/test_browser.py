@@ -290,21 +290,41 @@ def test_reset_view_goes_back_to_this_browsers_own_framing(browser: Any, swarm: 
         x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
         page.mouse.move(x, y)
         page.mouse.down()
-        page.mouse.move(x + 120, y + 60, steps=12)  # the user turns the camera
+        page.mouse.move(x + 300, y + 150, steps=20)  # the user turns the camera
         page.mouse.up()
-        time.sleep(1.0)
-        moved = canvas_pixels(page)
 
         def changed(a: np.ndarray, b: np.ndarray) -> float:
-            return float(np.mean(np.any(np.abs(a - b) > 24, axis=-1)))
+            """The share of pixels of a that no pixel of b within one pixel matches: a turn of the camera moves
+            the lines by many pixels, a camera put back to within a pixel only their edges.  Compared pixel by
+            pixel, those edges alone were 0.7-1.2 % of the canvas beside two busy loops, against 6 % for a
+            smaller turn, and the fresh-clone CI once failed at 0.21 of it."""
+            h, w = a.shape[:2]
+            pad = np.pad(b, ((1, 1), (1, 1), (0, 0)), mode="edge")
+            near = np.min([np.max(np.abs(a - pad[1 + dy:1 + dy + h, 1 + dx:1 + dx + w]), axis=-1)
+                           for dy in (-1, 0, 1) for dx in (-1, 0, 1)], axis=0)
+            return float(np.mean(near > 24))
 
+        def settled() -> np.ndarray:
+            """The canvas once two screenshots 0.5 s apart agree: the camera's moves are animated, and SwiftShader
+            renders on the CPU beside the swarm, so a fixed wait may catch one unfinished."""
+            last = canvas_pixels(page)
+            for _ in range(20):
+                time.sleep(0.5)
+                now = canvas_pixels(page)
+                if changed(last, now) < 0.001:
+                    return now
+                last = now
+            return last
+
+        moved = settled()
         assert changed(fitted, moved) > 0.01, changed(fitted, moved)
         page.locator(".tabler-icon-adjustments").first.click()  # "Configuration & diagnostics"
         page.get_by_role("button", name="Reset View").click()
         page.locator(".tabler-icon-adjustments, .tabler-icon-arrow-back").first.click()  # back to the panel
-        time.sleep(2.0)  # the camera's move back is animated
-        back = canvas_pixels(page)
-        assert changed(fitted, back) < 0.2 * changed(fitted, moved), (changed(fitted, back), changed(fitted, moved))
+        back = settled()
+        # Beside two busy loops: back 0.06-0.11 of what the turn changed; to the square framing (the old Reset
+        # View) 0.9.
+        assert changed(fitted, back) < 0.3 * changed(fitted, moved), (changed(fitted, back), changed(fitted, moved))
     finally:
         page.get_by_role("button", name="Resume").click()
         wait_for(lambda: "3 ok" in summary(page)[1], 20)
