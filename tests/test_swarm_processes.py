@@ -290,11 +290,12 @@ def test_a_robot_that_joins_during_a_pause_starts_where_the_swarm_paused(tmp_pat
         assert wait_for(lambda: port_in_use(port), 20)
         session = zenoh.open(client_config([ep]))
         try:
-            assert wait_for(lambda: (tmp_path / "launch" / "robots" / "s1.csv").exists(), 30)
-            time.sleep(1.0)
+            m_csv = tmp_path / "launch" / "robots" / "m.csv"
+            # Ticking for a second (the clock starts up to 2 s after the robots, waiting for s2 (--skip)).
+            assert wait_for(lambda: m_csv.exists() and m_csv.read_text().count("\n") > 100, 30)
             session.put(control_key("paper", "pause"), ControlMessage("pause", sender="test").encode())
             time.sleep(0.5)
-            paused_at = float((tmp_path / "launch" / "robots" / "m.csv").read_text().splitlines()[-1].split(",")[0])
+            paused_at = float(m_csv.read_text().splitlines()[-1].split(",")[0])
             time.sleep(1.5)  # s2 joins 2 s into the pause
             hand = tmp_path / "hand"
             with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", "30",
