@@ -824,6 +824,41 @@ def test_a_second_launch_or_process_of_a_running_robot_is_refused(tmp_path: Path
     assert counters["duplicates"] == 0 and not counters["rejected"], counters
 
 
+def test_a_dashboard_whose_router_drops_the_connection_serves_its_page_and_stops_on_ctrl_c(tmp_path: Path) -> None:
+    """A router host that is down or firewalled drops the connection: Zenoh's open then holds its caller ~10 s.
+    The dashboard tried in its main thread, so the page froze and Ctrl-C waited for Zenoh to give up; it now
+    tries in a thread of its own.  The address here is a loopback listener whose full queue drops every SYN."""
+    import socket
+    import urllib.request
+
+    hole = socket.socket()
+    hole.bind(("127.0.0.1", 0))
+    hole.listen(0)
+    port = hole.getsockname()[1]
+    queued = []
+    try:
+        for _ in range(3):  # fill its accept queue, which it never takes from
+            c = socket.socket()
+            c.setblocking(False)
+            with contextlib.suppress(BlockingIOError):
+                c.connect(("127.0.0.1", port))
+            queued.append(c)
+        with contextlib.suppress(TimeoutError), socket.create_connection(("127.0.0.1", port), timeout=1.0):
+            pytest.fail("the listener still takes connections: no address that drops them here")
+        log, web = tmp_path / "dashboard.log", free_port()
+        with running(swarm_cmd("dashboard", "--connect", f"tcp/127.0.0.1:{port}", "--port", str(web)), log) as proc:
+            assert wait_for(lambda: "dashboard ready" in log.read_text(), 30), log.read_text()
+            with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=10) as page:
+                assert page.status == 200
+            proc.send_signal(signal.SIGINT)
+            # Not a speed figure: before, it ended only once Zenoh's open gave up.
+            assert proc.wait(timeout=5) == 130, log.read_text()
+    finally:
+        for c in queued:
+            c.close()
+        hole.close()
+
+
 def test_a_dashboard_attached_by_hand_ends_on_ctrl_c_with_the_shells_code(tmp_path: Path) -> None:
     """`swarm dashboard` runs until stopped: Ctrl-C ends it as it ends the other commands (130), not as success."""
     log = tmp_path / "dashboard.log"

@@ -40,6 +40,7 @@ FRAME_HZ = 20.0
 GUI_HZ = 5.0
 TRAIL_HZ = 2.0  # the full trails (20 s of every robot) are most of the scene's bytes; their newest part is every frame
 RETRY = 1.0  # s between attempts to reach the router
+FIRST_OPEN_WAIT = 1.0  # s the first attempt may take before the page comes up
 
 
 def port_free(host: str, port: int) -> bool:
@@ -101,8 +102,7 @@ class Dashboard:
         from launch.watch import SwarmWatch
 
         try:
-            self.session = open_session(client_config(self.connect, self.zenoh_config, self.zenoh_extra),
-                                        "dashboard")
+            session = open_session(client_config(self.connect, self.zenoh_config, self.zenoh_extra), "dashboard")
         except LoginRefusedError as exc:
             print(f"swarm: {exc}", file=sys.stderr, flush=True)
             self.refused = True
@@ -112,18 +112,26 @@ class Dashboard:
                 print(f"swarm: {exc}; retrying every {RETRY:.0f} s", flush=True)
                 self.open_error = str(exc)
             return False
-        self.watch = SwarmWatch.start(self.session, self.swarm, dict(self.model.parents()))
-        for cmd in CONTROL_COMMANDS:
-            if cmd != "stop":  # the dashboard never stops the swarm
-                self.pubs[cmd] = self.session.declare_publisher(control_key(self.swarm, cmd))
+        watch = SwarmWatch.start(session, self.swarm, dict(self.model.parents()))
+        # The dashboard never stops the swarm.
+        pubs = {cmd: session.declare_publisher(control_key(self.swarm, cmd)) for cmd in CONTROL_COMMANDS
+                if cmd != "stop"}
         # Faults set or cleared by others (swarm fault, another dashboard): the sliders show what is in force.
-        for cmd in ("fault", "clear_faults"):
-            self.control_subs.append(self.session.declare_subscriber(control_key(self.swarm, cmd),
-                                                                     zenoh.handlers.FifoChannel(256)))
-        for rid in self.model.ids:
-            self.subscribe(rid)
+        subs = [session.declare_subscriber(control_key(self.swarm, cmd), zenoh.handlers.FifoChannel(256))
+                for cmd in ("fault", "clear_faults")]
+        # Handed over whole (this runs in a thread of its own); the loop subscribes to the robots' poses as the
+        # watch lists them.
+        self.pubs, self.control_subs, self.watch = pubs, subs, watch
+        self.session = session
         print(f"dashboard connected to {', '.join(self.connect)}, swarm {self.swarm}", flush=True)
         return True
+
+    def open_in_background(self) -> threading.Thread:
+        """``open`` in a thread of its own: Zenoh's open holds its caller until it gives up (~10 s for an address
+        that drops the connection, e.g. a host that is down), which froze the page and deferred Ctrl-C."""
+        thread = threading.Thread(target=self.open, name="dashboard open", daemon=True)
+        thread.start()
+        return thread
 
     def subscribe(self, rid: str) -> None:
         import zenoh
@@ -194,10 +202,14 @@ class Dashboard:
             print(f"swarm: dashboard: cannot listen on {self.host}:{self.port} (in use?); choose another with "
                   "--port/--dashboard-port", file=sys.stderr, flush=True)
             return 3
-        # The first try before the page exists: a refused login ends here in one line, not after "ready".
-        self.open()
+        # The first try before the page exists: a refused login ends here in one line, not after "ready"; a
+        # router that takes longer to answer is waited for with the page up.
+        opening = self.open_in_background()
+        opening.join(FIRST_OPEN_WAIT)
         if self.refused:
             return 2
+        if stop.is_set():
+            return 0
         try:
             server = viser.ViserServer(host=self.host, port=self.port, verbose=False)
         except BaseException:
@@ -215,10 +227,10 @@ class Dashboard:
             stats = (next_frame, time.process_time(), 0)
             while not stop.is_set():
                 now = time.monotonic()
-                if self.session is None and now >= next_open:
-                    self.open()
-                    if self.refused:
-                        return 2
+                if self.refused:
+                    return 2
+                if self.session is None and now >= next_open and not opening.is_alive():
+                    opening = self.open_in_background()
                     next_open = now + RETRY
                 self.poll_poses(now)
                 gui = now >= next_gui
