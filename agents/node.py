@@ -87,6 +87,7 @@ class RobotNode:
         self.sc = sc
         self.start_tick = start_tick  # lockstep, a restart: the tick after the last one its record holds
         self.crash_at = crash_at  # the tick after which this process crashes (swarm launch --kill)
+        self.crash_saved = False
         self.clock_wait = clock_wait
         self.id = robot_id
         self.spec = sc.robot(robot_id)
@@ -455,6 +456,8 @@ class RobotNode:
         if self.first_tick_wall is None:
             self.first_tick_wall = self.last_tick_wall
         self.unpublished += 1
+        if self.crash_at is not None and k >= self.crash_at:
+            self.save_before_crash()  # before this tick's pose, which a batch may send now
         if self.unpublished >= self.batch or k == self.sc.ticks - 1:
             self.publish_pose()
         self.state = out.mode
@@ -619,14 +622,20 @@ class RobotNode:
         of ticks further before the kill landed, a different number each run."""
         if self.crash_at is None or k < self.crash_at:
             return
-        if self.out is not None:
-            # What it counted, for its restart's earlier_runs (a test's crash, not a real one's): before the pose,
-            # on which the launcher's kill may land in the middle of the write.
-            with contextlib.suppress(OSError):
-                self.save_counters(closed=False)
+        self.save_before_crash()
         self.publish_pose()
         time.sleep(CRASH_GRACE)  # for Zenoh to send it
         os.kill(os.getpid(), signal.SIGKILL)
+
+    def save_before_crash(self) -> None:
+        """What it counted up to its crash tick, for its restart's earlier_runs (a test's crash, not a real one's),
+        written once before that tick's pose leaves: the launcher's kill lands as it sees that pose, and in
+        lockstep a full batch sends it from run_tick already (the fresh-clone CI once got a save 19 s old)."""
+        if self.out is None or self.crash_saved:
+            return
+        self.crash_saved = True
+        with contextlib.suppress(OSError):
+            self.save_counters(closed=False)
 
     def wait_parent_tick(self, needed: int) -> None:
         """Lockstep: the tick-k semantics needs the parent's sample k-1 (the sim has it by construction)."""
