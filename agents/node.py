@@ -87,7 +87,6 @@ class RobotNode:
         self.sc = sc
         self.start_tick = start_tick  # lockstep, a restart: the tick after the last one its record holds
         self.crash_at = crash_at  # the tick after which this process crashes (swarm launch --kill)
-        self.crash_saved = False
         self.clock_wait = clock_wait
         self.id = robot_id
         self.spec = sc.robot(robot_id)
@@ -622,18 +621,16 @@ class RobotNode:
         of ticks further before the kill landed, a different number each run."""
         if self.crash_at is None or k < self.crash_at:
             return
-        self.save_before_crash()
-        self.publish_pose()
+        self.publish_pose()  # its counters are saved already (run_tick, before a batch could send this tick)
         time.sleep(CRASH_GRACE)  # for Zenoh to send it
         os.kill(os.getpid(), signal.SIGKILL)
 
     def save_before_crash(self) -> None:
         """What it counted up to its crash tick, for its restart's earlier_runs (a test's crash, not a real one's),
-        written once before that tick's pose leaves: the launcher's kill lands as it sees that pose, and in
+        written before that tick's pose leaves: the launcher's kill lands as it sees that pose, and in
         lockstep a full batch sends it from run_tick already (the fresh-clone CI once got a save 19 s old)."""
-        if self.out is None or self.crash_saved:
+        if self.out is None:
             return
-        self.crash_saved = True
         with contextlib.suppress(OSError):
             self.save_counters(closed=False)
 
@@ -777,12 +774,13 @@ def main_node(sc: Scenario, robot_id: str, **kw: Any) -> int:
         node.run()
     except Stop:
         left = node.last_out is None or node.last_out.k < sc.ticks - 1
-        if node.stopped_by_clock and left and node.last_out is None:
-            print(f"robot {robot_id}: the swarm's clock ended the run before this robot's first tick: it ran none "
-                  "(started after the run's end, or the run was stopped before it joined)", file=sys.stderr)
-        elif node.stopped_by_clock and left and node.last_out is not None:
-            print(f"robot {robot_id}: the swarm's clock ended the run at t = {node.last_out.k * sc.dt:.2f} s, "
-                  f"before this robot's end at {sc.duration:g} s", file=sys.stderr)
+        if node.stopped_by_clock and left:
+            if node.last_out is None:
+                print(f"robot {robot_id}: the swarm's clock ended the run before this robot's first tick: it ran "
+                      "none (started after the run's end, or the run was stopped before it joined)", file=sys.stderr)
+            else:
+                print(f"robot {robot_id}: the swarm's clock ended the run at t = {node.last_out.k * sc.dt:.2f} s, "
+                      f"before this robot's end at {sc.duration:g} s", file=sys.stderr)
     except RuntimeError as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         node.state = "failed"  # its last status says so: a launcher that did not start it sees no exit code
