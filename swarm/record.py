@@ -206,7 +206,7 @@ def _summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, 
             "initial_e12": float(e12[first, i]),
             "final_e12": float(e12[last, i]),
             "final_e3": float(e3[last, i]),
-            "final_t": float(rec.t[last]),
+            "final_t": float(rec.t[last]) if rows.size else None,  # a robot with no record has no last tick
             "rms_e12": _rms(e12[window, i]),
             "rms_e3": _rms(e3[window, i]),
             "observer_rms": None if spec.parent is None else _rms(obs[window, i]),

@@ -55,6 +55,8 @@ def test_a_launchs_out_folder_stands_for_its_robots_folder(sim_run: Path, tmp_pa
     assert "no record of s2: it has no rows in trajectory.csv" in capsys.readouterr().err
     rows = (tmp_path / "report" / "trajectory.csv").read_text().splitlines()[1:]
     assert rows and {r.split(",")[1] for r in rows} == {"m", "s1"}
+    s2 = json.loads((tmp_path / "report" / "summary.json").read_text())["robots"]["s2"]
+    assert s2["final_t"] is None and s2["final_e12"] is None, s2  # no last tick of a robot that has no record
 
 
 def test_records_beside_an_empty_robots_folder_are_read(sim_run: Path, tmp_path: Path) -> None:
