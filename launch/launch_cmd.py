@@ -22,7 +22,7 @@ from launch.alive import AlreadyRunning, alive_robots
 from launch.out_dir import prepare as prepare_out_dir
 from launch.out_dir import staged_results, temporary_run_dir
 from launch.processes import Children
-from launch.results import robot_files, write_results
+from launch.results import LAUNCH_KEYS, robot_files, write_results
 from launch.sim_cmd import available_memory, error_console, formation_warnings, wide_console, write_plots
 from launch.table import render, swarm_tick
 from launch.watch import NO_ROUTER, SwarmWatch
@@ -570,8 +570,8 @@ class Launch:
             return None
         with staged_results(self.run_dir) as stage:  # a second Ctrl-C while writing leaves no file cut short
             done = write_results(self.sc, robot_files(self.sc, [self.run_dir / "robots"]), stage, wall,
-                                 extra={"clock": self.args.clock, "failed": self.failed, "killed": self.killed,
-                                        "restarts": self.restarts, "router_outages": self.outages})
+                                 extra=dict(zip(LAUNCH_KEYS, (self.args.clock, self.failed, self.killed,
+                                                              self.restarts, self.outages), strict=True)))
             if done is not None and self.args.plot:
                 figures = write_plots(self.sc, done[1], stage)
         if done is None:

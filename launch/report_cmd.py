@@ -12,7 +12,7 @@ from rich.markup import escape
 
 from launch.out_dir import prepare as prepare_out_dir
 from launch.out_dir import staged_results
-from launch.results import ResultsError, robot_files, write_results
+from launch.results import LAUNCH_KEYS, ResultsError, launch_summary, print_warning, robot_files, write_results
 from launch.sim_cmd import error_console, print_summary, wide_console, write_plots
 from swarm.options import add_scenario_options, out_folder, scenario_from_args
 from swarm.record import record_gaps
@@ -25,7 +25,9 @@ def add_parser(sub: Any) -> None:
         description="Read each robot's record and counters (<id>.csv, <id>.json, as `python -m agents --out` and "
         "`swarm launch --out DIR` (in DIR/robots) write them) from the FOLDERs, e.g. one per host, and write "
         "DIR/trajectory.csv and DIR/summary.json as `swarm sim` does; --plot adds fig3.png..fig6.png. Give "
-        "the SCENARIO and scenario options of the run.",
+        "the SCENARIO and scenario options of the run; of a launch's --out DIR, its duration and dt are taken "
+        "unless given, and what the launch said of its run (clock, failed, killed, restarts, router_outages) is "
+        "kept in summary.json.",
     )
     add_scenario_options(p)
     p.add_argument("folders", nargs="+", type=Path, metavar="FOLDER",
@@ -39,6 +41,20 @@ def add_parser(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     sc = scenario_from_args(args)
     console, errors = wide_console(args.quiet), error_console()
+    launched = launch_summary(args.folders)
+    facts: dict[str, Any] = {}
+    if launched is not None and launched[1].get("scenario") != sc.name:
+        print_warning(f"{launched[0]} is of a run of {launched[1].get('scenario')!r}, not of {sc.name}: what that "
+                      "launch said of its run (kills, failures) is left out")
+    elif launched is not None:
+        path, facts = launched
+        taken = [key for key in ("duration", "dt") if getattr(args, key) is None
+                 and isinstance(v := facts.get(key), int | float) and not isinstance(v, bool) and v != getattr(sc, key)]
+        for key in taken:
+            setattr(args, key, float(facts[key]))
+        if taken:
+            sc = scenario_from_args(args)
+            console.print(", ".join(f"{key} {facts[key]:g} s" for key in taken) + f": the launch's, from {path}")
     try:
         files = robot_files(sc, args.folders)
     except ResultsError as exc:
@@ -51,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
     out = prepare_out_dir(args.out or Path("runs") / f"{sc.name}-report", stale=())
     try:
         with staged_results(out) as stage:
-            done = write_results(sc, files, stage, None)
+            done = write_results(sc, files, stage, None, extra={k: facts[k] for k in LAUNCH_KEYS if k in facts})
             if done is not None and args.plot:
                 figures = write_plots(sc, done[1], stage)
     except ResultsError as exc:  # another run's records (another dt, a shorter duration): nothing written

@@ -13,6 +13,7 @@ from typing import Any
 
 from rich.markup import escape
 
+from launch.out_dir import RESULTS
 from launch.sim_cmd import error_console
 from swarm.record import (
     RecordError,
@@ -43,13 +44,18 @@ def print_warning(text: str) -> None:
     error_console().print(f"[yellow]warning:[/] {escape(text)}")
 
 
-def robot_files(sc: Scenario, folders: Sequence[Path]) -> RobotFiles:
+def robot_files(sc: Scenario, folders: Sequence[Path], warn: Warn = print_warning) -> RobotFiles:
     """Each robot's files in ``folders``: a folder that holds ``robots/`` with records in it (a launch's --out
-    DIR) stands for it.  A robot whose record is in two of the folders is refused (which one is the run's?)."""
+    DIR) stands for it.  A robot whose record is in two of the folders is refused (which one is the run's?);
+    records of robots the scenario does not have are said and left out."""
     dirs = [f / "robots" if any((f / "robots").glob("*.csv")) else f for f in folders]
     for f, d in zip(folders, dirs, strict=True):
         if not d.is_dir():
             raise ResultsError(f"{f}: not a folder")
+        others = sorted(p.name for p in d.glob("*.csv") if p.stem not in sc.tree.ids and p.name not in RESULTS)
+        if others:
+            are = "is the record of a robot" if len(others) == 1 else "are records of robots"
+            warn(f"{d}: {', '.join(others)} {are} that {sc.name} does not have: left out")
     records, counters = {}, {}
     for rid in sc.tree.ids:
         found = [d for d in dirs if (d / f"{rid}.csv").exists()]
@@ -58,6 +64,28 @@ def robot_files(sc: Scenario, folders: Sequence[Path]) -> RobotFiles:
         home = found[0] if found else dirs[0]
         records[rid], counters[rid] = home / f"{rid}.csv", home / f"{rid}.json"
     return RobotFiles(records, counters)
+
+
+# What only a launch knows of its run, beside the records' figures in its summary.json: swarm report, writing a
+# launch folder's results again, keeps them.
+LAUNCH_KEYS = ("clock", "failed", "killed", "restarts", "router_outages")
+
+
+def launch_summary(folders: Sequence[Path], warn: Warn = print_warning) -> tuple[Path, dict[str, Any]] | None:
+    """The summary.json a launch wrote in one of ``folders`` (its --out DIR, robots/ beside it) and its contents;
+    None if there is none.  One that cannot be read is said and left out."""
+    for f in folders:
+        path = f / "summary.json"
+        if not (f / "robots").is_dir() or not path.is_file():
+            continue
+        try:
+            got = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:  # (UnicodeDecodeError is a ValueError)
+            warn(f"{path}: cannot be read ({exc}): what the launch said of its run (kills, failures) is left out")
+            continue
+        if isinstance(got, dict) and "clock" in got:
+            return path, got
+    return None
 
 
 def read_counters(path: Path, warn: Warn = print_warning) -> dict[str, Any] | None:
@@ -107,6 +135,11 @@ def write_results(sc: Scenario, files: RobotFiles, out: Path, wall: float | None
         return None
     write_rows(out / "trajectory.csv", rows)
     counters = {rid: c for rid, p in files.counters.items() if (c := read_counters(p, warn)) is not None}
+    uncounted = [rid for rid, p in files.records.items() if p.exists() and rid not in counters]
+    if uncounted:
+        where = ", ".join(str(files.counters[rid]) for rid in uncounted)
+        warn(f"no counters of {', '.join(uncounted)} ({where}): {'its' if len(uncounted) == 1 else 'their'} "
+             "ticks, drops and wall times are left out of summary.json")
     firsts = [v for rid, c in counters.items() if (v := wall_time(c, "first_tick_wall", rid, warn)) is not None]
     lasts = [v for rid, c in counters.items() if (v := wall_time(c, "last_tick_wall", rid, warn)) is not None]
     # From the end of the first robot's first tick to the end of the last robot's last: the run without

@@ -337,14 +337,22 @@ def _read_robot_record(path: Path, rid: str, dt: float, ticks: int | None,
     *complete, _partial = path.read_bytes().split(b"\n")  # the last: b"" or a line cut short, left out
     rows: dict[int, tuple[float, list[float], str]] = {}
     bad: list[tuple[int, str]] = []  # (line number from 1, why)
+    twice: list[tuple[int, str]] = []  # (line number, its time) of a tick written again with other figures
     for number, raw in enumerate(complete, start=1):
         parsed = _parse_line(raw, rid)
         if isinstance(parsed, str):
             bad.append((number, parsed))
             continue
         t, vals, line = parsed
-        rows[_tick_of(path, t, line[:line.index(",")], dt, ticks)] = (t, vals, line)
+        k = _tick_of(path, t, line[:line.index(",")], dt, ticks)
+        if k in rows and rows[k][2] != line:
+            twice.append((number, line[:line.index(",")]))
+        rows[k] = (t, vals, line)
     _check_spacing(path, sorted(rows), dt, warn)
+    if twice and warn is not None:  # two runs recorded into one file (--out DIR given to both): the last one's used
+        number, when = twice[0]
+        warn(f"{path}: {len(twice)} tick(s) written again with other figures (first: line {number}, t = {when}): "
+             "the last line of each is used")
     if bad and warn is not None:
         first, why = bad[0]
         rest = "the rest is used" if len(bad) < len(complete) else "none is left"

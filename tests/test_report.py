@@ -173,8 +173,9 @@ def test_another_scenarios_records_are_refused(sim_run: Path, tmp_path: Path,
     robot_records(sim_run / "trajectory.csv", {rid: tmp_path / "run" for rid in ("m", "s1", "s2")})
     (tmp_path / "circ.toml").write_text(CIRC)
     assert main(["report", str(tmp_path / "circ.toml"), str(tmp_path / "run"), "--out", str(tmp_path / "r")]) == 2
-    assert capsys.readouterr().err.strip() == \
-        f"swarm: {tmp_path / 'run' / 'm.csv'}: times are not on the scenario's tick grid of dt = 0.05 s (t = 0.01)"
+    assert capsys.readouterr().err.splitlines() == [  # (circ's robots: m alone)
+        f"warning: {tmp_path / 'run'}: s1.csv, s2.csv are records of robots that circ does not have: left out",
+        f"swarm: {tmp_path / 'run' / 'm.csv'}: times are not on the scenario's tick grid of dt = 0.05 s (t = 0.01)"]
 
 
 def test_bad_record_and_counters_files_are_warned_about_and_the_rest_used(sim_run: Path, tmp_path: Path,
@@ -299,3 +300,53 @@ def test_a_robot_that_re_attached_is_summarized_with_the_parent_it_followed_at_t
     assert (robots["s2"]["parent"], robots["s2"]["scenario_parent"]) == ("m", "s1")
     assert robots["s1"]["parent"] == "m" and "scenario_parent" not in robots["s1"]
     assert robots["m"]["parent"] is None and "scenario_parent" not in robots["m"]
+
+
+LAUNCH_FACTS = {"clock": "lockstep", "failed": ["s2"], "killed": {"s1": 5.0}, "restarts": {"s1": 1},
+                "router_outages": [{"start": 3.0, "end": 4.5}]}
+
+
+def test_a_report_into_a_launchs_folder_keeps_what_the_launch_said_and_takes_its_duration(
+        sim_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run = tmp_path / "run"
+    robot_records(sim_run / "trajectory.csv", {rid: run / "robots" for rid in ("m", "s1", "s2")})
+    (run / "summary.json").write_text(json.dumps({"scenario": "paper", "duration": 20.0, "dt": 0.01, **LAUNCH_FACTS}))
+    assert main(["report", "paper", str(run), "--out", str(run), "--quiet"]) == 0  # no --duration: the launch's
+    assert capsys.readouterr().err == ""
+    got = json.loads((run / "summary.json").read_text())
+    assert {k: got[k] for k in LAUNCH_FACTS} == LAUNCH_FACTS
+    assert (got["duration"], got["complete"]) == (20.0, True)
+    sim = json.loads((sim_run / "summary.json").read_text())
+    assert got["robots"] == sim["robots"]
+
+
+def test_a_launch_summary_of_another_scenario_is_said_and_left_out(sim_run: Path, tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    run = tmp_path / "run"
+    robot_records(sim_run / "trajectory.csv", {rid: run / "robots" for rid in ("m", "s1", "s2")})
+    (run / "summary.json").write_text(json.dumps({"scenario": "other", "duration": 20.0, **LAUNCH_FACTS}))
+    assert main(["report", "paper", "--duration", "20", str(run), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    assert capsys.readouterr().err.splitlines() == [
+        f"warning: {run / 'summary.json'} is of a run of 'other', not of paper: what that launch said of its run "
+        "(kills, failures) is left out"]
+    assert "killed" not in json.loads((tmp_path / "r" / "summary.json").read_text())
+
+
+def test_records_the_scenario_has_no_robot_for_ticks_written_twice_and_missing_counters_are_said(
+        sim_run: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    run = tmp_path / "run"
+    robot_records(sim_run / "trajectory.csv", {rid: run for rid in ("m", "s1", "s2", "s9")})
+    lines = (run / "s1.csv").read_text().splitlines(keepends=True)
+    again = lines[103].replace(",s1,", ",s1,9", 1)  # t = 1.03 once more, other figures: a second run's line
+    (run / "s1.csv").write_text("".join(lines) + again)
+    (run / "s2.json").unlink()
+    assert main(["report", "paper", "--duration", "20", str(run), "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    assert capsys.readouterr().err.splitlines() == [
+        f"warning: {run}: s9.csv is the record of a robot that paper does not have: left out",
+        f"warning: {run / 's1.csv'}: 1 tick(s) written again with other figures (first: line 2001, t = 1.03): "
+        "the last line of each is used",
+        f"warning: no counters of s2 ({run / 's2.json'}): its ticks, drops and wall times are left out of "
+        "summary.json",
+    ]
+    rows = (tmp_path / "r" / "trajectory.csv").read_text().splitlines(keepends=True)
+    assert again in rows and lines[103] not in rows
