@@ -43,6 +43,21 @@ def prepare(path: Path, stale: Sequence[str] = RESULTS) -> Path:
     return path
 
 
+def missing_folders(path: Path) -> list[Path]:
+    """``path`` and the folders above it that are not there yet, deepest first: what ``prepare`` will make."""
+    return [p for p in (path, *path.parents) if not p.exists()]
+
+
+def unmake(folders: Sequence[Path]) -> None:
+    """Remove the folders ``prepare`` made for a run refused before it wrote anything, deepest first (one that
+    something else has put a file in meanwhile stays, and so do those above it)."""
+    for p in folders:
+        try:
+            p.rmdir()
+        except OSError:
+            return
+
+
 def _not_a_folder(path: Path) -> tuple[Path, str] | None:
     """The nearest of ``path`` and the folders above it that is there but is no folder, and what it is."""
     for p in (path, *path.parents):

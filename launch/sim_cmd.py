@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import shutil
 import time
 from pathlib import Path
@@ -15,8 +16,8 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from rich.table import Table
 
+from launch.out_dir import missing_folders, staged_results, unmake
 from launch.out_dir import prepare as prepare_out_dir
-from launch.out_dir import staged_results
 from swarm.collision import closest_pair_warning
 from swarm.options import add_scenario_options, count, out_folder, scenario_from_args
 from swarm.record import RMS_WINDOW, Records, json_text, summarize, write_trajectory
@@ -84,17 +85,46 @@ def wall_text(wall: float | None) -> str:
     return "not known" if wall is None or wall != wall else f"{wall:.2f} s"
 
 
-def print_summary(console: Console, summary: dict[str, Any]) -> None:
-    def f(v: Any, spec: str = ".2e") -> str:
-        return "-" if v is None or v != v else format(v, spec)  # (NaN: a robot killed before the end)
+# The summary table's rows at most: a large formation's robots are all in summary.json, and rendering thousands of
+# rows takes longer than the run.
+SUMMARY_ROWS = 40
 
+
+def shown_robots(robots: dict[str, Any], most: int = SUMMARY_ROWS) -> list[str]:
+    """The robots the summary table shows, in the formation's order: all of them, or the ``most`` whose final
+    |(e1, e2)| is largest (those with none first: they did not run to the end)."""
+    if len(robots) <= most:
+        return list(robots)
+    def worst(rid: str) -> float:
+        v = robots[rid]["final_e12"]
+        return math.inf if v is None or v != v else float(v)
+    chosen = set(sorted(robots, key=worst, reverse=True)[:most])
+    return [rid for rid in robots if rid in chosen]
+
+
+def print_summary(console: Console, summary: dict[str, Any]) -> None:
+    """The summary table and the closest approach on ``console`` (not under --quiet), and the run's warnings."""
+    if not console.quiet:
+        _print_table(console, summary)
+    _print_warnings(summary)
+
+
+def _cell(v: Any, spec: str = ".2e") -> str:
+    return "-" if v is None or v != v else format(v, spec)  # (NaN: a robot killed before the end)
+
+
+def _print_table(console: Console, summary: dict[str, Any]) -> None:
+    f = _cell
+    robots = summary["robots"]
+    shown = shown_robots(robots)
     rows = [(rid, r["parent"] or "-", f(r["initial_e12"], ".3f"), f(r["final_e12"]), f(r["rms_e12"]),
-             f(r["final_e3"]), f(r["observer_rms"]), f(r["min_distance"], ".3f"), f(r["collision_margin"], "+.3f"))
-            for rid, r in summary["robots"].items()]
+             f(r["final_e3"]), f(r["observer_rms"]), f(r["min_distance"], ".3g"), f(r["collision_margin"], "+.3f"))
+            for rid in shown for r in (robots[rid],)]
     rms = rms_label(summary).split()
     headers = ("robot", "parent", "|(e1,e2)|\nstart", "\nfinal", f"{' '.join(rms[:2])}\n{' '.join(rms[2:])}",
                "|e3|\nfinal", "observer\nRMS", "min\ndist", "margin")
-    # A number cut to "1.79e…" says nothing: a terminal too narrow for the borders gets the table without them.
+    # A number cut to "1.79e…" says nothing: a terminal too narrow for the borders gets the table without them,
+    # and one too narrow for that the whole table all the same, its lines wrapped by the terminal.
     widths = [max(len(line) for line in (*h.split("\n"), *col)) for h, col in
               zip(headers, zip(*rows, strict=False), strict=False)] or [len(h) for h in headers]
     framed = sum(widths) + 3 * len(headers) + 1 <= console.width
@@ -104,10 +134,21 @@ def print_summary(console: Console, summary: dict[str, Any]) -> None:
         table.add_column(col, justify="right", no_wrap=True)
     for row in rows:
         table.add_row(*row)
-    console.print(table)
-    closest = "-" if summary["min_distance"] is None else f"{summary['min_distance']:.3f} m"
+    if len(shown) < len(robots):
+        table.caption = f"the {len(shown)} of {len(robots)} robots with the largest final |(e1,e2)|; " \
+            "every robot's figures are in summary.json"
+    width = console.width
+    console.width = max(width, console.measure(table, options=console.options.update(width=10_000)).maximum)
+    try:
+        console.print(table, crop=False)
+    finally:
+        console.width = width
+    closest = "-" if summary["min_distance"] is None else f"{summary['min_distance']:.3g} m"
     console.print(f"closest approach {closest} (2 delta = {summary['two_delta']:.3f} m), "
                   f"wall time {wall_text(summary['wall_time_s'])}")
+
+
+def _print_warnings(summary: dict[str, Any]) -> None:
     for rid, t in summary.get("diverged", {}).items():
         error_console().print(f"[yellow]warning:[/] robot {escape(rid)}'s state went beyond 1e6 (or NaN) at t = "
                               f"{t:.2f} s: its gains, limits or initial errors are beyond what the law handles (a "
@@ -140,9 +181,12 @@ def run(args: argparse.Namespace) -> int:
         error_console().print(f"[yellow]warning:[/] {escape(what)}")
     # The folder made (or refused) first, so that one that cannot be made is named as such; nothing in it goes
     # before the new results are whole (staged_results).
-    out = prepare_out_dir(args.out or Path("runs") / f"{sc.name}-sim", stale=())
+    out = args.out or Path("runs") / f"{sc.name}-sim"
+    made = missing_folders(out)
+    prepare_out_dir(out, stale=())
     problem = room_problem(sc, max(1, args.record_every), out)
     if problem is not None:
+        unmake(made)
         error_console().print(f"swarm: {escape(problem)}")
         return 2
     with staged_results(out) as stage, \

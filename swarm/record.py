@@ -194,9 +194,12 @@ def _summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, 
     nearest = np.stack([_nearest_present(rec.values[r, :, 0:2]) for r in range(len(rec.t))])
     robots: dict[str, Any] = {}
     here = recorded(rec)
+    margins: dict[float, float] = {}  # by delay: a generated formation's robots share a few
     for i, rid in enumerate(rec.ids):
         spec = sc.robot(rid)
-        margin = None if spec.parent is None else collision_margin(sc.reference, spec.delay, sc.delta, sc.duration)
+        if spec.parent is not None and spec.delay not in margins:
+            margins[spec.delay] = collision_margin(sc.reference, spec.delay, sc.delta, sc.duration)
+        margin = None if spec.parent is None else margins[spec.delay]
         # Final: at the robot's own last recorded tick.  Robots stopped by Ctrl-C stop at ticks of their own (in
         # lockstep a child is behind its parent), and one that died or stopped first still has its last figures.
         rows = np.flatnonzero(here[:, i])

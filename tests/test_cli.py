@@ -282,6 +282,10 @@ def test_a_run_too_large_for_its_delay_histories_names_them(tmp_path: Path,
                         r"3e\+09 samples each\), more than the [\d.]+ GiB available: raise --dt, or shorten the "
                         r"scenario's delay", err), err
     assert (out / "summary.json").read_text() == before
+    new = tmp_path / "new" / "deeper"
+    assert swarm_main(["sim", "paper", "--duration", "1e-6", "--dt", "1e-9", "--record-every", "1000",
+                       "--out", str(new), "--quiet"]) == 2
+    assert not (tmp_path / "new").exists()  # the folders made for it go with the refused run
 
 
 def test_an_empty_out_is_refused_rather_than_taken_for_the_current_folder(capsys: pytest.CaptureFixture[str]) -> None:
@@ -361,6 +365,34 @@ def test_the_summary_table_keeps_its_numbers_whole_in_80_columns(tmp_path: Path)
         text = console.export_text()
         assert "…" not in text and all(n in text for n in numbers) and ("┃" in text) == framed, text
         assert max(len(line) for line in text.splitlines()) <= width
+    for width in (72, 60, 40):  # too narrow even without borders: whole numbers, the terminal wraps the lines
+        console = Console(width=width, record=True)
+        print_summary(console, summary)
+        text = console.export_text()
+        assert "…" not in text and all(n in text for n in numbers), (width, text)
+
+
+def test_the_summary_table_of_a_large_formation_shows_its_worst_robots(capsys: pytest.CaptureFixture[str]) -> None:
+    from rich.console import Console
+
+    from launch.sim_cmd import SUMMARY_ROWS, print_summary, shown_robots
+
+    robots = {f"r{i}": {"parent": None if i == 0 else f"r{i - 1}", "initial_e12": 1.0, "final_e12": float(i % 97),
+                        "rms_e12": 0.0, "final_e3": 0.0, "observer_rms": None, "min_distance": 0.5,
+                        "collision_margin": None} for i in range(500)}
+    robots["r7"]["final_e12"] = None  # it did not run to the end: shown first
+    shown = shown_robots(robots)
+    assert len(shown) == SUMMARY_ROWS and "r7" in shown and shown == sorted(shown, key=lambda r: int(r[1:]))
+    assert {robots[r]["final_e12"] for r in shown} - {None} <= set(range(88, 97))
+    summary = {"robots": robots, "scenario": "x", "duration": 1.0, "dt": 0.01, "min_distance": 0.5,
+               "two_delta": 0.2, "wall_time_s": 1.0}
+    console = Console(width=200, record=True)
+    print_summary(console, summary)
+    text = console.export_text()
+    assert "the 40 of 500 robots with the largest final |(e1,e2)|" in text and " r96 " in text and " r10 " not in text
+    quiet = Console(width=200, record=True, quiet=True)
+    print_summary(quiet, summary)
+    assert quiet.export_text() == ""
 
 
 def test_a_robot_whose_numbers_diverge_is_named(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
