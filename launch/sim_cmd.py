@@ -157,8 +157,10 @@ def _print_warnings(summary: dict[str, Any]) -> None:
     near = summary.get("closest_approach")
     if near is not None and near["distance"] < summary["two_delta"]:
         a, b = near["robots"]
+        bodies = "".join(f", {escape(rid)} where it was last recorded (t = {t:.2f} s)"
+                         for rid, t in near.get("last_recorded", {}).items())
         error_console().print(f"[yellow]warning:[/] {escape(a)} and {escape(b)} came within {near['distance']:.3g} m "
-                              f"of each other at t = {near['t']:.2f} s, closer than 2 delta "
+                              f"of each other at t = {near['t']:.2f} s{bodies}, closer than 2 delta "
                               f"({summary['two_delta']:g} m)")
 
 

@@ -148,8 +148,8 @@ def diverged(rec: Records) -> dict[str, float]:
 
 
 def _nearest_present(xy: Array) -> Array:
-    """Nearest-neighbour distances among the robots recorded at a tick; NaN for a robot not recorded there
-    (it had not joined yet, or was dead)."""
+    """Nearest-neighbour distances among the robots with a position at a tick; NaN for one without (it had not
+    joined yet)."""
     out = np.full(len(xy), np.nan)
     here = np.isfinite(xy).all(axis=1)
     if here.sum() >= 2:
@@ -157,18 +157,38 @@ def _nearest_present(xy: Array) -> Array:
     return out
 
 
-def _closest_approach(rec: Records, nearest: Array) -> dict[str, Any] | None:
+def standing_positions(rec: Records) -> Array:
+    """(T, N, 2) each robot's position at every recorded tick from its first recorded one on: at a tick it has no
+    row for (it died, was stopped first, or skipped it) where it was last recorded, as its body stays there, an
+    obstacle to the others; NaN before it joined."""
+    xy = rec.values[:, :, 0:2]
+    valid = np.isfinite(xy).all(axis=2)
+    last = np.where(valid, np.arange(len(xy))[:, None], -1)
+    np.maximum.accumulate(last, axis=0, out=last)
+    filled = np.take_along_axis(xy, np.maximum(last, 0)[:, :, None], axis=0)
+    filled[last < 0] = np.nan
+    return np.asarray(filled, dtype=np.float64)
+
+
+def _closest_approach(xy_run: Array, rec: Records, nearest: Array) -> dict[str, Any] | None:
     """The two robots that came closest in the run, when and how close: the tick of the smallest nearest-
     neighbour distance, and there the robot of it and the other one nearest to it."""
     if not np.isfinite(nearest).any():
         return None
     k, i = np.unravel_index(int(np.nanargmin(nearest)), nearest.shape)
-    xy = rec.values[k, :, 0:2]
+    xy = xy_run[k]
     d = np.hypot(*(xy - xy[i]).T)
     d[i] = np.inf
     j = int(np.nanargmin(d))
     a, b = sorted((int(i), j))
-    return {"robots": [rec.ids[a], rec.ids[b]], "t": float(rec.t[k]), "distance": float(nearest[k, i])}
+    out: dict[str, Any] = {"robots": [rec.ids[a], rec.ids[b]], "t": float(rec.t[k]), "distance": float(nearest[k, i])}
+    # One of them not recorded at that tick: its body where it was last recorded (it died or stopped first, or
+    # its file was cut short), which the warning says.
+    here = recorded(rec)[: k + 1]
+    standing = {rec.ids[r]: float(rec.t[int(np.flatnonzero(here[:, r])[-1])]) for r in (a, b) if not here[k, r]}
+    if standing:
+        out["last_recorded"] = standing
+    return out
 
 
 def _closest_pair(sc: Scenario) -> dict[str, Any] | None:
@@ -191,7 +211,8 @@ def _summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, 
     e3 = np.abs(rec.column("e3"))
     obs = np.sqrt(rec.column("obs_x") ** 2 + rec.column("obs_y") ** 2 + rec.column("obs_theta") ** 2)
     window = rec.t >= rec.t[-1] - RMS_WINDOW
-    nearest = np.stack([_nearest_present(rec.values[r, :, 0:2]) for r in range(len(rec.t))])
+    standing = standing_positions(rec)
+    nearest = np.stack([_nearest_present(standing[r]) for r in range(len(rec.t))])
     robots: dict[str, Any] = {}
     here = recorded(rec)
     margins: dict[float, float] = {}  # by delay: a generated formation's robots share a few
@@ -223,7 +244,7 @@ def _summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, 
         "dt": sc.dt,
         "robots": robots,
         "min_distance": float(np.nanmin(nearest)) if np.isfinite(nearest).any() else None,
-        "closest_approach": _closest_approach(rec, nearest),
+        "closest_approach": _closest_approach(standing, rec, nearest),
         "two_delta": 2 * sc.delta,
         # Any two robots on the path, not only parent and child: on a closed path robots far apart may meet.
         "closest_pair": _closest_pair(sc),

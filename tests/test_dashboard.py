@@ -116,7 +116,7 @@ def test_many_robots_use_a_kd_tree_with_the_same_answer() -> None:
     assert big == set(zip(a.tolist(), b.tolist(), strict=True)) and big
 
 
-def test_the_model_counts_close_pairs_and_leaves_dead_robots_out() -> None:
+def test_the_model_counts_close_pairs_with_dead_robots_bodies_and_leaves_finished_ones_out() -> None:
     m = SwarmModel({"m": None, "s1": "m", "s2": "s1"}, 0.1)
     now = 100.0
     for rid, x in (("m", 0.0), ("s1", 0.15), ("s2", 0.3)):
@@ -124,7 +124,11 @@ def test_the_model_counts_close_pairs_and_leaves_dead_robots_out() -> None:
         m.on_status(rid, None, alive=True, ever_alive=True)
     pairs, flag = m.update_close_pairs(now)
     assert m.close_now == 2 and flag.tolist() == [True, True, True]
-    m.on_status("s2", None, alive=False, ever_alive=True)  # s2 died where it stood
+    m.on_status("s2", None, alive=False, ever_alive=True)  # s2 died where it stood: its body is still there
+    assert m.states(now)[2] == "dead"
+    pairs, flag = m.update_close_pairs(now)
+    assert pairs.tolist() == [[0, 1], [1, 2]] and flag.tolist() == [True, True, True]
+    m.on_status("s2", status("s2", "s1", 10, state="done"), alive=False, ever_alive=True)  # its run is over
     pairs, flag = m.update_close_pairs(now)
     assert pairs.tolist() == [[0, 1]] and flag.tolist() == [True, True, False]
     assert m.close_max == 2

@@ -211,3 +211,25 @@ def test_a_wall_time_not_known_is_said_so() -> None:
     from launch.sim_cmd import wall_text
 
     assert (wall_text(float("nan")), wall_text(None), wall_text(1.234)) == ("not known", "not known", "1.23 s")
+
+
+def test_a_dead_robots_body_counts_in_the_closest_approach() -> None:
+    """s2 dies at tick 2 at x = 1.0; s1 later drives through that spot: the run's closest approach is there."""
+    from swarm.record import Records, standing_positions, summarize
+
+    sc = load_scenario("paper")
+    ticks = 6
+    vals = np.full((ticks, 3, len(COLUMNS) - 2), 0.0)
+    vals[:, 0, 0] = -5.0  # m far away
+    vals[:, 1, 0] = np.linspace(0.0, 1.25, ticks)  # s1 passes x = 1.0 at tick 4
+    vals[:, 2, 0] = 1.0
+    vals[3:, 2] = np.nan  # s2: no rows after its death at tick 2
+    vals[0, 1] = np.nan  # s1 joined at tick 1: no position before
+    rec = Records(t=np.arange(ticks) * DT, values=vals, ids=IDS)
+    xy = standing_positions(rec)
+    assert np.isnan(xy[0, 1]).all() and xy[5, 2].tolist() == [1.0, 0.0]
+    summary = summarize(sc, rec, 0.0)
+    near = summary["closest_approach"]
+    assert (near["robots"], near["t"], near["distance"], near["last_recorded"]) == (["s1", "s2"], 4 * DT, 0.0,
+                                                                                   {"s2": 2 * DT})
+    assert summary["robots"]["s2"]["min_distance"] == 0.0

@@ -275,6 +275,9 @@ def test_a_record_cut_short_or_with_lines_lost_is_named(sim_run: Path, tmp_path:
         "first, or its file was cut short; its final figures are those of its last tick",
         "warning: s2's record lacks 201 of the 2000 recorded ticks (t = 10 to 11.99 s, and 1 more gap): ticks it "
         "did not run (it died and was restarted, or fell behind and skipped them), or lines missing from its file",
+        # s1's body is taken to stand where it was last recorded, which s2 passes (here s1 ran on, in the sim)
+        "warning: s1 and s2 came within 0.0883 m of each other at t = 9.37 s, s1 where it was last recorded "
+        "(t = 6.39 s), closer than 2 delta (0.2 m)",
     ]
     # A robot's final figures are those of its own last tick (a lockstep run stopped by Ctrl-C ends each robot at
     # a tick of its own: they read null when they were taken at the others' last tick).

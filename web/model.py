@@ -53,6 +53,9 @@ STATE_STYLE = {"ok": "#2f9e44", "hold": "#b08800", "stale": "#e8890c", "lost": "
                "dead": "#c92a2a", "failed": "#c92a2a", "stopped": "#868e96", "done": "#868e96", "waiting": "#adb5bd",
                NO_ROUTER: "#862e9c"}
 DEAD_STATES = ("dead", *LEAVING_STATES, "waiting")  # drawn grey
+# Of those, the robots whose bodies stand among the running ones (an obstacle, where they died or were stopped):
+# not the ones whose run is over, nor those that never started.
+OFF_FIELD_STATES = ("done", "waiting")
 
 
 # --- colours -------------------------------------------------------------------------------------------
@@ -519,12 +522,13 @@ class SwarmModel:
 
     def update_close_pairs(self, now: float, q: np.ndarray | None = None, ok: np.ndarray | None = None,
                            states: list[str] | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """The pairs closer than 2 delta among robots that are not dead, and (N,) whether each is in one."""
+        """The pairs closer than 2 delta among the robots on the field (a dead robot's body included: it stays
+        where it died), and (N,) whether each is in one."""
         if q is None or ok is None:
             q, ok = self.poses()
         xy = q[:, :2].copy()
-        dead = np.array([s in DEAD_STATES for s in (states or self.states(now))], dtype=bool)
-        xy[dead | ~ok] = np.nan
+        off = np.array([s in OFF_FIELD_STATES for s in (states or self.states(now))], dtype=bool)
+        xy[off | ~ok] = np.nan
         pairs = close_pairs(xy, self.delta)
         flag = np.zeros(len(self.tracks), dtype=bool)
         flag[pairs.ravel()] = True
