@@ -19,8 +19,8 @@ from rich.live import Live
 from rich.markup import escape
 
 from launch.alive import AlreadyRunning, alive_robots
+from launch.out_dir import Stopped, staged_results, temporary_run_dir
 from launch.out_dir import prepare as prepare_out_dir
-from launch.out_dir import staged_results, temporary_run_dir
 from launch.processes import Children
 from launch.results import LAUNCH_KEYS, robot_files, write_results
 from launch.sim_cmd import available_memory, error_console, formation_warnings, wide_console, write_plots
@@ -265,6 +265,8 @@ class Launch:
 
     def start_robots(self) -> None:
         for rid in self.sc.tree.ids:
+            if self.stop_requested:  # Ctrl-C while a large formation starts: no more of it
+                return
             if rid in self.args.skip:
                 continue
             self.robots[rid] = self.start_robot(rid)
@@ -286,9 +288,10 @@ class Launch:
             return
         host = self.args.dashboard_host
         url = f"http://{f'[{host}]' if ':' in host else host}:{self.args.dashboard_port}"
-        if self.children.wait_for_line(self.dashboard, "dashboard ready", DASHBOARD_START_TIMEOUT):
+        if self.children.wait_for_line(self.dashboard, "dashboard ready", DASHBOARD_START_TIMEOUT,
+                                       given_up=lambda: self.stop_requested):
             print(f"dashboard: {url}", flush=True)
-        else:
+        elif not self.stop_requested:
             self.errors.print(f"[yellow]the dashboard did not start:[/] {escape(self.dashboard.tail(2))}")
 
     def start_robot(self, rid: str, start_pose: str | None = None, log_name: str | None = None,
@@ -771,21 +774,24 @@ def run(args: argparse.Namespace) -> int:
     code = 0
     refused = False  # before any robot started: nothing to say of --out
     try:
-        launch.start_router()
-        launch.open_watch()
-        launch.start_dashboard()
-        launch.start_clock()
-        launch.start_robots()
-        launch.show_dashboard()
+        # A stop signal during the start-up ends it there: in lockstep the robots would otherwise run seconds of
+        # swarm time while the dashboard comes up.
+        for step in (launch.start_router, launch.open_watch, launch.start_dashboard, launch.start_clock,
+                     launch.start_robots, launch.show_dashboard):
+            if launch.stop_requested:
+                break
+            step()
         n = len(launch.robots)
-        console.print(f"swarm {sc.name}: {n} robot{'' if n == 1 else 's'}, clock {args.clock}, "
-                      f"router {', '.join(launch.endpoints)}; Ctrl-C stops")
+        if not launch.stop_requested:
+            console.print(f"swarm {sc.name}: {n} robot{'' if n == 1 else 's'}, clock {args.clock}, "
+                          f"router {', '.join(launch.endpoints)}; Ctrl-C stops")
         if "operator" in launch.client_files:
             op = launch.client_files["operator"]
             gone = " (removed when this run ends: use --out DIR to keep it)" if launch.tmp is not None else ""
             print(f"operator's credentials: {op}{gone}\n  e.g. swarm fault --clear --swarm {sc.name} "
                   f"--connect {launch.endpoints[0]} --credentials {op}", file=sys.stderr, flush=True)
-        launch.watch()
+        if not launch.stop_requested:
+            launch.watch()
         if launch.stop_requested:
             console.print("stopping")
             code = 128 + (stopped_by[0] if stopped_by else signal.SIGINT)  # the shell's convention: 130 for Ctrl-C
@@ -800,14 +806,29 @@ def run(args: argparse.Namespace) -> int:
         launch.children.stop(list(launch.robots.values()))
         wall = time.perf_counter() - t0
         wrote_nothing_said = False
+        # The run is over: a stop signal now stops the writing of its results (the earlier run's stay in --out).
+        # Under the commands' default handlers staged_results does that without leaving a file half written.
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
         try:
             summary = launch.finish(wall)
+        except (KeyboardInterrupt, Stopped) as exc:
+            signum = exc.signum if isinstance(exc, Stopped) else signal.SIGINT
+            report = ["swarm", "report", *scenario_options_argv(args), str(args.out), "--out", str(args.out)]
+            join = "" if args.out is None else f" (`{shlex.join(report)}` joins them)"
+            errors.print(f"swarm: stopped by {signal.Signals(signum).name} while writing the run's results: none "
+                         f"written; the robots' own records are in {escape(str(launch.run_dir / 'robots'))}"
+                         f"{escape(join)}")
+            summary, code = None, 128 + signum
+            wrote_nothing_said = True
         except (OSError, ValueError) as exc:  # a full disk, a record cut short: the robots' files stay
             errors.print(f"swarm: --out {args.out}: cannot write the run's results ({escape(str(exc))}); the "
                          f"robots' own records are in {launch.run_dir / 'robots'}")
             summary, code = None, code or 1
             wrote_nothing_said = True
         finally:
+            for sig in stop_signals:  # its clean-up is done in order, whatever comes
+                signal.signal(sig, on_signal)
             launch.cleanup()
             for sig, handler in old.items():
                 signal.signal(sig, handler)
@@ -820,7 +841,8 @@ def run(args: argparse.Namespace) -> int:
             console.print(skipped_records_note(elsewhere, scenario_options_argv(args), args.out))
     elif args.out is not None and not wrote_nothing_said and not refused:
         # Said even under --quiet: the folder the user asked for holds no results.
-        why = "it starts none: --skip" if len(set(args.skip)) == len(sc.tree.ids) else "none ran one"
+        why = "it starts none: --skip" if len(set(args.skip)) == len(sc.tree.ids) else \
+            "stopped before any did" if launch.stop_requested else "none ran one"
         errors.print(f"[yellow]warning:[/] no trajectory.csv or summary.json in --out {escape(str(args.out))}: no "
                      f"robot of this launcher recorded a tick ({why}); the logs are in "
                      f"{escape(str(args.out / 'logs'))}")

@@ -118,11 +118,16 @@ class Stopped(BaseException):
         self.signum = signum
 
 
+def _stop(signum: int) -> BaseException:
+    """What a stop signal raises: KeyboardInterrupt for Ctrl-C, as Python does, Stopped for the others."""
+    return KeyboardInterrupt() if signum == signal.SIGINT else Stopped(signum)
+
+
 class _StopSignals:
-    """Within it, SIGTERM and SIGHUP raise Stopped until ``hold()``, and after it wait for its end: a stop a
-    moment later is better than results half moved into place, or a staging folder half removed. Only where
-    they are at their default: nohup's ignored SIGHUP stays ignored, and ``swarm launch``'s handlers, which stop
-    its run and then write its results, stay its own."""
+    """Within it, SIGTERM and SIGHUP raise Stopped, and Ctrl-C KeyboardInterrupt, until ``hold()``, and after it
+    wait for its end: a stop a moment later is better than results half moved into place, or a staging folder
+    half removed. Only where they are at their default: nohup's ignored SIGHUP stays ignored, and ``swarm
+    launch``'s handlers, which stop its run and then write its results, stay its own until that writing."""
 
     def __init__(self) -> None:
         self.held = False
@@ -131,13 +136,14 @@ class _StopSignals:
 
     def __enter__(self) -> _StopSignals:
         if threading.current_thread() is threading.main_thread():  # (the only thread that may set handlers)
-            self.old = {sig: signal.signal(sig, self._on_signal) for sig in STOP_SIGNALS
-                        if signal.getsignal(sig) == signal.SIG_DFL}
+            defaults = {sig: signal.SIG_DFL for sig in STOP_SIGNALS} | {signal.SIGINT: signal.default_int_handler}
+            self.old = {sig: signal.signal(sig, self._on_signal) for sig, default in defaults.items()
+                        if signal.getsignal(sig) == default}
         return self
 
     def _on_signal(self, signum: int, frame: FrameType | None) -> None:
         if not self.held:
-            raise Stopped(signum)
+            raise _stop(signum)
         self.pending.append(signum)
 
     def hold(self) -> None:
@@ -147,7 +153,7 @@ class _StopSignals:
         for sig, handler in self.old.items():
             signal.signal(sig, handler)
         if self.pending and kind is None:
-            raise Stopped(self.pending[0])
+            raise _stop(self.pending[0])
 
 
 @contextlib.contextmanager

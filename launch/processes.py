@@ -11,7 +11,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -93,9 +93,11 @@ class Children:
         self.items.append(child)
         return child
 
-    def wait_for_line(self, child: Child, text: str, timeout: float) -> bool:
+    def wait_for_line(self, child: Child, text: str, timeout: float,
+                      given_up: Callable[[], bool] = lambda: False) -> bool:
+        """Whether ``child`` wrote ``text`` within ``timeout`` s (False as soon as it exits or ``given_up()``)."""
         end = time.monotonic() + timeout
-        while time.monotonic() < end:
+        while time.monotonic() < end and not given_up():
             if text in child.log_path.read_text(errors="replace"):
                 return True
             if child.proc.poll() is not None:

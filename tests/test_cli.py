@@ -14,7 +14,7 @@ import pytest
 
 from launch.cli import build_parser
 from launch.cli import main as swarm_main
-from tests.procs import ROOT, env, stopped_while_writing
+from tests.procs import ROOT, env, free_port, stopped_while_writing, swarm_cmd
 
 
 @pytest.mark.parametrize(
@@ -340,6 +340,29 @@ def test_a_sim_stopped_by_a_signal_while_writing_leaves_the_earlier_results_whol
     assert res.stderr.strip().splitlines() == [f"swarm: stopped by {sig.name}"], res.stderr
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert sorted(before) == ["summary.json", "trajectory.csv"]
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_a_launch_stopped_while_writing_its_results_leaves_the_earlier_ones_and_says_so(
+        tmp_path: Path, sig: signal.Signals) -> None:
+    """Once the run is over, a stop signal stops the writing of its results (the figures of --plot take seconds):
+    it used to be taken for the run's own Ctrl-C, and the launch wrote everything and exited 0."""
+    out = tmp_path / "a"
+    argv = ["launch", "paper", "--clock", "lockstep", "--duration", "1", "--no-dashboard", "--quiet",
+            "--listen", f"tcp/127.0.0.1:{free_port()}", "--out", str(out)]
+    first = subprocess.run(swarm_cmd(*argv), capture_output=True, text=True, timeout=120, env=env(), cwd=ROOT)
+    assert first.returncode == 0 and (out / "summary.json").exists(), first.stderr
+    argv[argv.index("--listen") + 1] = f"tcp/127.0.0.1:{free_port()}"
+    res = stopped_while_writing("launch.launch_cmd", "write_results", sig, [*argv[:5], "2", *argv[6:]])
+    assert res.returncode == 128 + sig, res
+    assert res.stderr.strip().splitlines()[-1] == (
+        f"swarm: stopped by {sig.name} while writing the run's results: none written; the robots' own records are "
+        f"in {out / 'robots'} (`swarm report paper --duration 2.0 {out} --out {out}` joins them)"), res.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["logs", "robots"]  # (a launch clears --out as it starts)
+    assert len((out / "robots" / "m.csv").read_text().splitlines()) == 200  # the new run's own records are there
+    joined = subprocess.run(swarm_cmd("report", "paper", "--duration", "2.0", str(out), "--out", str(out), "--quiet"),
+                            capture_output=True, text=True, timeout=120, env=env(), cwd=ROOT)
+    assert joined.returncode == 0 and len((out / "trajectory.csv").read_text().splitlines()) == 601, joined.stderr
 
 
 def test_a_stop_signal_the_caller_ignores_stays_ignored(tmp_path: Path) -> None:
