@@ -50,7 +50,7 @@ from swarm.options import (
 from swarm.record import COLUMNS
 from swarm.scenario import Scenario, robot_fault_problem
 from swarm.tick import tick_time
-from web import DEFAULT_HOST, DEFAULT_PORT
+from web import DEFAULT_HOST, DEFAULT_PORT, listen_problem
 
 ROUTER_START_TIMEOUT = 10.0
 MAX_RESTARTS = 5  # per robot (restart = true): one that keeps dying is a failure, not restarted forever
@@ -292,7 +292,8 @@ class Launch:
                                        given_up=lambda: self.stop_requested):
             print(f"dashboard: {url}", flush=True)
         elif not self.stop_requested:
-            self.errors.print(f"[yellow]the dashboard did not start:[/] {escape(self.dashboard.tail(2))}")
+            why = self.dashboard.tail(2).removeprefix("swarm: ").removeprefix("dashboard: ")
+            self.errors.print(f"[yellow]the dashboard did not start:[/] {escape(why)}")
 
     def start_robot(self, rid: str, start_pose: str | None = None, log_name: str | None = None,
                     start_tick: int | None = None) -> Any:
@@ -732,6 +733,11 @@ def run(args: argparse.Namespace) -> int:
         return 2
     args.dashboard_port = DEFAULT_PORT if args.dashboard_port is None else args.dashboard_port
     args.dashboard_host = DEFAULT_HOST if args.dashboard_host is None else args.dashboard_host
+    taken = None if args.no_dashboard else listen_problem(args.dashboard_host, args.dashboard_port)
+    if taken is not None:  # before anything starts: a run without the dashboard asked for is not this one
+        fix = "another --dashboard-port" if taken[1] == "port" else "another --dashboard-host"
+        errors.print(f"swarm: the dashboard cannot listen: {escape(taken[0])}; choose {fix}, or --no-dashboard")
+        return 2
     args.speed = 1.0 if args.speed is None else args.speed
     args.window = LOCKSTEP_WINDOW if args.window is None else args.window
     if args.zenoh_config is not None:

@@ -459,3 +459,18 @@ def test_an_out_folder_that_is_a_file_is_called_one(cmd: list[str], tmp_path: Pa
     assert swarm_main([*cmd, "--out", str(tmp_path / "a-file")]) == 2
     assert capsys.readouterr().err.strip() == f"swarm: --out {tmp_path / 'a-file'}: is a file, not a folder"
     assert (tmp_path / "a-file").read_text() == "mine"
+
+
+def test_a_launch_whose_dashboard_port_is_taken_is_refused_before_it_starts(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        assert swarm_main(["launch", "paper", "--dashboard-port", str(port), "--out", str(tmp_path / "a")]) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"swarm: the dashboard cannot listen: port {port} of 127.0.0.1 is in use; choose another --dashboard-port, "
+        "or --no-dashboard")
+    assert not (tmp_path / "a").exists()  # nothing started, no folder made

@@ -226,6 +226,32 @@ def test_a_dashboard_fault_option_is_checked_against_the_formation() -> None:
     assert found.initial_faults == {"*": (0.5, 0.0, 0.0)}
 
 
+@pytest.mark.parametrize("option", [["--robots", "4"], ["--topology", "tree"], ["--duration", "5"], ["--dt", "0.02"]])
+def test_a_dashboard_without_scenario_refuses_the_scenarios_options(option: list[str]) -> None:
+    import argparse
+
+    from web.dashboard import add_dashboard_options, dashboard_from_args
+
+    p = argparse.ArgumentParser()
+    add_dashboard_options(p)
+    with pytest.raises(ValueError, match=rf"^{option[0]} describes the swarm's scenario: give its SCENARIO too"):
+        dashboard_from_args(p.parse_args(option))
+
+
+def test_a_dashboard_port_or_host_it_cannot_listen_on_is_named() -> None:
+    import socket
+
+    from web import listen_problem
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        assert listen_problem("127.0.0.1", port) == (f"port {port} of 127.0.0.1 is in use", "port")
+    assert listen_problem("127.0.0.1", port) is None
+    assert listen_problem("192.0.2.1", port) == ("192.0.2.1 is not an address of this machine", "host")  # (TEST-NET-1)
+
+
 def test_fault_controls_publish_one_full_spec_per_change_and_clear() -> None:
     sent: list[tuple[str, dict[str, object]]] = []
     fc = FaultControls(["*", "m->s1", "s1->s2"], {}, lambda c, a: sent.append((c, a)) is None)

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import socket
 import sys
 import threading
 import time
@@ -25,6 +24,7 @@ from launch.zenoh_config import DEFAULT_ENDPOINT, LoginRefusedError, client_conf
 from swarm.faults import FaultSpec
 from swarm.messages import (
     CONTROL_COMMANDS,
+    LEAVING_STATES,
     ControlMessage,
     Rejected,
     control_key,
@@ -33,7 +33,7 @@ from swarm.messages import (
     pose_key,
 )
 from swarm.scenario import Scenario
-from web import DEFAULT_HOST, DEFAULT_PORT
+from web import DEFAULT_HOST, DEFAULT_PORT, listen_problem
 from web.model import SwarmModel, initial_link_values
 
 FRAME_HZ = 20.0
@@ -41,17 +41,6 @@ GUI_HZ = 5.0
 TRAIL_HZ = 2.0  # the full trails (20 s of every robot) are most of the scene's bytes; their newest part is every frame
 RETRY = 1.0  # s between attempts to reach the router
 FIRST_OPEN_WAIT = 1.0  # s the first attempt may take before the page comes up
-
-
-def port_free(host: str, port: int) -> bool:
-    """Whether ``host:port`` can be bound now (viser would silently move to the next port otherwise)."""
-    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind((host, port))
-        except OSError:
-            return False
-    return True
 
 
 class Dashboard:
@@ -86,6 +75,7 @@ class Dashboard:
         self.stats_every = stats_every
         self.server: Any = None
         self.frame_seconds = 0.0
+        self.foreign: set[str] = set()  # robots on the wire that the scenario given does not have
 
     # --- Zenoh ---
 
@@ -178,17 +168,28 @@ class Dashboard:
         if self.watch is None:
             return
         up = self.watch.check_router()
-        if up is not None:
-            where = ", ".join(self.connect)
-            print(f"dashboard: the Zenoh router at {where} is back" if up else
-                  f"dashboard: lost its Zenoh router at {where}: robots show 'no router' until it is back", flush=True)
         now = time.monotonic()
         with self.watch.lock:
             views = [(v.id, v.status, v.alive, v.ever_alive, self.watch.unreachable(v, now))
                      for v in self.watch.robots.values()]
+        if up is not None:
+            where = ", ".join(self.connect)
+            ended = bool(views) and all(st is not None and st.state in LEAVING_STATES for _, st, *_ in views)
+            print(f"dashboard: the Zenoh router at {where} is back" if up else
+                  f"dashboard: the run has ended and its Zenoh router at {where} went with it (Ctrl-C closes the "
+                  "dashboard)" if ended else
+                  f"dashboard: lost its Zenoh router at {where}: robots show 'no router' until it is back", flush=True)
         for rid, status, alive, ever, unreachable in views:
             self.model.on_status(rid, status, alive, ever, unreachable)
             self.subscribe(rid)
+        foreign = [rid for rid, *_ in views if self.sc is not None and rid not in self.sc.tree.ids
+                   and rid not in self.foreign]
+        if foreign and self.sc is not None:
+            if not self.foreign:  # said once: a scenario that is not the swarm's draws the wrong path too
+                print(f"swarm: warning: swarm {self.swarm} has robot {foreign[0]}, which scenario {self.sc.name} "
+                      "does not: give the dashboard the swarm's own SCENARIO (and its --robots, --duration), or "
+                      "none, to draw the robots as found on the wire", file=sys.stderr, flush=True)
+            self.foreign.update(foreign)
 
     # --- the loop ---
 
@@ -198,9 +199,11 @@ class Dashboard:
         from web.panel import Panel
         from web.scene import Scene
 
-        if not port_free(self.host, self.port):
-            print(f"swarm: dashboard: cannot listen on {self.host}:{self.port} (in use?); choose another with "
-                  "--port/--dashboard-port", file=sys.stderr, flush=True)
+        problem = listen_problem(self.host, self.port)
+        if problem is not None:
+            what = "--port/--dashboard-port" if problem[1] == "port" else "--host/--dashboard-host"
+            print(f"swarm: dashboard: cannot listen: {problem[0]}; choose another with {what}", file=sys.stderr,
+                  flush=True)
             return 3
         # The first try before the page exists: a refused login ends here in one line, not after "ready"; a
         # router that takes longer to answer is waited for with the page up.
@@ -297,7 +300,7 @@ class Dashboard:
 
 def add_dashboard_options(p: argparse.ArgumentParser) -> None:
     from swarm.formation import TOPOLOGIES
-    from swarm.options import count, endpoint, port, swarm_name
+    from swarm.options import count, endpoint, port, positive_float, swarm_name
 
     p.add_argument("scenario", nargs="?", metavar="SCENARIO",
                    help="the running swarm's scenario (file or built-in name); without it the robots and their "
@@ -321,7 +324,7 @@ def add_dashboard_options(p: argparse.ArgumentParser) -> None:
                    "without them would send their delay, jitter or drop away); without a SCENARIO a link's own fault "
                    "shows once the link is seen")
     p.add_argument("--no-labels", action="store_true", help="do not label the robots in the scene")
-    p.add_argument("--stats", type=float, default=0.0, metavar="S",
+    p.add_argument("--stats", type=positive_float, default=0.0, metavar="S",
                    help="print the dashboard's frame rate, frame time and CPU every S seconds")
     security = _security()
     if security is not None:
@@ -342,6 +345,12 @@ def dashboard_from_args(args: argparse.Namespace) -> Dashboard:
     from swarm.options import scenario_from_args
     from swarm.scenario import builtin_names, fault_option, load_scenario
 
+    if not args.scenario:  # an option that would change nothing is refused: the user meant something by it
+        given = next((o for o in ("robots", "topology", "branching", "duration", "dt") if getattr(args, o) is not None),
+                     None)
+        if given is not None:
+            raise ValueError(f"--{given} describes the swarm's scenario: give its SCENARIO too (without one, the "
+                             "robots are taken from the wire as they are)")
     sc = scenario_from_args(args) if args.scenario else None
     try:
         faults = [fault_option(f, sc.tree) if sc else parse_fault(f) for f in args.fault]
