@@ -25,6 +25,16 @@ def alive_robots(session: Any, swarm: str, robot: str = "*") -> set[str]:
     return alive
 
 
+def alive_swarms(session: Any) -> set[str]:
+    """The names of the swarms with a robot's token up at the router (those this login may see)."""
+    names = set()
+    for reply in session.liveliness().get(alive_key("*", "*"), timeout=ALIVE_TIMEOUT):
+        parts = str(reply.ok.key_expr).split("/") if reply.ok is not None else []
+        if len(parts) == 4 and parts[0] == "swarm" and parts[2] == "alive":
+            names.add(parts[1])
+    return names
+
+
 def still_alive(session: Any, swarm: str, robot: str, wait: float) -> bool:
     """Whether ``robot``'s token is up and stays up for ``wait`` s (the token of a process that just died goes
     when the router notices: at once when its connection closes, within a lease when it hung)."""

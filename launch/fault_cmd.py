@@ -10,7 +10,7 @@ from typing import Any
 
 import zenoh
 
-from launch.alive import alive_robots
+from launch.alive import alive_robots, alive_swarms
 from launch.security import DASHBOARD, OPERATOR, SecurityError, add_client_options, client_options_extra
 from launch.zenoh_config import (
     DEFAULT_ENDPOINT,
@@ -79,7 +79,9 @@ def swarm_problem(session: zenoh.Session, swarm: str, link: str | None, routers:
     pair = None if link is None else split_link(link)
     alive, parents = live_parents(session, swarm, with_status=pair is not None)
     if not alive:
-        return f'no robot of swarm "{swarm}" is alive at {", ".join(routers)}', 3
+        others = sorted(alive_swarms(session) - {swarm})
+        there = f' (swarm{"s" if len(others) > 1 else ""} {", ".join(others)} there: --swarm NAME)' if others else ""
+        return f'no robot of swarm "{swarm}" is alive at {", ".join(routers)}{there}', 3
     if pair is None:
         return None
     silent = sorted(rid for rid in pair if rid in alive and rid not in parents)

@@ -93,9 +93,12 @@ def fault(swarm: Swarm, *args: str) -> subprocess.CompletedProcess[str]:
         (["m->s2:drop=0.3"], 2,
          'swarm fault: "m->s2" is not a link of the running swarm "paper" (s2\'s parent is s1)'),
         (["m->s9:drop=0.3"], 2, 'swarm fault: "m->s9": "s9" is not a live robot of swarm "paper"'),
-        (["--swarm", "nosuch", "m->s1:drop=0.3"], 3, 'swarm fault: no robot of swarm "nosuch" is alive at {ep}'),
-        (["--swarm", "nosuch", "*:drop=0.3"], 3, 'swarm fault: no robot of swarm "nosuch" is alive at {ep}'),
-        (["--swarm", "nosuch", "--clear"], 3, 'swarm fault: no robot of swarm "nosuch" is alive at {ep}'),
+        (["--swarm", "nosuch", "m->s1:drop=0.3"], 3,
+         'swarm fault: no robot of swarm "nosuch" is alive at {ep} (swarm paper there: --swarm NAME)'),
+        (["--swarm", "nosuch", "*:drop=0.3"], 3,
+         'swarm fault: no robot of swarm "nosuch" is alive at {ep} (swarm paper there: --swarm NAME)'),
+        (["--swarm", "nosuch", "--clear"], 3,
+         'swarm fault: no robot of swarm "nosuch" is alive at {ep} (swarm paper there: --swarm NAME)'),
         # A wildcard would reach every swarm on the router, this one included; an empty name is no Zenoh key.
         (["--swarm", "*", "*:drop=0.3"], 2, 'swarm fault: argument --swarm: "*" may not contain "/", "*", "$", "#", '
          '"?" or spaces (it is part of a Zenoh key) (see swarm fault --help)'),
