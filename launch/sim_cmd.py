@@ -37,7 +37,16 @@ def formation_warnings(sc: Scenario) -> list[str]:
     process that loads the scenario."""
     slow = reference_stops(sc.reference, sc.duration, sc.dt)
     pair = closest_pair_warning(sc.reference, sc.tree.ids, sc.tree.total_delay(), sc.delta, sc.duration)
-    return [*sc.warnings, *(w for w in (slow, pair) if w)]
+    return [*(w for w in (ticks_warning(sc),) if w), *sc.warnings, *(w for w in (slow, pair) if w)]
+
+
+def ticks_warning(sc: Scenario) -> str | None:
+    """A warning if the duration is no whole number of ticks: the run has round(duration / dt) of them."""
+    run = sc.ticks * sc.dt
+    if math.isclose(run, sc.duration, rel_tol=1e-9, abs_tol=1e-12):
+        return None
+    return (f"duration {sc.duration:g} s is not a whole number of ticks of dt = {sc.dt:g} s: the run has "
+            f"{sc.ticks} ticks, {run:.12g} s")
 
 
 def error_console() -> Console:

@@ -107,13 +107,16 @@ def closest_pair_on_path(
 def closest_pair_warning(
     ref: Reference, ids: Sequence[str], total_delays: Array, delta: float, horizon: float
 ) -> str | None:
-    """A warning if two robots come within 2 delta of each other on the path (``closest_pair_on_path``)."""
+    """A warning if two robots come within 2 delta of each other on the path (``closest_pair_on_path``); None for
+    two with the same total delay, which the scenario's loader warns about already (they meet everywhere)."""
     pair = closest_pair_on_path(ref, ids, total_delays, horizon)
     if pair is None or pair[2] > 2.0 * delta:
         return None
     a, b, sep = pair
     d = {r: float(x) for r, x in zip(ids, total_delays, strict=True)}
     gap = abs(d[a] - d[b])
+    if gap == 0.0:
+        return None
     period = f" (the path's period is {ref.period:.2f} s)" if ref.period is not None else ""
     return (f"robots {a} and {b} come within {sep:.3f} m of each other on the path (2 delta = {2 * delta:g} m): their "
             f"total delays behind the root differ by {gap:g} s{period}")

@@ -135,6 +135,24 @@ def test_robots_that_would_meet_on_the_path_are_warned_about(tmp_path: Path,
     assert pair["robots"] == ["m", "s21"] and pair["margin"] == pytest.approx(0.0118 - 0.2, abs=1e-3)
 
 
+def test_a_duration_of_no_whole_number_of_ticks_is_warned_about(tmp_path: Path,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    assert swarm_main(["sim", "paper", "--duration", "1.234", "--dt", "0.1", "--quiet", "--out", str(tmp_path)]) == 0
+    assert capsys.readouterr().err.splitlines() == [
+        "warning: duration 1.234 s is not a whole number of ticks of dt = 0.1 s: the run has 12 ticks, 1.2 s"]
+    assert swarm_main(["sim", "paper", "--duration", "0.3", "--dt", "0.1", "--quiet", "--out", str(tmp_path)]) == 0
+    assert capsys.readouterr().err == ""  # 3 ticks (0.1 * 3 is not 0.3 in floating point)
+
+
+def test_robots_of_the_same_total_delay_get_one_warning(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    text = (ROOT / "swarm" / "scenarios" / "paper.toml").read_text()
+    (tmp_path / "same.toml").write_text(text.replace('parent = "s1"', 'parent = "m"'))  # s2 beside s1, 3 s behind m
+    assert swarm_main(["sim", str(tmp_path / "same.toml"), "--duration", "1", "--quiet", "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err == ["warning: robots s1 and s2 have the same total delay behind the root: they converge onto the "
+                   "same point"], err
+
+
 @pytest.mark.parametrize("argv", [["launch", "paper", "--listen", "foo"], ["launch", "paper", "--connect", "tcp 1"],
                                   ["fault", "--connect", "127.0.0.1:7447", "*:drop=0.1"],
                                   ["dashboard", "--connect", "localhost"]])
