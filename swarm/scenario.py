@@ -662,6 +662,9 @@ def load_scenario(spec: str | Path) -> Scenario:
             raise ScenarioError(
                 f"{spec}: no such file, and not a built-in scenario ({', '.join(builtin_names())})"
             ) from None
+        except IsADirectoryError:  # (swarm report's FOLDER given first, without the SCENARIO before it)
+            raise ScenarioError(f"{spec}: a folder, not a scenario: SCENARIO is a TOML file or a built-in name "
+                                f"({', '.join(builtin_names())})") from None
         except OSError as exc:
             raise ScenarioError(f"{spec}: cannot read ({exc.strerror})") from None
         source = str(spec)

@@ -617,8 +617,9 @@ def test_missing_file(tmp_path: Path) -> None:
     assert msg == f"{p}: no such file, and not a built-in scenario (paper)"
     with pytest.raises(ScenarioError, match=r"^nope: no such file, and not a built-in scenario"):
         load_scenario("nope")
-    with pytest.raises(ScenarioError, match=r"cannot read"):
-        load_scenario(tmp_path)  # a folder
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(tmp_path)  # a folder: swarm report's FOLDER given where its SCENARIO goes
+    assert str(exc.value) == f"{tmp_path}: a folder, not a scenario: SCENARIO is a TOML file or a built-in name (paper)"
 
 
 def test_both_formation_and_robots(tmp_path: Path) -> None:
