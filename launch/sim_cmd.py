@@ -153,8 +153,11 @@ def _print_table(console: Console, summary: dict[str, Any]) -> None:
     finally:
         console.width = width
     closest = "-" if summary["min_distance"] is None else f"{summary['min_distance']:.3g} m"
+    # swarm report knows no launch's wall time (start-up included): its figure is the robots' first tick to last
+    ticking = " (the robots' first tick to their last)" if summary.get("ticking_wall_s") is not None and \
+        summary.get("ticking_wall_s") == summary["wall_time_s"] else ""
     console.print(f"closest approach {closest} (2 delta = {summary['two_delta']:.3f} m), "
-                  f"wall time {wall_text(summary['wall_time_s'])}")
+                  f"wall time {wall_text(summary['wall_time_s'])}{ticking}")
 
 
 def _print_warnings(summary: dict[str, Any]) -> None:

@@ -46,6 +46,7 @@ def test_records_from_two_hosts_give_the_runs_trajectory_summary_and_figures(sim
     assert got["counters"]["s2"]["ticks"] == 2001 and got["ticking_wall_s"] == pytest.approx(4.5)
     assert all((out / f"fig{i}.png").stat().st_size > 10_000 for i in (3, 4, 5, 6))
     assert "wrote" in res.stderr and re.search(r"│\s+s2\s+│", res.stderr)  # the summary table, on stderr
+    assert "wall time 4.50 s (the robots' first tick to their last)" in res.stderr
 
 
 def test_a_launchs_out_folder_stands_for_its_robots_folder(sim_run: Path, tmp_path: Path,
