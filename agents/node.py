@@ -389,6 +389,7 @@ class RobotNode:
                 self.reject("control_" + cmd.reason, cmd.detail)
                 continue
             if cmd.command == "reset":
+                self.event(self.swarm_now(), "reset")
                 reset = getattr(self.body, "reset", None)
                 if callable(reset):
                     reset(np.asarray(self.spec.pose))
@@ -674,6 +675,9 @@ class RobotNode:
             t = k * dt
             if clock.paused_at is not None and t >= clock.paused_at - 1e-9:
                 self.state = "paused"
+                if self.mode != "paused":  # its next tick's mode is a change again: the resume is an event too
+                    self.event(t, "paused")
+                    self.mode = "paused"
                 self.publish_status()
                 self.sleep(0.02)
                 continue

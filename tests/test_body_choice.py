@@ -3,6 +3,7 @@ unicycle; each mistake refused in one line naming the option, before the robot j
 
 from __future__ import annotations
 
+import json
 import textwrap
 from pathlib import Path
 
@@ -379,7 +380,8 @@ def test_a_body_without_reset_stays_where_it_is_at_the_swarms_reset_and_the_robo
     with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "12",
                            "--listen", ep), tmp_path / "launch.log") as proc:
         with running([sys.executable, "-m", "agents", "paper", "--duration", "12", "--id", "s2", "--connect", ep,
-                      "--connect-timeout", "30", "--body", f"{driver}:make"], log, {"APPLY_LOG": str(applied)}) as rob:
+                      "--connect-timeout", "30", "--body", f"{driver}:make", "--out", str(tmp_path / "hand")], log,
+                     {"APPLY_LOG": str(applied)}) as rob:
             deadline = time.monotonic() + 60
             while time.monotonic() < deadline and rob.poll() is None and applies() < 100:
                 time.sleep(0.1)
@@ -398,3 +400,5 @@ def test_a_body_without_reset_stays_where_it_is_at_the_swarms_reset_and_the_robo
     assert said in log.read_text(), log.read_text()
     assert rob.returncode == 0 and "Traceback" not in log.read_text(), log.read_text()
     assert applies() > at_reset + 100, (at_reset, applies())  # it went on driving after the reset
+    events = json.loads((tmp_path / "hand" / "s2.json").read_text())["events"]
+    assert [what for _, what in events].count("reset") == 1, events

@@ -760,6 +760,9 @@ def test_a_pause_longer_than_the_rest_of_the_run_does_not_end_it(tmp_path: Path)
     for rid in ("m", "s1", "s2"):
         last = float((out / "robots" / f"{rid}.csv").read_text().splitlines()[-1].split(",")[0])
         assert last == 2.99, (rid, last)
+        # The pause and the resume are in its events, as summary.json's counters give them.
+        modes = [what for _, what in json.loads((out / "robots" / f"{rid}.json").read_text())["events"]]
+        assert "paused" in modes and modes[modes.index("paused") + 1:modes.index("paused") + 2] == ["ok"], (rid, modes)
 
 
 @pytest.mark.parametrize(("policy", "event"), [("stop", "lost"), ("reattach", "reattached to m")])
