@@ -689,6 +689,30 @@ def test_faults_set_and_cleared_by_another_sender_show_on_the_sliders_and_surviv
         server.stop()
 
 
+def test_the_swarm_buttons_are_disabled_once_every_robot_has_left() -> None:
+    import viser
+
+    from web.panel import Panel
+
+    m = SwarmModel({"m": None, "s1": "m"}, 0.1)
+    server = viser.ViserServer(host="127.0.0.1", port=_free_port(), verbose=False)
+    try:
+        panel = Panel(server, m, "paper", lambda c, a: True)
+        for rid, parent in (("m", None), ("s1", "m")):
+            m.on_pose(pose(rid, 10, 0.0, 0.0), 10.0)
+            m.on_status(rid, status(rid, parent, 10), alive=True, ever_alive=True)
+        panel.update(10.0)
+        assert [b.disabled for b in panel.swarm_buttons] == [False] * 3
+        m.on_status("m", status("m", None, 10, state="done"), alive=False, ever_alive=True)
+        panel.update(10.1)
+        assert [b.disabled for b in panel.swarm_buttons] == [False] * 3  # s1 still runs
+        m.on_status("s1", status("s1", "m", 10, state="done"), alive=False, ever_alive=True)
+        panel.update(10.2)
+        assert [b.disabled for b in panel.swarm_buttons] == [True] * 3
+    finally:
+        server.stop()
+
+
 def test_faults_beyond_the_sliders_ranges_widen_them() -> None:
     import viser
 

@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from swarm.faults import FaultError, FaultSpec, parse_fault
+from swarm.messages import LEAVING_STATES
 from web.model import (
     DEAD_STATES,
     STATE_STYLE,
@@ -219,6 +220,7 @@ class Panel:
             resume = gui.add_button("Resume", icon=viser.Icon.PLAYER_PLAY, color="green")
             reset = gui.add_button("Reset", icon=viser.Icon.REFRESH, color="gray",
                                    hint="every robot back to its initial pose")
+        self.swarm_buttons = (pause, resume, reset)  # of no use once every robot has left: disabled then
         pause.on_click(lambda _: self._command("pause"))
         resume.on_click(lambda _: self._command("resume"))
         reset.on_click(lambda _: self._reset())
@@ -465,6 +467,9 @@ class Panel:
             self._restyle_plots()
         rows = m.rows(now)
         states = [str(r["state"]) for r in rows]
+        over = bool(states) and all(st in LEAVING_STATES for st in states)  # the run has ended (or every robot failed)
+        for button in self.swarm_buttons:
+            assign(button, "disabled", over)
         summary = summary_html(self.swarm, m.swarm_time(now), states, m.close_now, m.close_max)
         assign(self.summary, "content", summary)
         order = m.display_order()

@@ -46,10 +46,13 @@ def assign(handle: Any, name: str, value: Any) -> None:
         setattr(handle, name, value)  # viser's own path (and its error for a removed node)
         return
     current = getattr(props, name)
-    fast, value = _fast_value(current, value)
+    fast, stored = _fast_value(current, value)
     if not fast:
+        if type(value) in (bool, int, float) and type(current) is type(value) and current == value:
+            return  # unchanged: viser's setter would send it to every browser again
         setattr(handle, name, value)
         return
+    value = stored
     if isinstance(value, np.ndarray):
         if value.shape == current.shape:
             if np.array_equal(current, value):
