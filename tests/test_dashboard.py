@@ -238,6 +238,15 @@ def test_a_dashboard_without_scenario_refuses_the_scenarios_options(option: list
         dashboard_from_args(p.parse_args(option))
 
 
+@pytest.mark.parametrize("seconds", ["0", "-1", "nan"])
+def test_a_dashboard_stats_period_must_be_positive(seconds: str, capsys: pytest.CaptureFixture[str]) -> None:
+    from launch.cli import build_parser
+
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["dashboard", "--stats", seconds])
+    assert "argument --stats: must be > 0" in capsys.readouterr().err
+
+
 def test_a_dashboard_port_or_host_it_cannot_listen_on_is_named() -> None:
     import socket
 
