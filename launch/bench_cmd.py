@@ -23,6 +23,7 @@ from rich.markup import escape
 from rich.table import Table
 
 from launch.bench_faults import run_stopping_all, swarm_argv
+from launch.out_dir import output_file_problem
 from swarm.cli import project_root
 from swarm.record import json_text
 
@@ -151,6 +152,10 @@ class _Parts:
 
 
 def run(args: argparse.Namespace) -> int:
+    problem = None if args.json is None else output_file_problem(args.json, "--json")
+    if problem is not None:  # said before the minutes of work, not after them
+        print(f"swarm: {problem}", file=sys.stderr)
+        return 2
     root = str(project_root())
     if root not in sys.path:
         sys.path.insert(0, root)

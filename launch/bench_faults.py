@@ -474,6 +474,12 @@ def add_parser(sub: Any) -> None:
 def run(args: argparse.Namespace) -> int:
     from rich.console import Console
 
+    from launch.out_dir import output_file_problem
+
+    problem = None if args.json is None else output_file_problem(args.json, "--json")
+    if problem is not None:  # said before the minutes of work, not after them
+        print(f"swarm: {problem}", file=sys.stderr)
+        return 2
     console = Console()
     if not console.is_terminal:
         console = Console(width=170)  # a file or a pipe: the whole table, not 80 columns of it

@@ -43,6 +43,18 @@ def prepare(path: Path, stale: Sequence[str] = RESULTS) -> Path:
     return path
 
 
+def output_file_problem(path: Path, option: str) -> str | None:
+    """Why a file cannot be written at ``path`` (``option`` names it), checked before minutes of work; or None."""
+    folder = path.parent
+    if path.is_dir():
+        return f"{option} {path}: is a folder, not a file"
+    if not folder.is_dir():
+        return f"{option} {path}: no folder {folder} to write it in"
+    if not os.access(folder, os.W_OK | os.X_OK) or (path.exists() and not os.access(path, os.W_OK)):
+        return f"{option} {path}: not writable"
+    return None
+
+
 def missing_folders(path: Path) -> list[Path]:
     """``path`` and the folders above it that are not there yet, deepest first: what ``prepare`` will make."""
     return [p for p in (path, *path.parents) if not p.exists()]

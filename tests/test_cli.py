@@ -492,3 +492,13 @@ def test_a_launch_whose_dashboard_port_is_taken_is_refused_before_it_starts(
         f"swarm: the dashboard cannot listen: port {port} of 127.0.0.1 is in use; choose another --dashboard-port, "
         "or --no-dashboard")
     assert not (tmp_path / "a").exists()  # nothing started, no folder made
+
+
+@pytest.mark.parametrize("cmd", [["bench"], ["bench", "faults"]])
+def test_a_bench_json_file_that_cannot_be_written_is_refused_before_the_work(
+        tmp_path: Path, cmd: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    target = tmp_path / "nodir" / "x.json"
+    assert swarm_main([*cmd, "--json", str(target)]) == 2
+    assert capsys.readouterr().err.strip() == f"swarm: --json {target}: no folder {target.parent} to write it in"
+    assert swarm_main([*cmd, "--json", str(tmp_path)]) == 2
+    assert capsys.readouterr().err.strip() == f"swarm: --json {tmp_path}: is a folder, not a file"
