@@ -406,6 +406,12 @@ class Launch:
             view = watch.robots.get(rid)
             state = None if view is None else view.state(now)
             unseen = view is None or (view.status is None and not view.ever_alive)
+            if final and rid in self.failed and state in ("done", "stopped"):
+                # Started again by hand after its failure: its last status is what counts (the README's rule).
+                self.failed.remove(rid)
+                self.say(f"robot {rid} (--skip, started elsewhere) failed earlier but ran again and ended {state}: "
+                         "its last status counts, not a failure", "yellow")
+                continue
             if final and unseen and rid not in self.skipped_ran:
                 self.say(f"robot {rid} (--skip, started elsewhere) never joined the swarm: nothing of it reached "
                          "this router (not started, or under a login the router drops)", "yellow")

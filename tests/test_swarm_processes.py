@@ -448,6 +448,29 @@ def test_what_becomes_of_a_robot_started_by_hand_is_said_and_a_failure_fails_the
         assert re.search(r"│ +s2 │ +s1 │ +- │ +- │ +0 │ +- │ +- │", log), log[-1500:]
 
 
+def test_a_robot_started_by_hand_again_after_a_failure_is_judged_by_its_last_status(tmp_path: Path) -> None:
+    """s2 fails (refusing a --crash-at before its join), is started again and runs to the end: the launch counts
+    its last status, as the README says, and exits 0 (it kept s2 in failed, and exited 1)."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    out = tmp_path / "launch"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--skip", "s2", "--duration", "8", "--listen", ep,
+                           "--out", str(out)), tmp_path / "launch.log") as proc:
+        m_csv = out / "robots" / "m.csv"
+        assert wait_for(lambda: m_csv.exists() and m_csv.read_text().count("\n") > 100, 30)
+        hand = [sys.executable, "-m", "agents", "paper", "--duration", "8", "--id", "s2", "--connect", ep]
+        with running([*hand, "--crash-at", "0"], tmp_path / "s2-first.log") as robot:
+            assert robot.wait(timeout=60) == 4, (tmp_path / "s2-first.log").read_text()
+        assert wait_for(lambda: "failed before its first tick" in (tmp_path / "launch.log").read_text(), 10)
+        with running(hand, tmp_path / "s2.log") as robot:
+            assert robot.wait(timeout=60) == 0, (tmp_path / "s2.log").read_text()
+        proc.wait(timeout=60)
+    log = " ".join((tmp_path / "launch.log").read_text().split())
+    assert proc.returncode == 0, log[-1500:]
+    assert ("robot s2 (--skip, started elsewhere) failed earlier but ran again and ended done: its last status "
+            "counts, not a failure") in log, log[-1500:]
+    assert json.loads((out / "summary.json").read_text())["failed"] == []
+
+
 def test_a_robot_left_to_be_started_elsewhere_that_never_came_is_said(tmp_path: Path) -> None:
     """A --skip robot nobody started (or one whose every message the router dropped) left no trace but a row
     "starting" in the table, under --quiet none at all."""
