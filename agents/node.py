@@ -748,12 +748,23 @@ def _ends_with_newline(path: Path) -> bool:
         return f.read(1) == b"\n"
 
 
+class ForcedStop(BaseException):
+    """A second stop signal: raised where the main thread is, a body's apply() that never returns included (the
+    first one lets the tick end)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
 def install_stop_handlers(node_ref: list[RobotNode]) -> None:
     def on_signal(signum: int, frame: FrameType | None) -> None:
-        for n in node_ref:
-            n.stopping = True
         if not node_ref:
             raise SystemExit(128 + signum)
+        if any(n.stopping for n in node_ref):
+            raise ForcedStop(signum)
+        for n in node_ref:
+            n.stopping = True
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
@@ -789,8 +800,27 @@ def main_node(sc: Scenario, robot_id: str, **kw: Any) -> int:
         print(f"swarm: {exc}", file=sys.stderr)
         node.state = "failed"  # its last status says so: a launcher that did not start it sees no exit code
         return 4
+    except ForcedStop as exc:
+        print(f"robot {robot_id}: stopped at once by a second {signal.Signals(exc.signum).name}, in the middle of "
+              "its tick (the first waits for the tick to end, which a body's apply() or read_pose() that does not "
+              "return holds up)", file=sys.stderr)
+        node.state = "stopped"
+        return 128 + exc.signum
     finally:
         node.close()
         if node.write_error is not None:
             print(f"swarm: {node.write_error}", file=sys.stderr)
+    slow = slow_ticks_warning(node.counters, sc.dt) if node.clock_mode == "realtime" else None
+    if slow is not None:
+        print(f"robot {robot_id}: warning: {slow}", file=sys.stderr)
     return 5 if node.write_error is not None else 0
+
+
+def slow_ticks_warning(counters: RobotCounters, dt: float) -> str | None:
+    """Why a real-time robot kept up with its clock so badly, if it ran more than a tenth of its ticks late or
+    skipped more than a tenth (a loaded machine misses a few; a body too slow for dt, most)."""
+    ran, missed, skipped = counters.ticks, counters.deadline_misses, counters.skipped_ticks
+    if ran == 0 or (missed <= 0.1 * ran and skipped <= 0.1 * (ran + skipped)):
+        return None
+    return (f"it ran {ran} ticks late for {missed} of them and skipped {skipped}: its tick (control, messages and "
+            f"its body's apply()) took longer than dt = {dt:g} s; its record lacks the skipped ones")

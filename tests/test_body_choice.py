@@ -4,6 +4,7 @@ unicycle; each mistake refused in one line naming the option, before the robot j
 from __future__ import annotations
 
 import json
+import re
 import textwrap
 from pathlib import Path
 
@@ -402,3 +403,67 @@ def test_a_body_without_reset_stays_where_it_is_at_the_swarms_reset_and_the_robo
     assert applies() > at_reset + 100, (at_reset, applies())  # it went on driving after the reset
     events = json.loads((tmp_path / "hand" / "s2.json").read_text())["events"]
     assert [what for _, what in events].count("reset") == 1, events
+
+
+SLOW_OR_HANGING = '''
+import time
+
+class Driver:
+    def __init__(self, pose, pause, hang_at):
+        self.pose, self.pause, self.hang_at, self.calls = tuple(pose), pause, hang_at, 0
+
+    def read_pose(self):
+        return self.pose
+
+    def apply(self, v, omega, dt):
+        self.calls += 1
+        time.sleep(1000.0 if self.calls == self.hang_at else self.pause)
+
+
+def slow(robot, pose):
+    return Driver(pose, 0.03, 0)
+
+
+def hangs(robot, pose):
+    return Driver(pose, 0.0, 100)
+'''
+
+
+def test_a_body_too_slow_for_dt_is_said_and_one_that_hangs_stops_on_a_second_ctrl_c(tmp_path: Path) -> None:
+    """A driver whose apply() takes 30 ms at dt = 10 ms ran a third of its ticks, all late, without a word; one
+    whose apply() never returns outlived Ctrl-C and SIGTERM (the first stop waits for the tick to end)."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from tests.procs import ROOT, env, free_port, running, swarm_cmd, wait_for
+
+    (tmp_path / "drv.py").write_text(SLOW_OR_HANGING)
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "4",
+                           "--listen", ep), tmp_path / "launch.log") as proc:
+        assert wait_for(lambda: "start it with" in (tmp_path / "launch.log").read_text(), 30)
+        hand = [sys.executable, "-m", "agents", "paper", "--duration", "4", "--id", "s2", "--connect", ep]
+        slow = subprocess.run([*hand, "--body", f"{tmp_path / 'drv.py'}:slow"], capture_output=True, text=True,
+                              timeout=60, env=env(), cwd=ROOT)
+        proc.wait(timeout=60)
+    assert slow.returncode == 0, slow.stderr
+    assert re.search(r"^robot s2: warning: it ran \d+ ticks late for \d+ of them and skipped \d+: its tick "
+                     r"\(control, messages and its body's apply\(\)\) took longer than dt = 0\.01 s", slow.stderr,
+                     re.M), slow.stderr
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "20",
+                           "--listen", ep), tmp_path / "launch2.log"):
+        assert wait_for(lambda: "start it with" in (tmp_path / "launch2.log").read_text(), 30)
+        log = tmp_path / "s2.log"
+        with running([*hand, "--duration", "20", "--body", f"{tmp_path / 'drv.py'}:hangs", "--out",
+                      str(tmp_path / "hand")], log) as robot:
+            record = tmp_path / "hand" / "s2.csv"
+            assert wait_for(lambda: record.exists() and record.read_text().count("\n") >= 98, 30), log.read_text()
+            time.sleep(0.5)  # in apply() for good
+            robot.send_signal(signal.SIGINT)
+            time.sleep(1.0)
+            assert robot.poll() is None  # the first waits for the tick to end
+            robot.send_signal(signal.SIGINT)
+            assert robot.wait(timeout=10) == 130, log.read_text()
+    assert "robot s2: stopped at once by a second SIGINT, in the middle of its tick" in log.read_text()
