@@ -8,6 +8,10 @@ clock message can do:
 
 * mode and speed never change: a message whose mode is not this robot's ``--clock``, or whose speed differs
   from the first accepted one, is refused (``clock_mode``, ``clock_changed``);
+* the run is this robot's: a message that says a dt, a number of ticks or a formation fingerprint
+  (``swarm.scenario.formation_fingerprint``) other than this robot's is refused (``clock_run``); before any
+  message was accepted, this and ``clock_mode`` end the robot in one line (it was started with other options
+  than the swarm's), after that only the message is refused;
 * lockstep: the tick announced is -1 (wait) or in [0, ticks] (else ``clock_out_of_range``), never lower
   than one accepted before (``clock_backwards``), and it lets this robot run at most ``window`` ticks past
   the last one it ran (except the first tick it is told, where a restarted robot joins the swarm): a forged
@@ -90,10 +94,23 @@ class RejectLog:
 class ClockGuard:
     """Checks each clock message against the one accepted before (see the module's rules)."""
 
-    def __init__(self, mode: str, ticks: int, dt: float, window: int = LOCKSTEP_WINDOW) -> None:
+    def __init__(self, mode: str, ticks: int, dt: float, window: int = LOCKSTEP_WINDOW,
+                 formation: str | None = None) -> None:
         self.mode, self.ticks, self.dt, self.window = mode, ticks, dt, max(1, window)
+        self.formation = formation
         self.current: ClockMessage | None = None
         self.max_k = -1
+
+    def run_mismatch(self, msg: ClockMessage) -> str | None:
+        """How the run the clock announces (its dt, ticks and formation, when it says them) is not this robot's."""
+        if msg.dt is not None and abs(msg.dt - self.dt) > 1e-9 * self.dt:
+            return f"the swarm's dt is {msg.dt:g} s, this robot's {self.dt:g} s"
+        if msg.ticks is not None and msg.ticks != self.ticks:
+            return (f"the swarm's run is {msg.ticks} ticks ({msg.ticks * self.dt:g} s), this robot's "
+                    f"{self.ticks} ({self.ticks * self.dt:g} s)")
+        if msg.formation is not None and self.formation is not None and msg.formation != self.formation:
+            return "the swarm's formation or path is not this robot's scenario's (another file, or other --robots)"
+        return None
 
     def check(self, msg: ClockMessage, done: int, now: float | None = None) -> ClockMessage | Rejected:
         """The message to use (lockstep: its tick bounded by ``done + window``, ``done`` being the last tick
@@ -101,6 +118,9 @@ class ClockGuard:
         cur = self.current
         if msg.mode != self.mode:
             return Rejected("mode", f"a {msg.mode} clock, but this robot runs --clock {self.mode}")
+        mismatch = self.run_mismatch(msg)
+        if mismatch is not None:
+            return Rejected("run", mismatch)
         if cur is not None and msg.speed != cur.speed:
             return Rejected("changed", f"speed {msg.speed:g} after {cur.speed:g}")
         if msg.stop:

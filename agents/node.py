@@ -53,7 +53,7 @@ from swarm.messages import (
     unsendable,
 )
 from swarm.record import row_text
-from swarm.scenario import Scenario
+from swarm.scenario import Scenario, formation_fingerprint
 from swarm.tick import tick_time
 
 STATUS_PERIOD = 0.25  # s of wall time between status messages
@@ -96,7 +96,7 @@ class RobotNode:
         self.ctrl = RobotController(sc, robot_id, self.body)
         self.counters = RobotCounters()
         self.reject = RejectLog(f"robot {robot_id}", self.counters.rejected)  # counts and logs refusals
-        self.clock_guard = ClockGuard(clock_mode, sc.ticks, sc.dt, window)
+        self.clock_guard = ClockGuard(clock_mode, sc.ticks, sc.dt, window, formation_fingerprint(sc))
         self.stopping = False
         self.stopped_by_clock = False  # the clock said the run is over (its end, or an operator's stop)
         self.end_tick: int | None = None  # real time: the swarm's run ends at this tick (the clock's end)
@@ -371,6 +371,9 @@ class RobotNode:
                 msg = decode_clock(payload)
                 if not isinstance(msg, Rejected):
                     msg = self.clock_guard.check(msg, self.last_out.k if self.last_out else -1)
+                if isinstance(msg, Rejected) and msg.reason in ("run", "mode") and self.clock is None:
+                    raise RunMismatchError(f"robot {self.id}: {msg.detail}: give it the swarm's scenario and options, "
+                                      "as its launcher prints them for a --skip robot")
                 if isinstance(msg, Rejected):
                     self.reject("clock_" + msg.reason, msg.detail)
                     continue
@@ -748,6 +751,11 @@ def _ends_with_newline(path: Path) -> bool:
         return f.read(1) == b"\n"
 
 
+class RunMismatchError(Exception):
+    """The swarm's clock announces another run than this robot's (dt, duration, formation, clock mode): a usage
+    error, said in one line."""
+
+
 class ForcedStop(BaseException):
     """A second stop signal: raised where the main thread is, a body's apply() that never returns included (the
     first one lets the tick end)."""
@@ -796,6 +804,10 @@ def main_node(sc: Scenario, robot_id: str, **kw: Any) -> int:
             else:
                 print(f"robot {robot_id}: the swarm's clock ended the run at t = {node.last_out.k * sc.dt:.2f} s, "
                       f"before this robot's end at {sc.duration:g} s", file=sys.stderr)
+    except RunMismatchError as exc:
+        print(f"swarm: {exc}", file=sys.stderr)
+        node.state = "failed"
+        return 2
     except RuntimeError as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         node.state = "failed"  # its last status says so: a launcher that did not start it sees no exit code

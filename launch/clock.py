@@ -24,6 +24,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
@@ -80,9 +81,11 @@ def lowest_tick(done: dict[str, int], live: set[str]) -> int:
 class Clock:
     def __init__(self, session: object, swarm: str, mode: str, dt: float, speed: float, ticks: int,
                  expected: list[str], window: int, await_restart: float = 0.0, welcome: list[str] | None = None,
-                 welcome_wait: float = 0.0) -> None:
+                 welcome_wait: float = 0.0, formation: str | None = None) -> None:
         self.s: zenoh.Session = session  # type: ignore[assignment]
         self.swarm, self.mode, self.dt, self.speed, self.ticks = swarm, mode, dt, speed, ticks
+        # In every message: a robot whose run is another (dt, duration, formation) refuses it in one line.
+        self.run_fields: dict[str, Any] = {"dt": dt, "ticks": ticks, "formation": formation}
         self.expected = set(expected)
         # Real time: robots started elsewhere, waited for up to welcome_wait s from now but not required.
         self.welcome, self.welcome_until = set(welcome or ()), time.monotonic() + welcome_wait
@@ -153,11 +156,12 @@ class Clock:
         """The run is over for every robot: an operator's stop (``end`` -1: now), or the clock's own end (``end``
         its tick count: a robot behind runs its ticks up to it). A robot started by hand with a longer scenario
         than the launcher's would otherwise tick on alone after the run."""
-        self.pub.put(ClockMessage(mode=self.mode, epoch=self.epoch, speed=self.speed, k=end, stop=True).encode())
+        self.pub.put(ClockMessage(mode=self.mode, epoch=self.epoch, speed=self.speed, k=end, stop=True,
+                                  **self.run_fields).encode())
 
     def publish(self, k: int = -1) -> None:
         self.pub.put(ClockMessage(mode=self.mode, epoch=self.epoch, speed=self.speed, k=k,
-                                  paused_at=self.paused_at).encode())
+                                  paused_at=self.paused_at, **self.run_fields).encode())
 
     def wait_for_robots(self, stop: threading.Event, timeout: float) -> None:
         end = time.monotonic() + timeout
@@ -238,6 +242,7 @@ def main(argv: list[str] | None = None) -> int:
                    help="realtime: comma-separated robots started elsewhere, waited for up to --welcome-wait s "
                    "after the clock starts (those already waiting for the router run from tick 0), then not")
     p.add_argument("--welcome-wait", type=float, default=0.0, metavar="S")
+    p.add_argument("--formation", metavar="HASH", help="swarm.scenario.formation_fingerprint of the run's scenario")
     p.add_argument("--start-timeout", type=float, default=60.0)
     p.add_argument("--connect", action="append", metavar="ENDPOINT")
     p.add_argument("--zenoh-config", type=Path)
@@ -258,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         clock = Clock(session, args.swarm, args.mode, args.dt, args.speed, args.ticks,
                       [r for r in args.expect.split(",") if r], args.window, args.await_restart,
-                      [r for r in args.welcome.split(",") if r], args.welcome_wait)
+                      [r for r in args.welcome.split(",") if r], args.welcome_wait, args.formation)
         clock.run(stop, args.start_timeout)
         clock.announce_stop(-1 if stop.is_set() else args.ticks)  # stopped (SIGTERM, a stop command), or the end
     except RuntimeError as exc:

@@ -48,7 +48,7 @@ from swarm.options import (
     scenario_options_argv,
 )
 from swarm.record import COLUMNS
-from swarm.scenario import Scenario, robot_fault_problem
+from swarm.scenario import Scenario, formation_fingerprint, robot_fault_problem
 from swarm.tick import tick_time
 from web import DEFAULT_HOST, DEFAULT_PORT, listen_problem
 
@@ -256,7 +256,7 @@ class Launch:
         argv = ["--swarm", self.sc.name, "--mode", self.args.clock, "--dt", repr(self.sc.dt),
                 "--ticks", str(self.sc.ticks), "--speed", repr(self.args.speed), "--window", str(self.args.window),
                 "--expect", ",".join(expected), "--start-timeout", repr(self.clock_start_timeout),
-                *self.common("clock")]
+                "--formation", formation_fingerprint(self.sc), *self.common("clock")]
         if self.args.clock == "lockstep" and self.sc.policy.restart:
             argv += ["--await-restart", repr(AWAIT_RESTART)]
         if self.args.clock == "realtime" and skipped:

@@ -219,8 +219,14 @@ class ClockMessage:
     k: int = -1
     paused_at: float | None = None
     stop: bool = False
+    # The run every robot must share (None: not said): its tick, its number of ticks, and formation_fingerprint.
+    dt: float | None = None
+    ticks: int | None = None
+    formation: str | None = None
 
     def encode(self) -> bytes:
+        run = {key: v for key, v in (("dt", self.dt), ("ticks", self.ticks), ("formation", self.formation))
+               if v is not None}
         out: bytes = msgpack.packb(
             {
                 "v": SCHEMA_VERSION,
@@ -230,6 +236,7 @@ class ClockMessage:
                 "k": self.k,
                 "paused_at": self.paused_at,
                 "stop": self.stop,
+                **run,
             },
             use_bin_type=True,
         )
@@ -634,6 +641,13 @@ def decode_clock(payload: bytes) -> ClockMessage | Rejected:
         return Rejected("not_finite", "epoch")
     if paused is not None and not _finite(paused):
         return Rejected("not_finite", "paused_at")
+    dt, ticks, formation = obj.get("dt"), obj.get("ticks"), obj.get("formation")
+    if dt is not None and not (_finite(dt) and dt > 0):
+        return Rejected("type", "dt")
+    if ticks is not None and (type(ticks) is not int or not 1 <= ticks <= 1 << 40):
+        return Rejected("type", "ticks")
+    if formation is not None and (type(formation) is not str or not 0 < len(formation) <= 64):
+        return Rejected("type", "formation")
     return ClockMessage(
         mode=mode,
         epoch=float(epoch),
@@ -641,6 +655,9 @@ def decode_clock(payload: bytes) -> ClockMessage | Rejected:
         k=k,
         paused_at=None if paused is None else float(paused),
         stop=bool(obj.get("stop", False)),
+        dt=None if dt is None else float(dt),
+        ticks=ticks,
+        formation=formation,
     )
 
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import codecs
 import datetime
+import hashlib
 import json
 import math
 import tomllib
@@ -742,6 +743,15 @@ def step_problem(robots: Sequence[RobotSpec], dt: float) -> tuple[int, str, str]
 
 def _gains_text(v: tuple[float, float, float]) -> str:
     return f"{v[0]:g}" if v[0] == v[1] == v[2] else "[" + ", ".join(f"{x:g}" for x in v) + "]"
+
+
+def formation_fingerprint(sc: Scenario) -> str:
+    """A short hash of what every process of one swarm must share beside its dt and duration: the robots, their
+    parents and delays, and the reference path, as the user gave them.  The clock carries the launcher's, so that a
+    robot started with another file, or other --robots, is refused instead of running a formation of its own."""
+    text = repr((sc.name, sc.tree.ids, tuple(r.parent for r in sc.robots), tuple(r.delay for r in sc.robots),
+                 sc.reference))
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def with_generated_formation(sc: Scenario, topology: str, n: int, branching: int = 2) -> Scenario:

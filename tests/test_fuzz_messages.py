@@ -662,3 +662,30 @@ def test_a_refused_status_names_the_field_at_fault(field: str, value: Any) -> No
     obj = {"v": 1, "id": "s1", "parent": "m", "state": "ok", "k": 7, "t": 0.07, "c": {}}
     obj[field] = value
     assert check("status", pack(obj)) == Rejected("type", field)
+
+
+def test_a_clock_message_carries_its_run_and_refuses_a_malformed_one() -> None:
+    """dt, ticks and the formation's fingerprint: optional (absent, nothing is checked), and checked when given."""
+    full = ClockMessage(mode="realtime", epoch=1.0, dt=0.01, ticks=3000, formation="0123456789abcdef")
+    assert msg.decode_clock(full.encode()) == full
+    bare = ClockMessage(mode="lockstep", k=4)
+    assert msg.decode_clock(bare.encode()) == bare and "dt" not in msgpack.unpackb(bare.encode())
+    for key, bad in (("dt", 0.0), ("dt", "0.01"), ("dt", float("nan")), ("ticks", 0), ("ticks", 1.5),
+                     ("ticks", True), ("formation", ""), ("formation", 7), ("formation", "x" * 65)):
+        obj = msgpack.unpackb(full.encode())
+        obj[key] = bad
+        assert msg.decode_clock(msgpack.packb(obj)) == Rejected("type", key), (key, bad)
+
+
+def test_a_clock_of_another_run_is_refused_by_the_guard() -> None:
+    from agents.guard import ClockGuard
+
+    g = ClockGuard("realtime", ticks=3000, dt=0.01, formation="aaaa")
+    ok = ClockMessage(mode="realtime", epoch=1e9, dt=0.01, ticks=3000, formation="aaaa")
+    assert g.run_mismatch(ok) is None and g.run_mismatch(replace(ok, dt=None, ticks=None, formation=None)) is None
+    assert g.run_mismatch(replace(ok, dt=0.02)) == "the swarm's dt is 0.02 s, this robot's 0.01 s"
+    assert g.run_mismatch(replace(ok, ticks=1200)) == "the swarm's run is 1200 ticks (12 s), this robot's 3000 (30 s)"
+    assert g.run_mismatch(replace(ok, formation="bbbb")) is not None
+    assert ClockGuard("realtime", ticks=3000, dt=0.01).run_mismatch(replace(ok, formation="bbbb")) is None
+    assert g.check(replace(ok, ticks=1200), -1, now=1e9) == Rejected(
+        "run", "the swarm's run is 1200 ticks (12 s), this robot's 3000 (30 s)")

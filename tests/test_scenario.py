@@ -837,3 +837,17 @@ def test_a_tick_too_short_for_an_observer_says_short() -> None:
 def test_an_observer_gain_of_the_wrong_type_names_both_forms(tmp_path: Path) -> None:
     got = error_of(tmp_path, doc(robots=with_robot(1, 'observer = { lambda2 = "1" }')))
     assert got == 'robot[1].observer.lambda2: expected a number or a list of 3 numbers [x, y, theta], got "1"'
+
+
+def test_the_formation_fingerprint_tells_another_formation_or_path_apart() -> None:
+    from swarm.scenario import formation_fingerprint, with_generated_formation, with_overrides
+
+    paper = load_scenario("paper")
+    assert formation_fingerprint(paper) == formation_fingerprint(load_scenario("paper"))
+    assert formation_fingerprint(with_overrides(paper, duration=5.0)) == formation_fingerprint(paper)  # said apart
+    # (A generated chain of 3 has the paper's ids, parents and delays: the same formation, whatever its poses.)
+    assert formation_fingerprint(with_generated_formation(paper, "chain", 3)) == formation_fingerprint(paper)
+    others = [with_generated_formation(paper, "tree", 5), with_generated_formation(paper, "chain", 5),
+              replace(paper, reference=replace(paper.reference, amplitude=(2.0, 2.0)))]  # type: ignore[type-var]
+    prints = {formation_fingerprint(sc) for sc in (paper, *others)}
+    assert len(prints) == 4 and all(len(p) == 16 for p in prints)

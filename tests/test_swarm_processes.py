@@ -471,6 +471,30 @@ def test_a_robot_started_by_hand_again_after_a_failure_is_judged_by_its_last_sta
     assert json.loads((out / "summary.json").read_text())["failed"] == []
 
 
+def test_a_robot_started_by_hand_with_another_run_than_the_swarms_is_refused_in_one_line(tmp_path: Path) -> None:
+    """The clock says the run's dt, ticks and formation: a robot started with other options ran a formation of its
+    own (--robots), ended early without a word (--duration), or logged refusals until its clock wait ran out (--dt,
+    --clock)."""
+    ep = f"tcp/127.0.0.1:{free_port()}"
+    with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "30",
+                           "--listen", ep), tmp_path / "launch.log"):
+        assert wait_for(lambda: "joins the swarm when started elsewhere" in (tmp_path / "launch.log").read_text(), 30)
+        hand = [sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep]
+        cases = [
+            (["--duration", "30", "--robots", "5"], "the swarm's formation or path is not this robot's scenario's "
+                                                    "(another file, or other --robots)"),
+            (["--duration", "12"], "the swarm's run is 3000 ticks (30 s), this robot's 1200 (12 s)"),
+            (["--duration", "30", "--dt", "0.02"], "the swarm's dt is 0.01 s, this robot's 0.02 s"),
+            (["--duration", "30", "--clock", "lockstep"], "a realtime clock, but this robot runs --clock lockstep"),
+        ]
+        for options, detail in cases:
+            res = subprocess.run([*hand, *options], capture_output=True, text=True, timeout=60, env=env(), cwd=ROOT)
+            assert res.returncode == 2, (options, res.stderr)
+            assert res.stderr.strip().splitlines()[-1] == (
+                f"swarm: robot s2: {detail}: give it the swarm's scenario and options, as its launcher prints them "
+                "for a --skip robot"), (options, res.stderr)
+
+
 def test_a_robot_left_to_be_started_elsewhere_that_never_came_is_said(tmp_path: Path) -> None:
     """A --skip robot nobody started (or one whose every message the router dropped) left no trace but a row
     "starting" in the table, under --quiet none at all."""
