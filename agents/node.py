@@ -98,6 +98,7 @@ class RobotNode:
         self.reject = RejectLog(f"robot {robot_id}", self.counters.rejected)  # counts and logs refusals
         self.clock_guard = ClockGuard(clock_mode, sc.ticks, sc.dt, window, formation_fingerprint(sc))
         self.stopping = False
+        self.failure: str | None = None  # the one line it ended with, kept in its counters file
         self.stopped_by_clock = False  # the clock said the run is over (its end, or an operator's stop)
         self.end_tick: int | None = None  # real time: the swarm's run ends at this tick (the clock's end)
         self.state = "starting"
@@ -527,6 +528,8 @@ class RobotNode:
                                "last_tick_wall": self.last_tick_wall, "closed": closed, **self.link_figures()}
         if self.link.shaper is not None:
             doc["link_fault"] = format_fault(self.link.shaper.spec) if self.link.shaper.spec.active else None
+        if self.failure is not None:
+            doc["failure"] = self.failure
         write_counters(self.out / f"{self.id}.json", doc, self.earlier_runs)
 
     def check_router(self) -> None:
@@ -806,11 +809,12 @@ def main_node(sc: Scenario, robot_id: str, **kw: Any) -> int:
                       f"before this robot's end at {sc.duration:g} s", file=sys.stderr)
     except RunMismatchError as exc:
         print(f"swarm: {exc}", file=sys.stderr)
-        node.state = "failed"
+        node.state, node.failure = "failed", str(exc)
         return 2
     except RuntimeError as exc:
         print(f"swarm: {exc}", file=sys.stderr)
         node.state = "failed"  # its last status says so: a launcher that did not start it sees no exit code
+        node.failure = str(exc)
         return 4
     except ForcedStop as exc:
         print(f"robot {robot_id}: stopped at once by a second {signal.Signals(exc.signum).name}, in the middle of "

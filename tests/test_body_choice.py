@@ -303,6 +303,8 @@ def test_a_body_that_fails_during_the_run_is_one_line_naming_it_and_the_record_i
     assert out.strip().splitlines() == [f"swarm: --body {driver}:make: {said}"], out
     rows = (hand / "s2.csv").read_text().splitlines()
     assert rows[-1].startswith("1.49,s2,"), rows[-1]  # every tick before the failing one, recorded
+    counters = json.loads((hand / "s2.json").read_text())  # its own file says why it ended, not only its output
+    assert counters["failure"] == f"--body {driver}:make: {said}" and counters["closed"], counters
 
 
 LOGGING_DRIVER = '''
