@@ -242,6 +242,9 @@ def run(args: argparse.Namespace) -> int:
                 break  # a size that cannot be measured has not kept real time: the search ends as on a miss
             r = got
             scale.append(r)
+            if r.get("failed"):  # the swarm itself failed (a robot, the router, the launch): no figure to read
+                parts.fail(name, "; ".join(map(str, r["failed"])))
+                break
             good = r["deadline_miss_rate"] < 0.01 and r["delivered_fraction"] >= 0.99 and not r["failed"]
             skipped = f", skipped {r['skipped_ticks']}" if r.get("skipped_ticks") else ""
             rows.append((name, f"misses {100 * r['deadline_miss_rate']:.2f} %{skipped}, delivered "
