@@ -88,9 +88,17 @@ def make_body(factory: BodyFactory, text: str, robot: RobotSpec, pose: Pose) -> 
         body = factory(robot, pose)
     except Exception as exc:
         raise BodyError(f"--body {text}: making the body of {robot.id} failed: {_said(exc)}") from exc
+    if body is None:
+        name = getattr(factory, "__name__", type(factory).__name__)
+        raise BodyError(f"--body {text}: {name}(robot, pose) returned None, not a body (a forgotten return?)")
     missing = [m for m in ("read_pose", "apply") if not callable(getattr(body, m, None))]
     if missing:
         raise BodyError(f"--body {text}: the body has no {' and no '.join(f'{m}()' for m in missing)}")
+    for method, args in (("read_pose", ()), ("apply", (0.0, 0.0, 0.01))):
+        # Told before the robot joins, not as a TypeError at its first tick.
+        problem = _method_problem(getattr(body, method), method, args)
+        if problem is not None:
+            raise BodyError(f"--body {text}: {problem}")
     try:
         checked(body, text).read_pose()
     except BodyFailedError as exc:  # before the robot joins: a usage error, as the others here
@@ -149,8 +157,23 @@ def _call_problem(factory: BodyFactory, robot: RobotSpec, pose: Pose) -> str | N
     except TypeError:
         name = getattr(factory, "__name__", type(factory).__name__)
         what = f"{name} is a class taking" if isinstance(factory, type) else f"{name} takes"
+        factory_name = "make_body" if name == "make" else "make"
         return (f"{what} {signature}, but the body is made as {name}(robot, pose) (the robot's scenario entry, "
-                f"its start pose): name a factory, e.g. def make(robot, pose): return {name}(...)")
+                f"its start pose): name a factory, e.g. def {factory_name}(robot, pose): return {name}(...)")
+    return None
+
+
+def _method_problem(method: Any, name: str, args: tuple[Any, ...]) -> str | None:
+    """Why the body's ``name`` cannot be called with ``args``' arity, from its signature, or None."""
+    try:
+        signature = inspect.signature(method)
+    except (TypeError, ValueError):
+        return None
+    try:
+        signature.bind(*args)
+    except TypeError:
+        want = {"read_pose": "read_pose(self)", "apply": "apply(self, v, omega, dt)"}[name]
+        return f"the body's {name} takes {signature}, but is called as {want}"
     return None
 
 

@@ -43,6 +43,17 @@ def no_apply(robot, pose):
     return Half()
 
 
+def forgets_return(robot, pose):
+    Driver(pose)
+
+
+def two_argument_apply(robot, pose):
+    class Old(Driver):
+        def apply(self, v, omega):
+            pass
+    return Old(pose)
+
+
 def nan_pose(robot, pose):
     d = Driver(pose)
     d.pose = (float("nan"), 0.0, 0.0)
@@ -111,6 +122,9 @@ def messages(driver: Path) -> dict[str, str]:
         f"{driver}:NOT_CALLABLE": "NOT_CALLABLE is an int, not a callable",
         f"{driver}:broken": "making the body of s1 failed: OSError: no such device: /dev/ttyUSB0",
         f"{driver}:no_apply": "the body has no apply()",
+        f"{driver}:forgets_return": "forgets_return(robot, pose) returned None, not a body (a forgotten return?)",
+        f"{driver}:two_argument_apply": "the body's apply takes (v, omega), but is called as apply(self, v, omega, "
+                                        "dt)",
         f"{driver}:TakesThePose": "TakesThePose is a class taking (pose), but the body is made as "
                                   "TakesThePose(robot, pose) (the robot's scenario entry, its start pose): name a "
                                   "factory, e.g. def make(robot, pose): return TakesThePose(...)",
