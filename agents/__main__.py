@@ -54,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
         description="Run one robot of SCENARIO: it ticks on the swarm's clock, follows its parent's "
         "published poses delayed by T (or the reference, for the root), and publishes its own pose on "
         "swarm/<name>/robot/<id>/pose. The launcher starts one per robot; start one by hand to add a robot "
-        "on another host.",
+        "on another host, with the launch's SCENARIO, --robots/--topology/--duration/--dt and --clock (`swarm "
+        "launch --skip ID` prints the command): a robot whose run is not the swarm's is refused.",
     )
     add_scenario_options(p)
     p.add_argument("--id", required=True, help="which robot of the scenario this process is")
