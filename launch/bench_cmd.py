@@ -336,7 +336,7 @@ def run(args: argparse.Namespace) -> int:
     fig["load_average_end"] = os.getloadavg()[0]
     table = Table(title=f"swarm bench{' --quick' if quick else ''} (load average {fig['load_average_start']:.1f} "
                   f"-> {fig['load_average_end']:.1f}, {os.cpu_count()} cores)")
-    for col in ("figure", "value", "reference / target", ""):
+    for col in ("figure", "value", "reference / target", "verdict"):
         table.add_column(col)
     for r in rows:
         table.add_row(*r)
