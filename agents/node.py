@@ -373,8 +373,8 @@ class RobotNode:
                 if not isinstance(msg, Rejected):
                     msg = self.clock_guard.check(msg, self.last_out.k if self.last_out else -1)
                 if isinstance(msg, Rejected) and msg.reason in ("run", "mode") and self.clock is None:
-                    raise RunMismatchError(f"robot {self.id}: {msg.detail}: give it the swarm's scenario and options, "
-                                      "as its launcher prints them for a --skip robot")
+                    raise RunMismatchError(f"robot {self.id}: {msg.detail}: give it the swarm's scenario and "
+                                           "options, as its launcher prints them for a --skip robot")
                 if isinstance(msg, Rejected):
                     self.reject("clock_" + msg.reason, msg.detail)
                     continue
