@@ -506,20 +506,24 @@ def test_a_robot_left_to_be_started_elsewhere_that_never_came_is_said(tmp_path: 
             "started, or under a login the router drops)") in said, said
 
 
-def test_a_robot_started_by_hand_with_a_longer_run_stops_when_the_swarm_ends(tmp_path: Path) -> None:
-    """A hand-started robot whose scenario runs 30 s joins a 4 s run: the clock's end stops it too, with a line
-    saying why, instead of it ticking on alone after the router and the clock are gone."""
+def test_a_robot_started_by_hand_with_a_longer_run_is_refused_and_fails_the_launch(tmp_path: Path) -> None:
+    """A hand-started robot whose scenario runs 30 s on a 4 s run: refused at the clock's first message (it used
+    to run up to the swarm's end and be stopped there, its record then a 4 s one of a 30 s run), and the launch,
+    which ran without it, says so and exits 1."""
     port = free_port()
     ep = f"tcp/127.0.0.1:{port}"
     with running(swarm_cmd("launch", "paper", "--no-dashboard", "--quiet", "--skip", "s2", "--duration", "4",
                            "--listen", ep), tmp_path / "launch.log") as proc:
         assert wait_for(lambda: port_in_use(port), 20), (tmp_path / "launch.log").read_text()
-        log = run_s2_by_hand(tmp_path, ep, proc, "30")
-    hand = tmp_path / "hand"
-    assert "robot s2: the swarm's clock ended the run at t = 3.99 s, before this robot's end at 30 s" in log, log
-    assert "never joined" not in (tmp_path / "launch.log").read_text()  # it did
-    last_t = float((hand / "s2.csv").read_text().splitlines()[-1].split(",")[0])
-    assert last_t == 3.99  # the swarm's last tick: the clock announces its end then (it exits 2 s later)
+        with running([sys.executable, "-m", "agents", "paper", "--id", "s2", "--connect", ep, "--duration", "30",
+                      "--out", str(tmp_path / "hand")], tmp_path / "s2.log") as robot:
+            assert robot.wait(timeout=30) == 2, (tmp_path / "s2.log").read_text()
+        assert proc.wait(timeout=30) == 1, (tmp_path / "launch.log").read_text()
+    assert (tmp_path / "s2.log").read_text().strip().splitlines()[-1] == (
+        "swarm: robot s2: the swarm's run is 400 ticks (4 s), this robot's 3000 (30 s): give it the swarm's scenario "
+        "and options, as its launcher prints them for a --skip robot")
+    said = " ".join((tmp_path / "launch.log").read_text().split())
+    assert "robot s2 (--skip, started elsewhere) failed before its first tick" in said, said
 
 
 def run_s2_by_hand(tmp_path: Path, ep: str, launcher: subprocess.Popen[bytes], duration: str) -> str:
