@@ -138,6 +138,7 @@ class Launch:
         self.robots: dict[str, Any] = {}
         self.clock: Any = None
         self.failed: list[str] = []
+        self.never_joined: set[str] = set()  # robots started elsewhere (--skip) of which nothing came
         self.restarts: dict[str, int] = {}
         self.kills: dict[str, float] = dict(parse_kill(k) for k in args.kill)  # robot -> swarm time to kill it
         self.killed: dict[str, float] = {}  # robot -> swarm time of its pose that triggered the kill
@@ -413,6 +414,7 @@ class Launch:
                          "its last status counts, not a failure", "yellow")
                 continue
             if final and unseen and rid not in self.skipped_ran:
+                self.never_joined.add(rid)
                 self.say(f"robot {rid} (--skip, started elsewhere) never joined the swarm: nothing of it reached "
                          "this router (not started, or under a login the router drops)", "yellow")
                 continue
@@ -560,6 +562,11 @@ class Launch:
                 live.update(render(self.sc, self.rows(), start, self.args, self.table_note()))
             if not self.stop_requested:
                 self.check_skipped(final=True)
+                rows = self.rows()
+                for r in rows:  # the table's last word on a robot started elsewhere that never came
+                    if r["id"] in self.never_joined:
+                        r["state"] = "never joined"
+                live.update(render(self.sc, rows, start, self.args, self.table_note()))
         if not self.console.is_terminal:
             self.console.line()  # rich ends a terminal's table with a newline, not a pipe's or a file's
 

@@ -26,7 +26,7 @@ from rich.text import Text
 from swarm.scenario import Scenario
 
 STATE_STYLE = {"ok": "green", "stale": "yellow", "hold": "yellow", "lost": "red", "dead": "red", "failed": "red",
-               "stopped": "dim", "paused": "cyan", "no router": "magenta"}
+               "stopped": "dim", "paused": "cyan", "no router": "magenta", "never joined": "yellow"}
 MAX_ROWS = 40
 MIN_ROWS = 3  # rows kept however short the terminal
 GONE = ("dead", "failed", "stopped")  # robots no longer in the run: they do not hold the swarm's time back

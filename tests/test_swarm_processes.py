@@ -504,6 +504,11 @@ def test_a_robot_left_to_be_started_elsewhere_that_never_came_is_said(tmp_path: 
     said = " ".join(res.stderr.split())
     assert ("robot s2 (--skip, started elsewhere) never joined the swarm: nothing of it reached this router (not "
             "started, or under a login the router drops)") in said, said
+    shown = run_swarm("launch", "paper", "--no-dashboard", "--skip", "s2", "--duration", "2",
+                      "--listen", f"tcp/127.0.0.1:{free_port()}")
+    assert shown.returncode == 0, shown.stderr
+    tables = shown.stdout + shown.stderr
+    assert re.search(r"│ +s2 │ +s1 │[^\n]*never joined", tables), tables[-3000:]  # its last row, not "starting"
 
 
 def test_a_robot_started_by_hand_with_a_longer_run_is_refused_and_fails_the_launch(tmp_path: Path) -> None:
