@@ -10,6 +10,7 @@ import math
 import os
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -96,11 +97,25 @@ def test_a_failing_part_is_a_failed_row_and_the_run_still_writes_its_table_and_j
     assert "lockstep_speedup_paper" not in fig
 
 
+def quick_scale_search(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+                       measure: Callable[[int, float, float], dict[str, Any]]) -> dict[str, Any]:
+    """The figures of `swarm bench --quick` with only its real-time search, on ``measure`` for each size (a failed
+    run: exit 1)."""
+    from benchmarks import zenoh_floor
+
+    monkeypatch.setattr(swarm_scale, "measure", measure)
+    monkeypatch.setattr(zenoh_floor, "measure", lambda n, duration: {"floor_cores_total": 0.2})
+    out = tmp_path / "bench.json"
+    args = argparse.Namespace(quick=True, json=out, skip=["sim", "latency", "lockstep", "dashboard"])
+    assert bench_cmd.run(args) == 1
+    capsys.readouterr()
+    fig: dict[str, Any] = json.loads(out.read_text())
+    return fig
+
+
 @pytest.mark.usefixtures("no_yardstick")
 def test_a_size_that_cannot_be_measured_ends_the_real_time_search(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                                     capsys: pytest.CaptureFixture[str]) -> None:
-    from benchmarks import zenoh_floor
-
     def measure(n: int, duration: float, dt: float) -> dict[str, Any]:
         if n == 25:
             raise subprocess.CalledProcessError(1, ["x"], stderr="OSError: no router\n")
@@ -108,34 +123,21 @@ def test_a_size_that_cannot_be_measured_ends_the_real_time_search(tmp_path: Path
                 "pss_mib_per_robot": 10.0, "deadline_miss_rate": 0.0, "delivered_fraction": 1.0, "skipped_ticks": 0,
                 "startup_s": 1.0, "failed": []}
 
-    monkeypatch.setattr(swarm_scale, "measure", measure)
-    monkeypatch.setattr(zenoh_floor, "measure", lambda n, duration: {"floor_cores_total": 0.2})
-    out = tmp_path / "bench.json"
-    args = argparse.Namespace(quick=True, json=out, skip=["sim", "latency", "lockstep", "dashboard"])
-    assert bench_cmd.run(args) == 1
-    capsys.readouterr()
-    fig = json.loads(out.read_text())
+    fig = quick_scale_search(tmp_path, monkeypatch, capsys, measure)
     assert fig["failed"] == {"realtime_50hz (N=25)": "a child exited 1 (OSError: no router)"}
     assert fig["max_robots_realtime_50hz"] == 10 and [r["robots"] for r in fig["scale"]] == [10]
     assert fig["startup_s_10"] == 1.0
 
 
+@pytest.mark.usefixtures("no_yardstick")
 def test_a_swarm_that_failed_is_a_failed_row_not_a_measurement(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
                                                                 capsys: pytest.CaptureFixture[str]) -> None:
-    from benchmarks import zenoh_floor
-
     def measure(n: int, duration: float, dt: float) -> dict[str, Any]:
         return {"robots": n, "cpu_cores_total": math.nan, "machine_busy_cores": math.nan, "cpu_cores_router": math.nan,
                 "pss_mib_per_robot": math.nan, "deadline_miss_rate": 1.0, "delivered_fraction": 0.0,
                 "skipped_ticks": 0, "startup_s": math.nan, "failed": ["swarm launch exited 130: interrupted"]}
 
-    monkeypatch.setattr(swarm_scale, "measure", measure)
-    monkeypatch.setattr(zenoh_floor, "measure", lambda n, duration: {"floor_cores_total": 0.2})
-    out = tmp_path / "bench.json"
-    args = argparse.Namespace(quick=True, json=out, skip=["sim", "latency", "lockstep", "dashboard"])
-    assert bench_cmd.run(args) == 1
-    capsys.readouterr()
-    fig = json.loads(out.read_text())
+    fig = quick_scale_search(tmp_path, monkeypatch, capsys, measure)
     assert fig["failed"] == {"realtime_50hz (N=10)": "swarm launch exited 130: interrupted"}
     assert [r["robots"] for r in fig["scale"]] == [10]  # the search ends there: 25 is not tried
 
