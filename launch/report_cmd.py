@@ -42,12 +42,12 @@ def run(args: argparse.Namespace) -> int:
     sc = scenario_from_args(args)
     console, errors = wide_console(args.quiet), error_console()
     launched = launch_summary(args.folders)
-    facts: dict[str, Any] = {}
-    if launched is not None and launched[1].get("scenario") != sc.name:
-        print_warning(f"{launched[0]} is of a run of {launched[1].get('scenario')!r}, not of {sc.name}: what that "
-                      "launch said of its run (kills, failures) is left out")
-    elif launched is not None:
-        path, facts = launched
+    path, facts = launched if launched is not None else (None, {})
+    if launched is not None and facts.get("scenario") != sc.name:
+        print_warning(f"{path} is of a run of {facts.get('scenario')!r}, not of {sc.name}: what that launch said "
+                      "of its run (kills, failures) is left out")
+        facts = {}
+    if facts:
         taken = [key for key in ("duration", "dt") if getattr(args, key) is None
                  and isinstance(v := facts.get(key), int | float) and not isinstance(v, bool) and v != getattr(sc, key)]
         for key in taken:

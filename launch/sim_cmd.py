@@ -37,7 +37,7 @@ def formation_warnings(sc: Scenario) -> list[str]:
     process that loads the scenario."""
     slow = reference_stops(sc.reference, sc.duration, sc.dt)
     pair = closest_pair_warning(sc.reference, sc.tree.ids, sc.tree.total_delay(), sc.delta, sc.duration)
-    return [*(w for w in (ticks_warning(sc),) if w), *sc.warnings, *(w for w in (slow, pair) if w)]
+    return [w for w in (ticks_warning(sc), *sc.warnings, slow, pair) if w]
 
 
 def ticks_warning(sc: Scenario) -> str | None:

@@ -170,9 +170,9 @@ def standing_positions(rec: Records) -> Array:
     return np.asarray(filled, dtype=np.float64)
 
 
-def _closest_approach(xy_run: Array, rec: Records, nearest: Array) -> dict[str, Any] | None:
+def _closest_approach(xy_run: Array, here: BoolArray, rec: Records, nearest: Array) -> dict[str, Any] | None:
     """The two robots that came closest in the run, when and how close: the tick of the smallest nearest-
-    neighbour distance, and there the robot of it and the other one nearest to it."""
+    neighbour distance, and there the robot of it and the other one nearest to it (``here``: ``recorded(rec)``)."""
     if not np.isfinite(nearest).any():
         return None
     k, i = np.unravel_index(int(np.nanargmin(nearest)), nearest.shape)
@@ -184,8 +184,8 @@ def _closest_approach(xy_run: Array, rec: Records, nearest: Array) -> dict[str, 
     out: dict[str, Any] = {"robots": [rec.ids[a], rec.ids[b]], "t": float(rec.t[k]), "distance": float(nearest[k, i])}
     # One of them not recorded at that tick: its body where it was last recorded (it died or stopped first, or
     # its file was cut short), which the warning says.
-    here = recorded(rec)[: k + 1]
-    standing = {rec.ids[r]: float(rec.t[int(np.flatnonzero(here[:, r])[-1])]) for r in (a, b) if not here[k, r]}
+    standing = {rec.ids[r]: float(rec.t[int(np.flatnonzero(here[: k + 1, r])[-1])]) for r in (a, b)
+                if not here[k, r]}
     if standing:
         out["last_recorded"] = standing
     return out
@@ -244,7 +244,7 @@ def _summarize(sc: Scenario, rec: Records, wall_time_s: float, extra: dict[str, 
         "dt": sc.dt,
         "robots": robots,
         "min_distance": float(np.nanmin(nearest)) if np.isfinite(nearest).any() else None,
-        "closest_approach": _closest_approach(standing, rec, nearest),
+        "closest_approach": _closest_approach(standing, here, rec, nearest),
         "two_delta": 2 * sc.delta,
         # Any two robots on the path, not only parent and child: on a closed path robots far apart may meet.
         "closest_pair": _closest_pair(sc),

@@ -24,7 +24,6 @@ from launch.zenoh_config import DEFAULT_ENDPOINT, LoginRefusedError, client_conf
 from swarm.faults import FaultSpec
 from swarm.messages import (
     CONTROL_COMMANDS,
-    LEAVING_STATES,
     ControlMessage,
     Rejected,
     control_key,
@@ -34,7 +33,7 @@ from swarm.messages import (
 )
 from swarm.scenario import Scenario
 from web import DEFAULT_HOST, DEFAULT_PORT, listen_problem
-from web.model import SwarmModel, initial_link_values
+from web.model import SwarmModel, every_robot_left, initial_link_values
 
 FRAME_HZ = 20.0
 GUI_HZ = 5.0
@@ -174,7 +173,7 @@ class Dashboard:
                      for v in self.watch.robots.values()]
         if up is not None:
             where = ", ".join(self.connect)
-            ended = bool(views) and all(st is not None and st.state in LEAVING_STATES for _, st, *_ in views)
+            ended = every_robot_left([None if st is None else st.state for _, st, *_ in views])
             print(f"dashboard: the Zenoh router at {where} is back" if up else
                   f"dashboard: the run has ended and its Zenoh router at {where} went with it (Ctrl-C closes the "
                   "dashboard)" if ended else
@@ -182,14 +181,13 @@ class Dashboard:
         for rid, status, alive, ever, unreachable in views:
             self.model.on_status(rid, status, alive, ever, unreachable)
             self.subscribe(rid)
-        foreign = [rid for rid, *_ in views if self.sc is not None and rid not in self.sc.tree.ids
-                   and rid not in self.foreign]
-        if foreign and self.sc is not None:
-            if not self.foreign:  # said once: a scenario that is not the swarm's draws the wrong path too
-                print(f"swarm: warning: swarm {self.swarm} has robot {foreign[0]}, which scenario {self.sc.name} "
-                      "does not: give the dashboard the swarm's own SCENARIO (and its --robots, --duration), or "
-                      "none, to draw the robots as found on the wire", file=sys.stderr, flush=True)
-            self.foreign.update(foreign)
+        sc = self.sc
+        foreign = [] if sc is None else [rid for rid, *_ in views if rid not in sc.tree.ids]
+        if sc is not None and foreign and not self.foreign:  # said once: the scenario's path is the wrong one too
+            print(f"swarm: warning: swarm {self.swarm} has robot {foreign[0]}, which scenario {sc.name} does not: "
+                  "give the dashboard the swarm's own SCENARIO (and its --robots, --duration), or none, to draw the "
+                  "robots as found on the wire", file=sys.stderr, flush=True)
+        self.foreign.update(foreign)
 
     # --- the loop ---
 

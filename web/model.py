@@ -58,6 +58,11 @@ DEAD_STATES = ("dead", *LEAVING_STATES, "waiting")  # drawn grey
 OFF_FIELD_STATES = ("done", "waiting")
 
 
+def every_robot_left(states: Sequence[str | None]) -> bool:
+    """Whether every robot's last state says it left (its run ended, it was stopped, it failed): the run is over."""
+    return bool(states) and all(st in LEAVING_STATES for st in states)
+
+
 # --- colours -------------------------------------------------------------------------------------------
 
 

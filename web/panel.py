@@ -11,12 +11,12 @@ from typing import Any
 import numpy as np
 
 from swarm.faults import FaultError, FaultSpec, parse_fault
-from swarm.messages import LEAVING_STATES
 from web.model import (
     DEAD_STATES,
     STATE_STYLE,
     SwarmModel,
     depth_colors,
+    every_robot_left,
     faded,
     fault_spec,
     hex_color,
@@ -467,7 +467,7 @@ class Panel:
             self._restyle_plots()
         rows = m.rows(now)
         states = [str(r["state"]) for r in rows]
-        over = bool(states) and all(st in LEAVING_STATES for st in states)  # the run has ended (or every robot failed)
+        over = every_robot_left(states)
         for button in self.swarm_buttons:
             assign(button, "disabled", over)
         summary = summary_html(self.swarm, m.swarm_time(now), states, m.close_now, m.close_max)
